@@ -1,0 +1,35 @@
+//! Wire messages of the geomag calibration pipeline.
+//!
+//! Everything that travels on the bus or is written to a recording is defined here, so that
+//! every node, the recorder and foreign tools agree on one contract. The crate has no
+//! dependency on zenoh or tokio.
+//!
+//! # Layout
+//! - [`types`]: the message types (`VariometerBatch`, `AbsoluteSpot`, `CalibrationMatrix`,
+//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`) and the [`Message`] trait that
+//!   names each type's schema and version.
+//! - [`codec`]: the one wire format (version first, then bincode 2 `standard()`), with a decode
+//!   size limit and typed errors.
+//! - [`keys`]: key-expression builders and parsers; station and sensor id validation.
+//! - [`time`]: nanoseconds since the Unix epoch (UTC) and ISO-8601 conversion.
+//!
+//! # Example
+//! ```
+//! use geomag_messages::{codec, AbsoluteSpot, Message};
+//! let spot = AbsoluteSpot::new("DOU", "autodif", 1_596_240_673_000_000_000, [20169.1, 589.0, 44398.1]);
+//! let bytes = codec::encode(&spot)?;
+//! let back: AbsoluteSpot = codec::decode(&bytes)?;
+//! assert_eq!(back.xyz, spot.xyz);
+//! assert_eq!(back.topic().key(), "geomag/DOU/absolute/autodif");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod codec;
+pub mod keys;
+pub mod time;
+pub mod types;
+
+pub use codec::{CodecError, MAX_PAYLOAD_BYTES};
+pub use keys::{KeyError, Topic};
+pub use types::*;

@@ -1,0 +1,323 @@
+//! Time as carried by every message: `i64` nanoseconds since the Unix epoch, UTC, the instant
+//! the value describes. Leap seconds are not counted (POSIX time), as in IAGA-2002 practice.
+//!
+//! Conversion to and from ISO-8601 is written here rather than taken from a date crate because
+//! it sits on the hot path of file readers (86 400 rows a day) and needs only the proleptic
+//! Gregorian calendar in UTC.
+
+use std::fmt;
+
+/// Nanoseconds in one second.
+pub const NANOS_PER_SECOND: i64 = 1_000_000_000;
+/// Nanoseconds in one minute.
+pub const NANOS_PER_MINUTE: i64 = 60 * NANOS_PER_SECOND;
+/// Nanoseconds in one hour.
+pub const NANOS_PER_HOUR: i64 = 60 * NANOS_PER_MINUTE;
+/// Nanoseconds in one day.
+pub const NANOS_PER_DAY: i64 = 24 * NANOS_PER_HOUR;
+
+/// Why a time string could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TimeParseError {
+    /// The text does not have the shape `YYYY-MM-DD[T ]hh:mm:ss[.fff][Z]`.
+    #[error("expected an ISO-8601 UTC time like 2025-06-01T12:00:00Z, got {0:?}")]
+    Shape(String),
+    /// A field is out of range (month 13, hour 25, …).
+    #[error("{field} out of range in {text:?}")]
+    Range {
+        /// The field that is out of range.
+        field: &'static str,
+        /// The text that was read.
+        text: String,
+    },
+}
+
+/// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's `days_from_civil`).
+pub fn days_from_civil(year: i64, month: u32, day: u32) -> i64 {
+    let y = if month <= 2 { year - 1 } else { year };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let m = month as i64;
+    let doy = (153 * (if m > 2 { m - 3 } else { m + 9 }) + 2) / 5 + day as i64 - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// The proleptic Gregorian date `(year, month, day)` of a day number since 1970-01-01.
+pub fn civil_from_days(days: i64) -> (i64, u32, u32) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    (year, month, day)
+}
+
+/// Whether `year` is a Gregorian leap year.
+pub fn is_leap_year(year: i64) -> bool {
+    (year % 4 == 0 && year % 100 != 0) || year % 400 == 0
+}
+
+/// Day of the year, 1-based, of a date.
+pub fn day_of_year(year: i64, month: u32, day: u32) -> u32 {
+    (days_from_civil(year, month, day) - days_from_civil(year, 1, 1) + 1) as u32
+}
+
+/// Broken-down UTC time of an instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Civil {
+    /// Year.
+    pub year: i64,
+    /// Month, 1–12.
+    pub month: u32,
+    /// Day of month, 1–31.
+    pub day: u32,
+    /// Hour, 0–23.
+    pub hour: u32,
+    /// Minute, 0–59.
+    pub minute: u32,
+    /// Second, 0–59.
+    pub second: u32,
+    /// Nanoseconds within the second.
+    pub nanos: u32,
+}
+
+impl Civil {
+    /// The broken-down UTC time of `t_ns`.
+    pub fn from_nanos(t_ns: i64) -> Civil {
+        let days = t_ns.div_euclid(NANOS_PER_DAY);
+        let in_day = t_ns.rem_euclid(NANOS_PER_DAY);
+        let (year, month, day) = civil_from_days(days);
+        let secs = in_day / NANOS_PER_SECOND;
+        Civil {
+            year,
+            month,
+            day,
+            hour: (secs / 3600) as u32,
+            minute: (secs / 60 % 60) as u32,
+            second: (secs % 60) as u32,
+            nanos: (in_day % NANOS_PER_SECOND) as u32,
+        }
+    }
+}
+
+/// Formats nanoseconds since the epoch as ISO-8601 UTC: `2020-08-01T00:11:13Z`, with as many
+/// fractional digits as needed (up to 9) to be exact.
+pub fn format_iso(t_ns: i64) -> String {
+    Iso(t_ns).to_string()
+}
+
+/// Display adapter writing an instant as ISO-8601 UTC (see [`format_iso`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Iso(pub i64);
+
+impl fmt::Display for Iso {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let c = Civil::from_nanos(self.0);
+        write!(
+            f,
+            "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
+            c.year, c.month, c.day, c.hour, c.minute, c.second
+        )?;
+        if c.nanos != 0 {
+            let mut digits = format!("{:09}", c.nanos);
+            while digits.ends_with('0') {
+                digits.pop();
+            }
+            write!(f, ".{digits}")?;
+        }
+        f.write_str("Z")
+    }
+}
+
+fn digits(bytes: &[u8], field: &'static str, text: &str) -> Result<u32, TimeParseError> {
+    let mut value = 0u32;
+    for &b in bytes {
+        if !b.is_ascii_digit() {
+            return Err(TimeParseError::Shape(text.to_string()));
+        }
+        value = value * 10 + u32::from(b - b'0');
+    }
+    if bytes.is_empty() {
+        return Err(TimeParseError::Range {
+            field,
+            text: text.to_string(),
+        });
+    }
+    Ok(value)
+}
+
+/// Parses an ISO-8601 UTC instant: `YYYY-MM-DD`, then `T` or a space, `hh:mm`, optional `:ss`
+/// and fraction (up to nanoseconds), optional `Z` or `+00:00`. Second 60 (a leap second) is
+/// read as the first instant of the next minute, as MagPy does.
+///
+/// # Errors
+/// [`TimeParseError`] for any other shape or an out-of-range field.
+pub fn parse_iso(text: &str) -> Result<i64, TimeParseError> {
+    let shape = || TimeParseError::Shape(text.to_string());
+    let s = text.trim();
+    let s = s
+        .strip_suffix('Z')
+        .or_else(|| s.strip_suffix("+00:00"))
+        .unwrap_or(s);
+    let b = s.as_bytes();
+    if b.len() < 16 || b[4] != b'-' || b[7] != b'-' || !(b[10] == b'T' || b[10] == b' ') {
+        return Err(shape());
+    }
+    if b[13] != b':' {
+        return Err(shape());
+    }
+    let year = digits(&b[0..4], "year", text)? as i64;
+    let month = digits(&b[5..7], "month", text)?;
+    let day = digits(&b[8..10], "day", text)?;
+    let hour = digits(&b[11..13], "hour", text)?;
+    let minute = digits(&b[14..16], "minute", text)?;
+    let (second, nanos) = if b.len() == 16 {
+        (0, 0)
+    } else {
+        if b[16] != b':' || b.len() < 19 {
+            return Err(shape());
+        }
+        let second = digits(&b[17..19], "second", text)?;
+        let nanos = if b.len() == 19 {
+            0
+        } else {
+            if b[19] != b'.' || b.len() > 29 {
+                return Err(shape());
+            }
+            let frac = &b[20..];
+            let value = digits(frac, "fraction", text)?;
+            value * 10u32.pow(9 - frac.len() as u32)
+        };
+        (second, nanos)
+    };
+    let range = |field| TimeParseError::Range {
+        field,
+        text: text.to_string(),
+    };
+    if !(1..=12).contains(&month) {
+        return Err(range("month"));
+    }
+    let month_days = [
+        31,
+        28 + u32::from(is_leap_year(year)),
+        31,
+        30,
+        31,
+        30,
+        31,
+        31,
+        30,
+        31,
+        30,
+        31,
+    ];
+    if day == 0 || day > month_days[month as usize - 1] {
+        return Err(range("day"));
+    }
+    if hour > 23 {
+        return Err(range("hour"));
+    }
+    if minute > 59 {
+        return Err(range("minute"));
+    }
+    if second > 60 {
+        return Err(range("second"));
+    }
+    let days = days_from_civil(year, month, day);
+    let secs = days * 86_400 + i64::from(hour) * 3600 + i64::from(minute) * 60 + i64::from(second);
+    Ok(secs * NANOS_PER_SECOND + i64::from(nanos))
+}
+
+/// Why a duration string could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("expected a duration like 90s, 15m, 36h or 4d, got {0:?}")]
+pub struct DurationParseError(pub String);
+
+/// Parses a duration `<number><unit>` with unit `ms`, `s`, `m`, `h` or `d` into nanoseconds.
+///
+/// # Errors
+/// [`DurationParseError`] when the text has another shape or the number is negative.
+pub fn parse_duration(text: &str) -> Result<i64, DurationParseError> {
+    let err = || DurationParseError(text.to_string());
+    let s = text.trim();
+    let split = s
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .ok_or_else(err)?;
+    let (number, unit) = s.split_at(split);
+    let value: f64 = number.parse().map_err(|_| err())?;
+    let scale = match unit {
+        "ms" => 1e6,
+        "s" => 1e9,
+        "m" | "min" => 6e10,
+        "h" => 3.6e12,
+        "d" => 8.64e13,
+        _ => return Err(err()),
+    };
+    let ns = value * scale;
+    if !ns.is_finite() || ns < 0.0 || ns > i64::MAX as f64 {
+        return Err(err());
+    }
+    Ok(ns.round() as i64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn civil_round_trip_over_four_centuries() {
+        for days in (-146_097..146_097 * 2).step_by(7) {
+            let (y, m, d) = civil_from_days(days);
+            assert_eq!(days_from_civil(y, m, d), days);
+        }
+    }
+
+    #[test]
+    fn parses_and_formats_iso_instants() {
+        let t = parse_iso("2020-08-01T00:11:13Z").unwrap();
+        assert_eq!(t, 1_596_240_673 * NANOS_PER_SECOND);
+        assert_eq!(format_iso(t), "2020-08-01T00:11:13Z");
+        let t = parse_iso("2020-08-01 00:11:13.250").unwrap();
+        assert_eq!(format_iso(t), "2020-08-01T00:11:13.25Z");
+        assert_eq!(
+            parse_iso("1969-12-31T23:59:59.5Z").unwrap(),
+            -NANOS_PER_SECOND / 2
+        );
+        assert_eq!(
+            parse_iso("2016-12-31T23:59:60Z").unwrap(),
+            parse_iso("2017-01-01T00:00:00Z").unwrap()
+        );
+    }
+
+    #[test]
+    fn rejects_malformed_instants() {
+        for bad in [
+            "",
+            "2020-08-01",
+            "2020-13-01T00:00:00Z",
+            "2021-02-29T00:00:00Z",
+            "2020-08-01T24:00:00Z",
+            "2020-08-01T00:00:0xZ",
+            "yesterday",
+        ] {
+            assert!(parse_iso(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn parses_durations() {
+        assert_eq!(parse_duration("90s").unwrap(), 90 * NANOS_PER_SECOND);
+        assert_eq!(parse_duration("15m").unwrap(), 15 * NANOS_PER_MINUTE);
+        assert_eq!(parse_duration("36h").unwrap(), 36 * NANOS_PER_HOUR);
+        assert_eq!(parse_duration("4d").unwrap(), 4 * NANOS_PER_DAY);
+        assert!(parse_duration("4").is_err());
+        assert!(parse_duration("-4d").is_err());
+        assert!(parse_duration("4y").is_err());
+    }
+}

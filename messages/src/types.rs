@@ -1,0 +1,523 @@
+//! The message types. Times are `i64` nanoseconds since the Unix epoch, UTC (`t_ns` fields),
+//! the instant the value describes. Field values are in nT unless the name says otherwise.
+//! A missing value is NaN (file fill values 99999 and 88888 become NaN at the readers).
+
+use crate::keys::{CalibrationStream, Topic};
+use serde::{de::DeserializeOwned, Deserialize, Serialize};
+
+/// A type that travels on the bus: it names its schema and version and derives its topic.
+pub trait Message: Serialize + DeserializeOwned {
+    /// Type name, the middle part of the schema name.
+    const TYPE: &'static str;
+    /// Version of the payload layout, written first in every payload.
+    const VERSION: u16;
+    /// Schema name `geomag/<Type>/<version>`, used as zenoh encoding schema and MCAP schema.
+    fn schema() -> String {
+        format!("geomag/{}/{}", Self::TYPE, Self::VERSION)
+    }
+    /// A short text description of the fields (MCAP schema data).
+    const FIELDS: &'static str;
+    /// The topic this message is published on, derived from its ids.
+    fn topic(&self) -> Topic;
+    /// The instant the message describes (MCAP `log_time`).
+    fn log_time_ns(&self) -> i64;
+}
+
+/// One variometer reading: relative components U, V, W (nT) in the sensor's frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VariometerSample {
+    /// Instant of the reading.
+    pub t_ns: i64,
+    /// Components U, V, W (nT); NaN where missing.
+    pub uvw: [f64; 3],
+    /// Total field from a scalar magnetometer beside it (nT); NaN when not measured.
+    pub f: f64,
+    /// Sensor temperature (°C); NaN when not measured.
+    pub temperature_c: f64,
+}
+
+/// One or more consecutive samples of one variometer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VariometerBatch {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// Samples in increasing time.
+    pub samples: Vec<VariometerSample>,
+}
+
+/// An absolute spot value: the full field in the geodetic frame at one instant, from one
+/// complete DI set (DIflux or AutoDIF) and a scalar magnetometer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AbsoluteSpot {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Absolute instrument id.
+    pub instrument: String,
+    /// Pier of the measurement (free text, may be empty).
+    pub pier: String,
+    /// Instant the spot value describes.
+    pub t_ns: i64,
+    /// X (north), Y (east), Z (down), nT.
+    pub xyz: [f64; 3],
+    /// Total field (nT); NaN when not reported.
+    pub f: f64,
+    /// Declination (degrees); NaN when not reported.
+    pub d_deg: f64,
+    /// Inclination (degrees); NaN when not reported.
+    pub i_deg: f64,
+    /// 1-σ uncertainty of X, Y, Z (nT); the fit weighs by 1/σ². `None`: equal weights.
+    pub sigma: Option<[f64; 3]>,
+}
+
+impl AbsoluteSpot {
+    /// A spot with X, Y, Z only (no F, D, I, pier or sigma).
+    pub fn new(station: &str, instrument: &str, t_ns: i64, xyz: [f64; 3]) -> AbsoluteSpot {
+        AbsoluteSpot {
+            station: station.to_string(),
+            instrument: instrument.to_string(),
+            pier: String::new(),
+            t_ns,
+            xyz,
+            f: f64::NAN,
+            d_deg: f64::NAN,
+            i_deg: f64::NAN,
+            sigma: None,
+        }
+    }
+}
+
+/// Which model a published matrix is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Model {
+    /// Nine coefficients and three offsets fitted (paper Eq. 12).
+    Full,
+    /// Offsets fitted on a fixed matrix (the previous full matrix, or the identity).
+    OffsetsOnly,
+}
+
+impl Model {
+    /// The name used in files: `full` or `offsets-only`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Model::Full => "full",
+            Model::OffsetsOnly => "offsets-only",
+        }
+    }
+}
+
+/// Why a full matrix was not published.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Refusal {
+    /// Fewer usable spots than the minimum.
+    TooFewSpots {
+        /// Usable spots in the window.
+        got: u32,
+        /// The configured minimum.
+        need: u32,
+    },
+    /// The centred, scaled design is (nearly) rank deficient.
+    IllConditioned {
+        /// Largest condition number over the three components (infinite if singular).
+        condition_number: f64,
+        /// The configured limit.
+        limit: f64,
+    },
+    /// The propagated 1-σ uncertainty of the corrected field is too large.
+    FieldUncertainty {
+        /// Largest component uncertainty (nT).
+        uncertainty_nt: f64,
+        /// The configured limit (nT).
+        limit_nt: f64,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::TooFewSpots { got, need } => {
+                write!(f, "too few spots: {got} usable, {need} needed")
+            }
+            Refusal::IllConditioned {
+                condition_number,
+                limit,
+            } => write!(
+                f,
+                "degenerate design: condition number {condition_number:.3e} of the centred, scaled regressors exceeds {limit}"
+            ),
+            Refusal::FieldUncertainty {
+                uncertainty_nt,
+                limit_nt,
+            } => write!(
+                f,
+                "corrected-field uncertainty {uncertainty_nt:.3} nT (1 sigma) exceeds {limit_nt} nT"
+            ),
+        }
+    }
+}
+
+/// The matrix factored as `A = Rz(γ)·Ry(β)·Rx(α) · U · diag(scale)`, U unit upper triangular
+/// (the QR factorisation with positive diagonal, Q = Rz·Ry·Rx, R = U·diag(scale)).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Decomposition {
+    /// Scale factors diag(R) applied to U, V, W (dimensionless); the last is negative when the
+    /// matrix is a reflection.
+    pub scale: [f64; 3],
+    /// Rotation about X (degrees).
+    pub alpha_deg: f64,
+    /// Rotation about Y (degrees).
+    pub beta_deg: f64,
+    /// Rotation about Z (degrees).
+    pub gamma_deg: f64,
+    /// Non-orthogonality angles atan(R12/R22), atan(R13/R33), atan(R23/R33) (degrees).
+    pub non_orthogonality_deg: [f64; 3],
+    /// det(A) < 0: the sensor frame is left-handed.
+    pub reflection: bool,
+}
+
+/// A fitted calibration: `[x y z]ᵀ = matrix · [u v w]ᵀ + offset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationMatrix {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// Fit counter of this station/sensor, 1 for the first.
+    pub seq: u64,
+    /// Time of the spot whose arrival made this fit due.
+    pub t_ns: i64,
+    /// Which model was fitted.
+    pub model: Model,
+    /// Span of the spots used: first and last spot time.
+    pub window_ns: [i64; 2],
+    /// Matrix rows map (u, v, w) to x, y, z (dimensionless).
+    pub matrix: [[f64; 3]; 3],
+    /// X0, Y0, Z0 (nT).
+    pub offset: [f64; 3],
+    /// 1-σ standard errors of the matrix coefficients (0 where not fitted).
+    pub std_error_matrix: [[f64; 3]; 3],
+    /// 1-σ standard errors of the offsets (nT).
+    pub std_error_offset: [f64; 3],
+    /// Weighted RMS of the spot residuals per component (nT).
+    pub residual_rms: [f64; 3],
+    /// Propagated 1-σ uncertainty of the corrected field over the window (nT, RMS).
+    pub field_uncertainty: [f64; 3],
+    /// Condition number of the centred, scaled design per component.
+    pub condition_number: [f64; 3],
+    /// Spots that entered the fit.
+    pub spots_used: u32,
+    /// Times of the spots rejected by the robust rule.
+    pub spots_rejected_ns: Vec<i64>,
+    /// Times of the spots in the window that had no variometer coverage.
+    pub spots_uncovered_ns: Vec<i64>,
+    /// Range of the variometer values the window spanned: `[min, max]` per U, V, W (nT).
+    pub variometer_range: [[f64; 2]; 3],
+    /// Decomposition of `matrix`.
+    pub decomposition: Decomposition,
+    /// Why the full model was refused (then `model` is `OffsetsOnly`).
+    pub refusal: Option<Refusal>,
+}
+
+/// What became of a spot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum BaselineStatus {
+    /// Entered the fit.
+    Used,
+    /// Rejected by the robust rule.
+    Rejected,
+    /// No variometer value at its instant.
+    Uncovered,
+    /// Arrived after it was due; not used.
+    Late,
+}
+
+impl BaselineStatus {
+    /// The name used in files: `used`, `rejected`, `uncovered`, `late`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BaselineStatus::Used => "used",
+            BaselineStatus::Rejected => "rejected",
+            BaselineStatus::Uncovered => "uncovered",
+            BaselineStatus::Late => "late",
+        }
+    }
+}
+
+/// The baseline of one spot (paper Eq. 2), before and after calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselinePoint {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// Time of the spot.
+    pub t_ns: i64,
+    /// What became of the spot.
+    pub status: BaselineStatus,
+    /// spot − v (nT); NaN when uncovered.
+    pub before: [f64; 3],
+    /// spot − matrix·v (nT), with the matrix `matrix_seq`; NaN when uncovered.
+    pub after: [f64; 3],
+    /// The matrix used for `after` (0: none yet, identity used).
+    pub matrix_seq: u64,
+}
+
+/// Detection verdict for one baseline component (paper §2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Verdict {
+    /// No significant correlation, and the slopes are well determined.
+    Ok,
+    /// The baseline correlates with its own component: a scale error.
+    Scale,
+    /// The baseline correlates with another component: an orientation error.
+    Orientation,
+    /// The field varied too little to tell.
+    Undetermined,
+}
+
+impl Verdict {
+    /// The name used in files: `ok`, `scale`, `orientation`, `undetermined`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Ok => "ok",
+            Verdict::Scale => "scale",
+            Verdict::Orientation => "orientation",
+            Verdict::Undetermined => "undetermined",
+        }
+    }
+}
+
+/// Regression of one baseline component on the three variometer components.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ComponentDetection {
+    /// Slopes on U, V, W (nT per nT).
+    pub slopes: [f64; 3],
+    /// 1-σ standard errors of the slopes.
+    pub std_errors: [f64; 3],
+    /// Pearson correlation of the baseline with U, V, W.
+    pub correlations: [f64; 3],
+    /// What the slopes say.
+    pub verdict: Verdict,
+}
+
+/// Detection of scale and orientation errors over the window (paper §2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Diagnostic {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// Time of the spot that made the fit due.
+    pub t_ns: i64,
+    /// The matrix fitted at the same time.
+    pub matrix_seq: u64,
+    /// Baselines before calibration, per X, Y, Z.
+    pub before: [ComponentDetection; 3],
+    /// Baselines after calibration with the matrix `matrix_seq`, per X, Y, Z.
+    pub after: [ComponentDetection; 3],
+}
+
+/// One corrected sample in the geodetic frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CorrectedSample {
+    /// Instant of the variometer reading.
+    pub t_ns: i64,
+    /// X, Y, Z (nT); NaN where an input component was missing.
+    pub xyz: [f64; 3],
+    /// Input F plus the pier correction (nT); NaN when the input has none.
+    pub f: f64,
+    /// A variometer value lay outside the range the matrix's window spanned.
+    pub extrapolated: bool,
+}
+
+/// The corrected field of one variometer batch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorrectedBatch {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// The matrix applied.
+    pub matrix_seq: u64,
+    /// The matrix is older than the configured age.
+    pub stale: bool,
+    /// Samples in increasing time.
+    pub samples: Vec<CorrectedSample>,
+}
+
+/// What an alert is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AlertKind {
+    /// Samples lost and not recoverable.
+    Gap,
+    /// A step in the baseline.
+    Jump,
+    /// A slow baseline drift.
+    Drift,
+    /// A scale error appearing.
+    Scale,
+    /// An orientation error appearing.
+    Orientation,
+    /// Spot residuals out of tolerance.
+    Residuals,
+    /// A stream fell silent.
+    Silent,
+    /// Data arrived too late to be used.
+    Late,
+}
+
+/// How urgent an alert is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub enum Severity {
+    /// For the record.
+    Info,
+    /// Look at it soon.
+    Warning,
+    /// Data are wrong until someone acts.
+    Critical,
+}
+
+/// Anything an operator must hear about.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alert {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id, when the alert concerns one.
+    pub sensor: Option<String>,
+    /// Node that raised it, for alerts outside the calibration (`recorder`, …).
+    pub node: Option<String>,
+    /// Key expression of the stream concerned, if any.
+    pub stream: Option<String>,
+    /// Instant (data time) at which it was raised.
+    pub t_ns: i64,
+    /// What it is about.
+    pub kind: AlertKind,
+    /// How urgent.
+    pub severity: Severity,
+    /// Its size, in the unit of its kind (nT for jumps and residuals, samples for gaps, …).
+    pub size: f64,
+    /// The span concerned, `[start, end)`.
+    pub span_ns: Option<[i64; 2]>,
+    /// Confidence, 0–1.
+    pub confidence: f64,
+    /// This alert ends an earlier one of the same kind.
+    pub cleared: bool,
+    /// A sentence for the operator.
+    pub text: String,
+}
+
+impl Message for VariometerBatch {
+    const TYPE: &'static str = "VariometerBatch";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station: string, sensor: string, samples: [ { t_ns: i64 (ns since Unix epoch, UTC), uvw: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), temperature_c: f64 (NaN = none) } ]";
+    fn topic(&self) -> Topic {
+        Topic::Variometer {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.samples.first().map_or(0, |s| s.t_ns)
+    }
+}
+
+impl Message for AbsoluteSpot {
+    const TYPE: &'static str = "AbsoluteSpot";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station: string, instrument: string, pier: string, t_ns: i64, xyz: [f64; 3] (nT), f: f64 (nT, NaN = none), d_deg: f64, i_deg: f64, sigma: option<[f64; 3]> (nT)";
+    fn topic(&self) -> Topic {
+        Topic::Absolute {
+            station: self.station.clone(),
+            instrument: self.instrument.clone(),
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Message for CalibrationMatrix {
+    const TYPE: &'static str = "CalibrationMatrix";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 } }>";
+    fn topic(&self) -> Topic {
+        Topic::Calibration {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+            stream: CalibrationStream::Matrix,
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Message for BaselinePoint {
+    const TYPE: &'static str = "BaselinePoint";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64";
+    fn topic(&self) -> Topic {
+        Topic::Calibration {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+            stream: CalibrationStream::Baseline,
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Message for Diagnostic {
+    const TYPE: &'static str = "Diagnostic";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, matrix_seq: u64, before, after: [ { slopes, std_errors, correlations: [f64; 3], verdict: enum { Ok, Scale, Orientation, Undetermined } }; 3 ]";
+    fn topic(&self) -> Topic {
+        Topic::Calibration {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+            stream: CalibrationStream::Diagnostic,
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Message for CorrectedBatch {
+    const TYPE: &'static str = "CorrectedBatch";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station, sensor: string, matrix_seq: u64, stale: bool, samples: [ { t_ns: i64, xyz: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), extrapolated: bool } ]";
+    fn topic(&self) -> Topic {
+        Topic::Corrected {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.samples.first().map_or(0, |s| s.t_ns)
+    }
+}
+
+impl Message for Alert {
+    const TYPE: &'static str = "Alert";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station: string, sensor, node, stream: option<string>, t_ns: i64, kind: enum { Gap, Jump, Drift, Scale, Orientation, Residuals, Silent, Late }, severity: enum { Info, Warning, Critical }, size: f64, span_ns: option<[i64; 2]>, confidence: f64, cleared: bool, text: string";
+    fn topic(&self) -> Topic {
+        match (&self.sensor, &self.node) {
+            (Some(sensor), None) => Topic::Calibration {
+                station: self.station.clone(),
+                sensor: sensor.clone(),
+                stream: CalibrationStream::Alert,
+            },
+            (_, node) => Topic::NodeAlert {
+                station: self.station.clone(),
+                node: node.clone().unwrap_or_else(|| "unknown".to_string()),
+            },
+        }
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}

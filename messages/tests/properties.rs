@@ -1,0 +1,466 @@
+//! Property tests of the wire contract: every message round-trips, and no byte string makes a
+//! decoder panic.
+
+use geomag_messages::codec::{self, CodecError};
+use geomag_messages::*;
+use proptest::prelude::*;
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        8 => -1e6f64..1e6,
+        1 => Just(f64::NAN),
+        1 => any::<f64>(),
+    ]
+}
+
+fn id() -> impl Strategy<Value = String> {
+    "[A-Za-z0-9_.-]{1,12}"
+}
+
+fn triple() -> impl Strategy<Value = [f64; 3]> {
+    [any_f64(), any_f64(), any_f64()]
+}
+
+fn sample() -> impl Strategy<Value = VariometerSample> {
+    (any::<i64>(), triple(), any_f64(), any_f64()).prop_map(|(t_ns, uvw, f, temperature_c)| {
+        VariometerSample {
+            t_ns,
+            uvw,
+            f,
+            temperature_c,
+        }
+    })
+}
+
+fn batch() -> impl Strategy<Value = VariometerBatch> {
+    (id(), id(), prop::collection::vec(sample(), 0..40)).prop_map(|(station, sensor, samples)| {
+        VariometerBatch {
+            station,
+            sensor,
+            samples,
+        }
+    })
+}
+
+fn spot() -> impl Strategy<Value = AbsoluteSpot> {
+    (
+        id(),
+        id(),
+        ".{0,8}",
+        any::<i64>(),
+        triple(),
+        any_f64(),
+        any_f64(),
+        any_f64(),
+        prop::option::of(triple()),
+    )
+        .prop_map(
+            |(station, instrument, pier, t_ns, xyz, f, d_deg, i_deg, sigma)| AbsoluteSpot {
+                station,
+                instrument,
+                pier,
+                t_ns,
+                xyz,
+                f,
+                d_deg,
+                i_deg,
+                sigma,
+            },
+        )
+}
+
+fn refusal() -> impl Strategy<Value = Option<Refusal>> {
+    prop_oneof![
+        Just(None),
+        (any::<u32>(), any::<u32>())
+            .prop_map(|(got, need)| Some(Refusal::TooFewSpots { got, need })),
+        (any_f64(), any_f64()).prop_map(|(condition_number, limit)| Some(
+            Refusal::IllConditioned {
+                condition_number,
+                limit
+            }
+        )),
+        (any_f64(), any_f64()).prop_map(|(uncertainty_nt, limit_nt)| Some(
+            Refusal::FieldUncertainty {
+                uncertainty_nt,
+                limit_nt
+            }
+        )),
+    ]
+}
+
+fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
+    let decomposition = (triple(), triple(), triple(), any::<bool>()).prop_map(
+        |(scale, angles, non_orthogonality_deg, reflection)| Decomposition {
+            scale,
+            alpha_deg: angles[0],
+            beta_deg: angles[1],
+            gamma_deg: angles[2],
+            non_orthogonality_deg,
+            reflection,
+        },
+    );
+    (
+        (
+            id(),
+            id(),
+            any::<u64>(),
+            any::<i64>(),
+            any::<bool>(),
+            [any::<i64>(), any::<i64>()],
+        ),
+        (
+            [triple(), triple(), triple()],
+            triple(),
+            [triple(), triple(), triple()],
+            triple(),
+        ),
+        (triple(), triple(), triple(), any::<u32>()),
+        (
+            prop::collection::vec(any::<i64>(), 0..5),
+            prop::collection::vec(any::<i64>(), 0..5),
+            [
+                [any_f64(), any_f64()],
+                [any_f64(), any_f64()],
+                [any_f64(), any_f64()],
+            ],
+        ),
+        (decomposition, refusal()),
+    )
+        .prop_map(
+            |(
+                (station, sensor, seq, t_ns, full, window_ns),
+                (matrix, offset, std_error_matrix, std_error_offset),
+                (residual_rms, field_uncertainty, condition_number, spots_used),
+                (spots_rejected_ns, spots_uncovered_ns, variometer_range),
+                (decomposition, refusal),
+            )| {
+                CalibrationMatrix {
+                    station,
+                    sensor,
+                    seq,
+                    t_ns,
+                    model: if full {
+                        Model::Full
+                    } else {
+                        Model::OffsetsOnly
+                    },
+                    window_ns,
+                    matrix,
+                    offset,
+                    std_error_matrix,
+                    std_error_offset,
+                    residual_rms,
+                    field_uncertainty,
+                    condition_number,
+                    spots_used,
+                    spots_rejected_ns,
+                    spots_uncovered_ns,
+                    variometer_range,
+                    decomposition,
+                    refusal,
+                }
+            },
+        )
+}
+
+fn status() -> impl Strategy<Value = BaselineStatus> {
+    prop_oneof![
+        Just(BaselineStatus::Used),
+        Just(BaselineStatus::Rejected),
+        Just(BaselineStatus::Uncovered),
+        Just(BaselineStatus::Late)
+    ]
+}
+
+fn baseline() -> impl Strategy<Value = BaselinePoint> {
+    (
+        id(),
+        id(),
+        any::<i64>(),
+        status(),
+        triple(),
+        triple(),
+        any::<u64>(),
+    )
+        .prop_map(
+            |(station, sensor, t_ns, status, before, after, matrix_seq)| BaselinePoint {
+                station,
+                sensor,
+                t_ns,
+                status,
+                before,
+                after,
+                matrix_seq,
+            },
+        )
+}
+
+fn detection() -> impl Strategy<Value = ComponentDetection> {
+    let verdict = prop_oneof![
+        Just(Verdict::Ok),
+        Just(Verdict::Scale),
+        Just(Verdict::Orientation),
+        Just(Verdict::Undetermined)
+    ];
+    (triple(), triple(), triple(), verdict).prop_map(
+        |(slopes, std_errors, correlations, verdict)| ComponentDetection {
+            slopes,
+            std_errors,
+            correlations,
+            verdict,
+        },
+    )
+}
+
+fn diagnostic() -> impl Strategy<Value = Diagnostic> {
+    (
+        id(),
+        id(),
+        any::<i64>(),
+        any::<u64>(),
+        [detection(), detection(), detection()],
+        [detection(), detection(), detection()],
+    )
+        .prop_map(
+            |(station, sensor, t_ns, matrix_seq, before, after)| Diagnostic {
+                station,
+                sensor,
+                t_ns,
+                matrix_seq,
+                before,
+                after,
+            },
+        )
+}
+
+fn corrected() -> impl Strategy<Value = CorrectedBatch> {
+    let sample = (any::<i64>(), triple(), any_f64(), any::<bool>()).prop_map(
+        |(t_ns, xyz, f, extrapolated)| CorrectedSample {
+            t_ns,
+            xyz,
+            f,
+            extrapolated,
+        },
+    );
+    (
+        id(),
+        id(),
+        any::<u64>(),
+        any::<bool>(),
+        prop::collection::vec(sample, 0..40),
+    )
+        .prop_map(
+            |(station, sensor, matrix_seq, stale, samples)| CorrectedBatch {
+                station,
+                sensor,
+                matrix_seq,
+                stale,
+                samples,
+            },
+        )
+}
+
+fn alert() -> impl Strategy<Value = Alert> {
+    let kind = prop_oneof![
+        Just(AlertKind::Gap),
+        Just(AlertKind::Jump),
+        Just(AlertKind::Drift),
+        Just(AlertKind::Scale),
+        Just(AlertKind::Orientation),
+        Just(AlertKind::Residuals),
+        Just(AlertKind::Silent),
+        Just(AlertKind::Late)
+    ];
+    let severity = prop_oneof![
+        Just(Severity::Info),
+        Just(Severity::Warning),
+        Just(Severity::Critical)
+    ];
+    (
+        (
+            id(),
+            prop::option::of(id()),
+            prop::option::of(id()),
+            prop::option::of(".{0,20}"),
+            any::<i64>(),
+        ),
+        (
+            kind,
+            severity,
+            any_f64(),
+            prop::option::of([any::<i64>(), any::<i64>()]),
+            any_f64(),
+            any::<bool>(),
+            ".{0,40}",
+        ),
+    )
+        .prop_map(
+            |(
+                (station, sensor, node, stream, t_ns),
+                (kind, severity, size, span_ns, confidence, cleared, text),
+            )| Alert {
+                station,
+                sensor,
+                node,
+                stream,
+                t_ns,
+                kind,
+                severity,
+                size,
+                span_ns,
+                confidence,
+                cleared,
+                text,
+            },
+        )
+}
+
+/// Round trip compared on bytes, so that NaN payloads count as equal.
+fn round_trips<M: Message + std::fmt::Debug>(message: &M) -> Result<(), TestCaseError> {
+    let bytes = codec::encode(message).unwrap();
+    prop_assert_eq!(codec::version(&bytes).unwrap(), M::VERSION);
+    let back: M = codec::decode(&bytes).unwrap();
+    prop_assert_eq!(codec::encode(&back).unwrap(), bytes);
+    Ok(())
+}
+
+/// Decoding as every type; returns how many attempts succeeded (must never panic).
+fn decode_all(bytes: &[u8]) -> usize {
+    [
+        codec::decode::<VariometerBatch>(bytes).is_ok(),
+        codec::decode::<AbsoluteSpot>(bytes).is_ok(),
+        codec::decode::<CalibrationMatrix>(bytes).is_ok(),
+        codec::decode::<BaselinePoint>(bytes).is_ok(),
+        codec::decode::<Diagnostic>(bytes).is_ok(),
+        codec::decode::<CorrectedBatch>(bytes).is_ok(),
+        codec::decode::<Alert>(bytes).is_ok(),
+    ]
+    .iter()
+    .filter(|ok| **ok)
+    .count()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn variometer_batches_round_trip(m in batch()) { round_trips(&m)?; }
+    #[test]
+    fn spots_round_trip(m in spot()) { round_trips(&m)?; }
+    #[test]
+    fn matrices_round_trip(m in matrix()) { round_trips(&m)?; }
+    #[test]
+    fn baselines_round_trip(m in baseline()) { round_trips(&m)?; }
+    #[test]
+    fn diagnostics_round_trip(m in diagnostic()) { round_trips(&m)?; }
+    #[test]
+    fn corrected_batches_round_trip(m in corrected()) { round_trips(&m)?; }
+    #[test]
+    fn alerts_round_trip(m in alert()) { round_trips(&m)?; }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(10_000))]
+
+    #[test]
+    fn random_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..300)) {
+        decode_all(&bytes);
+    }
+
+    /// Random bytes after a valid version prefix reach the body decoder.
+    #[test]
+    fn random_bodies_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..300)) {
+        let mut payload = 1u16.to_le_bytes().to_vec();
+        payload.extend_from_slice(&bytes);
+        decode_all(&payload);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// Every strict prefix of a valid payload is an error when decoded as its own type, and
+    /// decoding it as any type never panics.
+    #[test]
+    fn truncated_payloads_are_errors(m in matrix(), b in batch(), a in alert()) {
+        let (m, b, a) = (codec::encode(&m).unwrap(), codec::encode(&b).unwrap(), codec::encode(&a).unwrap());
+        for cut in 0..m.len() {
+            prop_assert!(codec::decode::<CalibrationMatrix>(&m[..cut]).is_err(), "matrix prefix of {} bytes decoded", cut);
+            decode_all(&m[..cut]);
+        }
+        for cut in 0..b.len() {
+            prop_assert!(codec::decode::<VariometerBatch>(&b[..cut]).is_err(), "batch prefix of {} bytes decoded", cut);
+            decode_all(&b[..cut]);
+        }
+        for cut in 0..a.len() {
+            prop_assert!(codec::decode::<Alert>(&a[..cut]).is_err(), "alert prefix of {} bytes decoded", cut);
+            decode_all(&a[..cut]);
+        }
+    }
+}
+
+#[test]
+fn unknown_version_and_trailing_bytes_are_named() {
+    let spot = AbsoluteSpot::new("DOU", "autodif", 0, [1.0, 2.0, 3.0]);
+    let mut bytes = codec::encode(&spot).unwrap();
+    bytes[0] = 9;
+    assert!(matches!(
+        codec::decode::<AbsoluteSpot>(&bytes),
+        Err(CodecError::UnknownVersion {
+            found: 9,
+            supported: 1,
+            ..
+        })
+    ));
+    let mut bytes = codec::encode(&spot).unwrap();
+    bytes.push(0);
+    assert!(matches!(
+        codec::decode::<AbsoluteSpot>(&bytes),
+        Err(CodecError::TrailingBytes { extra: 1, .. })
+    ));
+    assert!(matches!(
+        codec::decode::<AbsoluteSpot>(&[1]),
+        Err(CodecError::Truncated(1))
+    ));
+}
+
+#[test]
+fn a_huge_length_prefix_is_refused_without_allocating() {
+    // version 1, then a station string claiming u64::MAX bytes.
+    let mut bytes = vec![1, 0, 0xFF];
+    bytes.extend_from_slice(&u64::MAX.to_le_bytes());
+    assert!(codec::decode::<VariometerBatch>(&bytes).is_err());
+}
+
+#[test]
+fn schema_names_carry_type_and_version() {
+    assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/1");
+    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/1");
+    assert_eq!(Alert::schema(), "geomag/Alert/1");
+}
+
+#[test]
+fn messages_derive_their_topics() {
+    let alert = Alert {
+        station: "DOU".into(),
+        sensor: None,
+        node: Some("recorder".into()),
+        stream: Some("geomag/DOU/variometer/L".into()),
+        t_ns: 0,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: 12.0,
+        span_ns: Some([0, 12]),
+        confidence: 1.0,
+        cleared: false,
+        text: "12 samples lost".into(),
+    };
+    assert_eq!(alert.topic().key(), "geomag/DOU/alert/recorder");
+    let batch = VariometerBatch {
+        station: "DOU".into(),
+        sensor: "L".into(),
+        samples: vec![],
+    };
+    assert_eq!(batch.topic().key(), "geomag/DOU/variometer/L");
+}

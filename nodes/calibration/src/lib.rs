@@ -1,1 +1,41 @@
+//! The calibration science of the geomag pipeline, as a pure library: no bus, no async
+//! runtime, no file and no wall clock. Everything here is a function of the data passed in,
+//! which is what makes a replay reproduce a live run.
+//!
+//! # Layout
+//! - [`pairing`]: the variometer interpolated at a spot's instant, or why it cannot be.
+//! - [`lsq`]: weighted least squares of one component on U, V, W (centred, scaled, QR).
+//! - [`robust`]: outlying DI sets (Tukey, Huber, IQR).
+//! - [`fit`]: the calibration fit, the refusal rule and the offsets-only fallback.
+//! - [`decompose`]: scale factors, rotation angles and non-orthogonality of a matrix.
+//! - [`baseline`]: baselines before and after (Eq. 2), the corrected field, adopted baselines.
+//! - [`detection`]: scale and orientation errors seen in the baselines (§2).
+//! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
+//!
+//! # Example
+//! ```
+//! use geomag_calibration::{fit, FitSettings, SpotPair};
+//! use geomag_calibration::simulate::Scenario;
+//! let scenario = Scenario::paper_case(7);
+//! let pairs: Vec<SpotPair> = scenario.spot_pairs();
+//! let fitted = fit(&pairs, None, &FitSettings::new())?;
+//! assert_eq!(fitted.model, geomag_messages::Model::Full);
+//! assert!((fitted.matrix[0][0] - scenario.variometer.matrix[0][0]).abs() < 0.01);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![deny(missing_docs)]
 
+pub mod baseline;
+pub mod decompose;
+pub mod detection;
+pub mod fit;
+pub mod lsq;
+pub mod pairing;
+pub mod robust;
+pub mod simulate;
+
+pub use baseline::{apply, AdoptedBaseline, AdoptionModel};
+pub use fit::{
+    fit, fit_offsets, FitError, FitSettings, FittedCalibration, Rejection, SpotPair, IDENTITY,
+};
+pub use robust::RobustRule;

@@ -1,0 +1,93 @@
+//! Detection of scale and orientation errors from baselines (paper §2).
+//!
+//! Each baseline component is regressed on the three variometer components over the spot
+//! times (the same centred, QR-solved regression as the calibration). A scale error on X makes
+//! the X baseline follow U (Eq. 7); a rotation makes it follow another component (Eq. 10).
+//!
+//! Verdict per component, with `z = |slope| / SE`:
+//! - a slope is *significant* when `z > SIGNIFICANCE_Z` and `|slope| ≥ MIN_EFFECT`;
+//! - `orientation` if a slope on another component is significant, else `scale` if the slope on
+//!   the component's own is;
+//! - otherwise `undetermined` if an error of `MIN_RESOLVED` could hide in the noise
+//!   (`SIGNIFICANCE_Z · SE > MIN_RESOLVED` for some slope), else `ok`.
+
+use crate::lsq::fit_component;
+use geomag_messages::{ComponentDetection, Verdict};
+
+/// Slopes within this many standard errors of zero are not significant.
+pub const SIGNIFICANCE_Z: f64 = 4.0;
+/// Smallest slope reported as an error (0.1 %: 3 nT over a ±3000 nT range).
+pub const MIN_EFFECT: f64 = 1e-3;
+/// Largest slope that may stay hidden before the verdict is `undetermined` (2.5 %: an
+/// undetected error of that size moves a 100 nT variation by 2.5 nT, the INTERMAGNET 1-s
+/// tolerance).
+pub const MIN_RESOLVED: f64 = 0.025;
+
+fn weighted_correlation(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
+    let sw: f64 = w.iter().sum();
+    let ma = a.iter().zip(w).map(|(a, w)| a * w).sum::<f64>() / sw;
+    let mb = b.iter().zip(w).map(|(b, w)| b * w).sum::<f64>() / sw;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for k in 0..a.len() {
+        let (da, db) = (a[k] - ma, b[k] - mb);
+        sab += w[k] * da * db;
+        saa += w[k] * da * da;
+        sbb += w[k] * db * db;
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+/// The verdict on one component from its slopes and their standard errors.
+pub fn verdict(component: usize, slopes: &[f64; 3], std_errors: &[f64; 3]) -> Verdict {
+    if slopes.iter().chain(std_errors).any(|x| !x.is_finite()) {
+        return Verdict::Undetermined;
+    }
+    let significant = |j: usize| {
+        slopes[j].abs() > SIGNIFICANCE_Z * std_errors[j] && slopes[j].abs() >= MIN_EFFECT
+    };
+    if (0..3).any(|j| j != component && significant(j)) {
+        Verdict::Orientation
+    } else if significant(component) {
+        Verdict::Scale
+    } else if std_errors
+        .iter()
+        .any(|se| SIGNIFICANCE_Z * se > MIN_RESOLVED)
+    {
+        Verdict::Undetermined
+    } else {
+        Verdict::Ok
+    }
+}
+
+/// Regresses each baseline component on the variometer components.
+///
+/// `variometer[k]` is U, V, W at spot k, `baselines[k]` its baseline X, Y, Z, `weights[k]` its
+/// weights per component.
+pub fn detect(
+    variometer: &[[f64; 3]],
+    baselines: &[[f64; 3]],
+    weights: &[[f64; 3]],
+) -> [ComponentDetection; 3] {
+    [0, 1, 2].map(|c| {
+        let y: Vec<f64> = baselines.iter().map(|b| b[c]).collect();
+        let w: Vec<f64> = weights.iter().map(|w| w[c]).collect();
+        let correlations = [0, 1, 2].map(|j| {
+            let x: Vec<f64> = variometer.iter().map(|v| v[j]).collect();
+            weighted_correlation(&y, &x, &w)
+        });
+        match fit_component(variometer, &y, &w) {
+            Ok(fit) => ComponentDetection {
+                slopes: fit.slopes,
+                std_errors: fit.std_error_slopes,
+                correlations,
+                verdict: verdict(c, &fit.slopes, &fit.std_error_slopes),
+            },
+            Err(_) => ComponentDetection {
+                slopes: [f64::NAN; 3],
+                std_errors: [f64::NAN; 3],
+                correlations,
+                verdict: Verdict::Undetermined,
+            },
+        }
+    })
+}

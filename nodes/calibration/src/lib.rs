@@ -10,6 +10,8 @@
 //! - [`decompose`]: scale factors, rotation angles and non-orthogonality of a matrix.
 //! - [`baseline`]: baselines before and after (Eq. 2), the corrected field, adopted baselines.
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
+//! - [`feed`]: input streams merged in data-time order.
+//! - [`calibrator`]: the calibration node's state machine (event time, lateness, window).
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
 //!
 //! # Example
@@ -26,8 +28,10 @@
 #![deny(missing_docs)]
 
 pub mod baseline;
+pub mod calibrator;
 pub mod decompose;
 pub mod detection;
+pub mod feed;
 pub mod fit;
 pub mod lsq;
 pub mod pairing;
@@ -35,6 +39,7 @@ pub mod robust;
 pub mod simulate;
 
 pub use baseline::{apply, AdoptedBaseline, AdoptionModel};
+pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{
     fit, fit_offsets, FitError, FitSettings, FittedCalibration, Rejection, SpotPair, IDENTITY,
 };

@@ -1,0 +1,288 @@
+//! The calibration node's state machine: event-time semantics, determinism, many stations.
+
+use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::simulate::Scenario;
+use geomag_calibration::{Calibrator, CalibratorSettings, Output};
+use geomag_messages::{codec, BaselineStatus, CalibrationMatrix, Model};
+
+fn feed(scenario: &Scenario, batch: usize) -> Vec<Record> {
+    merged(
+        batches(
+            scenario.variometer_samples(),
+            batch,
+            &scenario.station,
+            &scenario.sensor,
+        ),
+        scenario.spots(),
+    )
+    .collect()
+}
+
+fn run(records: impl IntoIterator<Item = Record>) -> (Calibrator, Vec<Output>) {
+    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut out = Vec::new();
+    for record in records {
+        match record {
+            Record::Variometer(b) => node.on_variometer(b, &mut out),
+            Record::Spot(s) => node.on_spot(s, &mut out),
+        }
+    }
+    node.flush(&mut out);
+    (node, out)
+}
+
+fn matrices(out: &[Output]) -> Vec<&CalibrationMatrix> {
+    out.iter()
+        .filter_map(|o| {
+            if let Output::Matrix(m) = o {
+                Some(m)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+fn matrix_bytes(out: &[Output]) -> Vec<Vec<u8>> {
+    matrices(out)
+        .into_iter()
+        .map(|m| codec::encode(m).unwrap())
+        .collect()
+}
+
+/// Two-day paper case: a test-sized session with enough spots for full matrices.
+fn two_days(seed: u64) -> Scenario {
+    let mut s = Scenario::paper_case(seed);
+    s.duration_ns = 2 * geomag_messages::time::NANOS_PER_DAY;
+    s
+}
+
+#[test]
+fn a_merged_session_publishes_full_matrices_and_a_corrected_field_near_the_truth() {
+    let scenario = Scenario::paper_case(1);
+    let (node, out) = run(feed(&scenario, 60));
+    let all = matrices(&out);
+    let full: Vec<_> = all.iter().filter(|m| m.model == Model::Full).collect();
+    assert!(full.len() >= 10, "{} full matrices", full.len());
+    assert_eq!(
+        all.iter().map(|m| m.seq).collect::<Vec<_>>(),
+        (1..=all.len() as u64).collect::<Vec<_>>()
+    );
+    assert_eq!(node.stats().spots_late, 0);
+    let last = full.last().unwrap();
+    for i in 0..3 {
+        for j in 0..3 {
+            let z = (last.matrix[i][j] - scenario.variometer.matrix[i][j])
+                / last.std_error_matrix[i][j];
+            assert!(z.abs() < 4.0, "[{i}][{j}] {z}");
+        }
+    }
+    // Corrected samples from the first full matrix on: the published formula, and the truth.
+    let first_full = full[0].seq;
+    let by_seq: std::collections::HashMap<u64, &CalibrationMatrix> =
+        all.iter().map(|m| (m.seq, *m)).collect();
+    let (mut sq, mut n) = ([0.0; 3], 0.0);
+    for o in &out {
+        let Output::Corrected(batch) = o else {
+            continue;
+        };
+        if batch.matrix_seq < first_full {
+            continue;
+        }
+        let m = by_seq[&batch.matrix_seq];
+        for s in &batch.samples {
+            let k = ((s.t_ns - scenario.start_ns) / scenario.sample_interval_ns) as u64;
+            let v = scenario.variometer_sample(k).uvw;
+            for c in 0..3 {
+                let expected = ((m.matrix[c][0] * v[0] + m.matrix[c][1] * v[1])
+                    + m.matrix[c][2] * v[2])
+                    + m.offset[c];
+                assert_eq!(s.xyz[c].to_bits(), expected.to_bits());
+                sq[c] += (s.xyz[c] - scenario.true_field(s.t_ns)[c]).powi(2);
+            }
+            n += 1.0;
+        }
+    }
+    assert!(n > 50_000.0);
+    for c in 0..3 {
+        assert!(
+            (sq[c] / n).sqrt() < 0.3,
+            "component {c}: {} nT RMS",
+            (sq[c] / n).sqrt()
+        );
+    }
+}
+
+#[test]
+fn early_late_and_shuffled_spots_give_the_same_matrices() {
+    let scenario = two_days(2);
+    let reference = matrix_bytes(&run(feed(&scenario, 60)).1);
+    assert!(reference.len() >= 10);
+
+    // Every spot first (early).
+    let spots: Vec<Record> = scenario.spots().into_iter().map(Record::Spot).collect();
+    let vario: Vec<Record> = batches(
+        scenario.variometer_samples(),
+        60,
+        &scenario.station,
+        &scenario.sensor,
+    )
+    .map(Record::Variometer)
+    .collect();
+    assert_eq!(
+        matrix_bytes(&run(spots.iter().cloned().chain(vario.iter().cloned())).1),
+        reference,
+        "spots early"
+    );
+
+    // Each spot delayed by up to 10 min of data, and pairs of neighbours swapped.
+    let mut delayed: Vec<(i64, usize, Record)> = Vec::new();
+    for (i, r) in feed(&scenario, 60).into_iter().enumerate() {
+        let delay = if let Record::Spot(_) = r {
+            ((i * 7919) % 600) as i64 * 1_000_000_000
+        } else {
+            0
+        };
+        delayed.push((r.t_ns() + delay, i, r));
+    }
+    delayed.sort_by_key(|(t, i, _)| (*t, *i));
+    let late_within: Vec<Record> = delayed.into_iter().map(|(_, _, r)| r).collect();
+    assert_eq!(
+        matrix_bytes(&run(late_within).1),
+        reference,
+        "spots late within the lateness"
+    );
+
+    let mut batch_sizes = feed(&scenario, 17);
+    batch_sizes.swap(3, 4);
+    assert_eq!(
+        matrix_bytes(&run(batch_sizes).1),
+        reference,
+        "other batch sizes"
+    );
+}
+
+#[test]
+fn a_spot_beyond_the_lateness_is_reported_and_skipped() {
+    let scenario = two_days(3);
+    let mut records = feed(&scenario, 60);
+    let index = records
+        .iter()
+        .position(|r| matches!(r, Record::Spot(_)))
+        .unwrap();
+    let late = records.remove(index);
+    let late_t = late.t_ns();
+    // Re-insert it 30 min of data later.
+    let at = records
+        .iter()
+        .position(|r| r.t_ns() > late_t + 30 * 60 * 1_000_000_000)
+        .unwrap();
+    records.insert(at, late);
+    let (node, out) = run(records);
+    assert_eq!(node.stats().spots_late, 1);
+    let reported = out.iter().any(|o| matches!(o, Output::Baseline(b) if b.t_ns == late_t && b.status == BaselineStatus::Late));
+    assert!(reported);
+    assert!(out
+        .iter()
+        .any(|o| matches!(o, Output::Alert(a) if a.kind == geomag_messages::AlertKind::Late)));
+    assert!(matrices(&out).iter().all(|m| m.window_ns[0] != late_t));
+}
+
+#[test]
+fn three_stations_keep_separate_states() {
+    let scenarios: Vec<Scenario> = ["AAA", "BBB", "CCC"]
+        .iter()
+        .enumerate()
+        .map(|(k, id)| {
+            let mut s = two_days(10 + k as u64).with_matrix(Scenario::rotation(
+                k as f64 * 5.0,
+                -2.0,
+                10.0 * k as f64,
+            ));
+            s.station = id.to_string();
+            s
+        })
+        .collect();
+    // Interleave the three feeds by data time.
+    let mut all: Vec<(i64, usize, Record)> = Vec::new();
+    for (k, s) in scenarios.iter().enumerate() {
+        all.extend(feed(s, 60).into_iter().map(|r| (r.t_ns(), k, r)));
+    }
+    all.sort_by_key(|(t, k, _)| (*t, *k));
+    let (node, out) = run(all.into_iter().map(|(_, _, r)| r));
+    for s in &scenarios {
+        let alone = matrix_bytes(&run(feed(s, 60)).1);
+        let together: Vec<Vec<u8>> = matrices(&out)
+            .into_iter()
+            .filter(|m| m.station == s.station)
+            .map(|m| codec::encode(m).unwrap())
+            .collect();
+        assert_eq!(together, alone, "{}", s.station);
+        let m = node.current_matrix(&s.station, &s.sensor).unwrap();
+        assert!((m.matrix[0][1] - s.variometer.matrix[0][1]).abs() < 0.01);
+    }
+    assert_eq!(node.sensors().len(), 3);
+}
+
+#[test]
+fn garbage_samples_and_spots_are_counted_and_change_nothing() {
+    let scenario = two_days(4);
+    let reference = matrix_bytes(&run(feed(&scenario, 60)).1);
+    let mut records = Vec::new();
+    for r in feed(&scenario, 60) {
+        if let Record::Variometer(b) = &r {
+            // A duplicate of the batch (out of order) and a spot without values.
+            records.push(r.clone());
+            records.push(Record::Variometer(b.clone()));
+            let mut bad = scenario.spots()[0].clone();
+            bad.xyz[1] = f64::NAN;
+            records.push(Record::Spot(bad));
+        } else {
+            records.push(r);
+        }
+    }
+    let (node, out) = run(records);
+    assert_eq!(matrix_bytes(&out), reference);
+    assert!(node.stats().samples_out_of_order > 0 && node.stats().spots_invalid > 0);
+}
+
+#[test]
+fn spots_after_the_last_sample_are_uncovered_at_the_end() {
+    let scenario = two_days(5);
+    let mut spots = scenario.spots();
+    let mut extra = spots.last().unwrap().clone();
+    extra.t_ns += 3_600_000_000_000;
+    spots.push(extra.clone());
+    let records: Vec<Record> = merged(
+        batches(
+            scenario.variometer_samples(),
+            60,
+            &scenario.station,
+            &scenario.sensor,
+        ),
+        spots,
+    )
+    .collect();
+    let (node, out) = run(records);
+    assert!(out.iter().any(|o| matches!(o, Output::Baseline(b) if b.t_ns == extra.t_ns && b.status == BaselineStatus::Uncovered)));
+    assert_eq!(node.stats().spots_uncovered, 1);
+}
+
+#[test]
+fn nothing_is_corrected_before_the_first_matrix() {
+    let scenario = two_days(6);
+    let (_, out) = run(feed(&scenario, 60));
+    let first_matrix_t = matrices(&out)[0].t_ns;
+    let first_corrected = out
+        .iter()
+        .find_map(|o| {
+            if let Output::Corrected(b) = o {
+                Some(b)
+            } else {
+                None
+            }
+        })
+        .unwrap();
+    assert_eq!(first_corrected.matrix_seq, 1);
+    assert!(first_corrected.samples[0].t_ns > first_matrix_t);
+}

@@ -1,0 +1,248 @@
+//! The readers on the shared real files, and the writer reproducing their data lines.
+
+use geomag_formats::csv::{read_spots, read_variometer, write_spots, write_variometer};
+use geomag_formats::iaga2002::{
+    self, IagaFile, IagaHeader, VectorFrame, MANDATORY_KEYS, MISSING, NOT_RECORDED,
+};
+
+fn shared(path: &str) -> String {
+    let path = format!("{}/../../../shared/data/{path}", env!("CARGO_MANIFEST_DIR"));
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+const IAGA_FILES: [&str; 5] = [
+    "usgs/bou20141101vmin.min",
+    "usgs/bou20141102vmin.min",
+    "usgs/BOU20200101vsec.sec",
+    "usgs/BOU202005vmin.min",
+    "magpy/example5.sec",
+];
+
+#[test]
+fn every_shared_iaga_file_reads_and_writes_back_its_data_lines() {
+    for name in IAGA_FILES {
+        let text = shared(name);
+        let file = IagaFile::parse(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(file.times_ns.len() >= 61, "{name}");
+        let header = IagaHeader {
+            fields: file.header.clone(),
+            comments: file.comments.clone(),
+            station: file.station.clone(),
+            elements: file.elements.clone(),
+        };
+        let written = iaga2002::write(&header, &file.times_ns, &file.values, [MISSING; 4]);
+        let data = |t: &str| -> Vec<String> {
+            t.lines()
+                .map(|l| l.trim_end_matches('\r').to_string())
+                .filter(|l| l.as_bytes().first().is_some_and(u8::is_ascii_digit))
+                .collect()
+        };
+        assert_eq!(data(&written), data(&text), "{name}: data lines differ");
+        // The header of what we wrote: 70 columns, `|` last, every mandatory key at column 2.
+        for line in written
+            .lines()
+            .take_while(|l| !l.starts_with(|c: char| c.is_ascii_digit()))
+        {
+            assert_eq!(line.len(), 70, "{name}: {line:?}");
+            assert!(line.ends_with('|'), "{name}: {line:?}");
+        }
+        for key in MANDATORY_KEYS {
+            let found = written
+                .lines()
+                .any(|l| l.len() > 24 && l[1..24].trim().eq_ignore_ascii_case(key));
+            assert!(found, "{name}: mandatory key {key} missing");
+        }
+        let again = IagaFile::parse(&written).unwrap();
+        assert_eq!(again.times_ns, file.times_ns);
+    }
+}
+
+#[test]
+fn elements_map_to_uvw_as_documented() {
+    let hdz = IagaFile::parse(&shared("usgs/bou20141101vmin.min")).unwrap();
+    let (samples, frame) = hdz.to_variometer_samples();
+    assert_eq!(frame, VectorFrame::HdzToCartesian);
+    let (h, d) = (hdz.values[0][0], (hdz.values[0][1] / 60.0).to_radians());
+    assert!(
+        (samples[0].uvw[0] - h * d.cos()).abs() < 1e-9
+            && (samples[0].uvw[1] - h * d.sin()).abs() < 1e-9
+    );
+    assert_eq!(samples[0].f, hdz.values[0][3]);
+
+    let ehz = IagaFile::parse(&shared("magpy/example5.sec")).unwrap();
+    let (samples, frame) = ehz.to_variometer_samples();
+    assert_eq!(frame, VectorFrame::SwapFirstTwo);
+    assert_eq!(samples[0].uvw, [21027.32, 16.56, 43859.29]);
+    assert_eq!(samples.len(), 86_400);
+
+    let hez = IagaFile::parse(&shared("usgs/BOU20200101vsec.sec")).unwrap();
+    assert_eq!(hez.to_variometer_samples().1, VectorFrame::AsIs);
+    assert_eq!(hez.interval_ns(), Some(1_000_000_000));
+
+    let nul = IagaFile::parse(&shared("usgs/BOU202005vmin.min")).unwrap();
+    assert_eq!(nul.elements, ["H", "E", "NUL", "NUL"].map(String::from));
+    let (samples, frame) = nul.to_variometer_samples();
+    assert_eq!(frame, VectorFrame::Unknown);
+    assert!(samples[0].uvw[2].is_nan() && samples[0].f.is_nan());
+}
+
+#[test]
+fn fill_values_read_as_missing_and_write_back() {
+    let text = shared("usgs/BOU20200101vsec.sec");
+    let fixture: String = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("2020-01-01 00:00:05") {
+                format!("{}  88888.00", &l[..60])
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let file = IagaFile::parse(&fixture).unwrap();
+    assert!(file.values[5][3].is_nan());
+    let header = IagaHeader {
+        fields: file.header.clone(),
+        comments: vec![],
+        station: file.station.clone(),
+        elements: file.elements.clone(),
+    };
+    let out = iaga2002::write(
+        &header,
+        &file.times_ns[5..6],
+        &file.values[5..6],
+        [MISSING, MISSING, MISSING, NOT_RECORDED],
+    );
+    assert!(out.lines().last().unwrap().ends_with("  88888.00"));
+}
+
+#[test]
+fn malformed_iaga_files_name_line_and_field() {
+    let text = shared("usgs/BOU20200101vsec.sec");
+    let lines: Vec<&str> = text.lines().collect();
+    let data_start = lines.iter().position(|l| l.starts_with("2020")).unwrap();
+    let mutate = |index: usize, replacement: &str| {
+        let mut l: Vec<String> = lines.iter().map(|s| s.to_string()).collect();
+        l[index] = replacement.to_string();
+        l.join("\n")
+    };
+    let cases = [
+        (
+            mutate(data_start + 3, lines[data_start + 1]),
+            data_start + 4,
+            "TIME",
+        ),
+        (
+            mutate(
+                data_start + 2,
+                &lines[data_start + 2].replace("46874.61", "4687x.61"),
+            ),
+            data_start + 3,
+            "value 3",
+        ),
+        (
+            mutate(
+                data_start + 2,
+                &lines[data_start + 2].replace(" 001 ", " 002 "),
+            ),
+            data_start + 3,
+            "DOY",
+        ),
+        (mutate(3, "not a header"), 4, "header"),
+    ];
+    for (text, line, field) in cases {
+        let err = IagaFile::parse(&text).unwrap_err();
+        assert_eq!(
+            (err.line, err.field.as_deref()),
+            (line, Some(field)),
+            "{err}"
+        );
+    }
+    assert!(IagaFile::parse("time,u,v,w\n").is_err());
+    let err = IagaFile::parse(&text.replace("IAGA-2002", "IAGA-2000")).unwrap_err();
+    assert_eq!(err.field.as_deref(), Some("Format"));
+}
+
+#[test]
+fn reads_the_dourbes_pair() {
+    let spots = read_spots(
+        &shared("magpy/dou-autodif-2020-08-01/spots-2020-08-01.csv"),
+        "DOU",
+        "autodif",
+    )
+    .unwrap();
+    assert_eq!(spots.records.len(), 48);
+    assert!(
+        spots.notes.iter().any(|n| n.contains("var_x")),
+        "{:?}",
+        spots.notes
+    );
+    assert!(!spots.records[0].d_deg.is_nan());
+    let vario = read_variometer(&shared(
+        "magpy/dou-autodif-2020-08-01/variometer-implied-2020-08-01.csv",
+    ))
+    .unwrap();
+    assert_eq!(vario.records.len(), 96);
+    assert_eq!(vario.records[0].uvw, [100.0, 252.535, 173.31]);
+}
+
+#[test]
+fn csv_writers_round_trip_through_the_readers() {
+    let spots = read_spots(
+        &shared("magpy/dou-autodif-2020-08-01/spots-2020-08-01.csv"),
+        "DOU",
+        "autodif",
+    )
+    .unwrap()
+    .records;
+    let again = read_spots(&write_spots(&spots), "DOU", "autodif")
+        .unwrap()
+        .records;
+    assert_eq!(
+        again.iter().map(|s| (s.t_ns, s.xyz)).collect::<Vec<_>>(),
+        spots.iter().map(|s| (s.t_ns, s.xyz)).collect::<Vec<_>>()
+    );
+    let vario = read_variometer(&shared(
+        "magpy/dou-autodif-2020-08-01/variometer-implied-2020-08-01.csv",
+    ))
+    .unwrap()
+    .records;
+    let again = read_variometer(&write_variometer(&vario)).unwrap().records;
+    assert_eq!(
+        again.iter().map(|s| (s.t_ns, s.uvw)).collect::<Vec<_>>(),
+        vario.iter().map(|s| (s.t_ns, s.uvw)).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn bad_csv_input_names_line_and_field() {
+    let err = read_spots("# c\ntime,x,y\n2020-01-01T00:00:00Z,1,2\n", "S", "i").unwrap_err();
+    assert_eq!((err.line, err.field.as_deref()), (2, Some("x,y,z")));
+    let err = read_spots(
+        "time,x,y,z\n2020-01-01T00:00:00Z,1,2,3\n2020-01-01T00:00:00Z,1,2,3\n",
+        "S",
+        "i",
+    )
+    .unwrap_err();
+    assert_eq!((err.line, err.field.as_deref()), (3, Some("time")));
+    let err = read_spots("time,x,y,z\n2020-01-01T00:00:00Z,1,2,abc\n", "S", "i").unwrap_err();
+    assert_eq!((err.line, err.field.as_deref()), (2, Some("z")));
+    let err = read_variometer("time,u,v\n").unwrap_err();
+    assert_eq!(err.field.as_deref(), Some("w"));
+    let err = read_variometer("time,u,v,w\n2020-01-01T00:00:00Z,1,2\n").unwrap_err();
+    assert_eq!(err.line, 2);
+    let err = read_variometer("time,u,v,w\nyesterday,1,2,3\n").unwrap_err();
+    assert_eq!((err.line, err.field.as_deref()), (2, Some("time")));
+    let ok = read_variometer(
+        "time,u,v,w\n2020-01-01T00:00:00,1,,99999\n# late comment\n2020-01-01T00:00:01Z,NaN,2,3\n",
+    )
+    .unwrap();
+    assert!(
+        ok.records[0].uvw[1].is_nan()
+            && ok.records[0].uvw[2].is_nan()
+            && ok.records[1].uvw[0].is_nan()
+    );
+    let dif = read_spots("time,d,i,f\n2020-01-01T00:00:00Z,0,90,48000\n", "S", "i").unwrap();
+    assert!((dif.records[0].xyz[2] - 48000.0).abs() < 1e-9);
+}

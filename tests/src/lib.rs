@@ -1,1 +1,2 @@
-//! End-to-end tests live in tests/tests/.
+//! End-to-end tests of the geomag pipeline live in `tests/tests/`: one binary, one module per
+//! area, helpers in `util.rs`.

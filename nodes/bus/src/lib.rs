@@ -1,1 +1,27 @@
+//! The zenoh bus layer shared by every node.
+//!
+//! # Layout
+//! - [`args`]: the bus flags zenoh users know (`-c`, `-m`, `-e`, `-l`,
+//!   `--no-multicast-scouting`, `--cfg`) and the embedded default.
+//! - [`publish`]: typed publishers over the messages codec, the schema named in the encoding.
+//! - [`inbox`]: bounded subscriber queues with an explicit overflow policy.
+//! - [`shutdown`]: SIGINT/SIGTERM as a future.
 
+pub mod args;
+pub mod inbox;
+pub mod publish;
+pub mod shutdown;
+
+pub use args::{BusArgs, BusError};
+pub use inbox::{Inbox, Overflow, Received};
+pub use publish::{Publishers, TypedPublisher};
+
+/// Opens a zenoh session.
+///
+/// # Errors
+/// [`BusError::Open`] with zenoh's reason.
+pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, BusError> {
+    zenoh::open(config)
+        .await
+        .map_err(|e| BusError::Open(e.to_string()))
+}

@@ -1,1 +1,55 @@
-fn main() {}
+//! `geomag`: the nodes and jobs of the calibration pipeline.
+
+use clap::Parser;
+use geomag::cli::{self, Cli, Command};
+use geomag_bus::shutdown;
+use std::process::ExitCode;
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+async fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Variometer(args) => cli::variometer(args, &cli.bus, shutdown::signal())
+            .await
+            .map(drop),
+        Command::Absolute(args) => cli::absolute(args, &cli.bus, shutdown::signal())
+            .await
+            .map(drop),
+        Command::Calibrate(args) => cli::calibrate(args, &cli.bus, shutdown::signal())
+            .await
+            .map(drop),
+        Command::Router => geomag::router::run(&cli.bus, shutdown::signal()).await,
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    // zenoh needs the multi-thread runtime; extra workers keep blocking back-pressure from
+    // starving the consumers.
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(4)
+        .enable_all()
+        .build()
+    {
+        Ok(runtime) => runtime,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! Session configuration from the command line.
+
+use clap::Args;
+use std::path::PathBuf;
+
+/// Why the bus could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BusError {
+    /// A zenoh configuration could not be read or a setting was refused.
+    #[error("zenoh configuration: {0}")]
+    Config(String),
+    /// The session could not be opened.
+    #[error("cannot open the zenoh session: {0}")]
+    Open(String),
+    /// A declaration or a put failed.
+    #[error("zenoh {what} on {key}: {reason}")]
+    Zenoh {
+        /// What was attempted.
+        what: &'static str,
+        /// The key expression.
+        key: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// A message could not be encoded.
+    #[error(transparent)]
+    Codec(#[from] geomag_messages::CodecError),
+}
+
+/// The bus flags, accepted after every subcommand. With none of them, the embedded bus: one
+/// session with no network listener and no scouting, talking to itself only.
+#[derive(Debug, Clone, Default, Args)]
+pub struct BusArgs {
+    /// zenoh configuration file (JSON5).
+    #[arg(short = 'c', long = "config", value_name = "FILE.json5", global = true)]
+    pub config: Option<PathBuf>,
+    /// zenoh mode.
+    #[arg(
+        short = 'm',
+        long = "mode",
+        value_name = "peer|client|router",
+        global = true
+    )]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT", global = true)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT", global = true)]
+    pub listen: Vec<String>,
+    /// Disable multicast scouting.
+    #[arg(long = "no-multicast-scouting", global = true)]
+    pub no_multicast_scouting: bool,
+    /// Any zenoh setting as KEY:JSON5 (repeatable), e.g. --cfg 'scouting/gossip/enabled:false'.
+    #[arg(long = "cfg", value_name = "KEY:JSON5", global = true)]
+    pub cfg: Vec<String>,
+}
+
+fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
+    config
+        .insert_json5(key, value)
+        .map_err(|e| BusError::Config(format!("{key} = {value}: {e}")))
+}
+
+fn json_list(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+impl BusArgs {
+    /// True when no bus flag was given: the embedded bus.
+    pub fn is_embedded(&self) -> bool {
+        self.config.is_none()
+            && self.mode.is_none()
+            && self.connect.is_empty()
+            && self.listen.is_empty()
+            && !self.no_multicast_scouting
+            && self.cfg.is_empty()
+    }
+
+    /// Bus flags for a peer on loopback (tests, one-host deployments).
+    pub fn peer(listen: &[String], connect: &[String]) -> BusArgs {
+        BusArgs {
+            mode: Some("peer".to_string()),
+            listen: listen.to_vec(),
+            connect: connect.to_vec(),
+            no_multicast_scouting: true,
+            cfg: vec!["scouting/gossip/enabled:false".to_string()],
+            ..BusArgs::default()
+        }
+    }
+
+    /// The zenoh configuration these flags describe.
+    ///
+    /// # Errors
+    /// [`BusError::Config`] for an unreadable file or a refused setting.
+    pub fn to_config(&self) -> Result<zenoh::Config, BusError> {
+        if self.is_embedded() {
+            return embedded_config();
+        }
+        let mut config = match &self.config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| BusError::Config(format!("{}: {e}", path.display())))?,
+            None => zenoh::Config::default(),
+        };
+        if let Some(mode) = &self.mode {
+            if !matches!(mode.as_str(), "peer" | "client" | "router") {
+                return Err(BusError::Config(format!(
+                    "mode {mode:?}: expected peer, client or router"
+                )));
+            }
+            insert(&mut config, "mode", &format!("{mode:?}"))?;
+        }
+        if !self.connect.is_empty() {
+            insert(&mut config, "connect/endpoints", &json_list(&self.connect))?;
+        }
+        if !self.listen.is_empty() {
+            insert(&mut config, "listen/endpoints", &json_list(&self.listen))?;
+        }
+        if self.no_multicast_scouting {
+            insert(&mut config, "scouting/multicast/enabled", "false")?;
+        }
+        for kv in &self.cfg {
+            let (key, value) = kv
+                .split_once(':')
+                .ok_or_else(|| BusError::Config(format!("--cfg {kv:?}: expected KEY:JSON5")))?;
+            insert(&mut config, key, value)?;
+        }
+        // Publishers keep caches for late joiners; zenoh needs timestamps for them.
+        insert(&mut config, "timestamping/enabled", "true")?;
+        Ok(config)
+    }
+}
+
+/// The embedded bus: a peer with no listener, no multicast or gossip scouting and no connect
+/// endpoints; it reaches no one but itself.
+///
+/// # Errors
+/// Never in practice; a refused setting would be [`BusError::Config`].
+pub fn embedded_config() -> Result<zenoh::Config, BusError> {
+    let mut config = zenoh::Config::default();
+    insert(&mut config, "mode", "\"peer\"")?;
+    insert(&mut config, "listen/endpoints", "[]")?;
+    insert(&mut config, "connect/endpoints", "[]")?;
+    insert(&mut config, "scouting/multicast/enabled", "false")?;
+    insert(&mut config, "scouting/gossip/enabled", "false")?;
+    insert(&mut config, "timestamping/enabled", "true")?;
+    Ok(config)
+}

@@ -1,0 +1,141 @@
+//! Typed publishers: the payload is the messages codec, the encoding names the schema.
+
+use crate::args::BusError;
+use geomag_messages::{codec, Message};
+use std::collections::HashMap;
+use std::marker::PhantomData;
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+
+/// The zenoh encoding of a message type: `application/octet-stream;geomag/<Type>/<version>`.
+pub fn encoding_of<M: Message>() -> Encoding {
+    Encoding::APPLICATION_OCTET_STREAM.with_schema(M::schema())
+}
+
+/// A publisher of one message type on one key. Puts block under congestion: no sample is
+/// silently dropped.
+pub struct TypedPublisher<M> {
+    key: String,
+    inner: zenoh::pubsub::Publisher<'static>,
+    buffer: Vec<u8>,
+    _message: PhantomData<fn(M)>,
+}
+
+impl<M: Message> TypedPublisher<M> {
+    /// Declares a publisher on `key`.
+    ///
+    /// # Errors
+    /// [`BusError::Zenoh`] when the declaration fails.
+    pub async fn declare(session: &zenoh::Session, key: String) -> Result<Self, BusError> {
+        let inner = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .encoding(encoding_of::<M>())
+            .await
+            .map_err(|e| BusError::Zenoh {
+                what: "publisher declaration",
+                key: key.clone(),
+                reason: e.to_string(),
+            })?;
+        Ok(TypedPublisher {
+            key,
+            inner,
+            buffer: Vec::with_capacity(256),
+            _message: PhantomData,
+        })
+    }
+
+    /// The key published on.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
+    /// Encodes and publishes a message.
+    ///
+    /// # Errors
+    /// [`BusError`] when encoding or the put fails.
+    pub async fn put(&mut self, message: &M) -> Result<(), BusError> {
+        self.buffer.clear();
+        codec::encode_into(message, &mut self.buffer)?;
+        self.put_encoded(self.buffer.clone()).await
+    }
+
+    /// Publishes an already-encoded payload (replay forwards recorded bytes untouched).
+    ///
+    /// # Errors
+    /// [`BusError::Zenoh`] when the put fails.
+    pub async fn put_encoded(&self, payload: Vec<u8>) -> Result<(), BusError> {
+        self.inner.put(payload).await.map_err(|e| BusError::Zenoh {
+            what: "put",
+            key: self.key.clone(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// Waits until at least one subscriber matches, or the timeout passes; returns whether
+    /// one did.
+    pub async fn wait_for_subscriber(&self, timeout: std::time::Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if self
+                .inner
+                .matching_status()
+                .await
+                .map(|s| s.matching())
+                .unwrap_or(false)
+            {
+                return true;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+    }
+}
+
+/// Publishers of one type on many keys, declared on first use.
+pub struct Publishers<M> {
+    session: zenoh::Session,
+    by_key: HashMap<String, TypedPublisher<M>>,
+    wait_for_subscriber: Option<std::time::Duration>,
+}
+
+impl<M: Message> Publishers<M> {
+    /// An empty set on `session`.
+    pub fn new(session: &zenoh::Session) -> Self {
+        Publishers {
+            session: session.clone(),
+            by_key: HashMap::new(),
+            wait_for_subscriber: None,
+        }
+    }
+
+    /// Before the first put on a new key, wait up to `timeout` for a subscriber to match.
+    pub fn waiting_for_subscriber(mut self, timeout: Option<std::time::Duration>) -> Self {
+        self.wait_for_subscriber = timeout;
+        self
+    }
+
+    /// Publishes a message on the key derived from its ids.
+    ///
+    /// # Errors
+    /// [`BusError`] when the declaration, encoding or put fails.
+    pub async fn put(&mut self, message: &M) -> Result<(), BusError> {
+        let key = message.topic().key();
+        if !self.by_key.contains_key(&key) {
+            let publisher = TypedPublisher::declare(&self.session, key.clone()).await?;
+            if let Some(timeout) = self.wait_for_subscriber {
+                if !publisher.wait_for_subscriber(timeout).await {
+                    tracing::warn!(key = %key, "no subscriber after {timeout:?}; publishing anyway");
+                }
+            }
+            self.by_key.insert(key.clone(), publisher);
+        }
+        self.by_key
+            .get_mut(&key)
+            .expect("declared above")
+            .put(message)
+            .await
+    }
+}

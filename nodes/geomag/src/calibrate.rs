@@ -1,0 +1,183 @@
+//! The calibration node's shell: subscribe, decode, hand to the state machine, publish.
+
+use anyhow::Result;
+use geomag_bus::{Inbox, Overflow, Publishers, Received};
+use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
+use geomag_messages::keys::{absolutes_of, variometers_of};
+use geomag_messages::{
+    codec, AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
+    Message, Topic, VariometerBatch,
+};
+use std::future::Future;
+
+/// Settings of the node's shell.
+#[derive(Debug, Clone)]
+pub struct CalibrateConfig {
+    /// Station pattern served (a key chunk: `*`, `DOU`, …).
+    pub stations: String,
+    /// The state machine's settings.
+    pub calibrator: CalibratorSettings,
+    /// Capacity of the input queue (samples).
+    pub queue: usize,
+    /// What a full input queue does.
+    pub overflow: Overflow,
+}
+
+impl Default for CalibrateConfig {
+    fn default() -> Self {
+        CalibrateConfig {
+            stations: "*".to_string(),
+            calibrator: CalibratorSettings::default(),
+            queue: 1024,
+            overflow: Overflow::Block,
+        }
+    }
+}
+
+/// What the node did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Report {
+    /// The state machine's counters.
+    pub stats: Stats,
+    /// Payloads that did not decode, or whose ids did not match their key.
+    pub bad_payloads: u64,
+    /// Samples dropped by a full queue (`drop` policy).
+    pub dropped: u64,
+}
+
+struct Outputs {
+    matrices: Publishers<CalibrationMatrix>,
+    baselines: Publishers<BaselinePoint>,
+    diagnostics: Publishers<Diagnostic>,
+    corrected: Publishers<CorrectedBatch>,
+    alerts: Publishers<Alert>,
+}
+
+impl Outputs {
+    fn new(session: &zenoh::Session) -> Outputs {
+        Outputs {
+            matrices: Publishers::new(session),
+            baselines: Publishers::new(session),
+            diagnostics: Publishers::new(session),
+            corrected: Publishers::new(session),
+            alerts: Publishers::new(session),
+        }
+    }
+
+    async fn publish(&mut self, outputs: &mut Vec<Output>) -> Result<()> {
+        for output in outputs.drain(..) {
+            match output {
+                Output::Matrix(m) => {
+                    tracing::info!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
+                    self.matrices.put(&m).await?
+                }
+                Output::Baseline(b) => self.baselines.put(&b).await?,
+                Output::Diagnostic(d) => self.diagnostics.put(&d).await?,
+                Output::Corrected(c) => self.corrected.put(&c).await?,
+                Output::Alert(a) => {
+                    tracing::warn!(station = %a.station, kind = ?a.kind, "{}", a.text);
+                    self.alerts.put(&a).await?
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Decodes a received sample and hands it to the state machine; false if it was refused.
+fn handle(node: &mut Calibrator, received: &Received, out: &mut Vec<Output>) -> Result<(), String> {
+    let topic = Topic::parse(&received.key).map_err(|e| e.to_string())?;
+    match topic {
+        Topic::Variometer { station, sensor } => {
+            let batch: VariometerBatch =
+                codec::decode(&received.payload).map_err(|e| e.to_string())?;
+            if batch.station != station || batch.sensor != sensor {
+                return Err(format!(
+                    "payload names {} but arrived on {}",
+                    batch.topic().key(),
+                    received.key
+                ));
+            }
+            node.on_variometer(batch, out);
+        }
+        Topic::Absolute {
+            station,
+            instrument,
+        } => {
+            let spot: AbsoluteSpot = codec::decode(&received.payload).map_err(|e| e.to_string())?;
+            if spot.station != station || spot.instrument != instrument {
+                return Err(format!(
+                    "payload names {} but arrived on {}",
+                    spot.topic().key(),
+                    received.key
+                ));
+            }
+            node.on_spot(spot, out);
+        }
+        other => return Err(format!("not an input topic: {}", other.key())),
+    }
+    Ok(())
+}
+
+/// Logs refused payloads: the first ten, then one in a thousand.
+fn log_refused(count: u64, key: &str, reason: &str) {
+    if count <= 10 || count.is_multiple_of(1000) {
+        tracing::warn!(key, refused = count, "payload refused: {reason}");
+    }
+}
+
+/// Runs the node until `shutdown` completes; then drains its queue, makes every pending spot
+/// due (as at the end of an input), publishes what follows and returns.
+///
+/// `ready` is told once the subscriptions are declared.
+///
+/// # Errors
+/// A failed declaration or put.
+pub async fn run(
+    session: zenoh::Session,
+    config: CalibrateConfig,
+    ready: Option<tokio::sync::oneshot::Sender<()>>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Report> {
+    let keys = [
+        variometers_of(&config.stations),
+        absolutes_of(&config.stations),
+    ];
+    let mut inbox = Inbox::subscribe(&session, &keys, config.queue, config.overflow).await?;
+    tracing::info!(keys = ?keys, "calibration node subscribed");
+    if let Some(ready) = ready {
+        let _ = ready.send(());
+    }
+    let mut node = Calibrator::new(config.calibrator.clone());
+    let mut outputs = Outputs::new(&session);
+    let mut out = Vec::new();
+    let mut report = Report::default();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            received = inbox.recv() => {
+                let Some(received) = received else { break };
+                if let Err(reason) = handle(&mut node, &received, &mut out) {
+                    report.bad_payloads += 1;
+                    log_refused(report.bad_payloads, &received.key, &reason);
+                }
+                outputs.publish(&mut out).await?;
+            }
+            _ = &mut shutdown => break,
+        }
+    }
+    inbox.close();
+    while let Some(received) = inbox.try_recv() {
+        if let Err(reason) = handle(&mut node, &received, &mut out) {
+            report.bad_payloads += 1;
+            log_refused(report.bad_payloads, &received.key, &reason);
+        }
+        outputs.publish(&mut out).await?;
+    }
+    node.flush(&mut out);
+    outputs.publish(&mut out).await?;
+    report.stats = node.stats();
+    report.dropped = inbox.dropped();
+    tracing::info!(?report, "calibration node stopped");
+    Ok(report)
+}

@@ -1,0 +1,279 @@
+//! The command line: `geomag <node|job> [flags] [bus flags]`.
+
+use crate::calibrate::{self, CalibrateConfig};
+use crate::feeder::{self, Pace};
+use crate::sources::{self, AbsoluteSource, VariometerSource};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use geomag_bus::{BusArgs, Overflow};
+use geomag_calibration::feed::{batches, Record};
+use geomag_calibration::{CalibratorSettings, FitSettings, RobustRule, Window};
+use geomag_messages::time::{parse_duration, NANOS_PER_DAY, NANOS_PER_SECOND};
+use std::time::Duration;
+
+/// In-situ vector calibration of geomagnetic observatories, streamed over zenoh.
+#[derive(Debug, Parser)]
+#[command(name = "geomag", version, about, long_about = None)]
+pub struct Cli {
+    /// What to run.
+    #[command(subcommand)]
+    pub command: Command,
+    /// Bus flags (zenoh); none = the embedded bus.
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Publish variometer samples.
+    #[command(
+        after_help = "Examples:\n  geomag variometer --source sim --pace realtime -e tcp/127.0.0.1:7447\n  geomag variometer --source iaga2002:wic20180829vsec.sec --pace max -e tcp/127.0.0.1:7447"
+    )]
+    Variometer(VariometerArgs),
+    /// Publish absolute spot values.
+    #[command(
+        after_help = "Examples:\n  geomag absolute --source csv:spots.csv --station DOU -e tcp/127.0.0.1:7447"
+    )]
+    Absolute(AbsoluteArgs),
+    /// Pair, fit and publish matrices, baselines, diagnostics and the corrected field.
+    #[command(
+        after_help = "Examples:\n  geomag calibrate -l tcp/127.0.0.1:7447\n  geomag calibrate --stations DOU --window 4d --robust tukey -e tcp/router:7447"
+    )]
+    Calibrate(CalibrateArgs),
+    /// Run a zenoh router (default listen tcp/[::]:7447).
+    #[command(
+        after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
+    )]
+    Router,
+}
+
+/// Flags of `geomag variometer`.
+#[derive(Debug, Args)]
+pub struct VariometerArgs {
+    /// sim, sim:SEED, iaga2002:FILE or csv:FILE.
+    #[arg(long, default_value = "sim")]
+    pub source: VariometerSource,
+    /// Station id (default: the IAGA Code of the file, else SIM for the simulator, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Sensor id.
+    #[arg(long, default_value = "variometer")]
+    pub sensor: String,
+    /// realtime, max, or a speed factor.
+    #[arg(long, default_value = "max")]
+    pub pace: Pace,
+    /// Samples per message.
+    #[arg(long, default_value_t = 60)]
+    pub batch: usize,
+}
+
+/// Flags of `geomag absolute`.
+#[derive(Debug, Args)]
+pub struct AbsoluteArgs {
+    /// sim, sim:SEED or csv:FILE.
+    #[arg(long, default_value = "sim")]
+    pub source: AbsoluteSource,
+    /// Station id.
+    #[arg(long, default_value = "SIM")]
+    pub station: String,
+    /// Instrument id (a CSV `instrument` column overrides it per spot).
+    #[arg(long, default_value = "autodif")]
+    pub instrument: String,
+    /// realtime, max, or a speed factor.
+    #[arg(long, default_value = "max")]
+    pub pace: Pace,
+}
+
+/// Flags of `geomag calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Stations served: a key chunk pattern (`*`, `DOU`).
+    #[arg(long, default_value = "*")]
+    pub stations: String,
+    /// Fit window: a duration (4d, 36h) or `all`.
+    #[arg(long, default_value = "4d")]
+    pub window: String,
+    /// How late a spot may arrive, in variometer time.
+    #[arg(long, default_value = "15m")]
+    pub lateness: String,
+    /// Robust rule: none, huber, tukey or iqr.
+    #[arg(long, default_value = "tukey")]
+    pub robust: RobustRule,
+    /// Fewest spots for a full matrix.
+    #[arg(long, default_value_t = 24)]
+    pub min_spots: usize,
+    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_field_uncertainty: f64,
+    /// Largest condition number of the centred, scaled design.
+    #[arg(long, default_value_t = 1000.0)]
+    pub max_condition: f64,
+    /// Matrices older than this mark the corrected field stale.
+    #[arg(long, default_value = "1d")]
+    pub stale_after: String,
+    /// Added to F in the corrected field (nT).
+    #[arg(long, default_value_t = 0.0)]
+    pub pier_correction: f64,
+    /// What a full input queue does: block (back-pressure) or drop (counted).
+    #[arg(long, default_value = "drop")]
+    pub overflow: Overflow,
+}
+
+/// Parses `--window`.
+pub fn parse_window(text: &str) -> Result<Window> {
+    if text == "all" {
+        return Ok(Window::All);
+    }
+    Ok(Window::Span(parse_duration(text).context("--window")?))
+}
+
+impl CalibrateArgs {
+    /// The validated settings.
+    pub fn settings(&self) -> Result<CalibratorSettings> {
+        let fit = FitSettings::new()
+            .with_min_spots(self.min_spots)?
+            .with_max_field_uncertainty_nt(self.max_field_uncertainty)?
+            .with_max_condition(self.max_condition)?
+            .with_robust(self.robust);
+        if !self.pier_correction.is_finite() {
+            bail!("--pier-correction must be a finite number of nT");
+        }
+        Ok(CalibratorSettings {
+            window: parse_window(&self.window)?,
+            lateness_ns: parse_duration(&self.lateness).context("--lateness")?,
+            stale_after_ns: parse_duration(&self.stale_after).context("--stale-after")?,
+            fit,
+            f_pier_correction_nt: self.pier_correction,
+            ..CalibratorSettings::default()
+        })
+    }
+}
+
+/// How long a source waits for a subscriber before its first put at `--pace max`.
+const WAIT_FOR_SUBSCRIBER: Duration = Duration::from_secs(10);
+
+fn wall_clock_ns() -> i64 {
+    let since = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    since.as_nanos() as i64
+}
+
+/// The simulated session for a live (`realtime`) source: today's, from now on.
+fn live_scenario(
+    seed: u64,
+    station: &str,
+    sensor: &str,
+    instrument: &str,
+) -> geomag_calibration::simulate::Scenario {
+    let mut s = sources::scenario(seed, station, sensor, instrument);
+    let now = wall_clock_ns();
+    s.start_ns = now - now.rem_euclid(NANOS_PER_DAY);
+    s.duration_ns = 30 * NANOS_PER_DAY;
+    s
+}
+
+fn wait_for(pace: Pace) -> Option<Duration> {
+    (pace == Pace::Max).then_some(WAIT_FOR_SUBSCRIBER)
+}
+
+/// Runs `geomag variometer`.
+pub async fn variometer(
+    args: VariometerArgs,
+    bus: &BusArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<feeder::Published> {
+    let session = geomag_bus::open(bus.to_config()?).await?;
+    let live = matches!(args.pace, Pace::Rate(r) if r == 1.0);
+    let published = match &args.source {
+        VariometerSource::Sim(seed) => {
+            let station = args.station.clone().unwrap_or_else(|| "SIM".to_string());
+            let scenario = if live {
+                live_scenario(*seed, &station, &args.sensor, "autodif")
+            } else {
+                sources::scenario(*seed, &station, &args.sensor, "autodif")
+            };
+            let now = wall_clock_ns();
+            let first = if live {
+                ((now - scenario.start_ns) / scenario.sample_interval_ns).max(0) as u64
+            } else {
+                0
+            };
+            let samples = (first..scenario.sample_count()).map(|k| scenario.variometer_sample(k));
+            let records =
+                batches(samples, args.batch, &station, &args.sensor).map(Record::Variometer);
+            feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
+        }
+        VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
+            let series =
+                sources::load_variometer_file(path, args.station.as_deref(), &args.sensor)?;
+            tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
+            let records = batches(series.samples, args.batch, &series.station, &series.sensor)
+                .map(Record::Variometer);
+            feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
+        }
+    };
+    tracing::info!(?published, "variometer source done");
+    let _ = session.close().await;
+    Ok(published)
+}
+
+/// Runs `geomag absolute`.
+pub async fn absolute(
+    args: AbsoluteArgs,
+    bus: &BusArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<feeder::Published> {
+    let session = geomag_bus::open(bus.to_config()?).await?;
+    let spots = match &args.source {
+        AbsoluteSource::Sim(seed) => {
+            let live = matches!(args.pace, Pace::Rate(r) if r == 1.0);
+            let scenario = if live {
+                live_scenario(*seed, &args.station, "variometer", &args.instrument)
+            } else {
+                sources::scenario(*seed, &args.station, "variometer", &args.instrument)
+            };
+            let now = wall_clock_ns();
+            scenario
+                .spots()
+                .into_iter()
+                .filter(|s| !live || s.t_ns >= now - 60 * NANOS_PER_SECOND)
+                .collect()
+        }
+        AbsoluteSource::Csv(path) => {
+            sources::load_spot_file(path, &args.station, &args.instrument)?
+        }
+    };
+    let published = feeder::publish(
+        &session,
+        spots.into_iter().map(Record::Spot),
+        args.pace,
+        wait_for(args.pace),
+        shutdown,
+    )
+    .await?;
+    tracing::info!(?published, "absolute source done");
+    let _ = session.close().await;
+    Ok(published)
+}
+
+/// Runs `geomag calibrate`.
+pub async fn calibrate(
+    args: CalibrateArgs,
+    bus: &BusArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<calibrate::Report> {
+    let config = CalibrateConfig {
+        stations: args.stations.clone(),
+        calibrator: args.settings()?,
+        overflow: args.overflow,
+        ..CalibrateConfig::default()
+    };
+    geomag_messages::keys::validate_id("station pattern", &args.stations.replace('*', "x"))
+        .context("--stations")?;
+    let session = geomag_bus::open(bus.to_config()?).await?;
+    let report = calibrate::run(session.clone(), config, None, shutdown).await?;
+    let _ = session.close().await;
+    Ok(report)
+}

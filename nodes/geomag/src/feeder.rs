@@ -1,0 +1,103 @@
+//! Publishing input records: in data-time order, paced by data time or as fast as the bus
+//! accepts (nothing dropped).
+
+use anyhow::Result;
+use geomag_bus::Publishers;
+use geomag_calibration::feed::Record;
+use geomag_messages::{AbsoluteSpot, VariometerBatch};
+use std::future::Future;
+use std::time::Duration;
+
+/// How fast records are published.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pace {
+    /// As fast as the bus accepts, with back-pressure.
+    Max,
+    /// Following data time: a record is published when the wall clock has advanced, since the
+    /// first record, as much as data time has divided by the rate (1 = real time).
+    Rate(f64),
+}
+
+impl std::str::FromStr for Pace {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "max" => Ok(Pace::Max),
+            "realtime" => Ok(Pace::Rate(1.0)),
+            _ => match s.parse::<f64>() {
+                Ok(r) if r.is_finite() && r > 0.0 => Ok(Pace::Rate(r)),
+                _ => Err(format!(
+                    "expected realtime, max or a positive rate, got {s:?}"
+                )),
+            },
+        }
+    }
+}
+
+/// What a feed published.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Published {
+    /// Variometer batches.
+    pub batches: u64,
+    /// Variometer samples in them.
+    pub samples: u64,
+    /// Spots.
+    pub spots: u64,
+}
+
+/// Publishes records in order on their keys until they run out or `shutdown` completes. With
+/// `wait_for_subscriber`, each new key waits (up to that long) for a subscriber before its
+/// first put, so that a node started just before on another host misses nothing.
+///
+/// # Errors
+/// A failed declaration or put.
+pub async fn publish(
+    session: &zenoh::Session,
+    records: impl IntoIterator<Item = Record>,
+    pace: Pace,
+    wait_for_subscriber: Option<Duration>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Published> {
+    let mut batches: Publishers<VariometerBatch> =
+        Publishers::new(session).waiting_for_subscriber(wait_for_subscriber);
+    let mut spots: Publishers<AbsoluteSpot> =
+        Publishers::new(session).waiting_for_subscriber(wait_for_subscriber);
+    let mut published = Published::default();
+    let mut clock: Option<(tokio::time::Instant, i64)> = None;
+    tokio::pin!(shutdown);
+    for record in records {
+        if let Pace::Rate(rate) = pace {
+            let t = record.t_ns();
+            let (wall0, data0) = *clock.get_or_insert((tokio::time::Instant::now(), t));
+            let due = wall0 + Duration::from_secs_f64(((t - data0).max(0) as f64 / 1e9) / rate);
+            tokio::select! {
+                _ = tokio::time::sleep_until(due) => {}
+                _ = &mut shutdown => break,
+            }
+        }
+        match record {
+            Record::Variometer(batch) => {
+                published.batches += 1;
+                published.samples += batch.samples.len() as u64;
+                batches.put(&batch).await?;
+            }
+            Record::Spot(spot) => {
+                published.spots += 1;
+                spots.put(&spot).await?;
+            }
+        }
+        if pace == Pace::Max {
+            // Let a shutdown request in between records.
+            if is_ready_now(&mut shutdown) {
+                break;
+            }
+        }
+    }
+    Ok(published)
+}
+
+fn is_ready_now<F: Future<Output = ()> + Unpin>(f: &mut F) -> bool {
+    let waker = std::task::Waker::noop();
+    let mut cx = std::task::Context::from_waker(waker);
+    std::pin::Pin::new(f).poll(&mut cx).is_ready()
+}

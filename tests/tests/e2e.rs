@@ -1,0 +1,9 @@
+//! End-to-end tests: nodes as separate zenoh sessions (and processes) on loopback.
+
+mod util;
+
+// Nodes on the bus: variometer → calibrate ← absolute.
+mod nodes;
+
+// The real binary in separate processes.
+mod processes;

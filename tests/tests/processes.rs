@@ -1,0 +1,115 @@
+//! The real binary: separate processes talking over TCP loopback.
+
+use crate::util::{bounded, connected, endpoint, free_port, geomag_binary, probe, wait_listening};
+use geomag_messages::{codec, CalibrationMatrix, CorrectedBatch, Model};
+use std::process::{Child, Command, Stdio};
+
+fn spawn(args: &[&str]) -> Child {
+    Command::new(geomag_binary())
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+fn terminate(child: &Child) {
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+async fn wait(mut child: Child, what: &str) -> std::process::ExitStatus {
+    bounded(what, async {
+        loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                return status;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    })
+    .await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
+    let port = free_port();
+    let listen = endpoint(port);
+    let calibrate = spawn(&[
+        "calibrate",
+        "--overflow",
+        "block",
+        "-l",
+        &listen,
+        "--no-multicast-scouting",
+    ]);
+
+    wait_listening(port).await;
+    // A probe connected to the calibration process collects what it publishes.
+    let session = connected(port).await;
+    let probe = probe(
+        &session,
+        &["geomag/SIM/calibration/*/matrix", "geomag/SIM/corrected/*"],
+    )
+    .await;
+
+    // Spots first (early, as allowed), then the variometer at full speed.
+    let absolute = spawn(&[
+        "absolute",
+        "--source",
+        "sim",
+        "--pace",
+        "max",
+        "-e",
+        &listen,
+        "--no-multicast-scouting",
+    ]);
+    assert!(wait(absolute, "absolute process").await.success());
+    let variometer = spawn(&[
+        "variometer",
+        "--source",
+        "sim",
+        "--pace",
+        "max",
+        "--sensor",
+        "LEMI025",
+        "-e",
+        &listen,
+        "--no-multicast-scouting",
+    ]);
+    assert!(wait(variometer, "variometer process").await.success());
+
+    let scenario = geomag::sources::scenario(1, "SIM", "LEMI025", "autodif");
+    let last_t = scenario.sample_time(scenario.sample_count() - 1);
+    let mut matrices: Vec<CalibrationMatrix> = Vec::new();
+    bounded("the corrected field of the last sample", async {
+        loop {
+            let received = probe.recv().await.unwrap();
+            if received.key.ends_with("/matrix") {
+                matrices.push(codec::decode(&received.payload).unwrap());
+            } else {
+                let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                if batch.samples.last().map(|s| s.t_ns) == Some(last_t) {
+                    break;
+                }
+            }
+        }
+    })
+    .await;
+    terminate(&calibrate);
+    assert!(
+        wait(calibrate, "calibrate process").await.success(),
+        "calibrate exits cleanly on SIGTERM"
+    );
+    let full = matrices.iter().filter(|m| m.model == Model::Full).count();
+    assert!(full >= 10, "{full} full matrices over TCP");
+    let last = matrices.last().unwrap();
+    assert!(
+        (last.decomposition.gamma_deg - 15.0).abs() < 0.5,
+        "gamma {}",
+        last.decomposition.gamma_deg
+    );
+    let _ = session.close().await;
+}

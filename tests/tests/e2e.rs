@@ -7,3 +7,6 @@ mod nodes;
 
 // The real binary in separate processes.
 mod processes;
+
+// The jobs observatory staff run: run, correct, demo.
+mod jobs;

@@ -221,8 +221,6 @@ pub struct Scenario {
     pub field: FieldModel,
     /// The variometer under calibration.
     pub variometer: VariometerModel,
-    /// The reference variometer's offsets (its matrix is the identity).
-    pub reference_offset_nt: [f64; 3],
     /// The absolute measurements.
     pub spots: SpotModel,
 }
@@ -326,7 +324,6 @@ impl Scenario {
                 jumps: Vec::new(),
                 f_pier_difference_nt: Some(0.0),
             },
-            reference_offset_nt: [20_150.0, 570.0, 44_380.0],
             spots: SpotModel {
                 interval_ns: 30 * NANOS_PER_MINUTE,
                 first_ns: 11 * NANOS_PER_MINUTE,
@@ -389,14 +386,13 @@ impl Scenario {
         (0..self.sample_count()).map(move |k| self.reading(&inverse, k))
     }
 
-    /// Reference variometer sample `k`: identity matrix, fixed offsets, 0.01 nT noise.
+    /// Sample `k` of the reference variometer beside it, correctly installed and already
+    /// baseline-corrected (definitive data): the true X, Y, Z plus 0.01 nT noise.
     pub fn reference_sample(&self, k: u64) -> VariometerSample {
         let t_ns = self.sample_time(k);
         let b = self.true_field(t_ns);
-        let uvw = [0, 1, 2].map(|c| {
-            b[c] - self.reference_offset_nt[c]
-                + 0.01 * normal(self.seed, STREAM_REFERENCE + 16 * c as u64, k)
-        });
+        let uvw =
+            [0, 1, 2].map(|c| b[c] + 0.01 * normal(self.seed, STREAM_REFERENCE + 16 * c as u64, k));
         VariometerSample {
             t_ns,
             uvw,

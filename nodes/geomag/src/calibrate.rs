@@ -68,7 +68,7 @@ impl Outputs {
         for output in outputs.drain(..) {
             match output {
                 Output::Matrix(m) => {
-                    tracing::info!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
+                    tracing::debug!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
                     self.matrices.put(&m).await?
                 }
                 Output::Baseline(b) => self.baselines.put(&b).await?,

@@ -1,14 +1,18 @@
 //! The command line: `geomag <node|job> [flags] [bus flags]`.
 
 use crate::calibrate::{self, CalibrateConfig};
+use crate::corrected::StationInfo;
 use crate::feeder::{self, Pace};
+use crate::jobs::{self, RunSettings};
 use crate::sources::{self, AbsoluteSource, VariometerSource};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use geomag_bus::{BusArgs, Overflow};
 use geomag_calibration::feed::{batches, Record};
+use geomag_calibration::AdoptionModel;
 use geomag_calibration::{CalibratorSettings, FitSettings, RobustRule, Window};
 use geomag_messages::time::{parse_duration, NANOS_PER_DAY, NANOS_PER_SECOND};
+use std::path::PathBuf;
 use std::time::Duration;
 
 /// In-situ vector calibration of geomagnetic observatories, streamed over zenoh.
@@ -41,6 +45,19 @@ pub enum Command {
         after_help = "Examples:\n  geomag calibrate -l tcp/127.0.0.1:7447\n  geomag calibrate --stations DOU --window 4d --robust tukey -e tcp/router:7447"
     )]
     Calibrate(CalibrateArgs),
+    /// The paper's case study, simulated: 4 days of a misoriented variometer, calibrated.
+    #[command(after_help = "Examples:\n  geomag demo\n  geomag demo --out /tmp/demo")]
+    Demo(DemoArgs),
+    /// The pipeline on files: calibration.json, baselines.csv and corrected/ IAGA-2002 files.
+    #[command(
+        after_help = "Examples:\n  geomag run --variometer dou20200801vsec.sec --absolutes spots.csv --out out/\n  geomag run --variometer vario.csv --absolutes spots.csv --reference ref.sec --adopt poly:1 --out out/"
+    )]
+    Run(RunArgs),
+    /// Apply a known calibration to a variometer file.
+    #[command(
+        after_help = "Examples:\n  geomag correct --variometer wic20180829vsec.sec --calibration out/calibration.json --out corrected-out/"
+    )]
+    Correct(CorrectArgs),
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
@@ -118,6 +135,112 @@ pub struct CalibrateArgs {
     /// What a full input queue does: block (back-pressure) or drop (counted).
     #[arg(long, default_value = "drop")]
     pub overflow: Overflow,
+}
+
+/// Flags of `geomag demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Output directory.
+    #[arg(long, default_value = "demo-out")]
+    pub out: PathBuf,
+    /// Seed of the simulated session.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// Station metadata flags for the corrected files' headers.
+#[derive(Debug, Args)]
+pub struct StationFlags {
+    /// Station name (default: from the input header).
+    #[arg(long)]
+    pub station_name: Option<String>,
+    /// Geodetic latitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub latitude: Option<String>,
+    /// Geodetic longitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub longitude: Option<String>,
+    /// Elevation, m (default: from the input header).
+    #[arg(long)]
+    pub elevation: Option<String>,
+}
+
+impl StationFlags {
+    fn info(&self) -> StationInfo {
+        StationInfo {
+            name: self.station_name.clone(),
+            latitude: self.latitude.clone(),
+            longitude: self.longitude.clone(),
+            elevation: self.elevation.clone(),
+        }
+    }
+}
+
+/// Flags of `geomag run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Variometer file: IAGA-2002 or variometer CSV.
+    #[arg(long)]
+    pub variometer: PathBuf,
+    /// Spot-value CSV.
+    #[arg(long)]
+    pub absolutes: PathBuf,
+    /// Reference: definitive X, Y, Z of a correctly installed variometer (IAGA-2002 or CSV).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Fit window: a duration or `all`.
+    #[arg(long, default_value = "all")]
+    pub window: String,
+    /// Robust rule: none, huber, tukey or iqr.
+    #[arg(long, default_value = "tukey")]
+    pub robust: RobustRule,
+    /// Adopted baseline: constant or poly:N.
+    #[arg(long, default_value = "constant")]
+    pub adopt: AdoptionModel,
+    /// Station id (default: the IAGA Code of the file, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Sensor id.
+    #[arg(long, default_value = "variometer")]
+    pub sensor: String,
+    /// Added to F in the corrected field (nT).
+    #[arg(long, default_value_t = 0.0)]
+    pub pier_correction: f64,
+    /// Fewest spots for a full matrix.
+    #[arg(long, default_value_t = 24)]
+    pub min_spots: usize,
+    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_field_uncertainty: f64,
+    /// Largest condition number of the centred, scaled design.
+    #[arg(long, default_value_t = 1000.0)]
+    pub max_condition: f64,
+    /// Station metadata.
+    #[command(flatten)]
+    pub station_flags: StationFlags,
+}
+
+/// Flags of `geomag correct`.
+#[derive(Debug, Args)]
+pub struct CorrectArgs {
+    /// Variometer file: IAGA-2002 or variometer CSV.
+    #[arg(long)]
+    pub variometer: PathBuf,
+    /// calibration.json (needs at least `matrix` and `offset`).
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Station id (default: the IAGA Code of the file, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Station metadata.
+    #[command(flatten)]
+    pub station_flags: StationFlags,
 }
 
 /// Parses `--window`.
@@ -276,4 +399,97 @@ pub async fn calibrate(
     let report = calibrate::run(session.clone(), config, None, shutdown).await?;
     let _ = session.close().await;
     Ok(report)
+}
+
+/// The calibrator settings of a run: like the node's, with the run's window and limits.
+fn run_settings(args: &RunArgs) -> Result<CalibratorSettings> {
+    let fit = FitSettings::new()
+        .with_min_spots(args.min_spots)?
+        .with_max_field_uncertainty_nt(args.max_field_uncertainty)?
+        .with_max_condition(args.max_condition)?
+        .with_robust(args.robust);
+    if !args.pier_correction.is_finite() {
+        bail!("--pier-correction must be a finite number of nT");
+    }
+    Ok(CalibratorSettings {
+        window: parse_window(&args.window)?,
+        fit,
+        f_pier_correction_nt: args.pier_correction,
+        ..CalibratorSettings::default()
+    })
+}
+
+/// Runs `geomag run`.
+pub async fn run(args: RunArgs) -> Result<jobs::RunOutcome> {
+    let calibrator = run_settings(&args)?;
+    let series =
+        sources::load_variometer_file(&args.variometer, args.station.as_deref(), &args.sensor)?;
+    tracing::info!(file = %args.variometer.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
+    let spots = sources::load_spot_file(&args.absolutes, &series.station, "absolute")?;
+    let reference = match &args.reference {
+        Some(path) => {
+            Some(sources::load_variometer_file(path, Some(&series.station), "reference")?.samples)
+        }
+        None => None,
+    };
+    let settings = RunSettings {
+        calibrator,
+        adopt: args.adopt,
+        station_info: args.station_flags.info(),
+    };
+    jobs::run(&series, &spots, reference.as_deref(), &settings, &args.out).await
+}
+
+/// Runs `geomag correct`.
+pub fn correct(args: CorrectArgs) -> Result<Vec<PathBuf>> {
+    let calibration = jobs::read_calibration(&args.calibration)?;
+    let series =
+        sources::load_variometer_file(&args.variometer, args.station.as_deref(), "variometer")?;
+    tracing::info!(file = %args.variometer.display(), samples = series.samples.len(), "{}", series.description);
+    jobs::correct(&series, &calibration, &args.station_flags.info(), &args.out)
+}
+
+/// Runs `geomag demo`: returns the outcome and the report text.
+pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
+    let scenario = sources::scenario(args.seed, "SIM", "LEMI025", "autodif");
+    let series = sources::VariometerSeries {
+        station: scenario.station.clone(),
+        sensor: scenario.sensor.clone(),
+        samples: scenario.variometer_samples().collect(),
+        iaga: None,
+        description: "simulated LEMI-025-like variometer".to_string(),
+    };
+    let reference: Vec<_> = (0..scenario.sample_count())
+        .map(|k| scenario.reference_sample(k))
+        .collect();
+    let settings = RunSettings {
+        calibrator: CalibratorSettings {
+            window: Window::All,
+            ..CalibratorSettings::default()
+        },
+        adopt: AdoptionModel::Constant,
+        station_info: StationInfo {
+            name: Some("Simulated observatory".to_string()),
+            latitude: Some("50.098".to_string()),
+            longitude: Some("4.595".to_string()),
+            elevation: Some("225".to_string()),
+        },
+    };
+    let outcome = jobs::run(
+        &series,
+        &scenario.spots(),
+        Some(&reference),
+        &settings,
+        &args.out,
+    )
+    .await?;
+    let truth = geomag_calibration::decompose::decompose(&scenario.variometer.matrix);
+    let mut text = format!(
+        "geomag demo: {} days of {} Hz samples from a misoriented LEMI-025-like variometer at {}, AutoDIF spots every 30 min, a reference variometer beside it; all nodes on the embedded bus\n",
+        scenario.duration_ns / NANOS_PER_DAY,
+        NANOS_PER_SECOND / scenario.sample_interval_ns,
+        scenario.station
+    );
+    text.push_str(&crate::report::render(&outcome, Some(&truth)));
+    Ok((outcome, text))
 }

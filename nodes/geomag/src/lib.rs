@@ -7,9 +7,15 @@
 //! - [`feeder`]: publishing inputs in data-time order, paced or as fast as the bus accepts.
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`router`]: zenoh's router mode.
+//! - [`jobs`]: `run`, `demo`, `correct`; [`calibration_file`], [`corrected`] and [`report`]
+//!   write their outputs.
 
 pub mod calibrate;
+pub mod calibration_file;
 pub mod cli;
+pub mod corrected;
 pub mod feeder;
+pub mod jobs;
+pub mod report;
 pub mod router;
 pub mod sources;

@@ -26,6 +26,22 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             .await
             .map(drop),
         Command::Router => geomag::router::run(&cli.bus, shutdown::signal()).await,
+        Command::Demo(args) => {
+            let (_, report) = cli::demo(args).await?;
+            print!("{report}");
+            Ok(())
+        }
+        Command::Run(args) => {
+            let outcome = cli::run(args).await?;
+            print!("{}", geomag::report::render(&outcome, None));
+            Ok(())
+        }
+        Command::Correct(args) => {
+            for path in cli::correct(args)? {
+                println!("Wrote {}", path.display());
+            }
+            Ok(())
+        }
     }
 }
 

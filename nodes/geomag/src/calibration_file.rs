@@ -1,0 +1,213 @@
+//! `calibration.json`: the calibration a run found, in the format of architecture.md
+//! (`format: geomag-calibration/1`). Numbers are written with full f64 precision (shortest
+//! round-trip form), so they read back exactly; a value that is not a number is `null`.
+
+use anyhow::{bail, Context, Result};
+use geomag_calibration::decompose::CONVENTION;
+use geomag_calibration::{AdoptedBaseline, AdoptionModel};
+use geomag_messages::time::{format_iso, parse_iso};
+use geomag_messages::{CalibrationMatrix, ComponentDetection, Diagnostic};
+use serde_json::{json, Map, Value};
+
+/// The format name written in the file.
+pub const FORMAT: &str = "geomag-calibration/1";
+
+fn detection(d: &[ComponentDetection; 3]) -> Value {
+    let one = |c: &ComponentDetection| json!({"slopes": c.slopes, "std_errors": c.std_errors, "correlations": c.correlations, "verdict": c.verdict.as_str()});
+    json!({"x": one(&d[0]), "y": one(&d[1]), "z": one(&d[2])})
+}
+
+/// Corrected minus reference, per component (nT).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceComparison {
+    /// RMS of the differences.
+    pub rms: [f64; 3],
+    /// Largest absolute difference.
+    pub max: [f64; 3],
+    /// Samples compared.
+    pub samples: usize,
+}
+
+/// Everything the file holds.
+pub struct CalibrationFile<'a> {
+    /// The final matrix.
+    pub matrix: &'a CalibrationMatrix,
+    /// The detection of the same fit.
+    pub diagnostic: Option<&'a Diagnostic>,
+    /// The adopted baseline.
+    pub adopted: &'a AdoptedBaseline,
+    /// F pier correction (nT).
+    pub f_pier_correction_nt: f64,
+    /// Comparison with a reference, if one was given.
+    pub reference: Option<ReferenceComparison>,
+}
+
+impl CalibrationFile<'_> {
+    /// The JSON document.
+    pub fn to_json(&self) -> Value {
+        let m = self.matrix;
+        let d = &m.decomposition;
+        let mut doc = json!({
+            "format": FORMAT,
+            "station": m.station,
+            "sensor": m.sensor,
+            "seq": m.seq,
+            "model": m.model.as_str(),
+            "window": {"start": format_iso(m.window_ns[0]), "end": format_iso(m.window_ns[1])},
+            "matrix": m.matrix,
+            "offset": m.offset,
+            "std_error": {"matrix": m.std_error_matrix, "offset": m.std_error_offset},
+            "residual_rms": m.residual_rms,
+            "condition_number": m.condition_number,
+            "field_uncertainty": m.field_uncertainty,
+            "spots_used": m.spots_used,
+            "spots_rejected": m.spots_rejected_ns.iter().map(|t| format_iso(*t)).collect::<Vec<_>>(),
+            "spots_uncovered": m.spots_uncovered_ns.iter().map(|t| format_iso(*t)).collect::<Vec<_>>(),
+            "decomposition": {
+                "convention": CONVENTION,
+                "scale": d.scale,
+                "angles_deg": {"alpha": d.alpha_deg, "beta": d.beta_deg, "gamma": d.gamma_deg},
+                "non_orthogonality_deg": d.non_orthogonality_deg,
+                "reflection": d.reflection,
+            },
+            "detection": match self.diagnostic {
+                Some(diag) => json!({"before": detection(&diag.before), "after": detection(&diag.after)}),
+                None => Value::Null,
+            },
+            "adopted_baseline": {
+                "model": self.adopted.model.name(),
+                "coefficients": {"x": self.adopted.coefficients[0], "y": self.adopted.coefficients[1], "z": self.adopted.coefficients[2]},
+                "valid": {"start": format_iso(self.adopted.valid_start_ns), "end": format_iso(self.adopted.valid_end_ns)},
+            },
+            "f_pier_correction": self.f_pier_correction_nt,
+        });
+        if let Some(refusal) = &m.refusal {
+            doc["refusal"] = Value::String(refusal.to_string());
+        }
+        if let Some(r) = &self.reference {
+            doc["reference"] = json!({"rms": r.rms, "max": r.max});
+        }
+        doc
+    }
+}
+
+/// What `correct` needs from a calibration file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AppliedCalibration {
+    /// Rows map (u, v, w) to x, y, z.
+    pub matrix: [[f64; 3]; 3],
+    /// Offsets (nT), used when there is no adopted baseline.
+    pub offset: [f64; 3],
+    /// The adopted baseline, if the file has one.
+    pub adopted: Option<AdoptedBaseline>,
+    /// Added to F (nT).
+    pub f_pier_correction_nt: f64,
+    /// `seq` of the matrix, if given.
+    pub seq: Option<u64>,
+}
+
+impl AppliedCalibration {
+    /// The baseline (or offset) to add at `t_ns`.
+    pub fn baseline_at(&self, t_ns: i64) -> [f64; 3] {
+        self.adopted.as_ref().map_or(self.offset, |a| a.at(t_ns))
+    }
+}
+
+fn numbers(v: &Value, what: &str) -> Result<Vec<f64>> {
+    let items = v
+        .as_array()
+        .with_context(|| format!("{what}: expected an array of numbers"))?;
+    items
+        .iter()
+        .map(|x| {
+            x.as_f64()
+                .with_context(|| format!("{what}: {x} is not a number"))
+        })
+        .collect()
+}
+
+fn triple(v: &Value, what: &str) -> Result<[f64; 3]> {
+    let n = numbers(v, what)?;
+    if n.len() != 3 {
+        bail!("{what}: expected 3 numbers, got {}", n.len());
+    }
+    Ok([n[0], n[1], n[2]])
+}
+
+/// Reads a calibration file; only `matrix` and `offset` are required.
+///
+/// # Errors
+/// Malformed JSON or a missing or malformed field, named.
+pub fn read(text: &str) -> Result<AppliedCalibration> {
+    let doc: Value = serde_json::from_str(text).context("not valid JSON")?;
+    let obj: &Map<String, Value> = doc.as_object().context("expected a JSON object")?;
+    let rows = obj
+        .get("matrix")
+        .context("field `matrix` is missing")?
+        .as_array()
+        .context("field `matrix`: expected 3 rows")?;
+    if rows.len() != 3 {
+        bail!("field `matrix`: expected 3 rows, got {}", rows.len());
+    }
+    let matrix = [
+        triple(&rows[0], "matrix[0]")?,
+        triple(&rows[1], "matrix[1]")?,
+        triple(&rows[2], "matrix[2]")?,
+    ];
+    let offset = triple(
+        obj.get("offset").context("field `offset` is missing")?,
+        "offset",
+    )?;
+    if matrix
+        .iter()
+        .flatten()
+        .chain(&offset)
+        .any(|x| !x.is_finite())
+    {
+        bail!("fields `matrix` and `offset` must hold finite numbers");
+    }
+    let adopted = match obj.get("adopted_baseline") {
+        None | Some(Value::Null) => None,
+        Some(a) => {
+            let model: AdoptionModel = a["model"]
+                .as_str()
+                .context("adopted_baseline.model: expected a string")?
+                .parse()
+                .map_err(anyhow::Error::msg)?;
+            let coefficients = [
+                numbers(&a["coefficients"]["x"], "adopted_baseline.coefficients.x")?,
+                numbers(&a["coefficients"]["y"], "adopted_baseline.coefficients.y")?,
+                numbers(&a["coefficients"]["z"], "adopted_baseline.coefficients.z")?,
+            ];
+            if coefficients
+                .iter()
+                .any(|c| c.is_empty() || c.iter().any(|x| !x.is_finite()))
+            {
+                bail!("adopted_baseline.coefficients: each component needs finite coefficients");
+            }
+            let time = |key: &str| -> Result<i64> {
+                let text = a["valid"][key]
+                    .as_str()
+                    .with_context(|| format!("adopted_baseline.valid.{key}: expected a time"))?;
+                parse_iso(text).with_context(|| format!("adopted_baseline.valid.{key}"))
+            };
+            Some(AdoptedBaseline {
+                model,
+                coefficients,
+                valid_start_ns: time("start")?,
+                valid_end_ns: time("end")?,
+            })
+        }
+    };
+    let f_pier_correction_nt = match obj.get("f_pier_correction") {
+        None | Some(Value::Null) => 0.0,
+        Some(v) => v.as_f64().context("f_pier_correction: expected a number")?,
+    };
+    Ok(AppliedCalibration {
+        matrix,
+        offset,
+        adopted,
+        f_pier_correction_nt,
+        seq: obj.get("seq").and_then(Value::as_u64),
+    })
+}

@@ -1,0 +1,153 @@
+//! The corrected field as daily IAGA-2002 files (elements XYZF, Data Type `provisional`).
+
+use crate::calibration_file::AppliedCalibration;
+use crate::sources::VariometerSeries;
+use geomag_calibration::apply;
+use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
+use geomag_messages::time::NANOS_PER_DAY;
+use std::path::{Path, PathBuf};
+
+/// Station metadata for the header, from the input file or flags.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StationInfo {
+    /// Station name.
+    pub name: Option<String>,
+    /// Geodetic latitude (degrees).
+    pub latitude: Option<String>,
+    /// Geodetic longitude (degrees).
+    pub longitude: Option<String>,
+    /// Elevation (m).
+    pub elevation: Option<String>,
+}
+
+fn header(
+    series: &VariometerSeries,
+    info: &StationInfo,
+    interval_ns: i64,
+    calibration: &AppliedCalibration,
+) -> IagaHeader {
+    let from_file = |key: &str| {
+        series
+            .iaga
+            .as_ref()
+            .and_then(|f| f.header_value(key))
+            .map(str::to_string)
+    };
+    let pick = |flag: &Option<String>, key: &str, default: &str| {
+        flag.clone()
+            .or_else(|| from_file(key))
+            .unwrap_or_else(|| default.to_string())
+    };
+    let interval = iaga2002::interval_text(interval_ns);
+    let fields = vec![
+        ("Format", "IAGA-2002".to_string()),
+        (
+            "Source of Data",
+            from_file("Source of Data").unwrap_or_else(|| "geomag".to_string()),
+        ),
+        (
+            "Station Name",
+            pick(&info.name, "Station Name", &series.station),
+        ),
+        ("IAGA Code", series.station.clone()),
+        (
+            "Geodetic Latitude",
+            pick(&info.latitude, "Geodetic Latitude", ""),
+        ),
+        (
+            "Geodetic Longitude",
+            pick(&info.longitude, "Geodetic Longitude", ""),
+        ),
+        ("Elevation", pick(&info.elevation, "Elevation", "")),
+        ("Reported", "XYZF".to_string()),
+        (
+            "Sensor Orientation",
+            from_file("Sensor Orientation").unwrap_or_else(|| "UVW".to_string()),
+        ),
+        (
+            "Digital Sampling",
+            from_file("Digital Sampling").unwrap_or_else(|| interval.clone()),
+        ),
+        ("Data Interval Type", interval),
+        ("Data Type", "provisional".to_string()),
+    ];
+    let seq = calibration
+        .seq
+        .map_or(String::new(), |s| format!(" seq {s}"));
+    IagaHeader {
+        fields: fields
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
+        comments: vec![
+            format!("Corrected by geomag: M·v + baseline, calibration{seq}"),
+            format!("F pier correction {} nT", calibration.f_pier_correction_nt),
+        ],
+        station: series.station.clone(),
+        elements: ["X", "Y", "Z", "F"].map(String::from),
+    }
+}
+
+/// Writes one file per UTC day into `dir`, returning the paths written. F is the input's F plus
+/// the pier correction, or 88888.00 when the input has no F.
+///
+/// # Errors
+/// I/O errors, naming the file.
+pub fn write_daily(
+    dir: &Path,
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+) -> anyhow::Result<Vec<PathBuf>> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let interval =
+        geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
+    let has_f = series.samples.iter().any(|s| s.f.is_finite());
+    let fills = [
+        MISSING,
+        MISSING,
+        MISSING,
+        if has_f { MISSING } else { NOT_RECORDED },
+    ];
+    let header = header(series, info, interval, calibration);
+    let mut written = Vec::new();
+    let mut start = 0;
+    while start < series.samples.len() {
+        let day = series.samples[start].t_ns.div_euclid(NANOS_PER_DAY);
+        let end = start
+            + series.samples[start..]
+                .iter()
+                .position(|s| s.t_ns.div_euclid(NANOS_PER_DAY) != day)
+                .unwrap_or(series.samples.len() - start);
+        let day_samples = &series.samples[start..end];
+        let times: Vec<i64> = day_samples.iter().map(|s| s.t_ns).collect();
+        let values: Vec<[f64; 4]> = day_samples
+            .iter()
+            .map(|s| {
+                let xyz = apply(
+                    &calibration.matrix,
+                    &calibration.baseline_at(s.t_ns),
+                    &s.uvw,
+                );
+                [
+                    xyz[0],
+                    xyz[1],
+                    xyz[2],
+                    s.f + calibration.f_pier_correction_nt,
+                ]
+            })
+            .collect();
+        let path = dir.join(iaga2002::daily_file_name(
+            &series.station,
+            day * NANOS_PER_DAY,
+            'p',
+            interval,
+        ));
+        std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        written.push(path);
+        start = end;
+    }
+    Ok(written)
+}

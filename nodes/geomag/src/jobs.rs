@@ -1,0 +1,394 @@
+//! The jobs observatory staff run first: `run` (the pipeline on files), `demo` (the paper's
+//! case study, simulated) and `correct` (apply a known calibration). All nodes run in one
+//! process on the embedded bus.
+
+use crate::calibrate::{self, CalibrateConfig, Report};
+use crate::calibration_file::{self, AppliedCalibration, CalibrationFile, ReferenceComparison};
+use crate::corrected::{self, StationInfo};
+use crate::feeder::{self, Pace};
+use crate::sources::VariometerSeries;
+use anyhow::{bail, Context, Result};
+use geomag_bus::{Inbox, Overflow};
+use geomag_calibration::feed::{batches, merged};
+use geomag_calibration::{baseline, AdoptedBaseline, AdoptionModel, CalibratorSettings};
+use geomag_messages::keys::CalibrationStream;
+use geomag_messages::time::format_iso;
+use geomag_messages::{
+    codec, AbsoluteSpot, BaselinePoint, BaselineStatus, CalibrationMatrix, Diagnostic, Topic,
+    VariometerSample,
+};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Samples per published batch in the jobs (well under the lateness at 1 Hz).
+pub const JOB_BATCH: usize = 60;
+
+/// A staging directory inside the output directory: outputs appear in place only when the
+/// whole job succeeded.
+pub struct Staging {
+    out: PathBuf,
+    dir: PathBuf,
+    committed: bool,
+}
+
+impl Staging {
+    /// Creates `out` if needed and a fresh staging directory inside it.
+    ///
+    /// # Errors
+    /// I/O errors, naming the directory.
+    pub fn new(out: &Path) -> Result<Staging> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        let dir = out.join(format!(".geomag-partial-{}", std::process::id()));
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("cannot clear {}", dir.display()))?;
+        }
+        std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        Ok(Staging {
+            out: out.to_path_buf(),
+            dir,
+            committed: false,
+        })
+    }
+
+    /// Where to write a staged output.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// Moves every staged output into place (replacing older ones of the same name).
+    ///
+    /// # Errors
+    /// I/O errors, naming the file.
+    pub fn commit(mut self) -> Result<()> {
+        for entry in std::fs::read_dir(&self.dir)? {
+            let entry = entry?;
+            let target = self.out.join(entry.file_name());
+            if target.is_dir() {
+                std::fs::remove_dir_all(&target)
+                    .with_context(|| format!("cannot replace {}", target.display()))?;
+            }
+            std::fs::rename(entry.path(), &target)
+                .with_context(|| format!("cannot move {} into place", target.display()))?;
+        }
+        std::fs::remove_dir(&self.dir)?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// Settings of a run.
+#[derive(Debug, Clone)]
+pub struct RunSettings {
+    /// The calibration node's settings (`run` defaults to `--window all`).
+    pub calibrator: CalibratorSettings,
+    /// The adopted baseline model.
+    pub adopt: AdoptionModel,
+    /// Header metadata for the corrected files.
+    pub station_info: StationInfo,
+}
+
+/// What a run produced.
+pub struct RunOutcome {
+    /// The final matrix.
+    pub matrix: CalibrationMatrix,
+    /// Its detection.
+    pub diagnostic: Option<Diagnostic>,
+    /// Every matrix published, in order.
+    pub matrices: Vec<CalibrationMatrix>,
+    /// Baselines of every spot with the final matrix.
+    pub baselines: Vec<BaselinePoint>,
+    /// The adopted baseline.
+    pub adopted: AdoptedBaseline,
+    /// Corrected minus reference.
+    pub reference: Option<ReferenceComparison>,
+    /// The node's counters.
+    pub report: Report,
+    /// Files written.
+    pub written: Vec<PathBuf>,
+}
+
+/// Publishes the inputs merged in data-time order into a calibration node on the embedded bus
+/// and collects what it publishes.
+async fn calibrate_on_embedded_bus(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    settings: &CalibratorSettings,
+) -> Result<(
+    Vec<CalibrationMatrix>,
+    Vec<BaselinePoint>,
+    Vec<Diagnostic>,
+    Report,
+)> {
+    let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
+    let outputs = format!("geomag/{}/calibration/{}/*", series.station, series.sensor);
+    let collector = Inbox::subscribe(&session, &[outputs], 1 << 20, Overflow::Block).await?;
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = CalibrateConfig {
+        stations: series.station.clone(),
+        calibrator: settings.clone(),
+        overflow: Overflow::Block,
+        ..CalibrateConfig::default()
+    };
+    let node = tokio::spawn(calibrate::run(
+        session.clone(),
+        config,
+        Some(ready_tx),
+        async {
+            let _ = stop_rx.await;
+        },
+    ));
+    ready_rx
+        .await
+        .context("the calibration node did not start")?;
+    let records = merged(
+        batches(
+            series.samples.iter().copied(),
+            JOB_BATCH,
+            &series.station,
+            &series.sensor,
+        ),
+        spots.iter().cloned(),
+    );
+    feeder::publish(&session, records, Pace::Max, None, std::future::pending()).await?;
+    // In-process delivery is synchronous: every input is queued at the node by now.
+    let _ = stop_tx.send(());
+    let report = node.await.context("the calibration node failed")??;
+    let (mut matrices, mut baselines, mut diagnostics) = (Vec::new(), Vec::new(), Vec::new());
+    while let Some(received) = collector.try_recv() {
+        match Topic::parse(&received.key)? {
+            Topic::Calibration {
+                stream: CalibrationStream::Matrix,
+                ..
+            } => matrices.push(codec::decode(&received.payload)?),
+            Topic::Calibration {
+                stream: CalibrationStream::Baseline,
+                ..
+            } => baselines.push(codec::decode(&received.payload)?),
+            Topic::Calibration {
+                stream: CalibrationStream::Diagnostic,
+                ..
+            } => diagnostics.push(codec::decode(&received.payload)?),
+            _ => {}
+        }
+    }
+    let _ = session.close().await;
+    Ok((matrices, baselines, diagnostics, report))
+}
+
+fn compare_with_reference(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    reference: &[VariometerSample],
+) -> Option<ReferenceComparison> {
+    let by_time: HashMap<i64, [f64; 3]> = reference.iter().map(|s| (s.t_ns, s.uvw)).collect();
+    let (mut sq, mut max, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
+    for s in &series.samples {
+        let Some(r) = by_time.get(&s.t_ns) else {
+            continue;
+        };
+        let x = geomag_calibration::apply(
+            &calibration.matrix,
+            &calibration.baseline_at(s.t_ns),
+            &s.uvw,
+        );
+        if x.iter().chain(r).any(|v| !v.is_finite()) {
+            continue;
+        }
+        for c in 0..3 {
+            let d = x[c] - r[c];
+            sq[c] += d * d;
+            max[c] = max[c].max(d.abs());
+        }
+        n += 1;
+    }
+    (n > 0).then(|| ReferenceComparison {
+        rms: sq.map(|s| (s / n as f64).sqrt()),
+        max,
+        samples: n,
+    })
+}
+
+fn baselines_csv(rows: &[BaselinePoint]) -> String {
+    let mut out = String::from("time,status,before_x,before_y,before_z,after_x,after_y,after_z\n");
+    let v = |x: f64| {
+        if x.is_finite() {
+            format!("{x}")
+        } else {
+            String::new()
+        }
+    };
+    for b in rows {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{}",
+            format_iso(b.t_ns),
+            b.status.as_str(),
+            v(b.before[0]),
+            v(b.before[1]),
+            v(b.before[2]),
+            v(b.after[0]),
+            v(b.after[1]),
+            v(b.after[2])
+        );
+    }
+    out
+}
+
+/// Runs the pipeline on a variometer series and its spots and writes `calibration.json`,
+/// `baselines.csv` and `corrected/` into `out` — all of them, or none.
+///
+/// # Errors
+/// No spot could be paired, or an output could not be written.
+pub async fn run(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    reference: Option<&[VariometerSample]>,
+    settings: &RunSettings,
+    out: &Path,
+) -> Result<RunOutcome> {
+    if series.samples.is_empty() {
+        bail!("the variometer input holds no sample");
+    }
+    let (matrices, node_baselines, diagnostics, report) =
+        calibrate_on_embedded_bus(series, spots, &settings.calibrator).await?;
+    let Some(matrix) = matrices.last().cloned() else {
+        bail!(
+            "no calibration: none of the {} spots could be paired with the variometer ({} uncovered, {} late)",
+            spots.len(),
+            report.stats.spots_uncovered,
+            report.stats.spots_late
+        );
+    };
+    let diagnostic = diagnostics
+        .iter()
+        .rfind(|d| d.matrix_seq == matrix.seq)
+        .cloned();
+
+    // Baselines of every spot with the final matrix; status from the final fit.
+    let spots_by_time: HashMap<i64, &AbsoluteSpot> = spots.iter().map(|s| (s.t_ns, s)).collect();
+    let mut baselines = node_baselines;
+    let (mut times_used, mut values_used, mut weights_used) = (Vec::new(), Vec::new(), Vec::new());
+    for b in &mut baselines {
+        b.matrix_seq = matrix.seq;
+        let Some(spot) = spots_by_time.get(&b.t_ns) else {
+            continue;
+        };
+        if b.status == BaselineStatus::Uncovered {
+            continue;
+        }
+        // before = spot − v gives back the variometer value the node paired.
+        let v = [0, 1, 2].map(|c| spot.xyz[c] - b.before[c]);
+        b.after = baseline::after(&spot.xyz, &matrix.matrix, &v);
+        if b.status != BaselineStatus::Late {
+            b.status = if matrix.spots_rejected_ns.contains(&b.t_ns) {
+                BaselineStatus::Rejected
+            } else {
+                BaselineStatus::Used
+            };
+        }
+        if b.status == BaselineStatus::Used
+            && matrix.window_ns[0] <= b.t_ns
+            && b.t_ns <= matrix.window_ns[1]
+        {
+            times_used.push(b.t_ns);
+            values_used.push(b.after);
+            weights_used.push(spot.sigma.map_or([1.0; 3], |s| s.map(|s| 1.0 / (s * s))));
+        }
+    }
+    let adopted = AdoptedBaseline::fit(settings.adopt, &times_used, &values_used, &weights_used)
+        .with_context(|| {
+            format!(
+                "cannot adopt a {} baseline on {} spots",
+                settings.adopt.name(),
+                times_used.len()
+            )
+        })?;
+    let applied = AppliedCalibration {
+        matrix: matrix.matrix,
+        offset: matrix.offset,
+        adopted: Some(adopted.clone()),
+        f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
+        seq: Some(matrix.seq),
+    };
+    let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
+
+    let staging = Staging::new(out)?;
+    let file = CalibrationFile {
+        matrix: &matrix,
+        diagnostic: diagnostic.as_ref(),
+        adopted: &adopted,
+        f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
+        reference,
+    };
+    let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
+    std::fs::write(staging.path("calibration.json"), json)?;
+    std::fs::write(staging.path("baselines.csv"), baselines_csv(&baselines))?;
+    let corrected = corrected::write_daily(
+        &staging.path("corrected"),
+        series,
+        &applied,
+        &settings.station_info,
+    )?;
+    let written: Vec<PathBuf> = ["calibration.json", "baselines.csv"]
+        .iter()
+        .map(|n| out.join(n))
+        .chain(corrected.iter().map(|p| {
+            out.join("corrected")
+                .join(p.file_name().expect("a file name"))
+        }))
+        .collect();
+    staging.commit()?;
+    Ok(RunOutcome {
+        matrix,
+        diagnostic,
+        matrices,
+        baselines,
+        adopted,
+        reference,
+        report,
+        written,
+    })
+}
+
+/// Applies a known calibration to a variometer series, writing `corrected/` into `out`.
+///
+/// # Errors
+/// An output could not be written.
+pub fn correct(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    let staging = Staging::new(out)?;
+    let written = corrected::write_daily(&staging.path("corrected"), series, calibration, info)?;
+    let written = written
+        .iter()
+        .map(|p| {
+            out.join("corrected")
+                .join(p.file_name().expect("a file name"))
+        })
+        .collect();
+    staging.commit()?;
+    Ok(written)
+}
+
+/// Reads `calibration.json` (or another tool's file holding at least `matrix` and `offset`).
+///
+/// # Errors
+/// The file cannot be read or is malformed; the error names it.
+pub fn read_calibration(path: &Path) -> Result<AppliedCalibration> {
+    let text = crate::sources::read_text(path)?;
+    calibration_file::read(&text).with_context(|| format!("{}", path.display()))
+}

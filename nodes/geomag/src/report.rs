@@ -1,0 +1,159 @@
+//! The short report `demo` and `run` print: every number with its unit.
+
+use crate::jobs::RunOutcome;
+use geomag_messages::{BaselineStatus, Decomposition};
+use std::fmt::Write as _;
+
+fn range(values: impl Iterator<Item = f64>) -> f64 {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if hi >= lo {
+        hi - lo
+    } else {
+        f64::NAN
+    }
+}
+
+/// The report; `truth` is the simulated instrument when known.
+pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
+    let mut s = String::new();
+    let m = &outcome.matrix;
+    let used: Vec<_> = outcome
+        .baselines
+        .iter()
+        .filter(|b| b.status == BaselineStatus::Used)
+        .collect();
+    let names = ["X", "Y", "Z"];
+    let _ = writeln!(
+        s,
+        "Spots: {} used, {} rejected, {} uncovered, {} late",
+        used.len(),
+        m.spots_rejected_ns.len(),
+        outcome.report.stats.spots_uncovered,
+        outcome.report.stats.spots_late
+    );
+    for (label, pick) in [("before (spot - v)", 0usize), ("after (spot - M.v)", 1)] {
+        let _ = write!(s, "Baseline range {label:<19}:");
+        for c in 0..3 {
+            let r = range(
+                used.iter()
+                    .map(|b| if pick == 0 { b.before[c] } else { b.after[c] }),
+            );
+            let _ = write!(s, "  {} {r:9.3} nT", names[c]);
+        }
+        s.push('\n');
+    }
+    let refusal = m
+        .refusal
+        .as_ref()
+        .map_or(String::new(), |r| format!(" (full model refused: {r})"));
+    let _ = writeln!(
+        s,
+        "Matrix seq {}, model {}{refusal}; x = M.v + offset, 1-sigma standard errors:",
+        m.seq,
+        m.model.as_str()
+    );
+    for i in 0..3 {
+        let _ = write!(s, "  {}:", names[i]);
+        for j in 0..3 {
+            let _ = write!(
+                s,
+                " {:10.6} +- {:8.6}",
+                m.matrix[i][j], m.std_error_matrix[i][j]
+            );
+        }
+        let _ = writeln!(
+            s,
+            "   offset {:10.3} +- {:.3} nT",
+            m.offset[i], m.std_error_offset[i]
+        );
+    }
+    let _ = writeln!(
+        s,
+        "Residual RMS (nT): X {:.3} Y {:.3} Z {:.3}; field uncertainty (nT, 1 sigma): X {:.3} Y {:.3} Z {:.3}; condition number {:.1}",
+        m.residual_rms[0], m.residual_rms[1], m.residual_rms[2], m.field_uncertainty[0], m.field_uncertainty[1], m.field_uncertainty[2],
+        m.condition_number.iter().copied().fold(0.0, f64::max)
+    );
+    let d = &m.decomposition;
+    let _ = writeln!(
+        s,
+        "Decomposition (A = Rz(gamma).Ry(beta).Rx(alpha).U.diag(scale)){}:",
+        if truth.is_some() {
+            ", fitted vs simulated truth"
+        } else {
+            ""
+        }
+    );
+    let pair = |fitted: f64, truth: Option<f64>, digits: usize| match truth {
+        Some(t) => format!("{fitted:.digits$} (truth {t:.digits$})"),
+        None => format!("{fitted:.digits$}"),
+    };
+    for c in 0..3 {
+        let _ = writeln!(
+            s,
+            "  scale {}: {}",
+            ["U", "V", "W"][c],
+            pair(d.scale[c], truth.map(|t| t.scale[c]), 5)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  alpha {} deg, beta {} deg, gamma {} deg",
+        pair(d.alpha_deg, truth.map(|t| t.alpha_deg), 3),
+        pair(d.beta_deg, truth.map(|t| t.beta_deg), 3),
+        pair(d.gamma_deg, truth.map(|t| t.gamma_deg), 3)
+    );
+    let _ = writeln!(
+        s,
+        "  non-orthogonality {} / {} / {} deg{}",
+        pair(
+            d.non_orthogonality_deg[0],
+            truth.map(|t| t.non_orthogonality_deg[0]),
+            3
+        ),
+        pair(
+            d.non_orthogonality_deg[1],
+            truth.map(|t| t.non_orthogonality_deg[1]),
+            3
+        ),
+        pair(
+            d.non_orthogonality_deg[2],
+            truth.map(|t| t.non_orthogonality_deg[2]),
+            3
+        ),
+        if d.reflection {
+            ", reflection (det < 0)"
+        } else {
+            ""
+        }
+    );
+    if let Some(diag) = &outcome.diagnostic {
+        let verdicts = |d: &[geomag_messages::ComponentDetection; 3]| {
+            d.iter()
+                .zip(names)
+                .map(|(c, n)| format!("{n} {}", c.verdict.as_str()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(
+            s,
+            "Detection before calibration: {}; after: {}",
+            verdicts(&diag.before),
+            verdicts(&diag.after)
+        );
+    }
+    if let Some(r) = &outcome.reference {
+        let _ = writeln!(
+            s,
+            "Corrected - reference over {} samples (nT): RMS X {:.3} Y {:.3} Z {:.3}; max |diff| X {:.3} Y {:.3} Z {:.3}",
+            r.samples, r.rms[0], r.rms[1], r.rms[2], r.max[0], r.max[1], r.max[2]
+        );
+    }
+    for path in &outcome.written {
+        let _ = writeln!(s, "Wrote {}", path.display());
+    }
+    s
+}

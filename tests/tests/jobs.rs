@@ -1,0 +1,421 @@
+//! The jobs: `run`, `correct` and `demo` on simulated and real files; bad input.
+
+use crate::util::geomag_binary;
+use geomag::cli::{self, CorrectArgs, DemoArgs, RunArgs, StationFlags};
+use geomag_calibration::simulate::Scenario;
+use geomag_calibration::AdoptionModel;
+use geomag_calibration::RobustRule;
+use geomag_formats::csv::{write_spots, write_variometer};
+use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
+use geomag_messages::time::NANOS_PER_DAY;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn shared(path: &str) -> PathBuf {
+    PathBuf::from(format!(
+        "{}/../../shared/data/{path}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+}
+
+fn no_station() -> StationFlags {
+    StationFlags {
+        station_name: None,
+        latitude: None,
+        longitude: None,
+        elevation: None,
+    }
+}
+
+fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
+    RunArgs {
+        variometer: variometer.to_path_buf(),
+        absolutes: absolutes.to_path_buf(),
+        reference: None,
+        out: out.to_path_buf(),
+        window: "all".to_string(),
+        robust: RobustRule::Tukey,
+        adopt: AdoptionModel::Constant,
+        station: None,
+        sensor: "variometer".to_string(),
+        pier_correction: 0.0,
+        min_spots: 24,
+        max_field_uncertainty: 0.5,
+        max_condition: 1000.0,
+        station_flags: no_station(),
+    }
+}
+
+fn two_days() -> Scenario {
+    let mut s = Scenario::paper_case(61);
+    s.duration_ns = 2 * NANOS_PER_DAY;
+    s
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn assert_matches_truth(json: &Value, scenario: &Scenario) {
+    for i in 0..3 {
+        for j in 0..3 {
+            let fitted = json["matrix"][i][j].as_f64().unwrap();
+            let se = json["std_error"]["matrix"][i][j].as_f64().unwrap();
+            let z = (fitted - scenario.variometer.matrix[i][j]) / se;
+            assert!(
+                z.abs() < 4.0,
+                "matrix[{i}][{j}] is {z:.2} SE from the truth"
+            );
+        }
+    }
+}
+
+fn corrected_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("corrected"))
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_files() {
+    let scenario = two_days();
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let iaga = dir.path().join("sim.sec");
+    let header = IagaHeader {
+        fields: iaga2002::MANDATORY_KEYS
+            .iter()
+            .map(|k| {
+                (
+                    k.to_string(),
+                    match *k {
+                        "Format" => "IAGA-2002".to_string(),
+                        "IAGA Code" => "SIM".to_string(),
+                        "Reported" => "XYZF".to_string(),
+                        _ => "test".to_string(),
+                    },
+                )
+            })
+            .collect(),
+        comments: vec![],
+        station: "SIM".to_string(),
+        elements: ["X", "Y", "Z", "F"].map(String::from),
+    };
+    let values: Vec<[f64; 4]> = samples
+        .iter()
+        .map(|s| [s.uvw[0], s.uvw[1], s.uvw[2], s.f])
+        .collect();
+    std::fs::write(
+        &iaga,
+        iaga2002::write(
+            &header,
+            &samples.iter().map(|s| s.t_ns).collect::<Vec<_>>(),
+            &values,
+            [MISSING; 4],
+        ),
+    )
+    .unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+
+    for variometer in [&csv, &iaga] {
+        let out = dir.path().join(format!(
+            "out-{}",
+            variometer.extension().unwrap().to_string_lossy()
+        ));
+        let outcome = cli::run(run_args(variometer, &spots, &out)).await.unwrap();
+        assert_eq!(outcome.report.stats.spots_late, 0, "no spot reported late");
+        assert_eq!(outcome.report.stats.spots, scenario.spots().len() as u64);
+        let json = read_json(&out.join("calibration.json"));
+        assert_eq!(json["format"], "geomag-calibration/1");
+        assert_eq!(json["model"], "full");
+        assert_matches_truth(&json, &scenario);
+        assert_eq!(corrected_files(&out).len(), 2, "one file per UTC day");
+
+        let again = dir.path().join("again");
+        let _ = std::fs::remove_dir_all(&again);
+        cli::correct(CorrectArgs {
+            variometer: variometer.to_path_buf(),
+            calibration: out.join("calibration.json"),
+            out: again.clone(),
+            station: None,
+            station_flags: no_station(),
+        })
+        .unwrap();
+        assert_eq!(
+            corrected_files(&again),
+            corrected_files(&out),
+            "correct reproduces run's corrected files byte for byte"
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_on_the_real_dourbes_pair_rejects_the_1941_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = shared("magpy/dou-autodif-2020-08-01");
+    let mut args = run_args(
+        &base.join("variometer-implied-2020-08-01.csv"),
+        &base.join("spots-2020-08-01.csv"),
+        dir.path(),
+    );
+    args.station = Some("DOU".to_string());
+    let outcome = cli::run(args).await.unwrap();
+    let json = read_json(&dir.path().join("calibration.json"));
+    let rejected: Vec<&str> = json["spots_rejected"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(
+        rejected.iter().any(|t| t.starts_with("2020-08-01T19:41")),
+        "spots_rejected = {rejected:?}"
+    );
+    assert_eq!(json["station"], "DOU");
+    assert!(json["field_uncertainty"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|u| u.as_f64().unwrap() < 0.5));
+    let baselines = std::fs::read_to_string(dir.path().join("baselines.csv")).unwrap();
+    assert!(
+        baselines
+            .lines()
+            .any(|l| l.starts_with("2020-08-01T19:41") && l.contains(",rejected,")),
+        "{baselines}"
+    );
+    assert_eq!(outcome.report.stats.spots, 48);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference() {
+    let dir = tempfile::tempdir().unwrap();
+    let (outcome, report) = cli::demo(DemoArgs {
+        out: dir.path().to_path_buf(),
+        seed: 1,
+    })
+    .await
+    .unwrap();
+    let reference = outcome.reference.unwrap();
+    assert!(
+        reference.rms.iter().chain(&reference.max).all(|d| *d < 1.0),
+        "corrected − reference {reference:?}"
+    );
+    for needle in [
+        "Baseline range before",
+        "Matrix seq",
+        "truth",
+        "Detection before calibration",
+        "Corrected - reference",
+    ] {
+        assert!(
+            report.contains(needle),
+            "report lacks {needle:?}:\n{report}"
+        );
+    }
+    let json = read_json(&dir.path().join("calibration.json"));
+    assert!(json["reference"]["rms"].is_array());
+    assert_eq!(corrected_files(dir.path()).len(), 4);
+}
+
+fn correct_file(input: &Path, calibration: &str) -> (tempfile::TempDir, Vec<(String, Vec<u8>)>) {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("cal.json");
+    std::fs::write(&cal, calibration).unwrap();
+    let out = dir.path().join("out");
+    cli::correct(CorrectArgs {
+        variometer: input.to_path_buf(),
+        calibration: cal,
+        out: out.clone(),
+        station: None,
+        station_flags: no_station(),
+    })
+    .unwrap();
+    let files = corrected_files(&out);
+    (dir, files)
+}
+
+#[test]
+fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
+    let calibration = r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#;
+    for name in [
+        "usgs/bou20141101vmin.min",
+        "usgs/BOU20200101vsec.sec",
+        "magpy/example5.sec",
+        "usgs/BOU202005vmin.min",
+    ] {
+        let (_dir, files) = correct_file(&shared(name), calibration);
+        assert_eq!(files.len(), 1, "{name}");
+        let text = String::from_utf8(files[0].1.clone()).unwrap();
+        let parsed = geomag_formats::iaga2002::IagaFile::parse(&text).unwrap();
+        assert_eq!(
+            parsed.elements,
+            ["X", "Y", "Z", "F"].map(String::from),
+            "{name}"
+        );
+        assert_eq!(parsed.header_value("Data Type"), Some("provisional"));
+        if name.contains("BOU202005") {
+            // H and E only: a missing input component gives missing outputs.
+            assert!(text.lines().last().unwrap().contains("99999.00"), "{name}");
+        } else {
+            let complete = parsed.values.iter().filter(|v| v[0].is_finite()).count();
+            assert!(
+                complete * 100 >= parsed.values.len() * 99,
+                "{name}: {complete} of {} rows corrected",
+                parsed.values.len()
+            );
+        }
+    }
+    assert_eq!(
+        correct_file(&shared("magpy/example5.sec"), calibration).1[0].0,
+        "wic20180829psec.sec"
+    );
+    assert_eq!(
+        correct_file(&shared("usgs/bou20141101vmin.min"), calibration).1[0].0,
+        "bou20141101pmin.min"
+    );
+
+    // XYZF input with F not recorded (88888) on one row: built from a shared file.
+    let source = std::fs::read_to_string(shared("usgs/BOU20200101vsec.sec")).unwrap();
+    let fixture: String = source
+        .lines()
+        .map(|l| {
+            if l.starts_with("DATE") {
+                l.replace("BOUH ", "BOUX ").replace("BOUE ", "BOUY ")
+            } else if l.starts_with("2020-01-01 00:00:07") {
+                format!("{}  88888.00", &l[..60])
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("bou20200101vsec.sec");
+    std::fs::write(&input, fixture).unwrap();
+    let (_d, files) = correct_file(&input, calibration);
+    let text = String::from_utf8(files[0].1.clone()).unwrap();
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("2020-01-01 00:00:07"))
+        .unwrap();
+    assert!(
+        row.ends_with("99999.00"),
+        "a missing F stays missing: {row}"
+    );
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("2020-01-01 00:00:06"))
+        .unwrap();
+    assert!(row.ends_with("51815.05") || !row.contains("99999"), "{row}");
+}
+
+/// Runs the binary and expects a clean failure naming `needle`, leaving no outputs behind.
+fn fails_cleanly(args: &[&str], out: &Path, needle: &str) {
+    let output = Command::new(geomag_binary()).args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{args:?} succeeded");
+    assert_eq!(output.status.code(), Some(1), "{args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        stderr.contains(needle),
+        "{args:?}: stderr lacks {needle:?}:\n{stderr}"
+    );
+    assert!(
+        !out.join("calibration.json").exists() && !out.join("corrected").exists(),
+        "outputs left behind in {}",
+        out.display()
+    );
+    if out.exists() {
+        assert_eq!(
+            std::fs::read_dir(out).unwrap().count(),
+            0,
+            "nothing at all is left in {}",
+            out.display()
+        );
+    }
+}
+
+#[test]
+fn bad_input_gives_a_clear_error_and_leaves_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    let good_spots = shared("magpy/dou-autodif-2020-08-01/spots-2020-08-01.csv");
+    let good_vario = shared("magpy/dou-autodif-2020-08-01/variometer-implied-2020-08-01.csv");
+    let vario_text = std::fs::read_to_string(&good_vario).unwrap();
+    let lines: Vec<&str> = vario_text.lines().collect();
+
+    std::fs::write(d("bad-header.sec"), " Format                 IAGA-2002                                    |\nnot a header line\n").unwrap();
+    let mut swapped = lines.clone();
+    swapped.swap(4, 5);
+    std::fs::write(d("non-increasing.csv"), swapped.join("\n")).unwrap();
+    std::fs::write(d("no-columns.csv"), "time,x,y\n2020-08-01T00:11:13Z,1,2\n").unwrap();
+    let mut unparsable = lines.iter().map(|l| l.to_string()).collect::<Vec<_>>();
+    unparsable[2] = unparsable[2].replace("252.535", "25x.535");
+    std::fs::write(d("unparsable.csv"), unparsable.join("\n")).unwrap();
+
+    let out = d("out");
+    let s = |p: &Path| p.to_string_lossy().into_owned();
+    let run = |vario: &Path, spots: &Path| {
+        vec![
+            "run".to_string(),
+            "--variometer".into(),
+            s(vario),
+            "--absolutes".into(),
+            s(spots),
+            "--out".into(),
+            s(&out),
+        ]
+    };
+    let cases: Vec<(Vec<String>, String)> = vec![
+        (
+            run(&d("missing.csv"), &good_spots),
+            format!("{}", d("missing.csv").display()),
+        ),
+        (
+            run(&d("bad-header.sec"), &good_spots),
+            format!("{}:2", d("bad-header.sec").display()),
+        ),
+        (
+            run(&d("non-increasing.csv"), &good_spots),
+            format!("{}:6: field time", d("non-increasing.csv").display()),
+        ),
+        (
+            run(&good_vario, &d("no-columns.csv")),
+            format!("{}:1: field x,y,z", d("no-columns.csv").display()),
+        ),
+        (
+            run(&d("unparsable.csv"), &good_spots),
+            format!("{}:3: field v", d("unparsable.csv").display()),
+        ),
+        (
+            vec![
+                "correct".into(),
+                "--variometer".into(),
+                s(&d("bad-header.sec")),
+                "--calibration".into(),
+                s(&d("missing.json")),
+                "--out".into(),
+                s(&out),
+            ],
+            format!("{}", d("missing.json").display()),
+        ),
+    ];
+    for (args, needle) in cases {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        fails_cleanly(&args, &out, &needle);
+    }
+}

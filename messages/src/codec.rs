@@ -52,6 +52,9 @@ pub enum CodecError {
         /// Number of bytes left over.
         extra: usize,
     },
+    /// The schema is not one this build reads.
+    #[error("unknown schema {0:?}")]
+    UnknownSchema(String),
     /// The message could not be encoded.
     #[error("cannot encode {schema_type}: {source}")]
     Encode {

@@ -521,3 +521,74 @@ impl Message for Alert {
         self.t_ns
     }
 }
+
+/// Any message, decoded by its schema name.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyMessage {
+    /// A `VariometerBatch`.
+    VariometerBatch(VariometerBatch),
+    /// An `AbsoluteSpot`.
+    AbsoluteSpot(AbsoluteSpot),
+    /// A `CalibrationMatrix`.
+    CalibrationMatrix(CalibrationMatrix),
+    /// A `BaselinePoint`.
+    BaselinePoint(BaselinePoint),
+    /// A `Diagnostic`.
+    Diagnostic(Diagnostic),
+    /// A `CorrectedBatch`.
+    CorrectedBatch(CorrectedBatch),
+    /// An `Alert`.
+    Alert(Alert),
+}
+
+/// Schema names this build reads, with their field descriptions.
+pub fn schemas() -> Vec<(String, &'static str)> {
+    vec![
+        (VariometerBatch::schema(), VariometerBatch::FIELDS),
+        (AbsoluteSpot::schema(), AbsoluteSpot::FIELDS),
+        (CalibrationMatrix::schema(), CalibrationMatrix::FIELDS),
+        (BaselinePoint::schema(), BaselinePoint::FIELDS),
+        (Diagnostic::schema(), Diagnostic::FIELDS),
+        (CorrectedBatch::schema(), CorrectedBatch::FIELDS),
+        (Alert::schema(), Alert::FIELDS),
+    ]
+}
+
+impl AnyMessage {
+    /// Decodes a payload of the named schema (`geomag/<Type>/<version>`).
+    ///
+    /// # Errors
+    /// [`crate::CodecError::UnknownSchema`] for a schema this build does not read, or the
+    /// decoding error.
+    pub fn decode(schema: &str, payload: &[u8]) -> Result<AnyMessage, crate::CodecError> {
+        use crate::codec::decode;
+        let any = match schema
+            .rsplit_once('/')
+            .map(|(name, _)| name)
+            .unwrap_or(schema)
+        {
+            "geomag/VariometerBatch" => AnyMessage::VariometerBatch(decode(payload)?),
+            "geomag/AbsoluteSpot" => AnyMessage::AbsoluteSpot(decode(payload)?),
+            "geomag/CalibrationMatrix" => AnyMessage::CalibrationMatrix(decode(payload)?),
+            "geomag/BaselinePoint" => AnyMessage::BaselinePoint(decode(payload)?),
+            "geomag/Diagnostic" => AnyMessage::Diagnostic(decode(payload)?),
+            "geomag/CorrectedBatch" => AnyMessage::CorrectedBatch(decode(payload)?),
+            "geomag/Alert" => AnyMessage::Alert(decode(payload)?),
+            _ => return Err(crate::CodecError::UnknownSchema(schema.to_string())),
+        };
+        Ok(any)
+    }
+
+    /// The instant the message describes.
+    pub fn log_time_ns(&self) -> i64 {
+        match self {
+            AnyMessage::VariometerBatch(m) => m.log_time_ns(),
+            AnyMessage::AbsoluteSpot(m) => m.log_time_ns(),
+            AnyMessage::CalibrationMatrix(m) => m.log_time_ns(),
+            AnyMessage::BaselinePoint(m) => m.log_time_ns(),
+            AnyMessage::Diagnostic(m) => m.log_time_ns(),
+            AnyMessage::CorrectedBatch(m) => m.log_time_ns(),
+            AnyMessage::Alert(m) => m.log_time_ns(),
+        }
+    }
+}

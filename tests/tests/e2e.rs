@@ -10,3 +10,6 @@ mod processes;
 
 // The jobs observatory staff run: run, correct, demo.
 mod jobs;
+
+// Record and replay: the determinism contract.
+mod replay;

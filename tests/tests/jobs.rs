@@ -43,6 +43,7 @@ fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
         min_spots: 24,
         max_field_uncertainty: 0.5,
         max_condition: 1000.0,
+        record: None,
         station_flags: no_station(),
     }
 }
@@ -206,6 +207,8 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
     let (outcome, report) = cli::demo(DemoArgs {
         out: dir.path().to_path_buf(),
         seed: 1,
+        days: 4,
+        record: None,
     })
     .await
     .unwrap();
@@ -229,6 +232,10 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
     let json = read_json(&dir.path().join("calibration.json"));
     assert!(json["reference"]["rms"].is_array());
     assert_eq!(corrected_files(dir.path()).len(), 4);
+    assert!(
+        dir.path().join("session.mcap").exists(),
+        "the demo always records its session"
+    );
 }
 
 fn correct_file(input: &Path, calibration: &str) -> (tempfile::TempDir, Vec<(String, Vec<u8>)>) {

@@ -1,10 +1,9 @@
 //! Nodes on the bus: the calibration node in its own session, sources in another, a probe
 //! beside the calibration node collecting what it publishes.
 
-use crate::util::{bounded, connected, free_port, listening, probe};
-use geomag::calibrate::{self, CalibrateConfig, Report};
+use crate::util::calibration_node;
+use geomag::calibrate::Report;
 use geomag::feeder::{self, Pace};
-use geomag_bus::Overflow;
 use geomag_calibration::feed::{batches, merged, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
@@ -59,72 +58,27 @@ type Garbage = Vec<(usize, String, Vec<u8>)>;
 
 /// Runs the calibration node in one session and publishes `records` from another.
 async fn through_the_bus(records: Vec<Record>, garbage: Garbage) -> (Seen, Report) {
-    let last_sample: HashMap<String, i64> = records
-        .iter()
-        .filter_map(|r| {
-            if let Record::Variometer(b) = r {
-                Some((b.station.clone(), b.samples.last()?.t_ns))
-            } else {
-                None
-            }
-        })
-        .fold(HashMap::new(), |mut m, (s, t)| {
-            let e = m.entry(s).or_insert(t);
+    let mut last_sample: HashMap<String, i64> = HashMap::new();
+    for r in &records {
+        if let Record::Variometer(b) = r {
+            let t = b.samples.last().map_or(i64::MIN, |s| s.t_ns);
+            let e = last_sample.entry(b.station.clone()).or_insert(t);
             *e = (*e).max(t);
-            m
-        });
-    let port = free_port();
-    let node_session = listening(port).await;
-    let probe = probe(
-        &node_session,
-        &["geomag/*/calibration/*/*", "geomag/*/corrected/*"],
-    )
-    .await;
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = CalibrateConfig {
-        overflow: Overflow::Block,
-        ..CalibrateConfig::default()
-    };
-    let node = tokio::spawn(calibrate::run(
-        node_session.clone(),
-        config,
-        Some(ready_tx),
-        async {
-            let _ = stop_rx.await;
-        },
-    ));
-    bounded("calibration node ready", ready_rx).await.unwrap();
-
-    let source = connected(port).await;
-    if garbage.is_empty() {
-        bounded(
-            "publishing",
-            feeder::publish(
-                &source,
-                records,
-                Pace::Max,
-                Some(Duration::from_secs(10)),
-                std::future::pending(),
-            ),
-        )
-        .await
-        .unwrap();
-    } else {
+        }
+    }
+    let (received, report) = calibration_node(last_sample, |source| async move {
+        let wait = Some(Duration::from_secs(10));
+        if garbage.is_empty() {
+            feeder::publish(&source, records, Pace::Max, wait, std::future::pending())
+                .await
+                .unwrap();
+            return;
+        }
         let mut garbage = garbage.into_iter().peekable();
         for (i, record) in records.into_iter().enumerate() {
-            bounded(
-                "publishing",
-                feeder::publish(
-                    &source,
-                    [record],
-                    Pace::Max,
-                    Some(Duration::from_secs(10)),
-                    std::future::pending(),
-                ),
-            )
-            .await
-            .unwrap();
+            feeder::publish(&source, [record], Pace::Max, wait, std::future::pending())
+                .await
+                .unwrap();
             while let Some((_, key, bytes)) = garbage.next_if(|(at, _, _)| *at == i) {
                 source
                     .put(key, bytes)
@@ -133,40 +87,12 @@ async fn through_the_bus(records: Vec<Record>, garbage: Garbage) -> (Seen, Repor
                     .unwrap();
             }
         }
-    }
-
-    // Wait until the node has corrected every station's last sample: it has all the input.
-    let mut seen = Seen::default();
-    let mut reached: HashMap<String, bool> =
-        last_sample.keys().map(|s| (s.clone(), false)).collect();
-    bounded("the corrected field of the last sample", async {
-        while reached.values().any(|r| !r) {
-            let received = probe.recv().await.unwrap();
-            seen.take(&received.key, &received.payload);
-            if let Some(batch) = seen
-                .corrected
-                .last()
-                .filter(|_| received.key.contains("/corrected/"))
-            {
-                if batch.samples.last().map(|s| s.t_ns) == last_sample.get(&batch.station).copied()
-                {
-                    reached.insert(batch.station.clone(), true);
-                }
-            }
-        }
     })
     .await;
-    let _ = stop_tx.send(());
-    let report = bounded("calibration node stop", node)
-        .await
-        .unwrap()
-        .unwrap();
-    // The probe shares the node's session: everything published is already queued.
-    while let Some(received) = probe.try_recv() {
-        seen.take(&received.key, &received.payload);
+    let mut seen = Seen::default();
+    for r in &received {
+        seen.take(&r.key, &r.payload);
     }
-    let _ = source.close().await;
-    let _ = node_session.close().await;
     (seen, report)
 }
 

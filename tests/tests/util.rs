@@ -1,6 +1,10 @@
 //! Helpers: loopback sessions, a probe that collects outputs, the real binary.
 
-use geomag_bus::{BusArgs, Inbox, Overflow};
+use geomag::calibrate::{self, CalibrateConfig, Report};
+use geomag_bus::{BusArgs, Inbox, Overflow, Received};
+use geomag_messages::{codec, CorrectedBatch};
+use std::collections::HashMap;
+use std::future::Future;
 use std::net::TcpListener;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -70,4 +74,71 @@ pub async fn wait_listening(port: u16) {
         }
     })
     .await;
+}
+
+/// Runs a fresh calibration node in a session of its own, lets `feed` publish from another
+/// session, waits until the node has corrected each station's last sample (`last_sample`),
+/// stops it, and returns everything it published, in order, with its report.
+pub async fn calibration_node<F, Fut>(
+    last_sample: HashMap<String, i64>,
+    feed: F,
+) -> (Vec<Received>, Report)
+where
+    F: FnOnce(zenoh::Session) -> Fut,
+    Fut: Future<Output = ()>,
+{
+    let port = free_port();
+    let node_session = listening(port).await;
+    let probe = probe(
+        &node_session,
+        &["geomag/*/calibration/*/*", "geomag/*/corrected/*"],
+    )
+    .await;
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = CalibrateConfig {
+        overflow: Overflow::Block,
+        ..CalibrateConfig::default()
+    };
+    let node = tokio::spawn(calibrate::run(
+        node_session.clone(),
+        config,
+        Some(ready_tx),
+        async {
+            let _ = stop_rx.await;
+        },
+    ));
+    bounded("calibration node ready", ready_rx).await.unwrap();
+    let source = connected(port).await;
+    bounded("publishing", feed(source.clone())).await;
+
+    let mut seen = Vec::new();
+    let mut reached: HashMap<String, bool> =
+        last_sample.keys().map(|s| (s.clone(), false)).collect();
+    bounded("the corrected field of the last sample", async {
+        while reached.values().any(|r| !r) {
+            let received = probe.recv().await.unwrap();
+            if received.key.contains("/corrected/") {
+                let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                if batch.samples.last().map(|s| s.t_ns) == last_sample.get(&batch.station).copied()
+                {
+                    reached.insert(batch.station.clone(), true);
+                }
+            }
+            seen.push(received);
+        }
+    })
+    .await;
+    let _ = stop_tx.send(());
+    let report = bounded("calibration node stop", node)
+        .await
+        .unwrap()
+        .unwrap();
+    // The probe shares the node's session: everything published is already queued.
+    while let Some(received) = probe.try_recv() {
+        seen.push(received);
+    }
+    let _ = source.close().await;
+    let _ = node_session.close().await;
+    (seen, report)
 }

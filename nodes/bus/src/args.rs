@@ -133,8 +133,8 @@ impl BusArgs {
     }
 }
 
-/// The embedded bus: a peer with no listener, no multicast or gossip scouting and no connect
-/// endpoints; it reaches no one but itself.
+/// The embedded bus: a peer with no listener, no multicast scouting and no connect endpoints;
+/// it reaches no one but itself.
 ///
 /// # Errors
 /// Never in practice; a refused setting would be [`BusError::Config`].
@@ -144,7 +144,6 @@ pub fn embedded_config() -> Result<zenoh::Config, BusError> {
     insert(&mut config, "listen/endpoints", "[]")?;
     insert(&mut config, "connect/endpoints", "[]")?;
     insert(&mut config, "scouting/multicast/enabled", "false")?;
-    insert(&mut config, "scouting/gossip/enabled", "false")?;
     insert(&mut config, "timestamping/enabled", "true")?;
     Ok(config)
 }

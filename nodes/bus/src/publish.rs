@@ -139,3 +139,47 @@ impl<M: Message> Publishers<M> {
             .await
     }
 }
+
+/// Publishers of already-encoded payloads on many keys, each with the encoding of its schema
+/// (replay forwards recorded bytes untouched).
+pub struct RawPublishers {
+    session: zenoh::Session,
+    by_key: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+}
+
+impl RawPublishers {
+    /// An empty set on `session`.
+    pub fn new(session: &zenoh::Session) -> Self {
+        RawPublishers {
+            session: session.clone(),
+            by_key: HashMap::new(),
+        }
+    }
+
+    /// Publishes `payload` on `key` with encoding `application/octet-stream;<schema>`.
+    ///
+    /// # Errors
+    /// [`BusError::Zenoh`] when the declaration or put fails.
+    pub async fn put(&mut self, key: &str, schema: &str, payload: Vec<u8>) -> Result<(), BusError> {
+        if !self.by_key.contains_key(key) {
+            let publisher = self
+                .session
+                .declare_publisher(key.to_string())
+                .congestion_control(CongestionControl::Block)
+                .encoding(Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string()))
+                .await
+                .map_err(|e| BusError::Zenoh {
+                    what: "publisher declaration",
+                    key: key.to_string(),
+                    reason: e.to_string(),
+                })?;
+            self.by_key.insert(key.to_string(), publisher);
+        }
+        let publisher = &self.by_key[key];
+        publisher.put(payload).await.map_err(|e| BusError::Zenoh {
+            what: "put",
+            key: key.to_string(),
+            reason: e.to_string(),
+        })
+    }
+}

@@ -58,6 +58,22 @@ pub enum Command {
         after_help = "Examples:\n  geomag correct --variometer wic20180829vsec.sec --calibration out/calibration.json --out corrected-out/"
     )]
     Correct(CorrectArgs),
+    /// Record topics to an MCAP file.
+    #[command(
+        after_help = "Examples:\n  geomag record --out session.mcap -e tcp/127.0.0.1:7447\n  geomag record --out dou.mcap --keys 'geomag/DOU/**' --split-duration 1d"
+    )]
+    Record(RecordArgs),
+    /// Replay recorded sessions onto the bus.
+    #[command(
+        after_help = "Examples:\n  geomag replay session.mcap --rate max -e tcp/127.0.0.1:7447\n  geomag replay session.mcap --keys 'geomag/*/variometer/*' --keys 'geomag/*/absolute/*' --start 2025-06-02T00:00:00Z\n  geomag replay session.mcap --remap geomag/=replay/geomag/"
+    )]
+    Replay(ReplayArgs),
+    /// Channels, counts, time span, schemas and a first message per channel of a recording.
+    #[command(after_help = "Examples:\n  geomag inspect recordings/demo-1day.mcap")]
+    Inspect {
+        /// The recording.
+        file: PathBuf,
+    },
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
@@ -146,6 +162,78 @@ pub struct DemoArgs {
     /// Seed of the simulated session.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Length of the simulated session in days.
+    #[arg(long, default_value_t = 4)]
+    pub days: i64,
+    /// The session recording (default DIR/session.mcap).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+/// Flags of `geomag record`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// Output file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: PathBuf,
+    /// Key expressions to record (repeatable).
+    #[arg(long, default_value = "geomag/**")]
+    pub keys: Vec<String>,
+    /// Start a new file past this size (e.g. 512MiB).
+    #[arg(long, value_name = "SIZE")]
+    pub split_size: Option<String>,
+    /// Start a new file past this span of data time (e.g. 1d).
+    #[arg(long, value_name = "DURATION")]
+    pub split_duration: Option<String>,
+    /// What a full queue does: block (back-pressure) or drop (counted).
+    #[arg(long, default_value = "drop")]
+    pub overflow: Overflow,
+}
+
+/// Flags of `geomag replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Recordings.
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// Speed factor (2 = twice as fast as recorded) or `max`.
+    #[arg(long, default_value = "1")]
+    pub rate: Pace,
+    /// First data time replayed (inclusive), ISO-8601 UTC.
+    #[arg(long)]
+    pub start: Option<String>,
+    /// End of the replay (exclusive), ISO-8601 UTC.
+    #[arg(long)]
+    pub end: Option<String>,
+    /// Key expressions replayed (repeatable; default all).
+    #[arg(long)]
+    pub keys: Vec<String>,
+    /// Start again at the end, until interrupted.
+    #[arg(long = "loop")]
+    pub looped: bool,
+    /// Replace a key prefix, FROM=TO (repeatable).
+    #[arg(long, value_parser = crate::replay::parse_remap)]
+    pub remap: Vec<(String, String)>,
+}
+
+/// Parses a size like `512MiB`, `2GB` or `1000`.
+pub fn parse_size(text: &str) -> Result<u64> {
+    let split = text
+        .find(|c: char| !c.is_ascii_digit())
+        .unwrap_or(text.len());
+    let (number, unit) = text.split_at(split);
+    let n: u64 = number.parse().with_context(|| format!("size {text:?}"))?;
+    let scale: u64 = match unit {
+        "" | "B" => 1,
+        "KB" => 1000,
+        "KiB" => 1 << 10,
+        "MB" => 1_000_000,
+        "MiB" => 1 << 20,
+        "GB" => 1_000_000_000,
+        "GiB" => 1 << 30,
+        _ => bail!("size {text:?}: unknown unit {unit:?}"),
+    };
+    Ok(n * scale)
 }
 
 /// Station metadata flags for the corrected files' headers.
@@ -218,6 +306,9 @@ pub struct RunArgs {
     /// Largest condition number of the centred, scaled design.
     #[arg(long, default_value_t = 1000.0)]
     pub max_condition: f64,
+    /// Record every topic of the run to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Station metadata.
     #[command(flatten)]
     pub station_flags: StationFlags,
@@ -436,6 +527,7 @@ pub async fn run(args: RunArgs) -> Result<jobs::RunOutcome> {
         calibrator,
         adopt: args.adopt,
         station_info: args.station_flags.info(),
+        record: args.record.clone(),
     };
     jobs::run(&series, &spots, reference.as_deref(), &settings, &args.out).await
 }
@@ -451,7 +543,11 @@ pub fn correct(args: CorrectArgs) -> Result<Vec<PathBuf>> {
 
 /// Runs `geomag demo`: returns the outcome and the report text.
 pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
-    let scenario = sources::scenario(args.seed, "SIM", "LEMI025", "autodif");
+    if !(1..=366).contains(&args.days) {
+        bail!("--days must be between 1 and 366");
+    }
+    let mut scenario = sources::scenario(args.seed, "SIM", "LEMI025", "autodif");
+    scenario.duration_ns = args.days * NANOS_PER_DAY;
     let series = sources::VariometerSeries {
         station: scenario.station.clone(),
         sensor: scenario.sensor.clone(),
@@ -474,6 +570,11 @@ pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
             longitude: Some("4.595".to_string()),
             elevation: Some("225".to_string()),
         },
+        record: Some(
+            args.record
+                .clone()
+                .unwrap_or_else(|| args.out.join("session.mcap")),
+        ),
     };
     let outcome = jobs::run(
         &series,
@@ -492,4 +593,67 @@ pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
     );
     text.push_str(&crate::report::render(&outcome, Some(&truth)));
     Ok((outcome, text))
+}
+
+/// Runs `geomag record`.
+pub async fn record(
+    args: RecordArgs,
+    bus: &BusArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<crate::recording::RecordReport> {
+    let config = crate::recording::RecordConfig {
+        out: args.out.clone(),
+        keys: args.keys.clone(),
+        overflow: args.overflow,
+        split_size: args.split_size.as_deref().map(parse_size).transpose()?,
+        split_duration_ns: args
+            .split_duration
+            .as_deref()
+            .map(parse_duration)
+            .transpose()
+            .context("--split-duration")?,
+        metadata: [(
+            "mode".to_string(),
+            if bus.is_embedded() {
+                "embedded"
+            } else {
+                "networked"
+            }
+            .to_string(),
+        )]
+        .into_iter()
+        .collect(),
+    };
+    let session = geomag_bus::open(bus.to_config()?).await?;
+    let report = crate::recording::run(&session, config, None, shutdown).await?;
+    let _ = session.close().await;
+    Ok(report)
+}
+
+/// Runs `geomag replay`.
+pub async fn replay(
+    args: ReplayArgs,
+    bus: &BusArgs,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> Result<u64> {
+    let time = |t: &Option<String>, flag: &str| -> Result<Option<i64>> {
+        t.as_deref()
+            .map(geomag_messages::time::parse_iso)
+            .transpose()
+            .with_context(|| flag.to_string())
+    };
+    let config = crate::replay::ReplayConfig {
+        files: args.files.clone(),
+        pace: args.rate,
+        start_ns: time(&args.start, "--start")?,
+        end_ns: time(&args.end, "--end")?,
+        keys: args.keys.clone(),
+        looped: args.looped,
+        remap: args.remap.clone(),
+    };
+    let session = geomag_bus::open(bus.to_config()?).await?;
+    let published = crate::replay::run(&session, &config, shutdown).await?;
+    tracing::info!(published, "replay done");
+    let _ = session.close().await;
+    Ok(published)
 }

@@ -6,6 +6,7 @@ use crate::calibrate::{self, CalibrateConfig, Report};
 use crate::calibration_file::{self, AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::corrected::{self, StationInfo};
 use crate::feeder::{self, Pace};
+use crate::recording::{self, RecordConfig};
 use crate::sources::VariometerSeries;
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow};
@@ -95,6 +96,8 @@ pub struct RunSettings {
     pub adopt: AdoptionModel,
     /// Header metadata for the corrected files.
     pub station_info: StationInfo,
+    /// Record every topic to this MCAP file.
+    pub record: Option<PathBuf>,
 }
 
 /// What a run produced.
@@ -118,11 +121,12 @@ pub struct RunOutcome {
 }
 
 /// Publishes the inputs merged in data-time order into a calibration node on the embedded bus
-/// and collects what it publishes.
+/// and collects what it publishes; with `record`, a recorder writes every topic there.
 async fn calibrate_on_embedded_bus(
     series: &VariometerSeries,
     spots: &[AbsoluteSpot],
     settings: &CalibratorSettings,
+    record: Option<&Path>,
 ) -> Result<(
     Vec<CalibrationMatrix>,
     Vec<BaselinePoint>,
@@ -130,6 +134,39 @@ async fn calibrate_on_embedded_bus(
     Report,
 )> {
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
+    let recorder = match record {
+        Some(path) => {
+            let mut metadata = std::collections::BTreeMap::new();
+            metadata.insert("stations".to_string(), series.station.clone());
+            metadata.insert("configuration".to_string(), format!("{settings:?}"));
+            let config = RecordConfig {
+                out: path.to_path_buf(),
+                keys: vec!["geomag/**".to_string()],
+                overflow: Overflow::Block,
+                split_size: None,
+                split_duration_ns: None,
+                metadata,
+            };
+            let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+            let session = session.clone();
+            let task = tokio::spawn(async move {
+                recording::run(&session, config, Some(ready_tx), async {
+                    let _ = stop_rx.await;
+                })
+                .await
+            });
+            if ready_rx.await.is_err() {
+                return Err(task
+                    .await
+                    .context("the recorder failed")?
+                    .err()
+                    .unwrap_or_else(|| anyhow::anyhow!("the recorder did not start")));
+            }
+            Some((stop_tx, task))
+        }
+        None => None,
+    };
     let outputs = format!("geomag/{}/calibration/{}/*", series.station, series.sensor);
     let collector = Inbox::subscribe(&session, &[outputs], 1 << 20, Overflow::Block).await?;
     let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
@@ -164,6 +201,11 @@ async fn calibrate_on_embedded_bus(
     // In-process delivery is synchronous: every input is queued at the node by now.
     let _ = stop_tx.send(());
     let report = node.await.context("the calibration node failed")??;
+    if let Some((stop, task)) = recorder {
+        let _ = stop.send(());
+        let recorded = task.await.context("the recorder failed")??;
+        tracing::info!(messages = recorded.messages, "session recorded");
+    }
     let (mut matrices, mut baselines, mut diagnostics) = (Vec::new(), Vec::new(), Vec::new());
     while let Some(received) = collector.try_recv() {
         match Topic::parse(&received.key)? {
@@ -260,8 +302,27 @@ pub async fn run(
     if series.samples.is_empty() {
         bail!("the variometer input holds no sample");
     }
-    let (matrices, node_baselines, diagnostics, report) =
-        calibrate_on_embedded_bus(series, spots, &settings.calibrator).await?;
+    // A recording appears under its name only when the whole run succeeded.
+    let partial_record = settings
+        .record
+        .as_ref()
+        .map(|p| p.with_extension("mcap.partial"));
+    let result = calibrate_on_embedded_bus(
+        series,
+        spots,
+        &settings.calibrator,
+        partial_record.as_deref(),
+    )
+    .await;
+    let (matrices, node_baselines, diagnostics, report) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(p) = &partial_record {
+                let _ = std::fs::remove_file(p);
+            }
+            return Err(e);
+        }
+    };
     let Some(matrix) = matrices.last().cloned() else {
         bail!(
             "no calibration: none of the {} spots could be paired with the variometer ({} uncovered, {} late)",
@@ -349,6 +410,12 @@ pub async fn run(
         }))
         .collect();
     staging.commit()?;
+    let mut written = written;
+    if let (Some(partial), Some(path)) = (&partial_record, &settings.record) {
+        std::fs::rename(partial, path)
+            .with_context(|| format!("cannot move {} into place", path.display()))?;
+        written.push(path.clone());
+    }
     Ok(RunOutcome {
         matrix,
         diagnostic,

@@ -7,6 +7,8 @@
 //! - [`feeder`]: publishing inputs in data-time order, paced or as fast as the bus accepts.
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`router`]: zenoh's router mode.
+//! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
+//!   bus; `inspect`.
 //! - [`jobs`]: `run`, `demo`, `correct`; [`calibration_file`], [`corrected`] and [`report`]
 //!   write their outputs.
 
@@ -16,6 +18,8 @@ pub mod cli;
 pub mod corrected;
 pub mod feeder;
 pub mod jobs;
+pub mod recording;
+pub mod replay;
 pub mod report;
 pub mod router;
 pub mod sources;

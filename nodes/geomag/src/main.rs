@@ -36,6 +36,23 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             print!("{}", geomag::report::render(&outcome, None));
             Ok(())
         }
+        Command::Record(args) => {
+            let report = cli::record(args, &cli.bus, shutdown::signal()).await?;
+            println!(
+                "Recorded {} messages into {:?} ({} dropped, {} refused)",
+                report.messages, report.files, report.dropped, report.refused
+            );
+            Ok(())
+        }
+        Command::Replay(args) => {
+            let published = cli::replay(args, &cli.bus, shutdown::signal()).await?;
+            println!("Replayed {published} messages");
+            Ok(())
+        }
+        Command::Inspect { file } => {
+            print!("{}", geomag::replay::inspect(&file)?);
+            Ok(())
+        }
         Command::Correct(args) => {
             for path in cli::correct(args)? {
                 println!("Wrote {}", path.display());

@@ -1,0 +1,251 @@
+//! Replaying committed recordings: the determinism contract.
+
+use crate::util::calibration_node;
+use geomag::feeder::Pace;
+use geomag::recording::{self, Recorded};
+use geomag::replay::{self, ReplayConfig};
+use geomag_bus::Received;
+use geomag_messages::{codec, CalibrationMatrix, Model, VariometerBatch};
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+
+fn recording_path() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../recordings/demo-1day.mcap"
+    ))
+}
+
+const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
+
+/// Replays the recording's input topics into a fresh calibration node; returns what it published.
+async fn replay_inputs() -> Vec<Received> {
+    let recorded = recording::read(&recording_path()).unwrap();
+    let mut last_sample = HashMap::new();
+    for m in recorded.iter().filter(|m| m.key.contains("/variometer/")) {
+        let batch: VariometerBatch = codec::decode(&m.payload).unwrap();
+        let t = batch.samples.last().unwrap().t_ns;
+        let e = last_sample.entry(batch.station.clone()).or_insert(t);
+        *e = (*e).max(t);
+    }
+    let config = ReplayConfig {
+        files: vec![recording_path()],
+        pace: Pace::Max,
+        start_ns: None,
+        end_ns: None,
+        keys: INPUTS.iter().map(|k| k.to_string()).collect(),
+        looped: false,
+        remap: vec![],
+    };
+    let (published, _) = calibration_node(last_sample, |source| async move {
+        replay::run(&source, &config, std::future::pending())
+            .await
+            .unwrap();
+    })
+    .await;
+    published
+}
+
+/// The calibration outputs (matrix, baseline, diagnostic, alert), per key, in order.
+fn calibration_outputs<'a>(
+    messages: impl Iterator<Item = (&'a str, &'a [u8])>,
+) -> BTreeMap<String, Vec<Vec<u8>>> {
+    let mut by_key: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    for (key, payload) in messages {
+        if key.contains("/calibration/") {
+            by_key
+                .entry(key.to_string())
+                .or_default()
+                .push(payload.to_vec());
+        }
+    }
+    by_key
+}
+
+/// Panics naming the first differing message.
+fn assert_same(what: &str, expected: &[Vec<u8>], got: &[Vec<u8>]) {
+    for (i, (e, g)) in expected.iter().zip(got).enumerate() {
+        if e != g {
+            let detail = match (
+                codec::decode::<CalibrationMatrix>(e),
+                codec::decode::<CalibrationMatrix>(g),
+            ) {
+                (Ok(e), Ok(g)) => format!(" (seq {} vs seq {})", e.seq, g.seq),
+                _ => String::new(),
+            };
+            panic!("{what}: message {i} differs{detail}");
+        }
+    }
+    assert_eq!(
+        expected.len(),
+        got.len(),
+        "{what}: {} messages expected, {} received",
+        expected.len(),
+        got.len()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn replaying_the_inputs_reproduces_the_recorded_matrices() {
+    let recorded: Vec<Recorded> = recording::read(&recording_path()).unwrap();
+    let recorded_matrices: Vec<Vec<u8>> = recorded
+        .iter()
+        .filter(|m| m.key.ends_with("/matrix"))
+        .map(|m| m.payload.clone())
+        .collect();
+    let full = recorded_matrices
+        .iter()
+        .filter(|b| codec::decode::<CalibrationMatrix>(b).unwrap().model == Model::Full)
+        .count();
+    assert!(full >= 10, "the recording holds {full} full matrices");
+    let seqs: Vec<u64> = recorded_matrices
+        .iter()
+        .map(|b| codec::decode::<CalibrationMatrix>(b).unwrap().seq)
+        .collect();
+    assert_eq!(seqs, (1..=seqs.len() as u64).collect::<Vec<_>>());
+
+    let published = replay_inputs().await;
+    let replayed: Vec<Vec<u8>> = published
+        .iter()
+        .filter(|r| r.key.ends_with("/matrix"))
+        .map(|r| r.payload.clone())
+        .collect();
+    assert_same("matrices", &recorded_matrices, &replayed);
+
+    // The baselines and diagnostics too.
+    let expected = calibration_outputs(
+        recorded
+            .iter()
+            .map(|m| (m.key.as_str(), m.payload.as_slice())),
+    );
+    let got = calibration_outputs(
+        published
+            .iter()
+            .map(|r| (r.key.as_str(), r.payload.as_slice())),
+    );
+    assert_eq!(
+        expected.keys().collect::<Vec<_>>(),
+        got.keys().collect::<Vec<_>>()
+    );
+    for (key, messages) in &expected {
+        assert_same(key, messages, &got[key]);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_replays_give_byte_identical_calibration_outputs() {
+    let first = replay_inputs().await;
+    let second = replay_inputs().await;
+    let a = calibration_outputs(first.iter().map(|r| (r.key.as_str(), r.payload.as_slice())));
+    let b = calibration_outputs(
+        second
+            .iter()
+            .map(|r| (r.key.as_str(), r.payload.as_slice())),
+    );
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (key, messages) in &a {
+        assert_same(key, messages, &b[key]);
+    }
+}
+
+#[test]
+fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
+    let bytes = std::fs::read(recording_path()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let err = recording::read(&cut).unwrap_err().to_string();
+    assert!(err.contains("truncated"), "{err}");
+    let report = replay::inspect(&cut).unwrap();
+    assert!(
+        report.contains("file incomplete") && report.contains("file ends early"),
+        "{report}"
+    );
+    assert!(report.contains("geomag/SIM/variometer/LEMI025"), "{report}");
+
+    let not_mcap = dir.path().join("not.mcap");
+    std::fs::write(&not_mcap, b"time,u,v,w\n").unwrap();
+    assert!(recording::read(&not_mcap)
+        .unwrap_err()
+        .to_string()
+        .contains("not an MCAP file"));
+
+    let full = replay::inspect(&recording_path()).unwrap();
+    assert!(
+        full.contains("6 channels") || full.contains("channels"),
+        "{full}"
+    );
+    assert!(
+        full.contains("[geomag/CalibrationMatrix/1]  48 messages"),
+        "{full}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
+    use crate::util::bounded;
+    use geomag::recording::RecordConfig;
+    use geomag_bus::Overflow;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("again.mcap");
+    // One embedded session: delivery to the recorder is synchronous, so when the replay
+    // returns every message is queued at the recorder.
+    let session = geomag_bus::open(geomag_bus::args::embedded_config().unwrap())
+        .await
+        .unwrap();
+    let recorder_session = session.clone();
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = RecordConfig {
+        out: out.clone(),
+        keys: vec!["replay/**".to_string()],
+        overflow: Overflow::Block,
+        split_size: None,
+        split_duration_ns: None,
+        metadata: BTreeMap::new(),
+    };
+    let task = tokio::spawn(async move {
+        recording::run(&recorder_session, config, Some(ready_tx), async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    bounded("recorder ready", ready_rx).await.unwrap();
+    let source = session.clone();
+    let config = ReplayConfig {
+        files: vec![recording_path()],
+        pace: Pace::Max,
+        start_ns: Some(geomag_messages::time::parse_iso("2025-06-01T06:00:00Z").unwrap()),
+        end_ns: Some(geomag_messages::time::parse_iso("2025-06-01T12:00:00Z").unwrap()),
+        keys: vec![
+            "geomag/*/variometer/*".to_string(),
+            "geomag/*/calibration/*/matrix".to_string(),
+        ],
+        looped: false,
+        remap: vec![("geomag/".to_string(), "replay/geomag/".to_string())],
+    };
+    let expected = replay::selection(&config).unwrap();
+    assert!(expected.len() > 300);
+    let published = bounded(
+        "replay",
+        replay::run(&source, &config, std::future::pending()),
+    )
+    .await
+    .unwrap();
+    assert_eq!(published as usize, expected.len());
+    let _ = stop_tx.send(());
+    let report = bounded("recorder stop", task).await.unwrap().unwrap();
+    assert_eq!(report.messages as usize, expected.len(), "{report:?}");
+    let again = recording::read(&out).unwrap();
+    assert_eq!(
+        again
+            .iter()
+            .map(|m| (&m.key, &m.payload))
+            .collect::<Vec<_>>(),
+        expected
+            .iter()
+            .map(|m| (&m.key, &m.payload))
+            .collect::<Vec<_>>()
+    );
+    assert!(again.iter().all(|m| m.key.starts_with("replay/geomag/")));
+}

@@ -53,17 +53,38 @@ pub async fn bounded<F: std::future::Future>(what: &str, f: F) -> F::Output {
         .unwrap_or_else(|_| panic!("timed out after {TIMEOUT:?}: {what}"))
 }
 
-/// The `geomag` binary built beside this test (cargo test --workspace builds it).
+/// The `geomag` binary, built (or found up to date) by cargo once per test run: cargo builds
+/// a workspace binary only for its own package's integration tests.
 pub fn geomag_binary() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap();
-    let binary = dir.join("geomag");
-    assert!(
-        binary.exists(),
-        "{} is missing: run the tests with `cargo test --workspace --all-targets`, which builds it",
-        binary.display()
-    );
-    binary
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.toml");
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+            let status = std::process::Command::new(cargo)
+                .args([
+                    "build",
+                    "--quiet",
+                    "-p",
+                    "geomag",
+                    "--bin",
+                    "geomag",
+                    "--manifest-path",
+                    manifest,
+                ])
+                .status()
+                .expect("cargo runs");
+            assert!(status.success(), "cargo build -p geomag failed");
+            let exe = std::env::current_exe().unwrap();
+            let binary = exe.parent().unwrap().parent().unwrap().join("geomag");
+            assert!(
+                binary.exists(),
+                "{} is missing after the build",
+                binary.display()
+            );
+            binary
+        })
+        .clone()
 }
 
 /// Waits until something listens on a loopback port (a process starting up).

@@ -249,3 +249,82 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     );
     assert!(again.iter().all(|m| m.key.starts_with("replay/geomag/")));
 }
+
+#[test]
+fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
+    use geomag::export::{export, Format};
+    let dir = tempfile::tempdir().unwrap();
+    let recorded = recording::read(&recording_path()).unwrap();
+    let samples: Vec<geomag_messages::VariometerSample> = recorded
+        .iter()
+        .filter(|m| m.key.contains("/variometer/"))
+        .flat_map(|m| {
+            codec::decode::<VariometerBatch>(&m.payload)
+                .unwrap()
+                .samples
+        })
+        .collect();
+
+    let json_path = dir.path().join("session-json.mcap");
+    export(&recording_path(), Format::JsonMcap, &json_path).unwrap();
+    let bytes = std::fs::read(&json_path).unwrap();
+    let summary = mcap_summary_channels(&bytes);
+    assert_eq!(summary.len(), 6);
+    assert!(summary
+        .iter()
+        .all(|(encoding, schema_encoding)| encoding == "json" && schema_encoding == "jsonschema"));
+
+    let csv = export(&recording_path(), Format::Csv, &dir.path().join("csv")).unwrap();
+    let variometer_csv = csv
+        .iter()
+        .find(|p| p.to_string_lossy().contains("variometer"))
+        .unwrap();
+    let parsed =
+        geomag_formats::csv::read_variometer(&std::fs::read_to_string(variometer_csv).unwrap())
+            .unwrap()
+            .records;
+    assert_eq!(
+        parsed.iter().map(|s| (s.t_ns, s.uvw)).collect::<Vec<_>>(),
+        samples.iter().map(|s| (s.t_ns, s.uvw)).collect::<Vec<_>>(),
+        "CSV holds the recorded values exactly"
+    );
+
+    let iaga = export(
+        &recording_path(),
+        Format::Iaga2002,
+        &dir.path().join("iaga"),
+    )
+    .unwrap();
+    let variometer_file = iaga
+        .iter()
+        .find(|p| p.to_string_lossy().contains("variometer"))
+        .unwrap();
+    let file = geomag_formats::iaga2002::IagaFile::parse(
+        &std::fs::read_to_string(variometer_file).unwrap(),
+    )
+    .unwrap();
+    let (back, _) = file.to_variometer_samples();
+    assert_eq!(back.len(), samples.len());
+    for (a, b) in back.iter().zip(&samples) {
+        assert_eq!(a.t_ns, b.t_ns);
+        assert!(
+            (0..3).all(|c| (a.uvw[c] - b.uvw[c]).abs() <= 0.005 + 1e-9),
+            "two decimals in IAGA-2002"
+        );
+    }
+}
+
+/// (message encoding, schema encoding) of every channel, read with the mcap crate.
+fn mcap_summary_channels(bytes: &[u8]) -> Vec<(String, String)> {
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    summary
+        .channels
+        .values()
+        .map(|c| {
+            (
+                c.message_encoding.clone(),
+                c.schema.as_ref().unwrap().encoding.clone(),
+            )
+        })
+        .collect()
+}

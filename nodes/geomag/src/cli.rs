@@ -74,6 +74,20 @@ pub enum Command {
         /// The recording.
         file: PathBuf,
     },
+    /// A recording as JSON-encoded MCAP (Foxglove), or its field topics as CSV or IAGA-2002.
+    #[command(
+        after_help = "Examples:\n  geomag export session.mcap --format json-mcap --out session-json.mcap\n  geomag export session.mcap --format iaga2002 --out iaga/"
+    )]
+    Export {
+        /// The recording.
+        file: PathBuf,
+        /// json-mcap, csv or iaga2002.
+        #[arg(long)]
+        format: crate::export::Format,
+        /// Output file (json-mcap) or directory (csv, iaga2002).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"

@@ -8,7 +8,7 @@
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`router`]: zenoh's router mode.
 //! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
-//!   bus; `inspect`.
+//!   bus; `inspect`; [`export`] to JSON MCAP, CSV and IAGA-2002.
 //! - [`jobs`]: `run`, `demo`, `correct`; [`calibration_file`], [`corrected`] and [`report`]
 //!   write their outputs.
 
@@ -16,6 +16,7 @@ pub mod calibrate;
 pub mod calibration_file;
 pub mod cli;
 pub mod corrected;
+pub mod export;
 pub mod feeder;
 pub mod jobs;
 pub mod recording;

@@ -49,6 +49,12 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             println!("Replayed {published} messages");
             Ok(())
         }
+        Command::Export { file, format, out } => {
+            for path in geomag::export::export(&file, format, &out)? {
+                println!("Wrote {}", path.display());
+            }
+            Ok(())
+        }
         Command::Inspect { file } => {
             print!("{}", geomag::replay::inspect(&file)?);
             Ok(())

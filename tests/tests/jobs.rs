@@ -1,10 +1,9 @@
 //! The jobs: `run`, `correct` and `demo` on simulated and real files; bad input.
 
 use crate::util::geomag_binary;
-use geomag::cli::{self, CorrectArgs, DemoArgs, RunArgs, StationFlags};
+use geomag::cli::{self, CorrectArgs, DemoArgs, FitFlags, RunArgs, StationFlags};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::AdoptionModel;
-use geomag_calibration::RobustRule;
 use geomag_formats::csv::{write_spots, write_variometer};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
 use geomag_messages::time::NANOS_PER_DAY;
@@ -35,14 +34,10 @@ fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
         reference: None,
         out: out.to_path_buf(),
         window: "all".to_string(),
-        robust: RobustRule::Tukey,
         adopt: AdoptionModel::Constant,
         station: None,
         sensor: "variometer".to_string(),
-        pier_correction: 0.0,
-        min_spots: 24,
-        max_field_uncertainty: 0.5,
-        max_condition: 1000.0,
+        fit: FitFlags::default(),
         record: None,
         station_flags: no_station(),
     }

@@ -113,3 +113,53 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
     );
     let _ = session.close().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_router_carries_samples_between_clients() {
+    use geomag_bus::{BusArgs, TypedPublisher};
+    use geomag_messages::AbsoluteSpot;
+    let port = free_port();
+    let router = spawn(&["router", "-l", &endpoint(port), "--no-multicast-scouting"]);
+    wait_listening(port).await;
+    let client = |_: ()| BusArgs {
+        mode: Some("client".into()),
+        connect: vec![endpoint(port)],
+        no_multicast_scouting: true,
+        ..BusArgs::default()
+    };
+    let subscriber = geomag_bus::open(client(()).to_config().unwrap())
+        .await
+        .unwrap();
+    let inbox = probe(&subscriber, &["geomag/**"]).await;
+    let publisher_session = geomag_bus::open(client(()).to_config().unwrap())
+        .await
+        .unwrap();
+    let spot = AbsoluteSpot::new("DOU", "autodif", 1, [20169.0, 589.0, 44398.0]);
+    let mut publisher: TypedPublisher<AbsoluteSpot> = TypedPublisher::declare(
+        &publisher_session,
+        "geomag/DOU/absolute/autodif".to_string(),
+    )
+    .await
+    .unwrap();
+    assert!(
+        publisher.wait_for_subscriber(crate::util::TIMEOUT).await,
+        "the subscription crossed the router"
+    );
+    publisher.put(&spot).await.unwrap();
+    let received = bounded("a sample through the router", inbox.recv())
+        .await
+        .unwrap();
+    assert_eq!(received.key, "geomag/DOU/absolute/autodif");
+    assert_eq!(
+        received.schema.as_deref(),
+        Some("geomag/AbsoluteSpot/1"),
+        "the encoding names the schema"
+    );
+    let back: AbsoluteSpot = codec::decode(&received.payload).unwrap();
+    assert_eq!(back.xyz, spot.xyz);
+    terminate(&router);
+    assert!(
+        wait(router, "router").await.success(),
+        "the router exits cleanly on SIGTERM"
+    );
+}

@@ -7,7 +7,7 @@
 //! any `Data Type`, and a leap second `23:59:60` (read as the next minute's first instant).
 
 use crate::error::FormatError;
-use geomag_messages::time::{self, Civil, NANOS_PER_SECOND};
+use geomag_messages::time::{self, Civil, NANOS_PER_DAY, NANOS_PER_SECOND};
 use geomag_messages::VariometerSample;
 use std::fmt::Write as _;
 
@@ -398,6 +398,23 @@ pub fn write_data_line(out: &mut String, t_ns: i64, row: &[f64; 4], fills: &[f64
         let _ = write!(out, "{v:10.2}");
     }
     out.push('\n');
+}
+
+/// Splits times (in increasing order) into UTC days: `(day start, index range)` per day.
+pub fn utc_days(times_ns: &[i64]) -> Vec<(i64, std::ops::Range<usize>)> {
+    let mut days = Vec::new();
+    let mut start = 0;
+    while start < times_ns.len() {
+        let day = times_ns[start].div_euclid(NANOS_PER_DAY);
+        let end = start
+            + times_ns[start..]
+                .iter()
+                .position(|t| t.div_euclid(NANOS_PER_DAY) != day)
+                .unwrap_or(times_ns.len() - start);
+        days.push((day * NANOS_PER_DAY, start..end));
+        start = end;
+    }
+    days
 }
 
 /// The file name of a daily file: `<code lower-case><yyyymmdd><type letter><sec|min>.<sec|min>`.

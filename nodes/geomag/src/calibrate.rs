@@ -84,7 +84,7 @@ impl Outputs {
     }
 }
 
-/// Decodes a received sample and hands it to the state machine; false if it was refused.
+/// Decodes a received sample and hands it to the state machine; the reason if it was refused.
 fn handle(node: &mut Calibrator, received: &Received, out: &mut Vec<Output>) -> Result<(), String> {
     let topic = Topic::parse(&received.key).map_err(|e| e.to_string())?;
     match topic {

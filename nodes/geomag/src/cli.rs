@@ -144,24 +144,12 @@ pub struct CalibrateArgs {
     /// How late a spot may arrive, in variometer time.
     #[arg(long, default_value = "15m")]
     pub lateness: String,
-    /// Robust rule: none, huber, tukey or iqr.
-    #[arg(long, default_value = "tukey")]
-    pub robust: RobustRule,
-    /// Fewest spots for a full matrix.
-    #[arg(long, default_value_t = 24)]
-    pub min_spots: usize,
-    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
-    #[arg(long, default_value_t = 0.5)]
-    pub max_field_uncertainty: f64,
-    /// Largest condition number of the centred, scaled design.
-    #[arg(long, default_value_t = 1000.0)]
-    pub max_condition: f64,
     /// Matrices older than this mark the corrected field stale.
     #[arg(long, default_value = "1d")]
     pub stale_after: String,
-    /// Added to F in the corrected field (nT).
-    #[arg(long, default_value_t = 0.0)]
-    pub pier_correction: f64,
+    /// The fit's rules.
+    #[command(flatten)]
+    pub fit: FitFlags,
     /// What a full input queue does: block (back-pressure) or drop (counted).
     #[arg(long, default_value = "drop")]
     pub overflow: Overflow,
@@ -296,9 +284,6 @@ pub struct RunArgs {
     /// Fit window: a duration or `all`.
     #[arg(long, default_value = "all")]
     pub window: String,
-    /// Robust rule: none, huber, tukey or iqr.
-    #[arg(long, default_value = "tukey")]
-    pub robust: RobustRule,
     /// Adopted baseline: constant or poly:N.
     #[arg(long, default_value = "constant")]
     pub adopt: AdoptionModel,
@@ -308,18 +293,9 @@ pub struct RunArgs {
     /// Sensor id.
     #[arg(long, default_value = "variometer")]
     pub sensor: String,
-    /// Added to F in the corrected field (nT).
-    #[arg(long, default_value_t = 0.0)]
-    pub pier_correction: f64,
-    /// Fewest spots for a full matrix.
-    #[arg(long, default_value_t = 24)]
-    pub min_spots: usize,
-    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
-    #[arg(long, default_value_t = 0.5)]
-    pub max_field_uncertainty: f64,
-    /// Largest condition number of the centred, scaled design.
-    #[arg(long, default_value_t = 1000.0)]
-    pub max_condition: f64,
+    /// The fit's rules.
+    #[command(flatten)]
+    pub fit: FitFlags,
     /// Record every topic of the run to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -356,9 +332,41 @@ pub fn parse_window(text: &str) -> Result<Window> {
     Ok(Window::Span(parse_duration(text).context("--window")?))
 }
 
-impl CalibrateArgs {
-    /// The validated settings.
-    pub fn settings(&self) -> Result<CalibratorSettings> {
+/// The fit's rules, shared by `calibrate` and `run`.
+#[derive(Debug, Args)]
+pub struct FitFlags {
+    /// Robust rule: none, huber, tukey or iqr.
+    #[arg(long, default_value = "tukey")]
+    pub robust: RobustRule,
+    /// Fewest spots for a full matrix.
+    #[arg(long, default_value_t = 24)]
+    pub min_spots: usize,
+    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_field_uncertainty: f64,
+    /// Largest condition number of the centred, scaled design.
+    #[arg(long, default_value_t = 1000.0)]
+    pub max_condition: f64,
+    /// Added to F in the corrected field (nT).
+    #[arg(long, default_value_t = 0.0)]
+    pub pier_correction: f64,
+}
+
+impl Default for FitFlags {
+    fn default() -> Self {
+        FitFlags {
+            robust: RobustRule::Tukey,
+            min_spots: 24,
+            max_field_uncertainty: 0.5,
+            max_condition: 1000.0,
+            pier_correction: 0.0,
+        }
+    }
+}
+
+impl FitFlags {
+    /// The validated calibrator settings with this fit and `window`.
+    pub fn settings(&self, window: &str) -> Result<CalibratorSettings> {
         let fit = FitSettings::new()
             .with_min_spots(self.min_spots)?
             .with_max_field_uncertainty_nt(self.max_field_uncertainty)?
@@ -368,12 +376,21 @@ impl CalibrateArgs {
             bail!("--pier-correction must be a finite number of nT");
         }
         Ok(CalibratorSettings {
-            window: parse_window(&self.window)?,
-            lateness_ns: parse_duration(&self.lateness).context("--lateness")?,
-            stale_after_ns: parse_duration(&self.stale_after).context("--stale-after")?,
+            window: parse_window(window)?,
             fit,
             f_pier_correction_nt: self.pier_correction,
             ..CalibratorSettings::default()
+        })
+    }
+}
+
+impl CalibrateArgs {
+    /// The validated settings.
+    pub fn settings(&self) -> Result<CalibratorSettings> {
+        Ok(CalibratorSettings {
+            lateness_ns: parse_duration(&self.lateness).context("--lateness")?,
+            stale_after_ns: parse_duration(&self.stale_after).context("--stale-after")?,
+            ..self.fit.settings(&self.window)?
         })
     }
 }
@@ -506,27 +523,9 @@ pub async fn calibrate(
     Ok(report)
 }
 
-/// The calibrator settings of a run: like the node's, with the run's window and limits.
-fn run_settings(args: &RunArgs) -> Result<CalibratorSettings> {
-    let fit = FitSettings::new()
-        .with_min_spots(args.min_spots)?
-        .with_max_field_uncertainty_nt(args.max_field_uncertainty)?
-        .with_max_condition(args.max_condition)?
-        .with_robust(args.robust);
-    if !args.pier_correction.is_finite() {
-        bail!("--pier-correction must be a finite number of nT");
-    }
-    Ok(CalibratorSettings {
-        window: parse_window(&args.window)?,
-        fit,
-        f_pier_correction_nt: args.pier_correction,
-        ..CalibratorSettings::default()
-    })
-}
-
 /// Runs `geomag run`.
 pub async fn run(args: RunArgs) -> Result<jobs::RunOutcome> {
-    let calibrator = run_settings(&args)?;
+    let calibrator = args.fit.settings(&args.window)?;
     let series =
         sources::load_variometer_file(&args.variometer, args.station.as_deref(), &args.sensor)?;
     tracing::info!(file = %args.variometer.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);

@@ -4,7 +4,6 @@ use crate::calibration_file::AppliedCalibration;
 use crate::sources::VariometerSeries;
 use geomag_calibration::apply;
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
-use geomag_messages::time::NANOS_PER_DAY;
 use std::path::{Path, PathBuf};
 
 /// Station metadata for the header, from the input file or flags.
@@ -112,16 +111,9 @@ pub fn write_daily(
     ];
     let header = header(series, info, interval, calibration);
     let mut written = Vec::new();
-    let mut start = 0;
-    while start < series.samples.len() {
-        let day = series.samples[start].t_ns.div_euclid(NANOS_PER_DAY);
-        let end = start
-            + series.samples[start..]
-                .iter()
-                .position(|s| s.t_ns.div_euclid(NANOS_PER_DAY) != day)
-                .unwrap_or(series.samples.len() - start);
-        let day_samples = &series.samples[start..end];
-        let times: Vec<i64> = day_samples.iter().map(|s| s.t_ns).collect();
+    let all_times: Vec<i64> = series.samples.iter().map(|s| s.t_ns).collect();
+    for (day_start, range) in iaga2002::utc_days(&all_times) {
+        let day_samples = &series.samples[range.clone()];
         let values: Vec<[f64; 4]> = day_samples
             .iter()
             .map(|s| {
@@ -140,14 +132,16 @@ pub fn write_daily(
             .collect();
         let path = dir.join(iaga2002::daily_file_name(
             &series.station,
-            day * NANOS_PER_DAY,
+            day_start,
             'p',
             interval,
         ));
-        std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(
+            &path,
+            iaga2002::write(&header, &all_times[range], &values, fills),
+        )
+        .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
-        start = end;
     }
     Ok(written)
 }

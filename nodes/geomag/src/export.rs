@@ -4,7 +4,7 @@
 use crate::recording::{self, Recorded};
 use anyhow::{bail, Context, Result};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
-use geomag_messages::time::{Iso, NANOS_PER_DAY};
+use geomag_messages::time::Iso;
 use geomag_messages::AnyMessage;
 use serde_json::{json, Value};
 use std::collections::{BTreeMap, HashMap};
@@ -191,7 +191,11 @@ fn write_iaga(
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for (key, (corrected, rows)) in topics {
-        let station = key.split('/').nth(1).unwrap_or("XXX").to_string();
+        let station = key
+            .split('/')
+            .nth(1)
+            .unwrap_or(crate::sources::UNKNOWN_STATION)
+            .to_string();
         let interval = rows
             .windows(2)
             .map(|w| w[1].t_ns - w[0].t_ns)
@@ -241,16 +245,9 @@ fn write_iaga(
             MISSING,
             if has_f { MISSING } else { NOT_RECORDED },
         ];
-        let mut start = 0;
-        while start < rows.len() {
-            let day = rows[start].t_ns.div_euclid(NANOS_PER_DAY);
-            let end = start
-                + rows[start..]
-                    .iter()
-                    .position(|r| r.t_ns.div_euclid(NANOS_PER_DAY) != day)
-                    .unwrap_or(rows.len() - start);
-            let times: Vec<i64> = rows[start..end].iter().map(|r| r.t_ns).collect();
-            let values: Vec<[f64; 4]> = rows[start..end]
+        let times: Vec<i64> = rows.iter().map(|r| r.t_ns).collect();
+        for (day_start, range) in iaga2002::utc_days(&times) {
+            let values: Vec<[f64; 4]> = rows[range.clone()]
                 .iter()
                 .map(|r| [r.xyz[0], r.xyz[1], r.xyz[2], r.f])
                 .collect();
@@ -259,14 +256,16 @@ fn write_iaga(
                 .with_context(|| format!("cannot create {}", sub.display()))?;
             let path = sub.join(iaga2002::daily_file_name(
                 &station,
-                day * NANOS_PER_DAY,
+                day_start,
                 if *corrected { 'p' } else { 'v' },
                 interval,
             ));
-            std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::write(
+                &path,
+                iaga2002::write(&header, &times[range], &values, fills),
+            )
+            .with_context(|| format!("cannot write {}", path.display()))?;
             written.push(path);
-            start = end;
         }
     }
     Ok(written)

@@ -304,20 +304,32 @@ pub struct Recorded {
 /// # Errors
 /// Not an MCAP file, a truncated one (use `geomag inspect`), or an unknown schema.
 pub fn read(path: &Path) -> Result<Vec<Recorded>> {
+    read_span(path, None, None)
+}
+
+/// Reads the messages with `start ≤ log_time < end`, in `log_time` order. Only the chunks whose
+/// time range (from the summary's chunk index) overlaps the span are decompressed.
+///
+/// # Errors
+/// Not an MCAP file, a truncated one (use `geomag inspect`), or an unknown schema.
+pub fn read_span(path: &Path, start_ns: Option<i64>, end_ns: Option<i64>) -> Result<Vec<Recorded>> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     if !bytes.starts_with(mcap::MAGIC) {
         bail!("{}: not an MCAP file", path.display());
     }
-    match mcap::Summary::read(&bytes) {
-        Ok(Some(_)) => {}
+    let summary = match mcap::Summary::read(&bytes) {
+        Ok(Some(summary)) => summary,
         _ => bail!("{}: truncated or damaged MCAP file (no summary); `geomag inspect` shows what it still holds", path.display()),
-    }
+    };
+    let (lo, hi) = (start_ns.unwrap_or(i64::MIN), end_ns.unwrap_or(i64::MAX));
     let known: Vec<String> = schemas().into_iter().map(|(name, _)| name).collect();
     let mut messages = Vec::new();
-    for message in
-        mcap::MessageStream::new(&bytes).with_context(|| format!("{}", path.display()))?
-    {
+    let mut take = |message: mcap::McapResult<mcap::Message>| -> Result<()> {
         let message = message.map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        let t = message.log_time as i64;
+        if t < lo || t >= hi {
+            return Ok(());
+        }
         let schema = message
             .channel
             .schema
@@ -335,9 +347,33 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
         messages.push(Recorded {
             key: message.channel.topic.clone(),
             schema,
-            log_time_ns: message.log_time as i64,
+            log_time_ns: t,
             payload: message.data.into_owned(),
         });
+        Ok(())
+    };
+    if summary.chunk_indexes.is_empty() {
+        for message in
+            mcap::MessageStream::new(&bytes).with_context(|| format!("{}", path.display()))?
+        {
+            take(message)?;
+        }
+    } else {
+        for index in &summary.chunk_indexes {
+            let (first, last) = (
+                index.message_start_time as i64,
+                index.message_end_time as i64,
+            );
+            if last < lo || first >= hi {
+                continue;
+            }
+            for message in summary
+                .stream_chunk(&bytes, index)
+                .with_context(|| format!("{}", path.display()))?
+            {
+                take(message)?;
+            }
+        }
     }
     messages.sort_by_key(|m| m.log_time_ns);
     Ok(messages)

@@ -53,7 +53,7 @@ pub fn selection(config: &ReplayConfig) -> Result<Vec<Recorded>> {
         .collect::<Result<_>>()?;
     let mut all = Vec::new();
     for file in &config.files {
-        all.extend(recording::read(file)?);
+        all.extend(recording::read_span(file, config.start_ns, config.end_ns)?);
     }
     all.sort_by_key(|m| m.log_time_ns);
     let mut selected = Vec::with_capacity(all.len());

@@ -10,6 +10,9 @@ use geomag_messages::{AbsoluteSpot, VariometerSample};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+/// The station id of a file that names none (architecture.md: "else XXX").
+pub const UNKNOWN_STATION: &str = "XXX";
+
 /// Where variometer samples come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VariometerSource {
@@ -130,7 +133,7 @@ pub fn load_variometer_file(
         for note in &parsed.notes {
             tracing::info!(file = %path.display(), "{note}");
         }
-        let station = station.unwrap_or("XXX").to_string();
+        let station = station.unwrap_or(UNKNOWN_STATION).to_string();
         validate_id("station", &station)?;
         validate_id("sensor", sensor)?;
         Ok(VariometerSeries {

@@ -157,6 +157,9 @@ async fn the_router_carries_samples_between_clients() {
     );
     let back: AbsoluteSpot = codec::decode(&received.payload).unwrap();
     assert_eq!(back.xyz, spot.xyz);
+    drop(publisher);
+    let _ = publisher_session.close().await;
+    let _ = subscriber.close().await;
     terminate(&router);
     assert!(
         wait(router, "router").await.success(),

@@ -11,20 +11,28 @@
 //! - a spot that arrives after it was due is *late*: reported, never fitted;
 //! - each sample is corrected with the newest matrix published before it (batches are split at
 //!   matrix changes), so the corrected field does not depend on how samples were batched;
-//! - nothing is corrected before the first matrix.
+//! - nothing is corrected before the first matrix;
+//! - once a full matrix is determined, every due spot goes through the [`Monitor`] before it
+//!   enters the fit. A confirmed jump restarts the window at the jump (the previous matrix is
+//!   kept, its offsets refitted on the post-jump spots until the new window determines a full
+//!   matrix); while a drift lasts the offsets are refitted on the most recent spots; the
+//!   absolute stream is declared silent when the variometer's event time runs
+//!   `silent_after + lateness` past the newest spot. Each of these is published as an
+//!   [`Alert`], and so is its end.
 //!
-//! Memory per sensor: the samples of the last `lateness` (plus the gap tolerance) and the spot
-//! pairs of the window.
+//! Memory per sensor: the samples of the last `lateness` (plus the gap tolerance), the spot
+//! pairs of the window and the monitor's recent spots.
 
 use crate::baseline::{self, apply};
 use crate::detection::detect;
 use crate::fit::{fit, FitSettings, SpotPair};
+use crate::monitor::{confidence, Finding, Innovation, Monitor, MonitorSettings};
 use crate::pairing::interpolate;
-use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_MINUTE};
+use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
     CorrectedBatch, CorrectedSample, Diagnostic, Message, Model, Severity, VariometerBatch,
-    VariometerSample,
+    VariometerSample, Verdict,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -57,6 +65,8 @@ pub struct CalibratorSettings {
     pub extrapolation_margin: f64,
     /// Added to F in the corrected field (nT, default 0).
     pub f_pier_correction_nt: f64,
+    /// Thresholds of the automatic control.
+    pub monitor: MonitorSettings,
 }
 
 impl Default for CalibratorSettings {
@@ -69,6 +79,7 @@ impl Default for CalibratorSettings {
             stale_after_ns: NANOS_PER_DAY,
             extrapolation_margin: 0.5,
             f_pier_correction_nt: 0.0,
+            monitor: MonitorSettings::default(),
         }
     }
 }
@@ -107,6 +118,8 @@ pub struct Stats {
     pub matrices: u64,
     /// Corrected samples published.
     pub corrected: u64,
+    /// Alerts raised (not counting the ones that clear).
+    pub alerts: u64,
 }
 
 /// Spots are ordered by time, then by their values, so that two different spots at one instant
@@ -127,7 +140,15 @@ struct SensorState {
     uncovered_ns: VecDeque<i64>,
     seq: u64,
     current: Option<CalibrationMatrix>,
-    last_full_matrix: Option<[[f64; 3]; 3]>,
+    /// The newest full matrix: the fallback of offsets-only fits and the monitor's measure of
+    /// the spots' scatter.
+    last_full: Option<CalibrationMatrix>,
+    first_sample_ns: Option<i64>,
+    /// Spots before this instant no longer enter the fit (set by a jump or a drift's end).
+    window_start_ns: Option<i64>,
+    monitor: Monitor,
+    /// Since when the absolute stream has been declared silent.
+    absolute_silent_since_ns: Option<i64>,
 }
 
 #[derive(Debug, Default)]
@@ -135,6 +156,8 @@ struct StationState {
     /// Spots kept for sensors that appear later (the last window's worth).
     spots: BTreeMap<SpotKey, AbsoluteSpot>,
     sensors: BTreeMap<String, SensorState>,
+    /// The newest spot received: its time and its stream's key.
+    newest_spot: Option<(i64, String)>,
 }
 
 /// The calibration node's state for every station and sensor it serves.
@@ -200,7 +223,34 @@ impl Calibrator {
             return;
         }
         self.stats.spots += 1;
+        if station
+            .newest_spot
+            .as_ref()
+            .is_none_or(|(t, _)| spot.t_ns > *t)
+        {
+            station.newest_spot = Some((spot.t_ns, spot.topic().key()));
+        }
         for (sensor_id, sensor) in &mut station.sensors {
+            if let Some(since) = sensor.absolute_silent_since_ns.take() {
+                out.push(Output::Alert(Alert {
+                    station: spot.station.clone(),
+                    sensor: Some(sensor_id.clone()),
+                    node: None,
+                    stream: Some(spot.topic().key()),
+                    t_ns: spot.t_ns,
+                    kind: AlertKind::Silent,
+                    severity: Severity::Info,
+                    size: (spot.t_ns - since) as f64 / NANOS_PER_SECOND as f64,
+                    span_ns: Some([since, spot.t_ns]),
+                    confidence: 1.0,
+                    cleared: true,
+                    text: format!(
+                        "absolute spots are back at {} after a silence from {}",
+                        Iso(spot.t_ns),
+                        Iso(since)
+                    ),
+                }));
+            }
             let late = sensor
                 .event_time_ns
                 .is_some_and(|now| spot.t_ns + self.settings.lateness_ns < now);
@@ -277,6 +327,38 @@ impl Calibrator {
                 corrected_with = newest;
             }
             sensor.event_time_ns = Some(sample.t_ns);
+            sensor.first_sample_ns.get_or_insert(sample.t_ns);
+            if sensor.absolute_silent_since_ns.is_none() {
+                let (since, stream) = match &station.newest_spot {
+                    Some((t, key)) => (*t, Some(key.clone())),
+                    None => (sensor.first_sample_ns.unwrap_or(sample.t_ns), None),
+                };
+                let silent = &settings.monitor;
+                // Declared only once no spot can still arrive in time to break the silence,
+                // so that the alert does not depend on how the input was batched.
+                if sample.t_ns - since > silent.silent_after_ns + settings.lateness_ns {
+                    sensor.absolute_silent_since_ns = Some(since);
+                    self.stats.alerts += 1;
+                    out.push(Output::Alert(Alert {
+                        station: batch.station.clone(),
+                        sensor: Some(batch.sensor.clone()),
+                        node: None,
+                        stream,
+                        t_ns: since + silent.silent_after_ns,
+                        kind: AlertKind::Silent,
+                        severity: Severity::Warning,
+                        size: silent.silent_after_ns as f64 / NANOS_PER_SECOND as f64,
+                        span_ns: Some([since, since + silent.silent_after_ns]),
+                        confidence: 1.0,
+                        cleared: false,
+                        text: format!(
+                            "no absolute spot since {}: the absolute stream has been silent for {} s of variometer time",
+                            Iso(since),
+                            silent.silent_after_ns / NANOS_PER_SECOND
+                        ),
+                    }));
+                }
+            }
             sensor.samples.push_back(sample);
             self.stats.samples += 1;
             if let Some(matrix) = &sensor.current {
@@ -424,9 +506,47 @@ fn process_due_spot(
         variometer,
         sigma: spot.sigma,
     };
+    if let (Some(full), Some(current)) = (&sensor.last_full, &sensor.current) {
+        if full.spots_used as usize >= settings.monitor.arm_after_spots {
+            let innovation = innovation_of(&settings.monitor, full, current, &pair);
+            let findings = sensor.monitor.observe(&settings.monitor, innovation);
+            for finding in findings {
+                if let Finding::Jump { first_after_ns, .. } = finding {
+                    sensor.window_start_ns = Some(first_after_ns);
+                    sensor.monitor.reset();
+                }
+                if let Finding::DriftEnded {
+                    stable_since_ns, ..
+                } = finding
+                {
+                    sensor.window_start_ns = Some(stable_since_ns);
+                }
+                let alert = alert_of(station, sensor_id, spot.t_ns, &finding);
+                if !alert.cleared {
+                    stats.alerts += 1;
+                }
+                out.push(Output::Alert(alert));
+            }
+        }
+    }
+    if let Some(start) = sensor.window_start_ns {
+        sensor.pairs.retain(|p| p.t_ns >= start);
+        sensor.uncovered_ns.retain(|t| *t >= start);
+    }
+    if sensor.monitor.drifting() {
+        // The offsets follow the drift: only the most recent spots enter the fit.
+        let keep = settings.monitor.drift_refit_spots.max(1) - 1;
+        while sensor.pairs.len() > keep {
+            sensor.pairs.pop_front();
+        }
+    }
     sensor.pairs.push_back(pair);
     let pairs: Vec<SpotPair> = sensor.pairs.iter().copied().collect();
-    let Ok(fitted) = fit(&pairs, sensor.last_full_matrix.as_ref(), &settings.fit) else {
+    let Ok(fitted) = fit(
+        &pairs,
+        sensor.last_full.as_ref().map(|m| &m.matrix),
+        &settings.fit,
+    ) else {
         return;
     };
     sensor.seq += 1;
@@ -439,7 +559,7 @@ fn process_due_spot(
         sensor.uncovered_ns.iter().copied().collect(),
     );
     if matrix.model == Model::Full {
-        sensor.last_full_matrix = Some(matrix.matrix);
+        sensor.last_full = Some(matrix.clone());
     }
     let rejected = fitted.rejected.iter().any(|r| r.t_ns == spot.t_ns);
     out.push(Output::Baseline(BaselinePoint {
@@ -479,6 +599,196 @@ fn process_due_spot(
     }));
     out.push(Output::Matrix(matrix.clone()));
     sensor.current = Some(matrix);
+}
+
+/// The spot against the matrix in use before it, with the innovation's predicted standard
+/// deviation (see [`crate::monitor`]): the scatter and the slopes' uncertainty come from the
+/// newest full matrix (an offsets-only refit on a few spots cannot measure them), the
+/// offsets' uncertainty from the matrix in use.
+fn innovation_of(
+    settings: &MonitorSettings,
+    full: &CalibrationMatrix,
+    current: &CalibrationMatrix,
+    pair: &SpotPair,
+) -> Innovation {
+    let predicted = apply(&current.matrix, &current.offset, &pair.variometer);
+    let level = baseline::after(&pair.spot, &current.matrix, &pair.variometer);
+    // The slopes' errors weigh with the distance from the middle of the fitted range.
+    let from_centre = [0, 1, 2].map(|j| {
+        let [lo, hi] = full.variometer_range[j];
+        pair.variometer[j] - 0.5 * (lo + hi)
+    });
+    Innovation {
+        t_ns: pair.t_ns,
+        residual: [0, 1, 2].map(|c| pair.spot[c] - predicted[c]),
+        level,
+        sigma: [0, 1, 2].map(|c| {
+            let slopes: f64 = (0..3)
+                .map(|j| (full.std_error_matrix[c][j] * from_centre[j]).powi(2))
+                .sum();
+            let offsets = if current.model == Model::Full {
+                full.field_uncertainty[c]
+            } else {
+                current.field_uncertainty[c].max(full.field_uncertainty[c])
+            };
+            let variance = full.residual_rms[c].powi(2) + offsets.powi(2) + slopes;
+            let sigma = variance.sqrt();
+            if sigma.is_finite() {
+                sigma.max(settings.min_sigma_nt)
+            } else {
+                f64::INFINITY
+            }
+        }),
+        variometer: pair.variometer,
+    }
+}
+
+const COMPONENTS: [&str; 3] = ["X", "Y", "Z"];
+
+/// The alert that tells an operator about a finding of the monitor.
+fn alert_of(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> Alert {
+    let alert = |kind, severity, size, span_ns, confidence, cleared, text| Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: None,
+        t_ns,
+        kind,
+        severity,
+        size,
+        span_ns,
+        confidence,
+        cleared,
+        text,
+    };
+    match *finding {
+        Finding::Jump {
+            component,
+            size_nt,
+            z,
+            last_before_ns,
+            first_after_ns,
+        } => {
+            let from = last_before_ns.unwrap_or(first_after_ns);
+            alert(
+                AlertKind::Jump,
+                if size_nt.abs() >= 5.0 { Severity::Critical } else { Severity::Warning },
+                size_nt,
+                Some([from, t_ns]),
+                confidence(z),
+                false,
+                format!(
+                    "baseline jump of {size_nt:+.2} nT in {} between {} and {} ({:.1} σ); the window restarts at {}; corrected data from {} to {} are stale",
+                    COMPONENTS[component],
+                    Iso(from),
+                    Iso(first_after_ns),
+                    z.abs(),
+                    Iso(first_after_ns),
+                    Iso(from),
+                    Iso(t_ns)
+                ),
+            )
+        }
+        Finding::DriftStarted {
+            component,
+            rate_nt_per_day,
+            z,
+            since_ns,
+        } => alert(
+            AlertKind::Drift,
+            Severity::Warning,
+            rate_nt_per_day,
+            Some([since_ns, t_ns]),
+            confidence(z),
+            false,
+            format!(
+                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); offsets now follow the most recent spots",
+                COMPONENTS[component],
+                Iso(since_ns),
+                z.abs()
+            ),
+        ),
+        Finding::DriftEnded {
+            component,
+            rate_nt_per_day,
+            stable_since_ns,
+        } => alert(
+            AlertKind::Drift,
+            Severity::Info,
+            rate_nt_per_day,
+            Some([stable_since_ns, t_ns]),
+            1.0,
+            true,
+            format!(
+                "the baseline drift in {} stopped ({rate_nt_per_day:+.1} nT/day since {}); the window restarts there",
+                COMPONENTS[component],
+                Iso(stable_since_ns)
+            ),
+        ),
+        Finding::ResidualsOut {
+            component,
+            worst_nt,
+            since_ns,
+        } => alert(
+            AlertKind::Residuals,
+            Severity::Warning,
+            worst_nt,
+            Some([since_ns, t_ns]),
+            1.0,
+            false,
+            format!(
+                "spots disagree with the calibration in {} by up to {worst_nt:.2} nT since {}",
+                COMPONENTS[component],
+                Iso(since_ns)
+            ),
+        ),
+        Finding::ResidualsBack {
+            component,
+            since_ns,
+        } => alert(
+            AlertKind::Residuals,
+            Severity::Info,
+            0.0,
+            Some([since_ns, t_ns]),
+            1.0,
+            true,
+            format!(
+                "spots agree with the calibration in {} again since {}",
+                COMPONENTS[component],
+                Iso(since_ns)
+            ),
+        ),
+        Finding::Appearing {
+            verdict,
+            component,
+            slope,
+        } => alert(
+            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
+            Severity::Warning,
+            slope,
+            None,
+            1.0,
+            false,
+            format!(
+                "the recent spots' residuals in {} follow the variometer (slope {slope:+.4}): {} error appearing",
+                COMPONENTS[component],
+                verdict.as_str()
+            ),
+        ),
+        Finding::Disappeared { verdict, component } => alert(
+            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
+            Severity::Info,
+            0.0,
+            None,
+            1.0,
+            true,
+            format!(
+                "the {} error in {} is no longer seen in the recent spots",
+                verdict.as_str(),
+                COMPONENTS[component]
+            ),
+        ),
+    }
 }
 
 /// Corrects one sample with a published matrix (the formula of [`apply`]).

@@ -11,6 +11,7 @@
 //! - [`baseline`]: baselines before and after (Eq. 2), the corrected field, adopted baselines.
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
 //! - [`feed`]: input streams merged in data-time order.
+//! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
 //! - [`calibrator`]: the calibration node's state machine (event time, lateness, window).
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
 //!
@@ -34,6 +35,7 @@ pub mod detection;
 pub mod feed;
 pub mod fit;
 pub mod lsq;
+pub mod monitor;
 pub mod pairing;
 pub mod robust;
 pub mod simulate;
@@ -43,4 +45,5 @@ pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{
     fit, fit_offsets, FitError, FitSettings, FittedCalibration, Rejection, SpotPair, IDENTITY,
 };
+pub use monitor::MonitorSettings;
 pub use robust::RobustRule;

@@ -165,6 +165,34 @@ pub struct VariometerModel {
     pub jumps: Vec<(i64, [f64; 3])>,
     /// Scalar magnetometer beside it: F is reported (with this pier difference, nT).
     pub f_pier_difference_nt: Option<f64>,
+    /// A slowly developing tilt of the sensor, if any.
+    pub tilt: Option<Tilt>,
+}
+
+/// The sensor tilting at a constant rate from an instant on: it then sees the whole field
+/// rotated by the growing angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tilt {
+    /// When it starts.
+    pub start_ns: i64,
+    /// Axis of the rotation: 0 = about north (X), 1 = about east (Y), 2 = about down (Z).
+    pub axis: usize,
+    /// Rate (degrees per day).
+    pub rate_deg_per_day: f64,
+}
+
+impl Tilt {
+    /// The field the tilted sensor sees: `Rᵀ(θ)·b`, θ the angle reached at `t_ns`.
+    pub fn seen(&self, t_ns: i64, b: Vector3<f64>) -> Vector3<f64> {
+        let days = (t_ns - self.start_ns).max(0) as f64 / NANOS_PER_DAY as f64;
+        let angle = (self.rate_deg_per_day * days).to_radians();
+        let r = match self.axis {
+            0 => rx(angle),
+            1 => ry(angle),
+            _ => rz(angle),
+        };
+        r.transpose() * b
+    }
 }
 
 impl VariometerModel {
@@ -323,6 +351,7 @@ impl Scenario {
                 drift_nt_per_day: [0.0; 3],
                 jumps: Vec::new(),
                 f_pier_difference_nt: Some(0.0),
+                tilt: None,
             },
             spots: SpotModel {
                 interval_ns: 30 * NANOS_PER_MINUTE,
@@ -360,7 +389,8 @@ impl Scenario {
         let t_ns = self.sample_time(k);
         let b = Vector3::from(self.true_field(t_ns));
         let o = Vector3::from(self.variometer.offset_at(self.start_ns, t_ns));
-        let v = inverse * (b - o);
+        let seen = self.variometer.tilt.map_or(b, |tilt| tilt.seen(t_ns, b));
+        let v = inverse * (seen - o);
         let noise =
             |c: u64| self.variometer.noise_nt * normal(self.seed, STREAM_VARIOMETER + 16 * c, k);
         let f = match self.variometer.f_pier_difference_nt {

@@ -1,0 +1,272 @@
+//! Automatic control: baseline jumps, a developing tilt, faultless sessions and a silent
+//! absolute stream, on simulated 4-day sessions through the calibration node.
+
+use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::simulate::{Scenario, Tilt};
+use geomag_calibration::{Calibrator, CalibratorSettings, Output};
+use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_HOUR, NANOS_PER_MINUTE};
+use geomag_messages::{Alert, AlertKind, CalibrationMatrix, Model, VariometerSample};
+
+/// The variometer at one sample a minute plus the two samples around each spot: the node
+/// pairs spots exactly as from the full 1 Hz stream, and the corrected field is checked at
+/// every minute.
+fn feed(scenario: &Scenario) -> Vec<Record> {
+    let spots = scenario.spots();
+    let interval = scenario.sample_interval_ns;
+    let mut indexes: Vec<u64> = (0..scenario.sample_count()).step_by(60).collect();
+    for spot in &spots {
+        let k = ((spot.t_ns - scenario.start_ns) / interval) as u64;
+        indexes.extend([k, k + 1]);
+    }
+    indexes.sort_unstable();
+    indexes.dedup();
+    let samples: Vec<VariometerSample> = indexes
+        .iter()
+        .map(|k| scenario.variometer_sample(*k))
+        .collect();
+    merged(
+        batches(samples, 60, &scenario.station, &scenario.sensor),
+        spots,
+    )
+    .collect()
+}
+
+fn run(scenario: &Scenario) -> Vec<Output> {
+    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut out = Vec::new();
+    for record in feed(scenario) {
+        match record {
+            Record::Variometer(b) => node.on_variometer(b, &mut out),
+            Record::Spot(s) => node.on_spot(s, &mut out),
+        }
+    }
+    node.flush(&mut out);
+    out
+}
+
+fn alerts(out: &[Output], kind: AlertKind) -> Vec<&Alert> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::Alert(a) if a.kind == kind => Some(a),
+            _ => None,
+        })
+        .collect()
+}
+
+fn matrices(out: &[Output]) -> Vec<&CalibrationMatrix> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::Matrix(m) => Some(m),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Spots of the scenario in `(from, to]`.
+fn spots_between(scenario: &Scenario, from: i64, to: i64) -> usize {
+    scenario
+        .spots()
+        .iter()
+        .filter(|s| s.t_ns > from && s.t_ns <= to)
+        .count()
+}
+
+/// The largest |corrected − truth| per component over the samples from `from` on.
+fn worst_error_after(scenario: &Scenario, out: &[Output], from: i64) -> [f64; 3] {
+    let mut worst = [0.0_f64; 3];
+    for o in out {
+        let Output::Corrected(batch) = o else {
+            continue;
+        };
+        for s in batch.samples.iter().filter(|s| s.t_ns >= from) {
+            let truth = scenario.true_field(s.t_ns);
+            for c in 0..3 {
+                worst[c] = worst[c].max((s.xyz[c] - truth[c]).abs());
+            }
+        }
+    }
+    worst
+}
+
+fn check_jump(seed: u64, component: usize, size_nt: f64) {
+    let mut scenario = Scenario::paper_case(seed);
+    let at = scenario.start_ns + 2 * NANOS_PER_DAY + 15 * NANOS_PER_HOUR + 7 * NANOS_PER_MINUTE;
+    let mut step = [0.0; 3];
+    step[component] = size_nt;
+    scenario.variometer.jumps = vec![(at, step)];
+    let out = run(&scenario);
+    let jumps = alerts(&out, AlertKind::Jump);
+    assert_eq!(jumps.len(), 1, "one jump alert: {jumps:#?}");
+    let jump = jumps[0];
+    let settings = CalibratorSettings::default().monitor;
+    let delay = spots_between(&scenario, at, jump.t_ns);
+    println!(
+        "{size_nt} nT in component {component}: alerted {} ({delay} spots after), size {:.2} nT, confidence {:.6}",
+        Iso(jump.t_ns),
+        jump.size,
+        jump.confidence
+    );
+    assert!(delay <= settings.jump_spots, "alerted {delay} spots after");
+    assert!(
+        (jump.size - size_nt).abs() <= 0.2 * size_nt.abs(),
+        "size {} for {size_nt}",
+        jump.size
+    );
+    let [from, to] = jump.span_ns.expect("a jump names its span");
+    assert!(
+        from <= at && at <= to,
+        "the span [{from}, {to}] holds the jump"
+    );
+    assert!(jump.text.contains("stale"), "{}", jump.text);
+    // The window restarts at the jump: the matrices after it use only post-jump spots, the
+    // first ones offsets-only on the previous full matrix, then full again.
+    let after: Vec<&CalibrationMatrix> = matrices(&out)
+        .into_iter()
+        .filter(|m| m.t_ns >= jump.t_ns)
+        .collect();
+    assert!(
+        after.iter().all(|m| m.window_ns[0] > at),
+        "window restarted"
+    );
+    assert_eq!(after[0].model, Model::OffsetsOnly);
+    let before_jump = matrices(&out)
+        .into_iter()
+        .rfind(|m| m.t_ns < jump.t_ns && m.model == Model::Full)
+        .expect("a full matrix before the jump");
+    assert_eq!(after[0].matrix, before_jump.matrix, "previous matrix kept");
+    assert!(
+        (after[0].offset[component] - before_jump.offset[component] - size_nt).abs()
+            < 0.2 * size_nt.abs(),
+        "the offsets-only refit follows the step"
+    );
+    assert!(
+        after.iter().any(|m| m.model == Model::Full),
+        "a full matrix again once the new window holds enough spots"
+    );
+    assert!(alerts(&out, AlertKind::Drift).is_empty());
+}
+
+#[test]
+fn a_3_nt_jump_in_x_is_alerted_and_restarts_the_window() {
+    check_jump(11, 0, 3.0);
+}
+
+#[test]
+fn a_3_nt_jump_in_z_is_alerted_and_restarts_the_window() {
+    check_jump(12, 2, -3.0);
+}
+
+#[test]
+fn a_10_nt_jump_in_y_is_alerted_and_restarts_the_window() {
+    check_jump(13, 1, 10.0);
+}
+
+#[test]
+fn a_developing_tilt_raises_a_drift_and_the_offsets_follow_it() {
+    let mut scenario = Scenario::paper_case(21);
+    let start = scenario.start_ns + 2 * NANOS_PER_DAY + 5 * NANOS_PER_MINUTE;
+    scenario.variometer.tilt = Some(Tilt {
+        start_ns: start,
+        axis: 1,
+        rate_deg_per_day: 0.05,
+    });
+    let out = run(&scenario);
+    let drifts: Vec<&Alert> = alerts(&out, AlertKind::Drift)
+        .into_iter()
+        .filter(|a| !a.cleared)
+        .collect();
+    assert!(!drifts.is_empty(), "a drift alert");
+    let drift = drifts[0];
+    let delay = spots_between(&scenario, start, drift.t_ns);
+    println!(
+        "tilt of 0.05°/day from {}: drift alert at {} ({delay} spots after the start), {:.1} nT/day",
+        Iso(start),
+        Iso(drift.t_ns),
+        drift.size
+    );
+    assert!(delay <= 4, "drift alerted {delay} spots after its start");
+    assert!(
+        alerts(&out, AlertKind::Jump).is_empty(),
+        "a drift is not a jump"
+    );
+    // Within 12 spots of the start the corrected field is back within 2.5 nT of the truth, and
+    // stays there to the end of the session.
+    let spots: Vec<i64> = scenario
+        .spots()
+        .iter()
+        .map(|s| s.t_ns)
+        .filter(|t| *t > start)
+        .collect();
+    let recovered = (1..=spots.len()).find(|k| {
+        worst_error_after(&scenario, &out, spots[k - 1])
+            .iter()
+            .all(|e| *e <= 2.5)
+    });
+    let worst = worst_error_after(&scenario, &out, spots[11]);
+    println!(
+        "corrected field within 2.5 nT of the truth from spot {recovered:?} after the start; worst after spot 12: {worst:.2?} nT"
+    );
+    assert!(
+        recovered.is_some_and(|k| k <= 12),
+        "recovered at {recovered:?}"
+    );
+}
+
+#[test]
+fn fifty_faultless_sessions_raise_no_jump_and_no_drift() {
+    let mut others = std::collections::BTreeMap::new();
+    let mut spots = 0;
+    for seed in 0..50 {
+        let scenario = Scenario::random_case(1000 + seed);
+        spots += scenario.spots().len();
+        let out = run(&scenario);
+        for kind in [AlertKind::Jump, AlertKind::Drift] {
+            let found = alerts(&out, kind);
+            assert!(found.is_empty(), "seed {seed}: {found:#?}");
+        }
+        for o in &out {
+            if let Output::Alert(a) = o {
+                if !a.cleared {
+                    *others.entry(format!("{:?}", a.kind)).or_insert(0) += 1;
+                }
+            }
+        }
+    }
+    println!("{spots} spots in 50 sessions; other alerts raised: {others:?}");
+}
+
+#[test]
+fn a_silent_absolute_stream_is_alerted_in_event_time_and_clears() {
+    let mut scenario = Scenario::paper_case(31);
+    scenario.duration_ns = 2 * NANOS_PER_DAY;
+    let cut_from = scenario.start_ns + NANOS_PER_DAY;
+    let cut_to = cut_from + 8 * NANOS_PER_HOUR;
+    let spots: Vec<_> = scenario
+        .spots()
+        .into_iter()
+        .filter(|s| s.t_ns < cut_from || s.t_ns >= cut_to)
+        .collect();
+    let last_before = spots.iter().rfind(|s| s.t_ns < cut_from).unwrap().t_ns;
+    let first_after = spots.iter().find(|s| s.t_ns >= cut_to).unwrap().t_ns;
+    let samples = scenario.variometer_samples().step_by(10);
+    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut out = Vec::new();
+    for record in merged(
+        batches(samples, 60, &scenario.station, &scenario.sensor),
+        spots,
+    ) {
+        match record {
+            Record::Variometer(b) => node.on_variometer(b, &mut out),
+            Record::Spot(s) => node.on_spot(s, &mut out),
+        }
+    }
+    let silent = alerts(&out, AlertKind::Silent);
+    assert_eq!(silent.len(), 2, "raised and cleared: {silent:#?}");
+    let after = CalibratorSettings::default().monitor.silent_after_ns;
+    assert!(!silent[0].cleared && silent[1].cleared);
+    assert_eq!(silent[0].t_ns, last_before + after);
+    assert_eq!(silent[0].span_ns, Some([last_before, last_before + after]));
+    assert!(silent[0].stream.as_deref().unwrap().contains("/absolute/"));
+    assert_eq!(silent[1].t_ns, first_after);
+    assert_eq!(silent[1].span_ns, Some([last_before, first_after]));
+}

@@ -367,6 +367,23 @@ pub enum AlertKind {
     Late,
 }
 
+impl AlertKind {
+    /// The name of architecture.md: `gap`, `jump`, `drift`, `scale`, `orientation`,
+    /// `residuals`, `silent`, `late`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AlertKind::Gap => "gap",
+            AlertKind::Jump => "jump",
+            AlertKind::Drift => "drift",
+            AlertKind::Scale => "scale",
+            AlertKind::Orientation => "orientation",
+            AlertKind::Residuals => "residuals",
+            AlertKind::Silent => "silent",
+            AlertKind::Late => "late",
+        }
+    }
+}
+
 /// How urgent an alert is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Severity {

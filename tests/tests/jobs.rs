@@ -421,3 +421,70 @@ fn bad_input_gives_a_clear_error_and_leaves_nothing_behind() {
         fails_cleanly(&args, &out, &needle);
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_with_a_baseline_jump_adopts_a_piecewise_baseline_and_corrected_has_no_step() {
+    use geomag_messages::time::{NANOS_PER_HOUR, NANOS_PER_MINUTE};
+    use geomag_messages::AlertKind;
+    let mut scenario = Scenario::paper_case(62);
+    scenario.duration_ns = 3 * NANOS_PER_DAY;
+    let jump_at =
+        scenario.start_ns + 2 * NANOS_PER_DAY + 3 * NANOS_PER_HOUR + 23 * NANOS_PER_MINUTE;
+    scenario.variometer.jumps = vec![(jump_at, [4.0, 0.0, 0.0])];
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    let out = dir.path().join("out");
+    let mut args = run_args(&csv, &spots, &out);
+    args.adopt = AdoptionModel::Polynomial(1);
+    let outcome = cli::run(args).await.unwrap();
+
+    let jumps: Vec<_> = outcome
+        .alerts
+        .iter()
+        .filter(|a| a.kind == AlertKind::Jump)
+        .collect();
+    assert_eq!(jumps.len(), 1, "{:#?}", outcome.alerts);
+    assert_eq!(outcome.adopted.pieces.len(), 2);
+    let json = read_json(&out.join("calibration.json"));
+    let pieces = json["adopted_baseline_pieces"].as_array().unwrap();
+    assert_eq!(pieces.len(), 2);
+    assert!(pieces[0]["applies_from"].is_null());
+    // The break is located in the 1 Hz record, at the sample where the step happened.
+    let from =
+        geomag_messages::time::parse_iso(pieces[1]["applies_from"].as_str().unwrap()).unwrap();
+    assert_eq!(from, jump_at, "the first sample after the step");
+    let quality = std::fs::read_to_string(out.join("quality.csv")).unwrap();
+    assert_eq!(
+        quality.lines().count(),
+        1 + 3,
+        "a header and one line per day:\n{quality}"
+    );
+    assert!(
+        quality.lines().skip(1).all(|l| l.ends_with(",pass,pass")),
+        "{quality}"
+    );
+
+    // corrected/ follows the truth across the jump: no step.
+    let mut worst = [0.0_f64; 3];
+    for (_, bytes) in corrected_files(&out) {
+        let file = iaga2002::IagaFile::parse(std::str::from_utf8(&bytes).unwrap()).unwrap();
+        for (t, v) in file.times_ns.iter().zip(&file.values) {
+            if (t - jump_at).abs() > 6 * NANOS_PER_HOUR {
+                continue;
+            }
+            let truth = scenario.true_field(*t);
+            for c in 0..3 {
+                worst[c] = worst[c].max((v[c] - truth[c]).abs());
+            }
+        }
+    }
+    println!("corrected − truth within 6 h of the jump: max {worst:.3?} nT");
+    assert!(
+        worst.iter().all(|w| *w < 1.0),
+        "a step in corrected/: {worst:?}"
+    );
+}

@@ -145,6 +145,162 @@ impl AdoptedBaseline {
     }
 }
 
+/// Adopted baselines, one per interval between baseline jumps: piece k applies from its
+/// `from_ns` (the first piece from the beginning of time) until the next piece's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PiecewiseBaseline {
+    /// The pieces, in time order; never empty.
+    pub pieces: Vec<BaselinePiece>,
+}
+
+/// One piece of a [`PiecewiseBaseline`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaselinePiece {
+    /// Start of the interval it applies to (`None` for the first piece).
+    pub from_ns: Option<i64>,
+    /// The baseline over that interval.
+    pub baseline: AdoptedBaseline,
+}
+
+impl PiecewiseBaseline {
+    /// A single baseline for all times.
+    pub fn single(baseline: AdoptedBaseline) -> PiecewiseBaseline {
+        PiecewiseBaseline {
+            pieces: vec![BaselinePiece {
+                from_ns: None,
+                baseline,
+            }],
+        }
+    }
+
+    /// Fits `model` on each interval between `breaks_ns` (sorted), to the points in it.
+    /// A piece with too few points for the model gets their weighted mean.
+    ///
+    /// # Errors
+    /// [`LsqError`] when an interval holds no point.
+    pub fn fit(
+        model: AdoptionModel,
+        breaks_ns: &[i64],
+        times_ns: &[i64],
+        values: &[[f64; 3]],
+        weights: &[[f64; 3]],
+    ) -> Result<PiecewiseBaseline, LsqError> {
+        let starts = std::iter::once(None).chain(breaks_ns.iter().copied().map(Some));
+        let ends = breaks_ns
+            .iter()
+            .copied()
+            .map(Some)
+            .chain(std::iter::once(None));
+        let mut pieces = Vec::new();
+        for (from, to) in starts.zip(ends) {
+            let inside: Vec<usize> = (0..times_ns.len())
+                .filter(|k| {
+                    from.is_none_or(|f| times_ns[*k] >= f) && to.is_none_or(|t| times_ns[*k] < t)
+                })
+                .collect();
+            let t: Vec<i64> = inside.iter().map(|k| times_ns[*k]).collect();
+            let v: Vec<[f64; 3]> = inside.iter().map(|k| values[*k]).collect();
+            let w: Vec<[f64; 3]> = inside.iter().map(|k| weights[*k]).collect();
+            let baseline = match AdoptedBaseline::fit(model, &t, &v, &w) {
+                Err(LsqError::TooFewPoints { .. } | LsqError::Singular) if !t.is_empty() => {
+                    AdoptedBaseline::fit(AdoptionModel::Constant, &t, &v, &w)?
+                }
+                other => other?,
+            };
+            pieces.push(BaselinePiece {
+                from_ns: from,
+                baseline,
+            });
+        }
+        Ok(PiecewiseBaseline { pieces })
+    }
+
+    /// The piece that applies at `t_ns`.
+    pub fn piece_at(&self, t_ns: i64) -> &AdoptedBaseline {
+        &self
+            .pieces
+            .iter()
+            .rfind(|p| p.from_ns.is_none_or(|f| f <= t_ns))
+            .unwrap_or(&self.pieces[0])
+            .baseline
+    }
+
+    /// The baseline at `t_ns`.
+    pub fn at(&self, t_ns: i64) -> [f64; 3] {
+        self.piece_at(t_ns).at(t_ns)
+    }
+
+    /// The newest piece: the one that applies from now on.
+    pub fn current(&self) -> &AdoptedBaseline {
+        &self.pieces.last().expect("never empty").baseline
+    }
+}
+
+/// The INTERMAGNET checks of one UTC day of baselines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DailyQuality {
+    /// Start of the UTC day.
+    pub day_ns: i64,
+    /// Spots used that day.
+    pub spots: usize,
+    /// Standard deviation of the observed baselines about their daily mean, X, Y, Z (nT).
+    pub scatter_nt: [f64; 3],
+    /// Largest |observed − adopted| baseline, X, Y, Z (nT).
+    pub max_deviation_nt: [f64; 3],
+}
+
+/// INTERMAGNET limit on 1-second data: observed minus adopted baselines within ±2.5 nT.
+pub const ONE_SECOND_LIMIT_NT: f64 = 2.5;
+/// INTERMAGNET limit on definitive 1-minute data: ±5 nT.
+pub const ONE_MINUTE_LIMIT_NT: f64 = 5.0;
+
+impl DailyQuality {
+    /// Every component within `limit_nt`.
+    pub fn within(&self, limit_nt: f64) -> bool {
+        self.max_deviation_nt.iter().all(|d| *d <= limit_nt)
+    }
+}
+
+/// The daily quality record: observed baselines (spot − M·v of the spots used) against the
+/// adopted baseline, per UTC day that has spots.
+pub fn daily_quality(
+    times_ns: &[i64],
+    observed: &[[f64; 3]],
+    adopted: &PiecewiseBaseline,
+) -> Vec<DailyQuality> {
+    let mut days: std::collections::BTreeMap<i64, Vec<usize>> = std::collections::BTreeMap::new();
+    for (k, t) in times_ns.iter().enumerate() {
+        days.entry(t.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY)
+            .or_default()
+            .push(k);
+    }
+    days.into_iter()
+        .map(|(day_ns, ks)| {
+            let n = ks.len() as f64;
+            let scatter_nt = [0, 1, 2].map(|c| {
+                let mean = ks.iter().map(|k| observed[*k][c]).sum::<f64>() / n;
+                let var = ks
+                    .iter()
+                    .map(|k| (observed[*k][c] - mean).powi(2))
+                    .sum::<f64>()
+                    / (n - 1.0).max(1.0);
+                var.sqrt()
+            });
+            let max_deviation_nt = [0, 1, 2].map(|c| {
+                ks.iter()
+                    .map(|k| (observed[*k][c] - adopted.at(times_ns[*k])[c]).abs())
+                    .fold(0.0, f64::max)
+            });
+            DailyQuality {
+                day_ns,
+                spots: ks.len(),
+                scatter_nt,
+                max_deviation_nt,
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -198,5 +354,51 @@ mod tests {
             AdoptionModel::Polynomial(3)
         );
         assert!("spline".parse::<AdoptionModel>().is_err());
+    }
+
+    #[test]
+    fn a_piecewise_baseline_steps_at_its_breaks() {
+        let times: Vec<i64> = (0..40).map(|k| k * NANOS_PER_DAY / 8).collect();
+        let jump = 20 * NANOS_PER_DAY / 8;
+        let values: Vec<[f64; 3]> = times
+            .iter()
+            .map(|t| {
+                if *t < jump {
+                    [1.0, 2.0, 3.0]
+                } else {
+                    [4.0, 2.0, 3.0]
+                }
+            })
+            .collect();
+        let b = PiecewiseBaseline::fit(
+            AdoptionModel::Polynomial(1),
+            &[jump],
+            &times,
+            &values,
+            &vec![[1.0; 3]; 40],
+        )
+        .unwrap();
+        assert_eq!(b.pieces.len(), 2);
+        assert!((b.at(jump - 1)[0] - 1.0).abs() < 1e-9);
+        assert!((b.at(jump)[0] - 4.0).abs() < 1e-9);
+        assert!((b.current().at(0)[0] - 4.0).abs() < 1e-9);
+        // A piece with one point gets that point, whatever the model.
+        let one = PiecewiseBaseline::fit(
+            AdoptionModel::Polynomial(2),
+            &[times[39]],
+            &times,
+            &values,
+            &vec![[1.0; 3]; 40],
+        )
+        .unwrap();
+        assert!(one.pieces[1].baseline.is_constant());
+        assert!(PiecewiseBaseline::fit(
+            AdoptionModel::Constant,
+            &[-5],
+            &times,
+            &values,
+            &vec![[1.0; 3]; 40]
+        )
+        .is_err());
     }
 }

@@ -40,7 +40,10 @@ pub mod pairing;
 pub mod robust;
 pub mod simulate;
 
-pub use baseline::{apply, AdoptedBaseline, AdoptionModel};
+pub use baseline::{
+    apply, daily_quality, AdoptedBaseline, AdoptionModel, BaselinePiece, DailyQuality,
+    PiecewiseBaseline,
+};
 pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{
     fit, fit_offsets, FitError, FitSettings, FittedCalibration, Rejection, SpotPair, IDENTITY,

@@ -36,8 +36,9 @@
 //! station-year for each test. The nT thresholds lower it much further in components whose
 //! scatter is small against them (X and Z at Dourbes: 2 nT is 7–13 σ).
 
+use crate::baseline::apply;
 use crate::detection::detect;
-use geomag_messages::Verdict;
+use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
 /// Thresholds of the monitor (see the module documentation).
@@ -496,6 +497,45 @@ impl Monitor {
             _ => {}
         }
     }
+}
+
+/// Where a baseline step happened between two spots, from the 1 Hz record itself: the
+/// instant of the sample after the largest first difference of the calibrated components
+/// `M·v` over `(from_ns, to_ns]`, when that difference stands out of the series' own
+/// sample-to-sample changes (more than 10 times their median in one component); otherwise
+/// `None` (the step is not visible in the record).
+pub fn locate_step(
+    samples: &[VariometerSample],
+    matrix: &[[f64; 3]; 3],
+    from_ns: i64,
+    to_ns: i64,
+) -> Option<i64> {
+    let inside: Vec<(i64, [f64; 3])> = samples
+        .iter()
+        .filter(|s| s.t_ns > from_ns && s.t_ns <= to_ns && s.uvw.iter().all(|x| x.is_finite()))
+        .map(|s| (s.t_ns, apply(matrix, &[0.0; 3], &s.uvw)))
+        .collect();
+    if inside.len() < 3 {
+        return None;
+    }
+    let mut best: Option<(f64, i64)> = None;
+    for c in 0..3 {
+        let mut steps: Vec<(f64, i64)> = inside
+            .windows(2)
+            .map(|w| ((w[1].1[c] - w[0].1[c]).abs(), w[1].0))
+            .collect();
+        let (largest, at) = steps
+            .iter()
+            .copied()
+            .fold((0.0, 0), |a, s| if s.0 > a.0 { s } else { a });
+        steps.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let median = steps[steps.len() / 2].0.max(1e-3);
+        let ratio = largest / median;
+        if ratio > 10.0 && best.is_none_or(|(r, _)| ratio > r) {
+            best = Some((ratio, at));
+        }
+    }
+    best.map(|(_, at)| at)
 }
 
 /// Two-sided confidence `1 − 2Φ(−|z|)` of a z-score.

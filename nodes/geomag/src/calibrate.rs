@@ -1,5 +1,6 @@
 //! The calibration node's shell: subscribe, decode, hand to the state machine, publish.
 
+use crate::watch::SilenceWatch;
 use anyhow::Result;
 use geomag_bus::{Inbox, Overflow, Publishers, Received};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
@@ -9,6 +10,7 @@ use geomag_messages::{
     Message, Topic, VariometerBatch,
 };
 use std::future::Future;
+use std::time::SystemTime;
 
 /// Settings of the node's shell.
 #[derive(Debug, Clone)]
@@ -21,6 +23,9 @@ pub struct CalibrateConfig {
     pub queue: usize,
     /// What a full input queue does.
     pub overflow: Overflow,
+    /// A variometer stream without a batch for this long (wall clock) raises a `silent`
+    /// alert; `None` turns the watch off.
+    pub variometer_silent_after: Option<std::time::Duration>,
 }
 
 impl Default for CalibrateConfig {
@@ -30,6 +35,7 @@ impl Default for CalibrateConfig {
             calibrator: CalibratorSettings::default(),
             queue: 1024,
             overflow: Overflow::Block,
+            variometer_silent_after: Some(std::time::Duration::from_secs(120)),
         }
     }
 }
@@ -85,7 +91,12 @@ impl Outputs {
 }
 
 /// Decodes a received sample and hands it to the state machine; the reason if it was refused.
-fn handle(node: &mut Calibrator, received: &Received, out: &mut Vec<Output>) -> Result<(), String> {
+fn handle(
+    node: &mut Calibrator,
+    watch: &mut Option<SilenceWatch>,
+    received: &Received,
+    out: &mut Vec<Output>,
+) -> Result<(), String> {
     let topic = Topic::parse(&received.key).map_err(|e| e.to_string())?;
     match topic {
         Topic::Variometer { station, sensor } => {
@@ -97,6 +108,12 @@ fn handle(node: &mut Calibrator, received: &Received, out: &mut Vec<Output>) -> 
                     batch.topic().key(),
                     received.key
                 ));
+            }
+            if let Some(cleared) = watch
+                .as_mut()
+                .and_then(|w| w.seen(&station, &sensor, SystemTime::now()))
+            {
+                out.push(Output::Alert(cleared));
             }
             node.on_variometer(batch, out);
         }
@@ -152,12 +169,25 @@ pub async fn run(
     let mut outputs = Outputs::new(&session);
     let mut out = Vec::new();
     let mut report = Report::default();
+    let mut watch = config.variometer_silent_after.map(SilenceWatch::new);
+    let mut watch_tick = tokio::time::interval(
+        config
+            .variometer_silent_after
+            .map_or(std::time::Duration::from_secs(3600), |d| d / 4)
+            .max(std::time::Duration::from_millis(10)),
+    );
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
+            _ = watch_tick.tick() => {
+                if let Some(watch) = watch.as_mut() {
+                    out.extend(watch.check(SystemTime::now()).into_iter().map(Output::Alert));
+                    outputs.publish(&mut out).await?;
+                }
+            }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
-                if let Err(reason) = handle(&mut node, &received, &mut out) {
+                if let Err(reason) = handle(&mut node, &mut watch, &received, &mut out) {
                     report.bad_payloads += 1;
                     log_refused(report.bad_payloads, &received.key, &reason);
                 }
@@ -168,7 +198,7 @@ pub async fn run(
     }
     inbox.close();
     while let Some(received) = inbox.try_recv() {
-        if let Err(reason) = handle(&mut node, &received, &mut out) {
+        if let Err(reason) = handle(&mut node, &mut watch, &received, &mut out) {
             report.bad_payloads += 1;
             log_refused(report.bad_payloads, &received.key, &reason);
         }

@@ -4,13 +4,21 @@
 
 use anyhow::{bail, Context, Result};
 use geomag_calibration::decompose::CONVENTION;
-use geomag_calibration::{AdoptedBaseline, AdoptionModel};
+use geomag_calibration::{AdoptedBaseline, AdoptionModel, BaselinePiece, PiecewiseBaseline};
 use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{CalibrationMatrix, ComponentDetection, Diagnostic};
 use serde_json::{json, Map, Value};
 
 /// The format name written in the file.
 pub const FORMAT: &str = "geomag-calibration/1";
+
+fn baseline_json(b: &AdoptedBaseline) -> Value {
+    json!({
+        "model": b.model.name(),
+        "coefficients": {"x": b.coefficients[0], "y": b.coefficients[1], "z": b.coefficients[2]},
+        "valid": {"start": format_iso(b.valid_start_ns), "end": format_iso(b.valid_end_ns)},
+    })
+}
 
 fn detection(d: &[ComponentDetection; 3]) -> Value {
     let one = |c: &ComponentDetection| json!({"slopes": c.slopes, "std_errors": c.std_errors, "correlations": c.correlations, "verdict": c.verdict.as_str()});
@@ -34,8 +42,8 @@ pub struct CalibrationFile<'a> {
     pub matrix: &'a CalibrationMatrix,
     /// The detection of the same fit.
     pub diagnostic: Option<&'a Diagnostic>,
-    /// The adopted baseline.
-    pub adopted: &'a AdoptedBaseline,
+    /// The adopted baseline, one piece per interval between baseline jumps.
+    pub adopted: &'a PiecewiseBaseline,
     /// F pier correction (nT).
     pub f_pier_correction_nt: f64,
     /// Comparison with a reference, if one was given.
@@ -74,11 +82,12 @@ impl CalibrationFile<'_> {
                 Some(diag) => json!({"before": detection(&diag.before), "after": detection(&diag.after)}),
                 None => Value::Null,
             },
-            "adopted_baseline": {
-                "model": self.adopted.model.name(),
-                "coefficients": {"x": self.adopted.coefficients[0], "y": self.adopted.coefficients[1], "z": self.adopted.coefficients[2]},
-                "valid": {"start": format_iso(self.adopted.valid_start_ns), "end": format_iso(self.adopted.valid_end_ns)},
-            },
+            "adopted_baseline": baseline_json(self.adopted.current()),
+            "adopted_baseline_pieces": self.adopted.pieces.iter().map(|p| {
+                let mut piece = baseline_json(&p.baseline);
+                piece["applies_from"] = p.from_ns.map_or(Value::Null, |t| Value::String(format_iso(t)));
+                piece
+            }).collect::<Vec<_>>(),
             "f_pier_correction": self.f_pier_correction_nt,
         });
         if let Some(refusal) = &m.refusal {
@@ -99,7 +108,7 @@ pub struct AppliedCalibration {
     /// Offsets (nT), used when there is no adopted baseline.
     pub offset: [f64; 3],
     /// The adopted baseline, if the file has one.
-    pub adopted: Option<AdoptedBaseline>,
+    pub adopted: Option<PiecewiseBaseline>,
     /// Added to F (nT).
     pub f_pier_correction_nt: f64,
     /// `seq` of the matrix, if given.
@@ -166,38 +175,39 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
     {
         bail!("fields `matrix` and `offset` must hold finite numbers");
     }
-    let adopted = match obj.get("adopted_baseline") {
-        None | Some(Value::Null) => None,
-        Some(a) => {
-            let model: AdoptionModel = a["model"]
-                .as_str()
-                .context("adopted_baseline.model: expected a string")?
-                .parse()
-                .map_err(anyhow::Error::msg)?;
-            let coefficients = [
-                numbers(&a["coefficients"]["x"], "adopted_baseline.coefficients.x")?,
-                numbers(&a["coefficients"]["y"], "adopted_baseline.coefficients.y")?,
-                numbers(&a["coefficients"]["z"], "adopted_baseline.coefficients.z")?,
-            ];
-            if coefficients
-                .iter()
-                .any(|c| c.is_empty() || c.iter().any(|x| !x.is_finite()))
-            {
-                bail!("adopted_baseline.coefficients: each component needs finite coefficients");
+    let adopted = match (
+        obj.get("adopted_baseline_pieces"),
+        obj.get("adopted_baseline"),
+    ) {
+        (Some(Value::Array(pieces)), _) if !pieces.is_empty() => {
+            let mut read = Vec::new();
+            for (k, p) in pieces.iter().enumerate() {
+                let from_ns =
+                    match &p["applies_from"] {
+                        Value::Null => None,
+                        Value::String(t) => Some(parse_iso(t).with_context(|| {
+                            format!("adopted_baseline_pieces[{k}].applies_from")
+                        })?),
+                        _ => bail!(
+                            "adopted_baseline_pieces[{k}].applies_from: expected a time or null"
+                        ),
+                    };
+                let baseline = read_baseline(p, &format!("adopted_baseline_pieces[{k}]"))?;
+                read.push(BaselinePiece { from_ns, baseline });
             }
-            let time = |key: &str| -> Result<i64> {
-                let text = a["valid"][key]
-                    .as_str()
-                    .with_context(|| format!("adopted_baseline.valid.{key}: expected a time"))?;
-                parse_iso(text).with_context(|| format!("adopted_baseline.valid.{key}"))
-            };
-            Some(AdoptedBaseline {
-                model,
-                coefficients,
-                valid_start_ns: time("start")?,
-                valid_end_ns: time("end")?,
-            })
+            if read
+                .windows(2)
+                .any(|w| w[1].from_ns.is_none() || w[0].from_ns >= w[1].from_ns)
+            {
+                bail!("adopted_baseline_pieces: pieces must be in time order, only the first without applies_from");
+            }
+            Some(PiecewiseBaseline { pieces: read })
         }
+        (_, None | Some(Value::Null)) => None,
+        (_, Some(a)) => Some(PiecewiseBaseline::single(read_baseline(
+            a,
+            "adopted_baseline",
+        )?)),
     };
     let f_pier_correction_nt = match obj.get("f_pier_correction") {
         None | Some(Value::Null) => 0.0,
@@ -209,5 +219,36 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
         adopted,
         f_pier_correction_nt,
         seq: obj.get("seq").and_then(Value::as_u64),
+    })
+}
+
+fn read_baseline(a: &Value, what: &str) -> Result<AdoptedBaseline> {
+    let model: AdoptionModel = a["model"]
+        .as_str()
+        .with_context(|| format!("{what}.model: expected a string"))?
+        .parse()
+        .map_err(anyhow::Error::msg)?;
+    let coefficients = [
+        numbers(&a["coefficients"]["x"], &format!("{what}.coefficients.x"))?,
+        numbers(&a["coefficients"]["y"], &format!("{what}.coefficients.y"))?,
+        numbers(&a["coefficients"]["z"], &format!("{what}.coefficients.z"))?,
+    ];
+    if coefficients
+        .iter()
+        .any(|c| c.is_empty() || c.iter().any(|x| !x.is_finite()))
+    {
+        bail!("{what}.coefficients: each component needs finite coefficients");
+    }
+    let time = |key: &str| -> Result<i64> {
+        let text = a["valid"][key]
+            .as_str()
+            .with_context(|| format!("{what}.valid.{key}: expected a time"))?;
+        parse_iso(text).with_context(|| format!("{what}.valid.{key}"))
+    };
+    Ok(AdoptedBaseline {
+        model,
+        coefficients,
+        valid_start_ns: time("start")?,
+        valid_end_ns: time("end")?,
     })
 }

@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 use geomag_bus::{BusArgs, Overflow};
 use geomag_calibration::feed::{batches, Record};
 use geomag_calibration::AdoptionModel;
-use geomag_calibration::{CalibratorSettings, FitSettings, RobustRule, Window};
+use geomag_calibration::{CalibratorSettings, FitSettings, MonitorSettings, RobustRule, Window};
 use geomag_messages::time::{parse_duration, NANOS_PER_DAY, NANOS_PER_SECOND};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -153,6 +153,10 @@ pub struct CalibrateArgs {
     /// What a full input queue does: block (back-pressure) or drop (counted).
     #[arg(long, default_value = "drop")]
     pub overflow: Overflow,
+    /// A variometer stream without data this long on the wall clock raises a `silent` alert
+    /// (`off` disables the watch).
+    #[arg(long, default_value = "2m", value_name = "DURATION|off")]
+    pub variometer_silent_after: String,
 }
 
 /// Flags of `geomag demo`.
@@ -350,6 +354,21 @@ pub struct FitFlags {
     /// Added to F in the corrected field (nT).
     #[arg(long, default_value_t = 0.0)]
     pub pier_correction: f64,
+    /// Smallest baseline step alerted as a jump (nT).
+    #[arg(long, default_value_t = 2.0, value_name = "NT")]
+    pub jump_threshold: f64,
+    /// Spots after a jump that confirm it.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub jump_spots: usize,
+    /// Smallest baseline drift alerted (nT/day).
+    #[arg(long, default_value_t = 10.0, value_name = "NT_PER_DAY")]
+    pub drift_threshold: f64,
+    /// Spot residuals beyond this are out of tolerance (nT).
+    #[arg(long, default_value_t = 2.5, value_name = "NT")]
+    pub residual_tolerance: f64,
+    /// The absolute stream is silent when the variometer runs this far past the newest spot.
+    #[arg(long, default_value = "3h", value_name = "DURATION")]
+    pub absolute_silent_after: String,
 }
 
 impl Default for FitFlags {
@@ -360,6 +379,11 @@ impl Default for FitFlags {
             max_field_uncertainty: 0.5,
             max_condition: 1000.0,
             pier_correction: 0.0,
+            jump_threshold: 2.0,
+            jump_spots: 3,
+            drift_threshold: 10.0,
+            residual_tolerance: 2.5,
+            absolute_silent_after: "3h".to_string(),
         }
     }
 }
@@ -375,10 +399,32 @@ impl FitFlags {
         if !self.pier_correction.is_finite() {
             bail!("--pier-correction must be a finite number of nT");
         }
+        let positive = |value: f64, flag: &str| {
+            if value.is_finite() && value > 0.0 {
+                Ok(value)
+            } else {
+                Err(anyhow::anyhow!(
+                    "{flag} must be a positive number, got {value}"
+                ))
+            }
+        };
+        if self.jump_spots < 2 {
+            bail!("--jump-spots must be at least 2 (one spot cannot tell a jump from a blunder)");
+        }
+        let monitor = MonitorSettings {
+            jump_threshold_nt: positive(self.jump_threshold, "--jump-threshold")?,
+            jump_spots: self.jump_spots,
+            drift_threshold_nt_per_day: positive(self.drift_threshold, "--drift-threshold")?,
+            residual_tolerance_nt: positive(self.residual_tolerance, "--residual-tolerance")?,
+            silent_after_ns: parse_duration(&self.absolute_silent_after)
+                .context("--absolute-silent-after")?,
+            ..MonitorSettings::default()
+        };
         Ok(CalibratorSettings {
             window: parse_window(window)?,
             fit,
             f_pier_correction_nt: self.pier_correction,
+            monitor,
             ..CalibratorSettings::default()
         })
     }
@@ -513,6 +559,13 @@ pub async fn calibrate(
         stations: args.stations.clone(),
         calibrator: args.settings()?,
         overflow: args.overflow,
+        variometer_silent_after: match args.variometer_silent_after.as_str() {
+            "off" => None,
+            text => Some(Duration::from_nanos(
+                u64::try_from(parse_duration(text).context("--variometer-silent-after")?)
+                    .context("--variometer-silent-after must be positive")?,
+            )),
+        },
         ..CalibrateConfig::default()
     };
     geomag_messages::keys::validate_id("station pattern", &args.stations.replace('*', "x"))

@@ -11,12 +11,15 @@ use crate::sources::VariometerSeries;
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow};
 use geomag_calibration::feed::{batches, merged};
-use geomag_calibration::{baseline, AdoptedBaseline, AdoptionModel, CalibratorSettings};
+use geomag_calibration::{
+    baseline, daily_quality, monitor, AdoptionModel, CalibratorSettings, DailyQuality,
+    PiecewiseBaseline,
+};
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::time::format_iso;
 use geomag_messages::{
-    codec, AbsoluteSpot, BaselinePoint, BaselineStatus, CalibrationMatrix, Diagnostic, Topic,
-    VariometerSample,
+    codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
+    Diagnostic, Topic, VariometerSample,
 };
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -110,14 +113,27 @@ pub struct RunOutcome {
     pub matrices: Vec<CalibrationMatrix>,
     /// Baselines of every spot with the final matrix.
     pub baselines: Vec<BaselinePoint>,
-    /// The adopted baseline.
-    pub adopted: AdoptedBaseline,
+    /// The adopted baseline, one piece per interval between baseline jumps.
+    pub adopted: PiecewiseBaseline,
+    /// Alerts the calibration node raised.
+    pub alerts: Vec<Alert>,
+    /// INTERMAGNET checks per UTC day.
+    pub quality: Vec<DailyQuality>,
     /// Corrected minus reference.
     pub reference: Option<ReferenceComparison>,
     /// The node's counters.
     pub report: Report,
     /// Files written.
     pub written: Vec<PathBuf>,
+}
+
+/// What the calibration node published during a run.
+struct NodeOutputs {
+    matrices: Vec<CalibrationMatrix>,
+    baselines: Vec<BaselinePoint>,
+    diagnostics: Vec<Diagnostic>,
+    alerts: Vec<Alert>,
+    report: Report,
 }
 
 /// Publishes the inputs merged in data-time order into a calibration node on the embedded bus
@@ -127,12 +143,7 @@ async fn calibrate_on_embedded_bus(
     spots: &[AbsoluteSpot],
     settings: &CalibratorSettings,
     record: Option<&Path>,
-) -> Result<(
-    Vec<CalibrationMatrix>,
-    Vec<BaselinePoint>,
-    Vec<Diagnostic>,
-    Report,
-)> {
+) -> Result<NodeOutputs> {
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
     let recorder = match record {
         Some(path) => {
@@ -175,6 +186,8 @@ async fn calibrate_on_embedded_bus(
         stations: series.station.clone(),
         calibrator: settings.clone(),
         overflow: Overflow::Block,
+        // A job's result depends on its input only.
+        variometer_silent_after: None,
         ..CalibrateConfig::default()
     };
     let node = tokio::spawn(calibrate::run(
@@ -206,7 +219,8 @@ async fn calibrate_on_embedded_bus(
         let recorded = task.await.context("the recorder failed")??;
         tracing::info!(messages = recorded.messages, "session recorded");
     }
-    let (mut matrices, mut baselines, mut diagnostics) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut matrices, mut baselines, mut diagnostics, mut alerts) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     while let Some(received) = collector.try_recv() {
         match Topic::parse(&received.key)? {
             Topic::Calibration {
@@ -221,11 +235,21 @@ async fn calibrate_on_embedded_bus(
                 stream: CalibrationStream::Diagnostic,
                 ..
             } => diagnostics.push(codec::decode(&received.payload)?),
+            Topic::Calibration {
+                stream: CalibrationStream::Alert,
+                ..
+            } => alerts.push(codec::decode(&received.payload)?),
             _ => {}
         }
     }
     let _ = session.close().await;
-    Ok((matrices, baselines, diagnostics, report))
+    Ok(NodeOutputs {
+        matrices,
+        baselines,
+        diagnostics,
+        alerts,
+        report,
+    })
 }
 
 fn compare_with_reference(
@@ -259,6 +283,52 @@ fn compare_with_reference(
         max,
         samples: n,
     })
+}
+
+/// Where the adopted baseline breaks: at each jump the node confirmed, located in the 1 Hz
+/// record between the last spot before it and the first after it (or at that first spot when
+/// the record does not show the step).
+fn baseline_breaks(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    matrix: &CalibrationMatrix,
+    alerts: &[Alert],
+) -> Vec<i64> {
+    let mut breaks: Vec<i64> = alerts
+        .iter()
+        .filter(|a| a.kind == AlertKind::Jump && !a.cleared)
+        .filter_map(|a| {
+            let [before, _] = a.span_ns?;
+            let first_after = spots.iter().map(|s| s.t_ns).filter(|t| *t > before).min()?;
+            Some(
+                monitor::locate_step(&series.samples, &matrix.matrix, before, first_after)
+                    .unwrap_or(first_after),
+            )
+        })
+        .collect();
+    breaks.sort_unstable();
+    breaks.dedup();
+    breaks
+}
+
+/// `quality.csv`: the INTERMAGNET checks of each UTC day.
+fn quality_csv(days: &[DailyQuality]) -> String {
+    let mut out = String::from(
+        "date,spots,scatter_x_nt,scatter_y_nt,scatter_z_nt,max_dev_x_nt,max_dev_y_nt,max_dev_z_nt,within_2.5nt_1s,within_5nt_1min\n",
+    );
+    for d in days {
+        let [sx, sy, sz] = d.scatter_nt;
+        let [mx, my, mz] = d.max_deviation_nt;
+        let pass = |ok: bool| if ok { "pass" } else { "fail" };
+        out.push_str(&format!(
+            "{},{},{sx:.3},{sy:.3},{sz:.3},{mx:.3},{my:.3},{mz:.3},{},{}\n",
+            &format_iso(d.day_ns)[..10],
+            d.spots,
+            pass(d.within(baseline::ONE_SECOND_LIMIT_NT)),
+            pass(d.within(baseline::ONE_MINUTE_LIMIT_NT))
+        ));
+    }
+    out
 }
 
 fn baselines_csv(rows: &[BaselinePoint]) -> String {
@@ -314,7 +384,13 @@ pub async fn run(
         partial_record.as_deref(),
     )
     .await;
-    let (matrices, node_baselines, diagnostics, report) = match result {
+    let NodeOutputs {
+        matrices,
+        baselines: node_baselines,
+        diagnostics,
+        alerts,
+        report,
+    } = match result {
         Ok(r) => r,
         Err(e) => {
             if let Some(p) = &partial_record {
@@ -336,7 +412,11 @@ pub async fn run(
         .rfind(|d| d.matrix_seq == matrix.seq)
         .cloned();
 
-    // Baselines of every spot with the final matrix; status from the final fit.
+    let breaks = baseline_breaks(series, spots, &matrix, &alerts);
+    // Baselines of every spot with the final matrix; status from the final fit. The adopted
+    // baseline has one piece per interval between jumps: the final window's spots for the
+    // last piece, every spot used for the earlier ones.
+    let last_piece_from = breaks.last().copied().unwrap_or(i64::MIN);
     let spots_by_time: HashMap<i64, &AbsoluteSpot> = spots.iter().map(|s| (s.t_ns, s)).collect();
     let mut baselines = node_baselines;
     let (mut times_used, mut values_used, mut weights_used) = (Vec::new(), Vec::new(), Vec::new());
@@ -358,23 +438,29 @@ pub async fn run(
                 BaselineStatus::Used
             };
         }
-        if b.status == BaselineStatus::Used
-            && matrix.window_ns[0] <= b.t_ns
-            && b.t_ns <= matrix.window_ns[1]
-        {
+        let in_final_window = matrix.window_ns[0] <= b.t_ns && b.t_ns <= matrix.window_ns[1];
+        if b.status == BaselineStatus::Used && (in_final_window || b.t_ns < last_piece_from) {
             times_used.push(b.t_ns);
             values_used.push(b.after);
             weights_used.push(spot.sigma.map_or([1.0; 3], |s| s.map(|s| 1.0 / (s * s))));
         }
     }
-    let adopted = AdoptedBaseline::fit(settings.adopt, &times_used, &values_used, &weights_used)
-        .with_context(|| {
-            format!(
-                "cannot adopt a {} baseline on {} spots",
-                settings.adopt.name(),
-                times_used.len()
-            )
-        })?;
+    let adopted = PiecewiseBaseline::fit(
+        settings.adopt,
+        &breaks,
+        &times_used,
+        &values_used,
+        &weights_used,
+    )
+    .with_context(|| {
+        format!(
+            "cannot adopt a {} baseline on {} spots in {} pieces",
+            settings.adopt.name(),
+            times_used.len(),
+            breaks.len() + 1
+        )
+    })?;
+    let quality = daily_quality(&times_used, &values_used, &adopted);
     let applied = AppliedCalibration {
         matrix: matrix.matrix,
         offset: matrix.offset,
@@ -395,13 +481,14 @@ pub async fn run(
     let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
     std::fs::write(staging.path("calibration.json"), json)?;
     std::fs::write(staging.path("baselines.csv"), baselines_csv(&baselines))?;
+    std::fs::write(staging.path("quality.csv"), quality_csv(&quality))?;
     let corrected = corrected::write_daily(
         &staging.path("corrected"),
         series,
         &applied,
         &settings.station_info,
     )?;
-    let written: Vec<PathBuf> = ["calibration.json", "baselines.csv"]
+    let written: Vec<PathBuf> = ["calibration.json", "baselines.csv", "quality.csv"]
         .iter()
         .map(|n| out.join(n))
         .chain(corrected.iter().map(|p| {
@@ -422,6 +509,8 @@ pub async fn run(
         matrices,
         baselines,
         adopted,
+        alerts,
+        quality,
         reference,
         report,
         written,

@@ -5,7 +5,8 @@
 //! - [`cli`]: the command line (clap), one subcommand per node or job.
 //! - [`sources`]: simulator, IAGA-2002 and CSV inputs.
 //! - [`feeder`]: publishing inputs in data-time order, paced or as fast as the bus accepts.
-//! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
+//! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`;
+//!   [`watch`]: silent variometer streams on the live clock.
 //! - [`router`]: zenoh's router mode.
 //! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
 //!   bus; `inspect`; [`export`] to JSON MCAP, CSV and IAGA-2002.
@@ -24,3 +25,4 @@ pub mod replay;
 pub mod report;
 pub mod router;
 pub mod sources;
+pub mod watch;

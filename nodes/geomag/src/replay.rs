@@ -145,6 +145,7 @@ pub fn inspect(path: &Path) -> Result<String> {
         sample: String,
     }
     let mut channels: BTreeMap<String, Channel> = BTreeMap::new();
+    let mut alerts: Vec<geomag_messages::Alert> = Vec::new();
     let mut total = 0u64;
     let mut failure = None;
     match mcap::MessageStream::new_with_options(&bytes, options) {
@@ -166,6 +167,12 @@ pub fn inspect(path: &Path) -> Result<String> {
                     .map(|s| s.name.clone())
                     .unwrap_or_default();
                 let t = message.log_time as i64;
+                if schema.starts_with("geomag/Alert/") {
+                    if let Ok(AnyMessage::Alert(alert)) = AnyMessage::decode(&schema, &message.data)
+                    {
+                        alerts.push(alert);
+                    }
+                }
                 let entry = channels
                     .entry(message.channel.topic.clone())
                     .or_insert_with(|| {
@@ -233,6 +240,27 @@ pub fn inspect(path: &Path) -> Result<String> {
             format_iso(c.last)
         );
         let _ = writeln!(out, "    first: {}", c.sample);
+    }
+    if !alerts.is_empty() {
+        let _ = writeln!(out, "alerts ({}):", alerts.len());
+        for a in &alerts {
+            let _ = writeln!(
+                out,
+                "  {} {}{} {} {:?}: {}",
+                format_iso(a.t_ns),
+                a.station,
+                a.sensor
+                    .as_deref()
+                    .map_or(String::new(), |s| format!("/{s}")),
+                a.kind.as_str(),
+                a.severity,
+                if a.cleared {
+                    format!("cleared: {}", a.text)
+                } else {
+                    a.text.clone()
+                }
+            );
+        }
     }
     if let Some(reason) = failure {
         let _ = writeln!(out, "file ends early: {reason}; messages after the last finished chunk are lost (at most {} s of data at the recorder's flush interval)", recording::FLUSH_EVERY.as_secs());

@@ -152,6 +152,55 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
             r.samples, r.rms[0], r.rms[1], r.rms[2], r.max[0], r.max[1], r.max[2]
         );
     }
+    if outcome.alerts.is_empty() {
+        let _ = writeln!(s, "Alerts: none");
+    } else {
+        let _ = writeln!(s, "Alerts ({}):", outcome.alerts.len());
+        for a in &outcome.alerts {
+            let _ = writeln!(
+                s,
+                "  {} {}{}: {}",
+                geomag_messages::time::format_iso(a.t_ns),
+                a.kind.as_str(),
+                if a.cleared { " (cleared)" } else { "" },
+                a.text
+            );
+        }
+    }
+    if outcome.adopted.pieces.len() > 1 {
+        let _ = writeln!(
+            s,
+            "Adopted baseline in {} pieces, breaking at {}",
+            outcome.adopted.pieces.len(),
+            outcome
+                .adopted
+                .pieces
+                .iter()
+                .filter_map(|p| p.from_ns.map(geomag_messages::time::format_iso))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let _ = writeln!(
+        s,
+        "Daily quality (observed − adopted baselines; INTERMAGNET ±2.5 nT 1-s, ±5 nT 1-min):"
+    );
+    for d in &outcome.quality {
+        let _ = writeln!(
+            s,
+            "  {} {} spots: scatter X {:.2} Y {:.2} Z {:.2} nT, max |dev| X {:.2} Y {:.2} Z {:.2} nT: 1-s {}, 1-min {}",
+            &geomag_messages::time::format_iso(d.day_ns)[..10],
+            d.spots,
+            d.scatter_nt[0],
+            d.scatter_nt[1],
+            d.scatter_nt[2],
+            d.max_deviation_nt[0],
+            d.max_deviation_nt[1],
+            d.max_deviation_nt[2],
+            if d.within(geomag_calibration::baseline::ONE_SECOND_LIMIT_NT) { "pass" } else { "fail" },
+            if d.within(geomag_calibration::baseline::ONE_MINUTE_LIMIT_NT) { "pass" } else { "fail" }
+        );
+    }
     for path in &outcome.written {
         let _ = writeln!(s, "Wrote {}", path.display());
     }

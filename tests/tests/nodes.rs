@@ -404,3 +404,63 @@ async fn garbage_and_truncated_payloads_are_counted_and_change_nothing() {
     assert_eq!(report.bad_payloads, 2400, "every bad payload counted");
     assert_eq!(seen.matrix_bytes, reference, "results unchanged");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_return() {
+    use crate::util::{bounded, connected, listening, probe};
+    use geomag::calibrate::{self, CalibrateConfig};
+    use geomag_bus::{Overflow, TypedPublisher};
+    use geomag_messages::{Alert, AlertKind, Message, VariometerBatch};
+    let scenario = Scenario::paper_case(5);
+    let port = crate::util::free_port();
+    let node_session = listening(port).await;
+    let alerts = probe(&node_session, &["geomag/*/calibration/*/alert"]).await;
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let config = CalibrateConfig {
+        overflow: Overflow::Block,
+        variometer_silent_after: Some(Duration::from_millis(300)),
+        ..CalibrateConfig::default()
+    };
+    let node = tokio::spawn(calibrate::run(
+        node_session.clone(),
+        config,
+        Some(ready_tx),
+        async {
+            let _ = stop_rx.await;
+        },
+    ));
+    bounded("node ready", ready_rx).await.unwrap();
+    let source = connected(port).await;
+    let batch = |from: u64| VariometerBatch {
+        station: scenario.station.clone(),
+        sensor: scenario.sensor.clone(),
+        samples: (from..from + 10)
+            .map(|k| scenario.variometer_sample(k))
+            .collect(),
+    };
+    let mut publisher = TypedPublisher::<VariometerBatch>::declare(&source, batch(0).topic().key())
+        .await
+        .unwrap();
+    publisher.wait_for_subscriber(Duration::from_secs(10)).await;
+    publisher.put(&batch(0)).await.unwrap();
+    let raised: Alert = bounded("the silent alert", async {
+        codec::decode(&alerts.recv().await.unwrap().payload).unwrap()
+    })
+    .await;
+    assert_eq!(raised.kind, AlertKind::Silent);
+    assert!(!raised.cleared);
+    assert_eq!(
+        raised.stream.as_deref(),
+        Some(batch(0).topic().key().as_str())
+    );
+    assert!(raised.size >= 0.3, "silent for {} s", raised.size);
+    publisher.put(&batch(10)).await.unwrap();
+    let cleared: Alert = bounded("the clearing alert", async {
+        codec::decode(&alerts.recv().await.unwrap().payload).unwrap()
+    })
+    .await;
+    assert!(cleared.kind == AlertKind::Silent && cleared.cleared);
+    let _ = stop_tx.send(());
+    bounded("node stop", node).await.unwrap().unwrap();
+}

@@ -640,6 +640,7 @@ fn innovation_of(
             }
         }),
         variometer: pair.variometer,
+        matrix_std_error: full.std_error_matrix,
     }
 }
 

@@ -27,7 +27,9 @@
 //! - **Residuals**: `|r| > residual_tolerance_nt` on `residual_spots` consecutive spots raises,
 //!   the same number within tolerance clears.
 //! - **Scale or orientation appearing**: the detection of paper §2 ([`crate::detection`]) run
-//!   on the innovations of the last `detection_spots` spots against their variometer values.
+//!   on the innovations of the last `detection_spots` spots against their variometer values;
+//!   a slope counts when it exceeds 4 times its standard error combined with the matrix
+//!   coefficient's own (a matrix fitted on quiet days mispredicts storms within those).
 //!
 //! # False alarms
 //! Under the null hypothesis a jump or drift z-score exceeds `z_critical` = 4.5 with
@@ -37,7 +39,7 @@
 //! scatter is small against them (X and Z at Dourbes: 2 nT is 7–13 σ).
 
 use crate::baseline::apply;
-use crate::detection::detect;
+use crate::detection::{detect, MIN_EFFECT, SIGNIFICANCE_Z};
 use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
@@ -109,6 +111,9 @@ pub struct Innovation {
     pub sigma: [f64; 3],
     /// The variometer at the spot (U, V, W).
     pub variometer: [f64; 3],
+    /// Standard errors of the matrix coefficients the prediction used: a slope of the
+    /// innovations within them is the matrix's own uncertainty, not an error appearing.
+    pub matrix_std_error: [[f64; 3]; 3],
 }
 
 /// What the monitor found on a spot.
@@ -470,16 +475,25 @@ impl Monitor {
             .map(|i| i.sigma.map(|s| 1.0 / (s * s)))
             .collect();
         let detections = detect(&v, &r, &w);
+        let matrix_se = last.last().expect("n ≥ 8").matrix_std_error;
         let now = (0..3).find_map(|c| {
             let d = &detections[c];
-            matches!(d.verdict, Verdict::Scale | Verdict::Orientation).then(|| {
-                let slope =
-                    d.slopes
-                        .iter()
-                        .copied()
-                        .fold(0.0_f64, |a, s| if s.abs() > a.abs() { s } else { a });
-                (d.verdict, c, slope)
-            })
+            let significant = |j: usize| {
+                let se = d.std_errors[j].hypot(matrix_se[c][j]);
+                d.slopes[j].abs() > SIGNIFICANCE_Z * se && d.slopes[j].abs() >= MIN_EFFECT
+            };
+            let verdict = if (0..3).any(|j| j != c && significant(j)) {
+                Verdict::Orientation
+            } else if significant(c) {
+                Verdict::Scale
+            } else {
+                return None;
+            };
+            let slope = (0..3)
+                .filter(|j| significant(*j))
+                .map(|j| d.slopes[j])
+                .fold(0.0_f64, |a, s| if s.abs() > a.abs() { s } else { a });
+            Some((verdict, c, slope))
         });
         match (self.appearing, now) {
             (None, Some((verdict, component, slope))) => {
@@ -574,6 +588,7 @@ mod tests {
             level: r,
             sigma: [0.3, 1.0, 0.15],
             variometer: [k as f64, -(k as f64), 0.5 * k as f64],
+            matrix_std_error: [[1e-3; 3]; 3],
         }
     }
 

@@ -167,6 +167,9 @@ pub struct VariometerModel {
     pub f_pier_difference_nt: Option<f64>,
     /// A slowly developing tilt of the sensor, if any.
     pub tilt: Option<Tilt>,
+    /// From this instant on, the true calibration matrix is this one (a gain or orientation
+    /// change of the instrument).
+    pub matrix_change: Option<(i64, [[f64; 3]; 3])>,
 }
 
 /// The sensor tilting at a constant rate from an instant on: it then sees the whole field
@@ -352,6 +355,7 @@ impl Scenario {
                 jumps: Vec::new(),
                 f_pier_difference_nt: Some(0.0),
                 tilt: None,
+                matrix_change: None,
             },
             spots: SpotModel {
                 interval_ns: 30 * NANOS_PER_MINUTE,
@@ -390,7 +394,15 @@ impl Scenario {
         let b = Vector3::from(self.true_field(t_ns));
         let o = Vector3::from(self.variometer.offset_at(self.start_ns, t_ns));
         let seen = self.variometer.tilt.map_or(b, |tilt| tilt.seen(t_ns, b));
-        let v = inverse * (seen - o);
+        let v = match self.variometer.matrix_change {
+            Some((at, changed)) if t_ns >= at => {
+                let m = Matrix3::from_fn(|i, j| changed[i][j]);
+                m.try_inverse()
+                    .expect("the simulated calibration matrix is invertible")
+                    * (seen - o)
+            }
+            _ => inverse * (seen - o),
+        };
         let noise =
             |c: u64| self.variometer.noise_nt * normal(self.seed, STREAM_VARIOMETER + 16 * c, k);
         let f = match self.variometer.f_pier_difference_nt {

@@ -270,3 +270,36 @@ fn a_silent_absolute_stream_is_alerted_in_event_time_and_clears() {
     assert_eq!(silent[1].t_ns, first_after);
     assert_eq!(silent[1].span_ns, Some([last_before, first_after]));
 }
+
+#[test]
+fn a_gain_change_appears_as_a_scale_alert() {
+    let mut scenario = Scenario::paper_case(41);
+    let at = scenario.start_ns + 27 * NANOS_PER_HOUR;
+    let mut changed = scenario.variometer.matrix;
+    for j in 0..3 {
+        changed[0][j] *= 1.03;
+    }
+    scenario.variometer.matrix_change = Some((at, changed));
+    let out = run(&scenario);
+    let raised: Vec<&Alert> = [AlertKind::Scale, AlertKind::Orientation]
+        .into_iter()
+        .flat_map(|k| alerts(&out, k))
+        .filter(|a| !a.cleared)
+        .collect();
+    println!(
+        "3 % gain change in X at {}: {:?}",
+        Iso(at),
+        raised
+            .iter()
+            .map(|a| format!("{} {:?} {:+.4}", Iso(a.t_ns), a.kind, a.size))
+            .collect::<Vec<_>>()
+    );
+    let first = raised.first().expect("the gain change is seen");
+    assert_eq!(first.kind, AlertKind::Scale);
+    assert!(
+        first.t_ns > at && first.text.contains(" X "),
+        "{}",
+        first.text
+    );
+    assert!((first.size - 0.03).abs() < 0.01, "slope {}", first.size);
+}

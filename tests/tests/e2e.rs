@@ -13,3 +13,6 @@ mod jobs;
 
 // Record and replay: the determinism contract.
 mod replay;
+
+// Pictures: `geomag plot`, and the plots `demo` and `run` write.
+mod plots;

@@ -203,6 +203,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
         split_size: None,
         split_duration_ns: None,
         metadata: BTreeMap::new(),
+        status_every: None,
     };
     let task = tokio::spawn(async move {
         recording::run(&recorder_session, config, Some(ready_tx), async {

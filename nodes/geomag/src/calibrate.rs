@@ -5,8 +5,8 @@ use geomag_bus::{Inbox, Overflow, Publishers, Received};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
-    codec, AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
-    Message, Topic, VariometerBatch,
+    codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
+    CorrectedBatch, Diagnostic, Message, Topic, VariometerBatch,
 };
 use std::future::Future;
 
@@ -21,6 +21,8 @@ pub struct CalibrateConfig {
     pub queue: usize,
     /// What a full input queue does.
     pub overflow: Overflow,
+    /// Period of the one-line status log (none: no status line).
+    pub status_every: Option<std::time::Duration>,
 }
 
 impl Default for CalibrateConfig {
@@ -30,6 +32,7 @@ impl Default for CalibrateConfig {
             calibrator: CalibratorSettings::default(),
             queue: 1024,
             overflow: Overflow::Block,
+            status_every: None,
         }
     }
 }
@@ -51,6 +54,10 @@ struct Outputs {
     diagnostics: Publishers<Diagnostic>,
     corrected: Publishers<CorrectedBatch>,
     alerts: Publishers<Alert>,
+    /// Spots paired with the variometer (baselines published as used or rejected).
+    paired: u64,
+    /// Gap alerts published.
+    gaps: u64,
 }
 
 impl Outputs {
@@ -61,6 +68,8 @@ impl Outputs {
             diagnostics: Publishers::new(session),
             corrected: Publishers::new(session),
             alerts: Publishers::new(session),
+            paired: 0,
+            gaps: 0,
         }
     }
 
@@ -71,10 +80,18 @@ impl Outputs {
                     tracing::debug!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
                     self.matrices.put(&m).await?
                 }
-                Output::Baseline(b) => self.baselines.put(&b).await?,
+                Output::Baseline(b) => {
+                    if matches!(b.status, BaselineStatus::Used | BaselineStatus::Rejected) {
+                        self.paired += 1;
+                    }
+                    self.baselines.put(&b).await?
+                }
                 Output::Diagnostic(d) => self.diagnostics.put(&d).await?,
                 Output::Corrected(c) => self.corrected.put(&c).await?,
                 Output::Alert(a) => {
+                    if a.kind == AlertKind::Gap {
+                        self.gaps += 1;
+                    }
                     tracing::warn!(station = %a.station, kind = ?a.kind, "{}", a.text);
                     self.alerts.put(&a).await?
                 }
@@ -119,6 +136,24 @@ fn handle(node: &mut Calibrator, received: &Received, out: &mut Vec<Output>) -> 
     Ok(())
 }
 
+/// The node's one-line status.
+fn log_status(stats: &Stats, outputs: &Outputs, refused: u64, dropped: u64) {
+    tracing::info!(
+        node = "calibrate",
+        "status: samples in {}, corrected samples out {}, spots in {} (paired {}, late {}, uncovered {}), matrices published {}, dropped {} samples, refused {} payloads, gaps {}",
+        stats.samples,
+        stats.corrected,
+        stats.spots,
+        outputs.paired,
+        stats.spots_late,
+        stats.spots_uncovered,
+        stats.matrices,
+        dropped,
+        refused,
+        outputs.gaps
+    );
+}
+
 /// Logs refused payloads: the first ten, then one in a thousand.
 fn log_refused(count: u64, key: &str, reason: &str) {
     if count <= 10 || count.is_multiple_of(1000) {
@@ -152,9 +187,13 @@ pub async fn run(
     let mut outputs = Outputs::new(&session);
     let mut out = Vec::new();
     let mut report = Report::default();
+    let mut status = crate::progress::status_ticker(config.status_every);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
+            _ = status.tick(), if config.status_every.is_some() => {
+                log_status(&node.stats(), &outputs, report.bad_payloads, inbox.dropped());
+            }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
                 if let Err(reason) = handle(&mut node, &received, &mut out) {

@@ -17,7 +17,7 @@ use std::time::Duration;
 
 /// In-situ vector calibration of geomagnetic observatories, streamed over zenoh.
 #[derive(Debug, Parser)]
-#[command(name = "geomag", version, about, long_about = None)]
+#[command(name = "geomag", version, about, long_about = None, args_override_self = true)]
 pub struct Cli {
     /// What to run.
     #[command(subcommand)]
@@ -25,6 +25,61 @@ pub struct Cli {
     /// Bus flags (zenoh); none = the embedded bus.
     #[command(flatten)]
     pub bus: BusArgs,
+    /// Node settings: a TOML file with one table per command (`[calibrate]`, `[run]`,
+    /// `[record]`, `[variometer]`, `[absolute]`, `[replay]`, `[demo]`) whose keys are the
+    /// command's flags (`min_spots = 24`); flags on the command line override it.
+    #[arg(long, global = true, value_name = "FILE.toml")]
+    pub settings: Option<PathBuf>,
+}
+
+/// Why the command line was refused.
+#[derive(Debug)]
+pub enum ParseFailure {
+    /// clap's own error (or `--help`/`--version`): print it with `exit()`.
+    Clap(clap::Error),
+    /// The settings file is unreadable or malformed, or one of its values is refused.
+    Settings(anyhow::Error),
+}
+
+/// Parses the command line, then, with `--settings FILE`, again with the file's flags placed
+/// before the command line's own (which therefore win).
+///
+/// # Errors
+/// [`ParseFailure`].
+pub fn parse(args: Vec<std::ffi::OsString>) -> Result<Cli, ParseFailure> {
+    let cli = Cli::try_parse_from(&args).map_err(ParseFailure::Clap)?;
+    let Some(path) = cli.settings.clone() else {
+        return Ok(cli);
+    };
+    let command = cli.command.name();
+    let expanded =
+        crate::settings::expand(args, command, Some(&path)).map_err(ParseFailure::Settings)?;
+    Cli::try_parse_from(expanded).map_err(|e| {
+        let text = e.to_string();
+        let text = text.trim().trim_start_matches("error: ");
+        let text = text.split("\n\n").next().unwrap_or(text);
+        ParseFailure::Settings(anyhow::anyhow!("{} [{command}]: {text}", path.display()))
+    })
+}
+
+impl Command {
+    /// The subcommand's name on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Command::Variometer(_) => "variometer",
+            Command::Absolute(_) => "absolute",
+            Command::Calibrate(_) => "calibrate",
+            Command::Demo(_) => "demo",
+            Command::Run(_) => "run",
+            Command::Correct(_) => "correct",
+            Command::Record(_) => "record",
+            Command::Replay(_) => "replay",
+            Command::Inspect { .. } => "inspect",
+            Command::Export { .. } => "export",
+            Command::Plot(_) => "plot",
+            Command::Router => "router",
+        }
+    }
 }
 
 /// The subcommands.
@@ -88,6 +143,12 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Pictures of a calibration (PNG and SVG): baselines before/after, baselines against the
+    /// variometer, coefficients over time, corrected minus reference.
+    #[command(
+        after_help = "Examples:\n  geomag plot recordings/demo-1day.mcap --out plots/\n  geomag plot demo-out --out demo-plots/\n  geomag plot run-out/session.mcap --reference ref.sec --out plots/"
+    )]
+    Plot(PlotArgs),
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
@@ -113,6 +174,9 @@ pub struct VariometerArgs {
     /// Samples per message.
     #[arg(long, default_value_t = 60)]
     pub batch: usize,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = crate::progress::STATUS_EVERY)]
+    pub status_every: String,
 }
 
 /// Flags of `geomag absolute`.
@@ -130,6 +194,9 @@ pub struct AbsoluteArgs {
     /// realtime, max, or a speed factor.
     #[arg(long, default_value = "max")]
     pub pace: Pace,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = crate::progress::STATUS_EVERY)]
+    pub status_every: String,
 }
 
 /// Flags of `geomag calibrate`.
@@ -153,6 +220,9 @@ pub struct CalibrateArgs {
     /// What a full input queue does: block (back-pressure) or drop (counted).
     #[arg(long, default_value = "drop")]
     pub overflow: Overflow,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = crate::progress::STATUS_EVERY)]
+    pub status_every: String,
 }
 
 /// Flags of `geomag demo`.
@@ -190,6 +260,9 @@ pub struct RecordArgs {
     /// What a full queue does: block (back-pressure) or drop (counted).
     #[arg(long, default_value = "drop")]
     pub overflow: Overflow,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = crate::progress::STATUS_EVERY)]
+    pub status_every: String,
 }
 
 /// Flags of `geomag replay`.
@@ -216,6 +289,44 @@ pub struct ReplayArgs {
     /// Replace a key prefix, FROM=TO (repeatable).
     #[arg(long, value_parser = crate::replay::parse_remap)]
     pub remap: Vec<(String, String)>,
+}
+
+/// Flags of `geomag plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// A session recording (`.mcap`) or an output directory of `run`/`demo`.
+    #[arg(value_name = "SESSION.mcap|DIR")]
+    pub input: PathBuf,
+    /// Output directory for the PNG and SVG files.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Reference field (IAGA-2002 or variometer CSV with X, Y, Z): adds corrected minus
+    /// reference.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+}
+
+/// Runs `geomag plot`: returns the files written.
+pub fn plot(args: PlotArgs) -> Result<Vec<PathBuf>> {
+    let reference = match &args.reference {
+        Some(path) => Some(sources::load_variometer_file(path, None, "reference")?.samples),
+        None => None,
+    };
+    let data = if args.input.is_dir() {
+        crate::plot::from_dir(&args.input, reference.as_deref())?
+    } else if args.input.is_file() {
+        crate::plot::from_session(&args.input, reference.as_deref())?
+    } else {
+        bail!("{}: no such file or directory", args.input.display());
+    };
+    let staging = jobs::Staging::new(&args.out)?;
+    let written = crate::plot::write_all(&data, &staging.path(""))?;
+    let written = written
+        .iter()
+        .map(|p| args.out.join(p.file_name().expect("a file name")))
+        .collect();
+    staging.commit()?;
+    Ok(written)
 }
 
 /// Parses a size like `512MiB`, `2GB` or `1000`.
@@ -423,6 +534,57 @@ fn wait_for(pace: Pace) -> Option<Duration> {
     (pace == Pace::Max).then_some(WAIT_FOR_SUBSCRIBER)
 }
 
+/// The periodic status line of a publisher node: what it has published so far.
+struct PublisherStatus {
+    counts: std::sync::Arc<[std::sync::atomic::AtomicU64; 3]>,
+    task: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl PublisherStatus {
+    fn start(node: &'static str, every: Option<Duration>) -> PublisherStatus {
+        let counts: std::sync::Arc<[std::sync::atomic::AtomicU64; 3]> = Default::default();
+        let task = every.map(|every| {
+            let counts = counts.clone();
+            tokio::spawn(async move {
+                let mut ticker = crate::progress::status_ticker(Some(every));
+                loop {
+                    ticker.tick().await;
+                    let [batches, samples, spots] =
+                        [0, 1, 2].map(|i| counts[i].load(std::sync::atomic::Ordering::Relaxed));
+                    tracing::info!(
+                        node,
+                        "status: batches out {batches}, samples out {samples}, spots out {spots}"
+                    );
+                }
+            })
+        });
+        PublisherStatus { counts, task }
+    }
+
+    /// Counts the records as the feed takes them.
+    fn count(&self, records: impl Iterator<Item = Record>) -> impl Iterator<Item = Record> {
+        let counts = self.counts.clone();
+        records.inspect(move |r| {
+            use std::sync::atomic::Ordering::Relaxed;
+            match r {
+                Record::Variometer(b) => {
+                    counts[0].fetch_add(1, Relaxed);
+                    counts[1].fetch_add(b.samples.len() as u64, Relaxed);
+                }
+                Record::Spot(_) => {
+                    counts[2].fetch_add(1, Relaxed);
+                }
+            }
+        })
+    }
+
+    fn stop(self) {
+        if let Some(task) = self.task {
+            task.abort();
+        }
+    }
+}
+
 /// Runs `geomag variometer`.
 pub async fn variometer(
     args: VariometerArgs,
@@ -430,6 +592,10 @@ pub async fn variometer(
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<feeder::Published> {
     let session = geomag_bus::open(bus.to_config()?).await?;
+    let status = PublisherStatus::start(
+        "variometer",
+        crate::progress::parse_status_every(&args.status_every)?,
+    );
     let live = matches!(args.pace, Pace::Rate(r) if r == 1.0);
     let published = match &args.source {
         VariometerSource::Sim(seed) => {
@@ -448,6 +614,7 @@ pub async fn variometer(
             let samples = (first..scenario.sample_count()).map(|k| scenario.variometer_sample(k));
             let records =
                 batches(samples, args.batch, &station, &args.sensor).map(Record::Variometer);
+            let records = status.count(records);
             feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
         }
         VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
@@ -456,9 +623,11 @@ pub async fn variometer(
             tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
             let records = batches(series.samples, args.batch, &series.station, &series.sensor)
                 .map(Record::Variometer);
+            let records = status.count(records);
             feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
         }
     };
+    status.stop();
     tracing::info!(?published, "variometer source done");
     let _ = session.close().await;
     Ok(published)
@@ -490,14 +659,19 @@ pub async fn absolute(
             sources::load_spot_file(path, &args.station, &args.instrument)?
         }
     };
+    let status = PublisherStatus::start(
+        "absolute",
+        crate::progress::parse_status_every(&args.status_every)?,
+    );
     let published = feeder::publish(
         &session,
-        spots.into_iter().map(Record::Spot),
+        status.count(spots.into_iter().map(Record::Spot)),
         args.pace,
         wait_for(args.pace),
         shutdown,
     )
     .await?;
+    status.stop();
     tracing::info!(?published, "absolute source done");
     let _ = session.close().await;
     Ok(published)
@@ -513,6 +687,7 @@ pub async fn calibrate(
         stations: args.stations.clone(),
         calibrator: args.settings()?,
         overflow: args.overflow,
+        status_every: crate::progress::parse_status_every(&args.status_every)?,
         ..CalibrateConfig::default()
     };
     geomag_messages::keys::validate_id("station pattern", &args.stations.replace('*', "x"))
@@ -636,6 +811,7 @@ pub async fn record(
         )]
         .into_iter()
         .collect(),
+        status_every: crate::progress::parse_status_every(&args.status_every)?,
     };
     let session = geomag_bus::open(bus.to_config()?).await?;
     let report = crate::recording::run(&session, config, None, shutdown).await?;

@@ -69,7 +69,7 @@ fn schema_of(value: &Value) -> Value {
     }
 }
 
-fn write_json_mcap(messages: &[Recorded], out: &Path) -> Result<()> {
+fn write_json_mcap(messages: &[Recorded], out: &Path, bar: &indicatif::ProgressBar) -> Result<()> {
     let file =
         std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut writer = mcap::WriteOptions::new()
@@ -102,6 +102,7 @@ fn write_json_mcap(messages: &[Recorded], out: &Path) -> Result<()> {
             publish_time: m.log_time_ns.max(0) as u64,
         };
         writer.write_to_known_channel(&header, &serde_json::to_vec(&value)?)?;
+        bar.inc(1);
     }
     writer.finish()?;
     Ok(())
@@ -116,9 +117,13 @@ struct FieldRow {
 }
 
 /// The field topics of a recording: key → (is corrected, rows).
-fn field_topics(messages: &[Recorded]) -> Result<BTreeMap<String, (bool, Vec<FieldRow>)>> {
+fn field_topics(
+    messages: &[Recorded],
+    bar: &indicatif::ProgressBar,
+) -> Result<BTreeMap<String, (bool, Vec<FieldRow>)>> {
     let mut topics: BTreeMap<String, (bool, Vec<FieldRow>)> = BTreeMap::new();
     for m in messages {
+        bar.inc(1);
         match AnyMessage::decode(&m.schema, &m.payload)? {
             AnyMessage::VariometerBatch(b) => {
                 let rows = &mut topics.entry(m.key.clone()).or_insert((false, Vec::new())).1;
@@ -277,13 +282,16 @@ fn write_iaga(
 /// The recording cannot be read, or an output cannot be written.
 pub fn export(file: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>> {
     let messages = recording::read(file)?;
+    let bar = crate::progress::bar(messages.len() as u64, "export", "messages");
     match format {
         Format::JsonMcap => {
-            write_json_mcap(&messages, out)?;
+            write_json_mcap(&messages, out, &bar)?;
+            bar.finish_and_clear();
             Ok(vec![out.to_path_buf()])
         }
         Format::Csv | Format::Iaga2002 => {
-            let topics = field_topics(&messages)?;
+            let topics = field_topics(&messages, &bar)?;
+            bar.finish_and_clear();
             if topics.is_empty() {
                 bail!(
                     "{}: no field topic (variometer or corrected) to export",

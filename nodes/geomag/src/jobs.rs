@@ -6,6 +6,7 @@ use crate::calibrate::{self, CalibrateConfig, Report};
 use crate::calibration_file::{self, AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::corrected::{self, StationInfo};
 use crate::feeder::{self, Pace};
+use crate::plot;
 use crate::recording::{self, RecordConfig};
 use crate::sources::VariometerSeries;
 use anyhow::{bail, Context, Result};
@@ -15,8 +16,8 @@ use geomag_calibration::{baseline, AdoptedBaseline, AdoptionModel, CalibratorSet
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::time::format_iso;
 use geomag_messages::{
-    codec, AbsoluteSpot, BaselinePoint, BaselineStatus, CalibrationMatrix, Diagnostic, Topic,
-    VariometerSample,
+    codec, AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, Diagnostic,
+    Topic, VariometerSample,
 };
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -120,6 +121,15 @@ pub struct RunOutcome {
     pub written: Vec<PathBuf>,
 }
 
+/// What the calibration node published in a job.
+struct NodeOutputs {
+    matrices: Vec<CalibrationMatrix>,
+    baselines: Vec<BaselinePoint>,
+    diagnostics: Vec<Diagnostic>,
+    alerts: Vec<Alert>,
+    report: Report,
+}
+
 /// Publishes the inputs merged in data-time order into a calibration node on the embedded bus
 /// and collects what it publishes; with `record`, a recorder writes every topic there.
 async fn calibrate_on_embedded_bus(
@@ -127,12 +137,7 @@ async fn calibrate_on_embedded_bus(
     spots: &[AbsoluteSpot],
     settings: &CalibratorSettings,
     record: Option<&Path>,
-) -> Result<(
-    Vec<CalibrationMatrix>,
-    Vec<BaselinePoint>,
-    Vec<Diagnostic>,
-    Report,
-)> {
+) -> Result<NodeOutputs> {
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
     let recorder = match record {
         Some(path) => {
@@ -146,6 +151,7 @@ async fn calibrate_on_embedded_bus(
                 split_size: None,
                 split_duration_ns: None,
                 metadata,
+                status_every: None,
             };
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
             let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -197,7 +203,14 @@ async fn calibrate_on_embedded_bus(
         ),
         spots.iter().cloned(),
     );
+    let bar = crate::progress::bar(series.samples.len() as u64, "run", "samples");
+    let records = records.inspect(|r| {
+        if let geomag_calibration::feed::Record::Variometer(b) = r {
+            bar.inc(b.samples.len() as u64);
+        }
+    });
     feeder::publish(&session, records, Pace::Max, None, std::future::pending()).await?;
+    bar.finish_and_clear();
     // In-process delivery is synchronous: every input is queued at the node by now.
     let _ = stop_tx.send(());
     let report = node.await.context("the calibration node failed")??;
@@ -206,7 +219,8 @@ async fn calibrate_on_embedded_bus(
         let recorded = task.await.context("the recorder failed")??;
         tracing::info!(messages = recorded.messages, "session recorded");
     }
-    let (mut matrices, mut baselines, mut diagnostics) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut matrices, mut baselines, mut diagnostics, mut alerts) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     while let Some(received) = collector.try_recv() {
         match Topic::parse(&received.key)? {
             Topic::Calibration {
@@ -221,11 +235,21 @@ async fn calibrate_on_embedded_bus(
                 stream: CalibrationStream::Diagnostic,
                 ..
             } => diagnostics.push(codec::decode(&received.payload)?),
+            Topic::Calibration {
+                stream: CalibrationStream::Alert,
+                ..
+            } => alerts.push(codec::decode(&received.payload)?),
             _ => {}
         }
     }
     let _ = session.close().await;
-    Ok((matrices, baselines, diagnostics, report))
+    Ok(NodeOutputs {
+        matrices,
+        baselines,
+        diagnostics,
+        alerts,
+        report,
+    })
 }
 
 fn compare_with_reference(
@@ -261,8 +285,12 @@ fn compare_with_reference(
     })
 }
 
-fn baselines_csv(rows: &[BaselinePoint]) -> String {
-    let mut out = String::from("time,status,before_x,before_y,before_z,after_x,after_y,after_z\n");
+/// `baselines.csv`: the spec's columns, then the variometer value paired with each spot
+/// (`var_u,var_v,var_w` = spot − before, nT) so that the file alone can be plotted.
+fn baselines_csv(rows: &[BaselinePoint], spots: &HashMap<i64, &AbsoluteSpot>) -> String {
+    let mut out = String::from(
+        "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w\n",
+    );
     let v = |x: f64| {
         if x.is_finite() {
             format!("{x}")
@@ -271,9 +299,12 @@ fn baselines_csv(rows: &[BaselinePoint]) -> String {
         }
     };
     for b in rows {
+        let var = spots
+            .get(&b.t_ns)
+            .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{}",
             format_iso(b.t_ns),
             b.status.as_str(),
             v(b.before[0]),
@@ -281,7 +312,10 @@ fn baselines_csv(rows: &[BaselinePoint]) -> String {
             v(b.before[2]),
             v(b.after[0]),
             v(b.after[1]),
-            v(b.after[2])
+            v(b.after[2]),
+            v(var[0]),
+            v(var[1]),
+            v(var[2])
         );
     }
     out
@@ -314,7 +348,13 @@ pub async fn run(
         partial_record.as_deref(),
     )
     .await;
-    let (matrices, node_baselines, diagnostics, report) = match result {
+    let NodeOutputs {
+        matrices,
+        baselines: node_baselines,
+        diagnostics,
+        alerts,
+        report,
+    } = match result {
         Ok(r) => r,
         Err(e) => {
             if let Some(p) = &partial_record {
@@ -382,6 +422,21 @@ pub async fn run(
         f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
         seq: Some(matrix.seq),
     };
+    let difference = reference.map(|r| {
+        plot::difference_series(
+            series.samples.iter().map(|s| {
+                (
+                    s.t_ns,
+                    geomag_calibration::apply(
+                        &applied.matrix,
+                        &applied.baseline_at(s.t_ns),
+                        &s.uvw,
+                    ),
+                )
+            }),
+            r,
+        )
+    });
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
 
     let staging = Staging::new(out)?;
@@ -394,13 +449,40 @@ pub async fn run(
     };
     let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
     std::fs::write(staging.path("calibration.json"), json)?;
-    std::fs::write(staging.path("baselines.csv"), baselines_csv(&baselines))?;
+    std::fs::write(
+        staging.path("baselines.csv"),
+        baselines_csv(&baselines, &spots_by_time),
+    )?;
     let corrected = corrected::write_daily(
         &staging.path("corrected"),
         series,
         &applied,
         &settings.station_info,
     )?;
+    let plot_data = plot::PlotData {
+        station: series.station.clone(),
+        sensor: series.sensor.clone(),
+        spots: baselines
+            .iter()
+            .map(|b| {
+                let variometer = spots_by_time
+                    .get(&b.t_ns)
+                    .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
+                plot::SpotPoint {
+                    t_ns: b.t_ns,
+                    status: b.status,
+                    before: b.before,
+                    after: b.after,
+                    variometer,
+                }
+            })
+            .collect(),
+        final_seq: Some(matrix.seq),
+        matrices: matrices.clone(),
+        alerts,
+        difference: difference.unwrap_or_default(),
+    };
+    let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path("plots"))?;
     let written: Vec<PathBuf> = ["calibration.json", "baselines.csv"]
         .iter()
         .map(|n| out.join(n))
@@ -408,6 +490,11 @@ pub async fn run(
             out.join("corrected")
                 .join(p.file_name().expect("a file name"))
         }))
+        .chain(
+            plots
+                .iter()
+                .map(|p| out.join("plots").join(p.file_name().expect("a file name"))),
+        )
         .collect();
     staging.commit()?;
     let mut written = written;

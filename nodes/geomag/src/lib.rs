@@ -7,8 +7,11 @@
 //! - [`feeder`]: publishing inputs in data-time order, paced or as fast as the bus accepts.
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`router`]: zenoh's router mode.
+//! - [`settings`]: `--settings FILE.toml`, one table per command, overridden by flags.
 //! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
 //!   bus; `inspect`; [`export`] to JSON MCAP, CSV and IAGA-2002.
+//! - [`progress`]: progress bars (on a terminal) and the nodes' periodic status line.
+//! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`jobs`]: `run`, `demo`, `correct`; [`calibration_file`], [`corrected`] and [`report`]
 //!   write their outputs.
 
@@ -19,8 +22,11 @@ pub mod corrected;
 pub mod export;
 pub mod feeder;
 pub mod jobs;
+pub mod plot;
+pub mod progress;
 pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod router;
+pub mod settings;
 pub mod sources;

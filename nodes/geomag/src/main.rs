@@ -1,16 +1,19 @@
 //! `geomag`: the nodes and jobs of the calibration pipeline.
 
-use clap::Parser;
 use geomag::cli::{self, Cli, Command};
 use geomag_bus::shutdown;
 use std::process::ExitCode;
 
+/// Structured logs on stderr, filtered by `RUST_LOG` (default: info, zenoh's own at warn);
+/// colours only on a terminal.
 fn init_logging() {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn,zenoh_ext=warn"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
 }
 
@@ -55,6 +58,12 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Plot(args) => {
+            for path in cli::plot(args)? {
+                println!("Wrote {}", path.display());
+            }
+            Ok(())
+        }
         Command::Inspect { file } => {
             print!("{}", geomag::replay::inspect(&file)?);
             Ok(())
@@ -69,7 +78,14 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match cli::parse(std::env::args_os().collect()) {
+        Ok(cli) => cli,
+        Err(cli::ParseFailure::Clap(e)) => e.exit(),
+        Err(cli::ParseFailure::Settings(e)) => {
+            eprintln!("error: --settings {e:#}");
+            return ExitCode::FAILURE;
+        }
+    };
     init_logging();
     // zenoh needs the multi-thread runtime; extra workers keep blocking back-pressure from
     // starving the consumers.

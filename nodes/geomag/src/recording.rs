@@ -165,6 +165,8 @@ pub struct RecordConfig {
     pub split_duration_ns: Option<i64>,
     /// Written in the session metadata record (configuration, stations, …).
     pub metadata: BTreeMap<String, String>,
+    /// Period of the one-line status log (none: no status line).
+    pub status_every: Option<std::time::Duration>,
 }
 
 /// What the recorder did.
@@ -244,9 +246,21 @@ pub async fn run(
         }
     };
     let mut tick = tokio::time::interval(FLUSH_EVERY);
+    let mut status = crate::progress::status_ticker(config.status_every);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
+            _ = status.tick(), if config.status_every.is_some() => {
+                tracing::info!(
+                    node = "record",
+                    "status: messages written {}, dropped {} samples, refused {} payloads, files {} (writing {})",
+                    report.messages,
+                    inbox.dropped(),
+                    report.refused,
+                    report.files.len() + 1,
+                    part_path(&config.out, part).display()
+                );
+            }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
                 let log_time_ns = write(&mut file, received, &mut report)?;

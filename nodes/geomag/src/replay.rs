@@ -101,8 +101,10 @@ pub async fn run(
     }
     let mut publishers = RawPublishers::new(session);
     let mut published = 0;
+    let bar = crate::progress::bar(messages.len() as u64, "replay", "messages");
     tokio::pin!(shutdown);
     loop {
+        bar.reset();
         let wall0 = tokio::time::Instant::now();
         let data0 = messages[0].log_time_ns;
         for m in &messages {
@@ -116,8 +118,13 @@ pub async fn run(
             }
             publishers.put(&m.key, &m.schema, m.payload.clone()).await?;
             published += 1;
+            bar.inc(1);
+            if published % 256 == 1 {
+                bar.set_message(format!("at {}", format_iso(m.log_time_ns)));
+            }
         }
         if !config.looped {
+            bar.finish_and_clear();
             return Ok(published);
         }
     }

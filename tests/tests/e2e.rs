@@ -16,3 +16,6 @@ mod replay;
 
 // Pictures: `geomag plot`, and the plots `demo` and `run` write.
 mod plots;
+
+// `--settings FILE.toml`.
+mod settings;

@@ -37,7 +37,7 @@ pub const MANDATORY_KEYS: [&str; 12] = [
 pub struct IagaFile {
     /// Header `(label, value)` pairs, trimmed, in file order.
     pub header: Vec<(String, String)>,
-    /// Comment lines (text after ` #`, trimmed at the right).
+    /// Comment lines (text after ` # `, trimmed at the right; further indentation kept).
     pub comments: Vec<String>,
     /// Station code from the column header.
     pub station: String,
@@ -80,6 +80,9 @@ impl IagaFile {
             }
             if columns.is_none() {
                 if let Some(rest) = line.strip_prefix(" #") {
+                    // The text starts after ` # `: the writer puts that one space back, so a
+                    // comment's own indentation survives a round trip.
+                    let rest = rest.strip_prefix(' ').unwrap_or(rest);
                     comments.push(rest.trim_end_matches('|').trim_end().to_string());
                 } else if line.starts_with("DATE") {
                     columns = Some(parse_column_header(line, number)?);
@@ -439,7 +442,13 @@ pub fn daily_file_name(
     )
 }
 
-/// The `Digital Sampling`-style text for an interval (`1-second`, `1-minute`, `10-second`).
+/// The `Digital Sampling` text for a sampling interval, as the files in the wild write it
+/// (`1 second`, `0.01 second`, `60 second`).
+pub fn sampling_text(interval_ns: i64) -> String {
+    format!("{} second", interval_ns as f64 / NANOS_PER_SECOND as f64)
+}
+
+/// The `Data Interval Type` text for an interval (`1-second`, `1-minute`, `10-second`).
 pub fn interval_text(interval_ns: i64) -> String {
     let seconds = interval_ns as f64 / NANOS_PER_SECOND as f64;
     if interval_ns % (60 * NANOS_PER_SECOND) == 0 {

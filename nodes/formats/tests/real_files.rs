@@ -246,3 +246,96 @@ fn bad_csv_input_names_line_and_field() {
     let dif = read_spots("time,d,i,f\n2020-01-01T00:00:00Z,0,90,48000\n", "S", "i").unwrap();
     assert!((dif.records[0].xyz[2] - 48000.0).abs() < 1e-9);
 }
+
+/// Every shared IAGA-2002 file written back with its own header, comments and elements is the
+/// same file, line endings aside: header lines, comment lines, column header and data lines.
+#[test]
+fn every_shared_iaga_file_is_written_back_whole() {
+    for name in IAGA_FILES {
+        let text = shared(name);
+        let file = IagaFile::parse(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let header = IagaHeader {
+            fields: file.header.clone(),
+            comments: file.comments.clone(),
+            station: file.station.clone(),
+            elements: file.elements.clone(),
+        };
+        let written = iaga2002::write(&header, &file.times_ns, &file.values, [MISSING; 4]);
+        let original: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
+        let ours: Vec<&str> = written.lines().collect();
+        assert_eq!(ours.len(), original.len(), "{name}: line count");
+        for (i, (a, b)) in ours.iter().zip(&original).enumerate() {
+            assert_eq!(a, b, "{name}:{}: line differs", i + 1);
+        }
+    }
+}
+
+/// The header of a file we write from scratch: every mandatory key, label in column 2, value
+/// in column 25, `|` in column 70, 70 characters per header and column-header line.
+#[test]
+fn a_written_header_has_every_mandatory_key_at_its_columns() {
+    let values = [
+        "IAGA-2002",
+        "geomag",
+        "Dourbes",
+        "DOU",
+        "50.098",
+        "4.595",
+        "225",
+        "XYZF",
+        "UVW",
+        "1 second",
+        "1-second",
+        "provisional",
+    ];
+    let header = IagaHeader {
+        fields: MANDATORY_KEYS
+            .iter()
+            .zip(values)
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect(),
+        comments: vec!["a comment".to_string()],
+        station: "DOU".to_string(),
+        elements: ["X", "Y", "Z", "F"].map(String::from),
+    };
+    let t0 = 1_596_240_000_000_000_000; // 2020-08-01T00:00:00Z
+    let text = iaga2002::write(
+        &header,
+        &[t0, t0 + 1_000_000_000],
+        &[
+            [20171.0, 586.0, 44394.0, f64::NAN],
+            [f64::NAN, 586.5, 44394.25, 48765.0],
+        ],
+        [MISSING, MISSING, MISSING, NOT_RECORDED],
+    );
+    assert_eq!(iaga2002::sampling_text(1_000_000_000), "1 second");
+    assert_eq!(iaga2002::sampling_text(10_000_000), "0.01 second");
+    assert_eq!(iaga2002::interval_text(60_000_000_000), "1-minute");
+    let lines: Vec<&str> = text.lines().collect();
+    for (i, key) in MANDATORY_KEYS.iter().enumerate() {
+        let line = lines[i];
+        assert_eq!(line.len(), 70, "{line:?}");
+        assert_eq!(&line[..1], " ", "{line:?}");
+        assert_eq!(&line[1..1 + key.len()], *key, "{line:?}");
+        assert!(line[1 + key.len()..24].trim().is_empty(), "{line:?}");
+        assert_eq!(line[24..69].trim_end(), values[i], "{line:?}");
+        assert_eq!(&line[69..], "|", "{line:?}");
+    }
+    assert_eq!(lines[12], format!(" # {:<66}|", "a comment"));
+    assert_eq!(
+        lines[13],
+        "DATE       TIME         DOY     DOUX      DOUY      DOUZ      DOUF   |"
+    );
+    assert_eq!(
+        lines[14],
+        "2020-08-01 00:00:00.000 214     20171.00    586.00  44394.00  88888.00"
+    );
+    assert_eq!(
+        lines[15],
+        "2020-08-01 00:00:01.000 214     99999.00    586.50  44394.25  48765.00"
+    );
+    let back = IagaFile::parse(&text).unwrap();
+    for (key, value) in MANDATORY_KEYS.iter().zip(values) {
+        assert_eq!(back.header_value(key), Some(value), "{key}");
+    }
+}

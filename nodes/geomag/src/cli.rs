@@ -97,7 +97,7 @@ pub enum Command {
     Absolute(AbsoluteArgs),
     /// Pair, fit and publish matrices, baselines, diagnostics and the corrected field.
     #[command(
-        after_help = "Examples:\n  geomag calibrate -l tcp/127.0.0.1:7447\n  geomag calibrate --stations DOU --window 4d --robust tukey -e tcp/router:7447"
+        after_help = "Examples:\n  geomag calibrate -l tcp/127.0.0.1:7447\n  geomag calibrate --stations DOU --window 4d --robust tukey -e tcp/router:7447\n  geomag calibrate --settings examples/settings.toml --window 2d   # the file's [calibrate], one flag overridden"
     )]
     Calibrate(CalibrateArgs),
     /// The paper's case study, simulated: 4 days of a misoriented variometer, calibrated.
@@ -105,7 +105,7 @@ pub enum Command {
     Demo(DemoArgs),
     /// The pipeline on files: calibration.json, baselines.csv and corrected/ IAGA-2002 files.
     #[command(
-        after_help = "Examples:\n  geomag run --variometer dou20200801vsec.sec --absolutes spots.csv --out out/\n  geomag run --variometer vario.csv --absolutes spots.csv --reference ref.sec --adopt poly:1 --out out/"
+        after_help = "Examples:\n  geomag run --variometer dou20200801vsec.sec --absolutes spots.csv --out out/\n  geomag run --variometer vario.csv --absolutes spots.csv --reference ref.sec --adopt poly:1 --out out/\n  geomag run --settings examples/settings.toml --variometer vario.sec --absolutes spots.csv --out out/"
     )]
     Run(RunArgs),
     /// Apply a known calibration to a variometer file.

@@ -65,7 +65,7 @@ fn header(
         ),
         (
             "Digital Sampling",
-            from_file("Digital Sampling").unwrap_or_else(|| interval.clone()),
+            from_file("Digital Sampling").unwrap_or_else(|| iaga2002::sampling_text(interval_ns)),
         ),
         ("Data Interval Type", interval),
         ("Data Type", "provisional".to_string()),

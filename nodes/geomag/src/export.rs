@@ -230,7 +230,7 @@ fn write_iaga(
                     "UVW".to_string()
                 },
             ),
-            ("Digital Sampling", interval_text.clone()),
+            ("Digital Sampling", iaga2002::sampling_text(interval)),
             ("Data Interval Type", interval_text),
             ("Data Type", data_type.to_string()),
         ]

@@ -1168,3 +1168,95 @@ mod tests {
         assert_eq!(d[1].1[2], 89.5);
     }
 }
+
+#[cfg(test)]
+mod alert_tests {
+    use super::*;
+    use geomag_messages::{AlertKind, Severity};
+
+    fn synthetic() -> PlotData {
+        let t0 = 1_748_736_000_000_000_000; // 2025-06-01T00:00:00Z
+        let spots = (0..48)
+            .map(|k| {
+                let x = k as f64;
+                let v = [20.0 + x, -80.0 + 3.0 * x.sin(), 5.0 + 2.0 * x.cos()];
+                SpotPoint {
+                    t_ns: t0 + k * 30 * NANOS_PER_MINUTE,
+                    status: if k == 20 {
+                        BaselineStatus::Rejected
+                    } else {
+                        BaselineStatus::Used
+                    },
+                    before: [20100.0 - 0.25 * v[1], 650.0 + 0.27 * v[0], 44377.0],
+                    after: [20102.0 + 0.01 * (k % 5) as f64, 655.0, 44378.0],
+                    variometer: v,
+                }
+            })
+            .collect();
+        PlotData {
+            station: "TST".into(),
+            sensor: "S1".into(),
+            spots,
+            final_seq: Some(47),
+            matrices: Vec::new(),
+            alerts: vec![Alert {
+                station: "TST".into(),
+                sensor: Some("S1".into()),
+                node: None,
+                stream: None,
+                t_ns: t0 + 12 * 3_600_000_000_000,
+                kind: AlertKind::Jump,
+                severity: Severity::Warning,
+                size: 3.0,
+                span_ns: None,
+                confidence: 0.9,
+                cleared: false,
+                text: "baseline jump".into(),
+            }],
+            difference: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn alerts_are_drawn_as_labelled_markers() {
+        register_font();
+        let data = synthetic();
+        let svg = render_svg(BASELINES_SIZE, |c| match c {
+            Canvas::Bitmap(a) => data.draw_baselines(a),
+            Canvas::Svg(a) => data.draw_baselines(a),
+        })
+        .unwrap();
+        // One marker per panel (three components, before and after).
+        assert_eq!(svg.matches("jump").count(), 6);
+        let png = render_png(BASELINES_SIZE, |c| match c {
+            Canvas::Bitmap(a) => data.draw_baselines(a),
+            Canvas::Svg(a) => data.draw_baselines(a),
+        })
+        .unwrap();
+        assert!(png.starts_with(b"\x89PNG"));
+        // Without the alert, no marker.
+        let mut quiet = data.clone();
+        quiet.alerts.clear();
+        let svg = render_svg(BASELINES_SIZE, |c| match c {
+            Canvas::Bitmap(a) => quiet.draw_baselines(a),
+            Canvas::Svg(a) => quiet.draw_baselines(a),
+        })
+        .unwrap();
+        assert!(!svg.contains("jump"));
+    }
+
+    #[test]
+    fn the_regression_picks_the_most_correlated_component() {
+        register_font();
+        let data = synthetic();
+        let svg = render_svg(REGRESSION_SIZE, |c| match c {
+            Canvas::Bitmap(a) => data.draw_regression(a),
+            Canvas::Svg(a) => data.draw_regression(a),
+        })
+        .unwrap();
+        // X follows V (slope −0.25), Y follows U (slope 0.27).
+        assert!(svg.contains("X baseline before vs variometer V"), "X");
+        assert!(svg.contains("Y baseline before vs variometer U"), "Y");
+        assert!(svg.contains("slope -0.25000 nT/nT"), "slope");
+    }
+}

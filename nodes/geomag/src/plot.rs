@@ -680,10 +680,38 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(160, 160, 160))
             .label_font((FONT, 13))
-            .position(SeriesLabelPosition::UpperRight)
+            .position(legend_corner(series, &x_range, &y_range))
             .draw()?;
     }
     Ok(())
+}
+
+/// The corner of the plot with the fewest data points, for the legend (upper right on ties).
+fn legend_corner(series: &[Series], x: &Range<f64>, y: &Range<f64>) -> SeriesLabelPosition {
+    // (right, upper) for upper right, lower right, upper left, lower left.
+    let corners = [(true, true), (true, false), (false, true), (false, false)];
+    let count = |(right, upper): (bool, bool)| {
+        series
+            .iter()
+            .flat_map(|s| &s.points)
+            .filter(|p| {
+                let fx = (p.0 - x.start) / (x.end - x.start);
+                let fy = (p.1 - y.start) / (y.end - y.start);
+                let in_x = if right { fx > 0.55 } else { fx < 0.45 };
+                let in_y = if upper { fy > 0.7 } else { fy < 0.3 };
+                in_x && in_y
+            })
+            .count()
+    };
+    let best = (0..corners.len())
+        .min_by_key(|&i| (count(corners[i]), i))
+        .unwrap_or(0);
+    match best {
+        1 => SeriesLabelPosition::LowerRight,
+        2 => SeriesLabelPosition::UpperLeft,
+        3 => SeriesLabelPosition::LowerLeft,
+        _ => SeriesLabelPosition::UpperRight,
+    }
 }
 
 const XYZ: [&str; 3] = ["X", "Y", "Z"];

@@ -13,3 +13,9 @@ mod jobs;
 
 // Record and replay: the determinism contract.
 mod replay;
+
+// Pictures: `geomag plot`, and the plots `demo` and `run` write.
+mod plots;
+
+// `--settings FILE.toml`.
+mod settings;

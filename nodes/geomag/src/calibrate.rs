@@ -6,8 +6,8 @@ use geomag_bus::{Inbox, Overflow, Publishers, Received};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
-    codec, AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
-    Message, Topic, VariometerBatch,
+    codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
+    CorrectedBatch, Diagnostic, Message, Topic, VariometerBatch,
 };
 use std::future::Future;
 use std::time::SystemTime;
@@ -26,6 +26,8 @@ pub struct CalibrateConfig {
     /// A variometer stream without a batch for this long (wall clock) raises a `silent`
     /// alert; `None` turns the watch off.
     pub variometer_silent_after: Option<std::time::Duration>,
+    /// Period of the one-line status log (none: no status line).
+    pub status_every: Option<std::time::Duration>,
 }
 
 impl Default for CalibrateConfig {
@@ -36,6 +38,7 @@ impl Default for CalibrateConfig {
             queue: 1024,
             overflow: Overflow::Block,
             variometer_silent_after: Some(std::time::Duration::from_secs(120)),
+            status_every: None,
         }
     }
 }
@@ -57,6 +60,10 @@ struct Outputs {
     diagnostics: Publishers<Diagnostic>,
     corrected: Publishers<CorrectedBatch>,
     alerts: Publishers<Alert>,
+    /// Spots paired with the variometer (baselines published as used or rejected).
+    paired: u64,
+    /// Gap alerts published.
+    gaps: u64,
 }
 
 impl Outputs {
@@ -67,6 +74,8 @@ impl Outputs {
             diagnostics: Publishers::new(session),
             corrected: Publishers::new(session),
             alerts: Publishers::new(session),
+            paired: 0,
+            gaps: 0,
         }
     }
 
@@ -77,10 +86,18 @@ impl Outputs {
                     tracing::debug!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
                     self.matrices.put(&m).await?
                 }
-                Output::Baseline(b) => self.baselines.put(&b).await?,
+                Output::Baseline(b) => {
+                    if matches!(b.status, BaselineStatus::Used | BaselineStatus::Rejected) {
+                        self.paired += 1;
+                    }
+                    self.baselines.put(&b).await?
+                }
                 Output::Diagnostic(d) => self.diagnostics.put(&d).await?,
                 Output::Corrected(c) => self.corrected.put(&c).await?,
                 Output::Alert(a) => {
+                    if a.kind == AlertKind::Gap {
+                        self.gaps += 1;
+                    }
                     tracing::warn!(station = %a.station, kind = ?a.kind, "{}", a.text);
                     self.alerts.put(&a).await?
                 }
@@ -136,6 +153,24 @@ fn handle(
     Ok(())
 }
 
+/// The node's one-line status.
+fn log_status(stats: &Stats, outputs: &Outputs, refused: u64, dropped: u64) {
+    tracing::info!(
+        node = "calibrate",
+        "status: samples in {}, corrected samples out {}, spots in {} (paired {}, late {}, uncovered {}), matrices published {}, dropped {} samples, refused {} payloads, gaps {}",
+        stats.samples,
+        stats.corrected,
+        stats.spots,
+        outputs.paired,
+        stats.spots_late,
+        stats.spots_uncovered,
+        stats.matrices,
+        dropped,
+        refused,
+        outputs.gaps
+    );
+}
+
 /// Logs refused payloads: the first ten, then one in a thousand.
 fn log_refused(count: u64, key: &str, reason: &str) {
     if count <= 10 || count.is_multiple_of(1000) {
@@ -176,14 +211,18 @@ pub async fn run(
             .map_or(std::time::Duration::from_secs(3600), |d| d / 4)
             .max(std::time::Duration::from_millis(10)),
     );
+    let mut status = crate::progress::status_ticker(config.status_every);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
-            _ = watch_tick.tick() => {
+            _ = watch_tick.tick(), if watch.is_some() => {
                 if let Some(watch) = watch.as_mut() {
                     out.extend(watch.check(SystemTime::now()).into_iter().map(Output::Alert));
                     outputs.publish(&mut out).await?;
                 }
+            }
+            _ = status.tick(), if config.status_every.is_some() => {
+                log_status(&node.stats(), &outputs, report.bad_payloads, inbox.dropped());
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };

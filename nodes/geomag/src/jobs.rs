@@ -6,6 +6,7 @@ use crate::calibrate::{self, CalibrateConfig, Report};
 use crate::calibration_file::{self, AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::corrected::{self, StationInfo};
 use crate::feeder::{self, Pace};
+use crate::plot;
 use crate::recording::{self, RecordConfig};
 use crate::sources::VariometerSeries;
 use anyhow::{bail, Context, Result};
@@ -157,6 +158,7 @@ async fn calibrate_on_embedded_bus(
                 split_size: None,
                 split_duration_ns: None,
                 metadata,
+                status_every: None,
             };
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
             let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -210,7 +212,14 @@ async fn calibrate_on_embedded_bus(
         ),
         spots.iter().cloned(),
     );
+    let bar = crate::progress::bar(series.samples.len() as u64, "run", "samples");
+    let records = records.inspect(|r| {
+        if let geomag_calibration::feed::Record::Variometer(b) = r {
+            bar.inc(b.samples.len() as u64);
+        }
+    });
     feeder::publish(&session, records, Pace::Max, None, std::future::pending()).await?;
+    bar.finish_and_clear();
     // In-process delivery is synchronous: every input is queued at the node by now.
     let _ = stop_tx.send(());
     let report = node.await.context("the calibration node failed")??;
@@ -331,8 +340,12 @@ fn quality_csv(days: &[DailyQuality]) -> String {
     out
 }
 
-fn baselines_csv(rows: &[BaselinePoint]) -> String {
-    let mut out = String::from("time,status,before_x,before_y,before_z,after_x,after_y,after_z\n");
+/// `baselines.csv`: the spec's columns, then the variometer value paired with each spot
+/// (`var_u,var_v,var_w` = spot − before, nT) so that the file alone can be plotted.
+fn baselines_csv(rows: &[BaselinePoint], spots: &HashMap<i64, &AbsoluteSpot>) -> String {
+    let mut out = String::from(
+        "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w\n",
+    );
     let v = |x: f64| {
         if x.is_finite() {
             format!("{x}")
@@ -341,9 +354,12 @@ fn baselines_csv(rows: &[BaselinePoint]) -> String {
         }
     };
     for b in rows {
+        let var = spots
+            .get(&b.t_ns)
+            .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{}",
             format_iso(b.t_ns),
             b.status.as_str(),
             v(b.before[0]),
@@ -351,7 +367,10 @@ fn baselines_csv(rows: &[BaselinePoint]) -> String {
             v(b.before[2]),
             v(b.after[0]),
             v(b.after[1]),
-            v(b.after[2])
+            v(b.after[2]),
+            v(var[0]),
+            v(var[1]),
+            v(var[2])
         );
     }
     out
@@ -468,6 +487,21 @@ pub async fn run(
         f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
         seq: Some(matrix.seq),
     };
+    let difference = reference.map(|r| {
+        plot::difference_series(
+            series.samples.iter().map(|s| {
+                (
+                    s.t_ns,
+                    geomag_calibration::apply(
+                        &applied.matrix,
+                        &applied.baseline_at(s.t_ns),
+                        &s.uvw,
+                    ),
+                )
+            }),
+            r,
+        )
+    });
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
 
     let staging = Staging::new(out)?;
@@ -480,7 +514,10 @@ pub async fn run(
     };
     let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
     std::fs::write(staging.path("calibration.json"), json)?;
-    std::fs::write(staging.path("baselines.csv"), baselines_csv(&baselines))?;
+    std::fs::write(
+        staging.path("baselines.csv"),
+        baselines_csv(&baselines, &spots_by_time),
+    )?;
     std::fs::write(staging.path("quality.csv"), quality_csv(&quality))?;
     let corrected = corrected::write_daily(
         &staging.path("corrected"),
@@ -488,6 +525,30 @@ pub async fn run(
         &applied,
         &settings.station_info,
     )?;
+    let plot_data = plot::PlotData {
+        station: series.station.clone(),
+        sensor: series.sensor.clone(),
+        spots: baselines
+            .iter()
+            .map(|b| {
+                let variometer = spots_by_time
+                    .get(&b.t_ns)
+                    .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
+                plot::SpotPoint {
+                    t_ns: b.t_ns,
+                    status: b.status,
+                    before: b.before,
+                    after: b.after,
+                    variometer,
+                }
+            })
+            .collect(),
+        final_seq: Some(matrix.seq),
+        matrices: matrices.clone(),
+        alerts: alerts.clone(),
+        difference: difference.unwrap_or_default(),
+    };
+    let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path("plots"))?;
     let written: Vec<PathBuf> = ["calibration.json", "baselines.csv", "quality.csv"]
         .iter()
         .map(|n| out.join(n))
@@ -495,6 +556,11 @@ pub async fn run(
             out.join("corrected")
                 .join(p.file_name().expect("a file name"))
         }))
+        .chain(
+            plots
+                .iter()
+                .map(|p| out.join("plots").join(p.file_name().expect("a file name"))),
+        )
         .collect();
     staging.commit()?;
     let mut written = written;

@@ -8,8 +8,11 @@
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`;
 //!   [`watch`]: silent variometer streams on the live clock.
 //! - [`router`]: zenoh's router mode.
+//! - [`settings`]: `--settings FILE.toml`, one table per command, overridden by flags.
 //! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
 //!   bus; `inspect`; [`export`] to JSON MCAP, CSV and IAGA-2002.
+//! - [`progress`]: progress bars (on a terminal) and the nodes' periodic status line.
+//! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`jobs`]: `run`, `demo`, `correct`; [`calibration_file`], [`corrected`] and [`report`]
 //!   write their outputs.
 
@@ -20,9 +23,12 @@ pub mod corrected;
 pub mod export;
 pub mod feeder;
 pub mod jobs;
+pub mod plot;
+pub mod progress;
 pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod router;
+pub mod settings;
 pub mod sources;
 pub mod watch;

@@ -1,0 +1,28 @@
+//! Benchmarks of the geomag pipeline, measured beside the raw zenoh bus in the same run.
+//!
+//! `cargo bench -p geomag-bench` runs two targets:
+//! - `kernels` (criterion): codec, fit, correction, IAGA-2002 parse and write;
+//! - `pipeline` (this library): replay throughput in one process and across processes through a
+//!   router on loopback, latency, memory, and the `geomag correct` job, each figure printed
+//!   beside the ceiling it is compared with (raw zenoh, measured in the same run) and the target.
+//!
+//! Under `cargo test` both run once at small sizes (a check that they work, not a measurement).
+//!
+//! # Layout
+//! - [`session`]: the simulated sessions the benchmarks replay, and sparse window fills.
+//! - [`stats`]: percentiles, medians, peak RSS.
+//! - [`child`]: the processes of the cross-process figures (the bench re-executes itself).
+//! - [`figures`]: the measurements and the printed table.
+
+pub mod child;
+pub mod figures;
+pub mod session;
+pub mod stats;
+
+/// The shared real observatory files beside the project.
+pub fn shared_data(path: &str) -> std::path::PathBuf {
+    std::path::PathBuf::from(format!(
+        "{}/../../../shared/data/{path}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+}

@@ -234,13 +234,23 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
         split_duration_ns: None,
         metadata: BTreeMap::new(),
     };
+    // The recorder runs on a thread and runtime of its own: a subscriber callback that blocks
+    // on a full queue blocks the tokio worker it runs on, and a recorder task parked on that
+    // same worker (tokio's LIFO slot is not stolen by other workers) would never drain it.
     let recorder = {
         let session = session.clone();
-        tokio::spawn(async move {
-            recording::run(&session, config, Some(rec_ready_tx), async {
-                let _ = rec_stop_rx.await;
-            })
-            .await
+        std::thread::spawn(move || -> Result<recording::RecordReport> {
+            let runtime = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            runtime.block_on(recording::run(
+                &session,
+                config,
+                Some(rec_ready_tx),
+                async {
+                    let _ = rec_stop_rx.await;
+                },
+            ))
         })
     };
     rec_ready_rx.await.context("the recorder did not start")?;
@@ -268,7 +278,9 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
     let _ = stop_tx.send(());
     let node = node.await??;
     let _ = rec_stop_tx.send(());
-    let recorded = recorder.await??;
+    let recorded = tokio::task::spawn_blocking(move || recorder.join())
+        .await?
+        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))??;
     let elapsed = t0.elapsed();
     session.close().await.map_err(zerr("closing"))?;
     Ok(PipelineRun {
@@ -1113,7 +1125,7 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
     );
 
     let router_ep = free_endpoint()?;
-    let router = Process::start("router", &[router_ep.clone()])?;
+    let router = Process::start("router", std::slice::from_ref(&router_ep))?;
     let (cross, cross_samples, cross_recorded) = pipeline_across_processes(
         &runtime,
         &router_ep,

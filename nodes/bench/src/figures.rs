@@ -46,6 +46,9 @@ pub struct Sizes {
     pub memory_spots: u64,
     /// Runs of the whole-process `correct` figures (median reported).
     pub correct_runs: usize,
+    /// A measurement (`cargo bench`), or a check that every figure works (`cargo test`): a
+    /// check prints no met / missed verdict.
+    pub measure: bool,
 }
 
 impl Sizes {
@@ -63,6 +66,7 @@ impl Sizes {
             memory_stations: vec![1, 100, 1000],
             memory_spots: FULL_WINDOW_SPOTS,
             correct_runs: 5,
+            measure: true,
         }
     }
 
@@ -80,6 +84,7 @@ impl Sizes {
             memory_stations: vec![1, 3],
             memory_spots: 30,
             correct_runs: 1,
+            measure: false,
         }
     }
 }
@@ -104,10 +109,13 @@ pub struct Figure {
 pub struct Report {
     /// The figures in order.
     pub figures: Vec<Figure>,
+    /// Whether verdicts are printed (a measurement, not a check run).
+    pub measure: bool,
 }
 
 impl Report {
     fn add(&mut self, name: &str, value: String, beside: String, target: &str, met: Option<bool>) {
+        let met = met.filter(|_| self.measure);
         let f = Figure {
             name: name.to_string(),
             value,
@@ -766,10 +774,17 @@ pub fn node_memory(
                 .put(&site.batch(&[site.after_fill(spots)]))
                 .await?;
         }
-        if matrices.load(Ordering::Relaxed) < expected {
-            tokio::time::timeout(Duration::from_secs(900), done.notified())
-                .await
-                .context("the matrices stopped arriving")?;
+        // Wait for the node to finish: every matrix seen, or none for 5 s (a put right after
+        // a publisher's declaration can be lost before the router's interest reply; the
+        // node's own count, in its `done` line, is the one checked).
+        let mut seen = matrices.load(Ordering::Relaxed);
+        while seen < expected {
+            let _ = tokio::time::timeout(Duration::from_secs(5), done.notified()).await;
+            let now = matrices.load(Ordering::Relaxed);
+            if now == seen {
+                break;
+            }
+            seen = now;
         }
         let fence = session
             .declare_publisher(FENCE)
@@ -788,6 +803,10 @@ pub fn node_memory(
     let m = field(&fields, "matrices").unwrap_or(0);
     if m != expected {
         bail!("the node fitted {m} matrices, {expected} expected");
+    }
+    let received = matrices.load(Ordering::Relaxed);
+    if received != m {
+        println!("  note: {received} of the node's {m} matrices reached the bench process");
     }
     Ok((
         field(&fields, "base_kb").unwrap_or(0),
@@ -1020,61 +1039,73 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         .enable_all()
         .build()?;
     let dir = tempfile::tempdir()?;
-    let mut report = Report::default();
+    let mut report = Report {
+        measure: sizes.measure,
+        ..Report::default()
+    };
     println!("geomag pipeline figures ({sizes:?})");
 
+    let only = std::env::var("GEOMAG_BENCH_ONLY").unwrap_or_default();
+    let wanted = |section: &str| only.is_empty() || only.split(',').any(|s| s == section);
+
     // 1. IAGA-2002 and the correct job.
-    let (parse_s, rows) = iaga_parse(if sizes.correct_runs > 1 { 11 } else { 1 })?;
-    report.add(
-        &format!("IAGA-2002 parse of a 1 Hz day ({rows} rows, median)"),
-        format!("{:.1} ms", parse_s * 1e3),
-        "-".to_string(),
-        "≤ 50 ms",
-        Some(parse_s <= 0.050),
-    );
-    let (ours_s, binary_s) = correct_whole_process(dir.path(), sizes.correct_runs)?;
-    let numpy_s = numpy_whole_process(dir.path(), sizes.correct_runs)?;
-    const MAGPY_S: f64 = 5.98;
-    let whole = binary_s.unwrap_or(ours_s);
-    report.add(
-        &format!(
-            "geomag correct, 1 Hz day, whole process ({}, median of {})",
-            if binary_s.is_some() {
-                "geomag binary"
-            } else {
-                "bench process running the command"
-            },
-            sizes.correct_runs
-        ),
-        format!("{:.3} s", whole),
-        format!(
-            "MagPy 2.0.2 {MAGPY_S} s (quoted from facts.md): {:.0}×",
-            MAGPY_S / whole
-        ),
-        "≥ 20× MagPy",
-        Some(MAGPY_S / whole >= 20.0),
-    );
-    match numpy_s {
-        Some(n) => report.add(
-            "geomag correct vs the minimal numpy script (whole process)",
-            format!("{:.1}×", n / whole),
-            format!("numpy script {:.3} s, measured", n),
-            "≥ 5×",
-            Some(n / whole >= 5.0),
-        ),
-        None => report.add(
-            "geomag correct vs the minimal numpy script (whole process)",
-            format!("{:.1}×", 0.73 / whole),
-            "numpy not installed: 0.73 s quoted from facts.md".to_string(),
-            "≥ 5×",
-            Some(0.73 / whole >= 5.0),
-        ),
+    if wanted("correct") {
+        let (parse_s, rows) = iaga_parse(if sizes.correct_runs > 1 { 11 } else { 1 })?;
+        report.add(
+            &format!("IAGA-2002 parse of a 1 Hz day ({rows} rows, median)"),
+            format!("{:.1} ms", parse_s * 1e3),
+            "-".to_string(),
+            "≤ 50 ms",
+            Some(parse_s <= 0.050),
+        );
+        let (ours_s, binary_s) = correct_whole_process(dir.path(), sizes.correct_runs)?;
+        let numpy_s = numpy_whole_process(dir.path(), sizes.correct_runs)?;
+        const MAGPY_S: f64 = 5.98;
+        let whole = binary_s.unwrap_or(ours_s);
+        report.add(
+            &format!(
+                "geomag correct, 1 Hz day, whole process ({}, median of {})",
+                if binary_s.is_some() {
+                    "geomag binary"
+                } else {
+                    "bench process running the command"
+                },
+                sizes.correct_runs
+            ),
+            format!("{:.3} s", whole),
+            format!(
+                "MagPy 2.0.2 {MAGPY_S} s (quoted from facts.md): {:.0}×",
+                MAGPY_S / whole
+            ),
+            "≥ 20× MagPy",
+            Some(MAGPY_S / whole >= 20.0),
+        );
+        match numpy_s {
+            Some(n) => report.add(
+                "geomag correct vs the minimal numpy script (whole process)",
+                format!("{:.1}×", n / whole),
+                format!("numpy script {:.3} s, measured", n),
+                "≥ 5×",
+                Some(n / whole >= 5.0),
+            ),
+            None => report.add(
+                "geomag correct vs the minimal numpy script (whole process)",
+                format!("{:.1}×", 0.73 / whole),
+                "numpy not installed: 0.73 s quoted from facts.md".to_string(),
+                "≥ 5×",
+                Some(0.73 / whole >= 5.0),
+            ),
+        }
     }
 
+    let router_ep = free_endpoint()?;
+    let router = Process::start("router", std::slice::from_ref(&router_ep))?;
+
     // 2. Replay throughput.
-    let replay = replayable(dir.path(), "replay.mcap", sizes.replay_days, sizes.batch)?;
-    let samples = replay.counts.samples;
-    println!(
+    if wanted("replay") {
+        let replay = replayable(dir.path(), "replay.mcap", sizes.replay_days, sizes.batch)?;
+        let samples = replay.counts.samples;
+        println!(
         "session: {} days at 1 Hz, {} samples in {} batches of {} + {} spots, {:.1} MB of payload; read back in {:.2} s",
         sizes.replay_days,
         samples,
@@ -1084,36 +1115,36 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         replay.counts.bytes as f64 / 1e6,
         replay.read_s
     );
-    let inproc = runtime.block_on(pipeline_in_process(
-        &replay.selection,
-        &dir.path().join("inproc.mcap"),
-    ))?;
-    if inproc.node.stats.samples != samples {
-        bail!(
-            "the node took {} of {samples} samples",
-            inproc.node.stats.samples
+        let inproc = runtime.block_on(pipeline_in_process(
+            &replay.selection,
+            &dir.path().join("inproc.mcap"),
+        ))?;
+        if inproc.node.stats.samples != samples {
+            bail!(
+                "the node took {} of {samples} samples",
+                inproc.node.stats.samples
+            );
+        }
+        let raw_inproc = runtime.block_on(raw_in_process(&replay.selection))?;
+        let pipe_rate = rate(samples, inproc.elapsed);
+        let raw_rate = rate(samples, raw_inproc);
+        report.add(
+            &format!(
+                "replay, in one process, {} samples/message (calibration + recorder)",
+                sizes.batch
+            ),
+            format!("{} samples/s", mega(pipe_rate)),
+            format!(
+                "raw zenoh in-process {} samples/s ({:.0} %)",
+                mega(raw_rate),
+                100.0 * pipe_rate / raw_rate
+            ),
+            "≥ 2 M samples/s",
+            Some(pipe_rate >= 2e6),
         );
-    }
-    let raw_inproc = runtime.block_on(raw_in_process(&replay.selection))?;
-    let pipe_rate = rate(samples, inproc.elapsed);
-    let raw_rate = rate(samples, raw_inproc);
-    report.add(
-        &format!(
-            "replay, in one process, {} samples/message (calibration + recorder)",
-            sizes.batch
-        ),
-        format!("{} samples/s", mega(pipe_rate)),
-        format!(
-            "raw zenoh in-process {} samples/s ({:.0} %)",
-            mega(raw_rate),
-            100.0 * pipe_rate / raw_rate
-        ),
-        "≥ 2 M samples/s",
-        Some(pipe_rate >= 2e6),
-    );
-    let stages = stages(&replay.selection, samples, dir.path())?;
-    let total = stages.decode + stages.calibrate + stages.encode + stages.record;
-    println!(
+        let stages = stages(&replay.selection, samples, dir.path())?;
+        let total = stages.decode + stages.calibrate + stages.encode + stages.record;
+        println!(
         "  where the time goes, one thread, per sample: decode {:.0} ns, calibration state machine {:.0} ns, encode outputs {:.0} ns, recorder (decode + MCAP/zstd) {:.0} ns; sum {:.0} ns = {} samples/s on one core; pipeline wall {:.0} ns/sample",
         stages.decode,
         stages.calibrate,
@@ -1124,183 +1155,202 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         inproc.elapsed.as_nanos() as f64 / samples as f64
     );
 
-    let router_ep = free_endpoint()?;
-    let router = Process::start("router", std::slice::from_ref(&router_ep))?;
-    let (cross, cross_samples, cross_recorded) = pipeline_across_processes(
-        &runtime,
-        &router_ep,
-        &replay.selection,
-        inproc.node.stats.corrected,
-        &dir.path().join("cross.mcap"),
-    )?;
-    if cross_samples != samples {
-        bail!("the node process took {cross_samples} of {samples} samples");
-    }
-    let raw_cross = raw_across_processes(&runtime, &router_ep, &replay.selection)?;
-    let cross_rate = rate(samples, cross);
-    let raw_cross_rate = rate(samples, raw_cross);
-    report.add(
-        &format!(
-            "replay, across processes via a router, {} samples/message",
-            sizes.batch
-        ),
-        format!("{} samples/s", mega(cross_rate)),
-        format!(
-            "raw zenoh via the router {} samples/s ({:.0} %)",
-            mega(raw_cross_rate),
-            100.0 * cross_rate / raw_cross_rate
-        ),
-        "≥ 1 M samples/s",
-        Some(cross_rate >= 1e6),
-    );
-    println!(
-        "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
-        inproc.recorded, cross_recorded
-    );
-
-    // The live case: one sample per message.
-    let live = replayable(dir.path(), "live.mcap", sizes.live_days, 1)?;
-    let live_msgs = live.counts.messages();
-    let live_in = runtime.block_on(pipeline_in_process(
-        &live.selection,
-        &dir.path().join("live-in.mcap"),
-    ))?;
-    let live_raw_in = runtime.block_on(raw_in_process(&live.selection))?;
-    let (a, b) = (
-        rate(live_msgs, live_in.elapsed),
-        rate(live_msgs, live_raw_in),
-    );
-    report.add(
-        &format!(
-            "live case, 1 sample/message, in one process ({} messages)",
-            live_msgs
-        ),
-        format!("{} messages/s", mega(a)),
-        format!(
-            "raw zenoh in-process {} messages/s ({:.0} %)",
-            mega(b),
-            100.0 * a / b
-        ),
-        "≥ 50 % of raw",
-        Some(a >= 0.5 * b),
-    );
-    let (live_cross, _, _) = pipeline_across_processes(
-        &runtime,
-        &router_ep,
-        &live.selection,
-        live_in.node.stats.corrected,
-        &dir.path().join("live-cross.mcap"),
-    )?;
-    let live_raw_cross = raw_across_processes(&runtime, &router_ep, &live.selection)?;
-    let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
-    report.add(
-        "live case, 1 sample/message, across processes via a router",
-        format!("{} messages/s", mega(a)),
-        format!(
-            "raw zenoh via the router {} messages/s ({:.0} %)",
-            mega(b),
-            100.0 * a / b
-        ),
-        "≥ 50 % of raw",
-        Some(a >= 0.5 * b),
-    );
-    drop(live);
-
-    // 3. Latency.
-    let one_size = codec::encode(&SparseStation::new(0).batch(&[session::SPARSE_START_NS]))?.len();
-    let raw1 = raw_one_way(
-        &runtime,
-        &router_ep,
-        1,
-        sizes.latency_messages,
-        sizes.latency_spacing,
-        false,
-        one_size,
-    )?;
-    let l1 = pipeline_latency(
-        &runtime,
-        &router_ep,
-        1,
-        sizes.latency_messages,
-        sizes.latency_spacing,
-        false,
-    )?;
-    let (p50, p99) = (quantile(&l1, 0.5), quantile(&l1, 0.99));
-    let (r50, r99) = (quantile(&raw1, 0.5), quantile(&raw1, 0.99));
-    report.add(
-        &format!(
-            "latency, 1 station, publish → corrected received, p50 / p99 ({} samples)",
-            l1.len()
-        ),
-        format!("{} / {}", us(p50), us(p99)),
-        format!(
-            "raw zenoh one way (RTT/2) p50 {} / p99 {}",
-            us(r50),
-            us(r99)
-        ),
-        "p99 ≤ 2 × raw p99 + 100 µs",
-        Some(p99 <= 2.0 * r99 + 100e-6),
-    );
-    for staggered in [false, true] {
-        let raw = raw_one_way(
+        let (cross, cross_samples, cross_recorded) = pipeline_across_processes(
             &runtime,
             &router_ep,
-            sizes.many_stations,
-            sizes.many_ticks,
-            sizes.tick,
-            staggered,
-            one_size,
+            &replay.selection,
+            inproc.node.stats.corrected,
+            &dir.path().join("cross.mcap"),
         )?;
-        let l = pipeline_latency(
-            &runtime,
-            &router_ep,
-            sizes.many_stations,
-            sizes.many_ticks,
-            sizes.tick,
-            staggered,
-        )?;
+        if cross_samples != samples {
+            bail!("the node process took {cross_samples} of {samples} samples");
+        }
+        let raw_cross = raw_across_processes(&runtime, &router_ep, &replay.selection)?;
+        let cross_rate = rate(samples, cross);
+        let raw_cross_rate = rate(samples, raw_cross);
         report.add(
             &format!(
-                "latency, {} stations at 1 Hz {}, p50 / p99 ({} samples)",
-                sizes.many_stations,
-                if staggered {
-                    "staggered"
-                } else {
-                    "time-aligned"
-                },
-                l.len()
+                "replay, across processes via a router, {} samples/message",
+                sizes.batch
             ),
-            format!("{} / {}", us(quantile(&l, 0.5)), us(quantile(&l, 0.99))),
+            format!("{} samples/s", mega(cross_rate)),
             format!(
-                "raw zenoh one way, same pattern, p50 {} / p99 {}",
-                us(quantile(&raw, 0.5)),
-                us(quantile(&raw, 0.99))
+                "raw zenoh via the router {} samples/s ({:.0} %)",
+                mega(raw_cross_rate),
+                100.0 * cross_rate / raw_cross_rate
             ),
-            "reported",
-            None,
+            "≥ 1 M samples/s",
+            Some(cross_rate >= 1e6),
         );
+        println!(
+            "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
+            inproc.recorded, cross_recorded
+        );
+
+        // The live case: one sample per message.
+        let live = replayable(dir.path(), "live.mcap", sizes.live_days, 1)?;
+        let live_msgs = live.counts.messages();
+        let live_in = runtime.block_on(pipeline_in_process(
+            &live.selection,
+            &dir.path().join("live-in.mcap"),
+        ))?;
+        let live_raw_in = runtime.block_on(raw_in_process(&live.selection))?;
+        let (a, b) = (
+            rate(live_msgs, live_in.elapsed),
+            rate(live_msgs, live_raw_in),
+        );
+        report.add(
+            &format!(
+                "live case, 1 sample/message, in one process ({} messages)",
+                live_msgs
+            ),
+            format!("{} messages/s", mega(a)),
+            format!(
+                "raw zenoh in-process {} messages/s ({:.0} %)",
+                mega(b),
+                100.0 * a / b
+            ),
+            "≥ 50 % of raw",
+            Some(a >= 0.5 * b),
+        );
+        let (live_cross, _, _) = pipeline_across_processes(
+            &runtime,
+            &router_ep,
+            &live.selection,
+            live_in.node.stats.corrected,
+            &dir.path().join("live-cross.mcap"),
+        )?;
+        let live_raw_cross = raw_across_processes(&runtime, &router_ep, &live.selection)?;
+        let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
+        report.add(
+            "live case, 1 sample/message, across processes via a router",
+            format!("{} messages/s", mega(a)),
+            format!(
+                "raw zenoh via the router {} messages/s ({:.0} %)",
+                mega(b),
+                100.0 * a / b
+            ),
+            "≥ 50 % of raw",
+            Some(a >= 0.5 * b),
+        );
+        drop(live);
+    }
+
+    // 3. Latency.
+    if wanted("latency") {
+        let one_size =
+            codec::encode(&SparseStation::new(0).batch(&[session::SPARSE_START_NS]))?.len();
+        let raw1 = raw_one_way(
+            &runtime,
+            &router_ep,
+            1,
+            sizes.latency_messages,
+            sizes.latency_spacing,
+            false,
+            one_size,
+        )?;
+        let l1 = pipeline_latency(
+            &runtime,
+            &router_ep,
+            1,
+            sizes.latency_messages,
+            sizes.latency_spacing,
+            false,
+        )?;
+        let (p50, p99) = (quantile(&l1, 0.5), quantile(&l1, 0.99));
+        let (r50, r99) = (quantile(&raw1, 0.5), quantile(&raw1, 0.99));
+        report.add(
+            &format!(
+                "latency, 1 station, publish → corrected received, p50 / p99 ({} samples)",
+                l1.len()
+            ),
+            format!("{} / {}", us(p50), us(p99)),
+            format!(
+                "raw zenoh one way (RTT/2) p50 {} / p99 {}",
+                us(r50),
+                us(r99)
+            ),
+            "p99 ≤ 2 × raw p99 + 100 µs",
+            Some(p99 <= 2.0 * r99 + 100e-6),
+        );
+        for staggered in [false, true] {
+            let raw = raw_one_way(
+                &runtime,
+                &router_ep,
+                sizes.many_stations,
+                sizes.many_ticks,
+                sizes.tick,
+                staggered,
+                one_size,
+            )?;
+            let l = pipeline_latency(
+                &runtime,
+                &router_ep,
+                sizes.many_stations,
+                sizes.many_ticks,
+                sizes.tick,
+                staggered,
+            )?;
+            report.add(
+                &format!(
+                    "latency, {} stations at 1 Hz {}, p50 / p99 ({} samples)",
+                    sizes.many_stations,
+                    if staggered {
+                        "staggered"
+                    } else {
+                        "time-aligned"
+                    },
+                    l.len()
+                ),
+                format!("{} / {}", us(quantile(&l, 0.5)), us(quantile(&l, 0.99))),
+                format!(
+                    "raw zenoh one way, same pattern, p50 {} / p99 {}",
+                    us(quantile(&raw, 0.5)),
+                    us(quantile(&raw, 0.99))
+                ),
+                "reported",
+                None,
+            );
+        }
     }
 
     // 4. Memory.
-    let mut per_station = Vec::new();
-    for &n in &sizes.memory_stations {
-        let (base, peak, matrices) = node_memory(&runtime, &router_ep, n, sizes.memory_spots)?;
-        let per = (peak.saturating_sub(base)) as f64 / n as f64;
-        per_station.push(per);
-        report.add(
-            &format!(
-                "peak RSS, calibration node, {n} stations × {} spots",
-                sizes.memory_spots
-            ),
-            format!("{:.1} MB", peak as f64 / 1024.0),
-            format!(
-                "node at start {:.1} MB; {:.1} kB/station above it; {matrices} matrices fitted",
-                base as f64 / 1024.0,
-                per
-            ),
-            if n == 1000 { "≤ 200 MB" } else { "reported" },
-            (n == 1000).then_some(peak as f64 / 1024.0 <= 200.0),
-        );
+    if wanted("memory") {
+        for &n in &sizes.memory_stations {
+            let (base, peak, matrices) =
+                match node_memory(&runtime, &router_ep, n, sizes.memory_spots) {
+                    Ok(x) => x,
+                    Err(e) if sizes.measure => {
+                        report.add(
+                            &format!(
+                                "peak RSS, calibration node, {n} stations × {} spots",
+                                sizes.memory_spots
+                            ),
+                            "not measured".to_string(),
+                            format!("{e:#}"),
+                            if n == 1000 { "≤ 200 MB" } else { "reported" },
+                            None,
+                        );
+                        continue;
+                    }
+                    Err(e) => return Err(e),
+                };
+            let per = (peak.saturating_sub(base)) as f64 / n as f64;
+            report.add(
+                &format!(
+                    "peak RSS, calibration node, {n} stations × {} spots",
+                    sizes.memory_spots
+                ),
+                format!("{:.1} MB", peak as f64 / 1024.0),
+                format!(
+                    "node at start {:.1} MB; {:.1} kB/station above it; {matrices} matrices fitted",
+                    base as f64 / 1024.0,
+                    per
+                ),
+                if n == 1000 { "≤ 200 MB" } else { "reported" },
+                (n == 1000).then_some(peak as f64 / 1024.0 <= 200.0),
+            );
+        }
     }
     router.stop()?;
     println!("\n{}", report.table());

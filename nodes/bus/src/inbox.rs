@@ -39,6 +39,20 @@ pub struct Received {
     pub payload: Vec<u8>,
 }
 
+/// Waits for room in a full queue. Delivered in-process, a subscriber callback runs on the
+/// publisher's tokio worker; a consumer task parked in that worker's LIFO slot (which other
+/// workers never steal) would then never drain the queue. `block_in_place` first hands the
+/// worker's tasks to another thread.
+fn wait_for_room(wait: impl FnOnce()) {
+    use tokio::runtime::{Handle, RuntimeFlavor};
+    match Handle::try_current() {
+        Ok(handle) if handle.runtime_flavor() == RuntimeFlavor::MultiThread => {
+            tokio::task::block_in_place(wait)
+        }
+        _ => wait(),
+    }
+}
+
 /// A bounded queue fed by one or more subscriptions.
 pub struct Inbox {
     receiver: flume::Receiver<Received>,
@@ -77,7 +91,13 @@ impl Inbox {
                     match overflow {
                         // A disconnected queue means the node is shutting down.
                         Overflow::Block => {
-                            let _ = sender.send(received);
+                            if let Err(flume::TrySendError::Full(received)) =
+                                sender.try_send(received)
+                            {
+                                wait_for_room(|| {
+                                    let _ = sender.send(received);
+                                });
+                            }
                         }
                         Overflow::Drop => {
                             if sender.try_send(received).is_err() {

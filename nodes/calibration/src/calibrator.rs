@@ -147,6 +147,9 @@ struct SensorState {
     /// Spots before this instant no longer enter the fit (set by a jump or a drift's end).
     window_start_ns: Option<i64>,
     monitor: Monitor,
+    /// The variometer value the monitor's levels are referred to (fixed once armed, so that
+    /// refitted matrices do not move the levels by `ΔM·v` when `v` is large).
+    level_centre: Option<[f64; 3]>,
     /// Since when the absolute stream has been declared silent.
     absolute_silent_since_ns: Option<i64>,
 }
@@ -508,7 +511,10 @@ fn process_due_spot(
     };
     if let (Some(full), Some(current)) = (&sensor.last_full, &sensor.current) {
         if full.spots_used as usize >= settings.monitor.arm_after_spots {
-            let innovation = innovation_of(&settings.monitor, full, current, &pair);
+            let centre = *sensor
+                .level_centre
+                .get_or_insert(full.variometer_range.map(|[lo, hi]| 0.5 * (lo + hi)));
+            let innovation = innovation_of(&settings.monitor, full, current, centre, &pair);
             let findings = sensor.monitor.observe(&settings.monitor, innovation);
             for finding in findings {
                 if let Finding::Jump { first_after_ns, .. } = finding {
@@ -609,10 +615,12 @@ fn innovation_of(
     settings: &MonitorSettings,
     full: &CalibrationMatrix,
     current: &CalibrationMatrix,
+    level_centre: [f64; 3],
     pair: &SpotPair,
 ) -> Innovation {
     let predicted = apply(&current.matrix, &current.offset, &pair.variometer);
-    let level = baseline::after(&pair.spot, &current.matrix, &pair.variometer);
+    let from_level_centre = [0, 1, 2].map(|j| pair.variometer[j] - level_centre[j]);
+    let level = baseline::after(&pair.spot, &current.matrix, &from_level_centre);
     // The slopes' errors weigh with the distance from the middle of the fitted range.
     let from_centre = [0, 1, 2].map(|j| {
         let [lo, hi] = full.variometer_range[j];

@@ -4,8 +4,9 @@
 //! The monitor sees every due spot once a full matrix resting on `arm_after_spots` spots has
 //! been determined. For each spot and
 //! component it receives the *innovation* `r = B_spot − (M·v + o)`, the spot against the matrix
-//! in use before the spot entered the fit, and the *level* `ℓ = B_spot − M·v` (the baseline
-//! after calibration, before offsets). `σ` is the innovation's predicted standard deviation:
+//! in use before the spot entered the fit, and the *level* `ℓ = B_spot − M·(v − c)`: the
+//! offset the spot implies at a fixed variometer value `c` (set when the monitor arms), which
+//! refitted matrices leave in place even when `v` is a full field of tens of µT. `σ` is the innovation's predicted standard deviation:
 //! the fit's residual RMS, its field uncertainty and the slopes' standard errors times the
 //! spot's distance from the middle of the window's variometer range, added in quadrature
 //! (floored at [`MonitorSettings::min_sigma_nt`]); these come from the newest full matrix. Under a stable instrument `r/σ` is close to
@@ -105,7 +106,7 @@ pub struct Innovation {
     pub t_ns: i64,
     /// Spot minus the predicted field, X, Y, Z (nT).
     pub residual: [f64; 3],
-    /// Spot minus M·v, X, Y, Z (nT).
+    /// Spot minus M·(v − c), X, Y, Z (nT), `c` the monitor's fixed reference value.
     pub level: [f64; 3],
     /// Predicted standard deviation of the residual (nT).
     pub sigma: [f64; 3],

@@ -408,29 +408,22 @@ async fn garbage_and_truncated_payloads_are_counted_and_change_nothing() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_return() {
     use crate::util::{bounded, connected, listening, probe};
-    use geomag::calibrate::{self, CalibrateConfig};
+    use geomag::calibrate::CalibrateConfig;
     use geomag_bus::{Overflow, TypedPublisher};
     use geomag_messages::{Alert, AlertKind, Message, VariometerBatch};
     let scenario = Scenario::paper_case(5);
     let port = crate::util::free_port();
     let node_session = listening(port).await;
     let alerts = probe(&node_session, &["geomag/*/calibration/*/alert"]).await;
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = CalibrateConfig {
-        overflow: Overflow::Block,
-        variometer_silent_after: Some(Duration::from_millis(300)),
-        ..CalibrateConfig::default()
-    };
-    let node = tokio::spawn(calibrate::run(
-        node_session.clone(),
-        config,
-        Some(ready_tx),
-        async {
-            let _ = stop_rx.await;
+    let (stop_tx, node) = crate::util::start_calibration_node(
+        &node_session,
+        CalibrateConfig {
+            overflow: Overflow::Block,
+            variometer_silent_after: Some(Duration::from_millis(300)),
+            ..CalibrateConfig::default()
         },
-    ));
-    bounded("node ready", ready_rx).await.unwrap();
+    )
+    .await;
     let source = connected(port).await;
     let batch = |from: u64| VariometerBatch {
         station: scenario.station.clone(),

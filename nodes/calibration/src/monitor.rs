@@ -346,35 +346,33 @@ impl Monitor {
         }
     }
 
-    /// Slope of the levels over the last `drift_spots` spots: (nT/day, z, first spot time).
-    fn drift(&self, settings: &MonitorSettings, component: usize) -> Option<(f64, f64, i64)> {
+    /// The last `drift_spots` spots with their times in days from the first of them.
+    fn drift_window(&self, settings: &MonitorSettings) -> Option<(Vec<&Innovation>, Vec<f64>)> {
         let d = settings.drift_spots.max(3);
         if self.recent.len() < d {
             return None;
         }
         let last: Vec<&Innovation> = self.recent.iter().skip(self.recent.len() - d).collect();
         let t0 = last[0].t_ns;
-        let t: Vec<f64> = last
+        let t = last
             .iter()
             .map(|i| (i.t_ns - t0) as f64 / NANOS_PER_DAY_F)
             .collect();
+        Some((last, t))
+    }
+
+    /// Slope of the levels over the last `drift_spots` spots: (nT/day, z, first spot time).
+    fn drift(&self, settings: &MonitorSettings, component: usize) -> Option<(f64, f64, i64)> {
+        let (last, t) = self.drift_window(settings)?;
         let y: Vec<f64> = last.iter().map(|i| i.level[component]).collect();
         let s: Vec<f64> = last.iter().map(|i| i.sigma[component]).collect();
         let (rate, z, _) = line_fit(&t, &y, &s);
-        Some((rate, z, t0))
+        Some((rate, z, last[0].t_ns))
     }
 
     fn drift_started(&mut self, settings: &MonitorSettings) -> Option<Finding> {
-        let d = settings.drift_spots.max(3);
-        if self.recent.len() < d {
-            return None;
-        }
-        let last: Vec<&Innovation> = self.recent.iter().skip(self.recent.len() - d).collect();
-        let t0 = last[0].t_ns;
-        let t: Vec<f64> = last
-            .iter()
-            .map(|i| (i.t_ns - t0) as f64 / NANOS_PER_DAY_F)
-            .collect();
+        let (last, t) = self.drift_window(settings)?;
+        let (d, t0) = (last.len(), last[0].t_ns);
         let mut best: Option<(f64, usize, f64)> = None;
         for c in 0..3 {
             let y: Vec<f64> = last.iter().map(|i| i.level[c]).collect();

@@ -8,6 +8,9 @@ mod nodes;
 // The real binary in separate processes.
 mod processes;
 
+// Two sites linked by routers: every sample arrives, faults lose nothing the caches hold.
+mod sites;
+
 // The jobs observatory staff run: run, correct, demo.
 mod jobs;
 

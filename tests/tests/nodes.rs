@@ -4,6 +4,7 @@
 use crate::util::calibration_node;
 use geomag::calibrate::Report;
 use geomag::feeder::{self, Pace};
+use geomag_bus::Retention;
 use geomag_calibration::feed::{batches, merged, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
@@ -69,16 +70,30 @@ async fn through_the_bus(records: Vec<Record>, garbage: Garbage) -> (Seen, Repor
     let (received, report) = calibration_node(last_sample, |source| async move {
         let wait = Some(Duration::from_secs(10));
         if garbage.is_empty() {
-            feeder::publish(&source, records, Pace::Max, wait, std::future::pending())
-                .await
-                .unwrap();
+            feeder::publish(
+                &source,
+                Retention::default(),
+                records,
+                Pace::Max,
+                wait,
+                std::future::pending(),
+            )
+            .await
+            .unwrap();
             return;
         }
         let mut garbage = garbage.into_iter().peekable();
         for (i, record) in records.into_iter().enumerate() {
-            feeder::publish(&source, [record], Pace::Max, wait, std::future::pending())
-                .await
-                .unwrap();
+            feeder::publish(
+                &source,
+                Retention::default(),
+                [record],
+                Pace::Max,
+                wait,
+                std::future::pending(),
+            )
+            .await
+            .unwrap();
             while let Some((_, key, bytes)) = garbage.next_if(|(at, _, _)| *at == i) {
                 source
                     .put(key, bytes)
@@ -432,9 +447,13 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
             .map(|k| scenario.variometer_sample(k))
             .collect(),
     };
-    let mut publisher = TypedPublisher::<VariometerBatch>::declare(&source, batch(0).topic().key())
-        .await
-        .unwrap();
+    let mut publisher = TypedPublisher::<VariometerBatch>::declare(
+        &source,
+        batch(0).topic().key(),
+        Retention::default(),
+    )
+    .await
+    .unwrap();
     publisher.wait_for_subscriber(Duration::from_secs(10)).await;
     publisher.put(&batch(0)).await.unwrap();
     let raised: Alert = bounded("the silent alert", async {

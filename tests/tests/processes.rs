@@ -138,6 +138,7 @@ async fn the_router_carries_samples_between_clients() {
     let mut publisher: TypedPublisher<AbsoluteSpot> = TypedPublisher::declare(
         &publisher_session,
         "geomag/DOU/absolute/autodif".to_string(),
+        geomag_bus::Retention::default(),
     )
     .await
     .unwrap();

@@ -4,7 +4,7 @@ use crate::util::calibration_node;
 use geomag::feeder::Pace;
 use geomag::recording::{self, Recorded};
 use geomag::replay::{self, ReplayConfig};
-use geomag_bus::Received;
+use geomag_bus::{Received, Retention};
 use geomag_messages::{codec, CalibrationMatrix, Model, VariometerBatch};
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
@@ -35,6 +35,7 @@ async fn replay_inputs() -> Vec<Received> {
         end_ns: None,
         keys: INPUTS.iter().map(|k| k.to_string()).collect(),
         looped: false,
+        retention: Retention::default(),
         remap: vec![],
     };
     let (published, _) = calibration_node(last_sample, |source| async move {
@@ -204,6 +205,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
         split_duration_ns: None,
         metadata: BTreeMap::new(),
         status_every: None,
+        retention: Retention::default(),
     };
     let task = tokio::spawn(async move {
         recording::run(&recorder_session, config, Some(ready_tx), async {
@@ -223,6 +225,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
             "geomag/*/calibration/*/matrix".to_string(),
         ],
         looped: false,
+        retention: Retention::default(),
         remap: vec![("geomag/".to_string(), "replay/geomag/".to_string())],
     };
     let expected = replay::selection(&config).unwrap();

@@ -19,7 +19,7 @@ use crate::stats::proc_status_kb;
 use anyhow::{bail, Context, Result};
 use geomag::calibrate::{self, CalibrateConfig};
 use geomag::recording::{self, RecordConfig};
-use geomag_bus::{BusArgs, Overflow};
+use geomag_bus::{BusArgs, Overflow, Retention};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -287,6 +287,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
                 split_duration_ns: None,
                 metadata: Default::default(),
                 status_every: None,
+                retention: Retention::default(),
             };
             let task = {
                 let session = session.clone();

@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use geomag::calibrate::{self, CalibrateConfig};
 use geomag::recording::{self, McapFile, RecordConfig, Recorded};
 use geomag::replay::{self, ReplayConfig};
-use geomag_bus::{Overflow, Publishers, RawPublishers};
+use geomag_bus::{Overflow, Publishers, RawPublishers, Retention};
 use geomag_calibration::feed::Record;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_formats::iaga2002::IagaFile;
@@ -198,6 +198,7 @@ pub fn replayable(dir: &Path, name: &str, days: f64, batch: usize) -> Result<Rep
         end_ns: None,
         keys: Vec::new(),
         looped: false,
+        retention: Retention::default(),
         remap: Vec::new(),
     })?;
     let read_s = t0.elapsed().as_secs_f64();
@@ -242,6 +243,7 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
         split_duration_ns: None,
         metadata: BTreeMap::new(),
         status_every: None,
+        retention: Retention::default(),
     };
     // The recorder runs on a thread and runtime of its own: a subscriber callback that blocks
     // on a full queue blocks the tokio worker it runs on, and a recorder task parked on that
@@ -280,7 +282,7 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
         .await
         .context("the calibration node did not start")?;
     let t0 = Instant::now();
-    let mut publishers = RawPublishers::new(&session);
+    let mut publishers = RawPublishers::new(&session, Retention::default());
     for m in selection {
         publishers.put(&m.key, &m.schema, m.payload.clone()).await?;
     }
@@ -563,10 +565,11 @@ pub fn pipeline_latency(
                 .await
                 .map_err(zerr("corrected subscriber"))?
         };
-        let mut spots: Publishers<AbsoluteSpot> =
-            Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
+        let mut spots: Publishers<AbsoluteSpot> = Publishers::new(&session, Retention::default())
+            .waiting_for_subscriber(Some(Duration::from_secs(10)));
         let mut batches: Publishers<VariometerBatch> =
-            Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
+            Publishers::new(&session, Retention::default())
+                .waiting_for_subscriber(Some(Duration::from_secs(10)));
         for site in &sites {
             for record in site.fill(1) {
                 match record {
@@ -760,9 +763,11 @@ pub fn node_memory(
                 .map_err(zerr("matrix subscriber"))?
         };
         let mut spot_pubs: Publishers<AbsoluteSpot> =
-            Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
+            Publishers::new(&session, Retention::default())
+                .waiting_for_subscriber(Some(Duration::from_secs(10)));
         let mut batch_pubs: Publishers<VariometerBatch> =
-            Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
+            Publishers::new(&session, Retention::default())
+                .waiting_for_subscriber(Some(Duration::from_secs(10)));
         // Data-time order across stations, generated as it is published.
         for k in 0..spots {
             for site in &sites {

@@ -1,7 +1,9 @@
 //! Session configuration from the command line.
 
+use crate::publish::Retention;
 use clap::Args;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// Why the bus could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +57,31 @@ pub struct BusArgs {
     /// Any zenoh setting as KEY:JSON5 (repeatable), e.g. --cfg 'scouting/gossip/enabled:false'.
     #[arg(long = "cfg", value_name = "KEY:JSON5", global = true)]
     pub cfg: Vec<String>,
+    /// Samples each publisher keeps per key, for subscribers that join late or recover after a
+    /// cut link or a router restart (0: none) [default: 3600].
+    #[arg(long = "cache", value_name = "SAMPLES", global = true)]
+    pub cache: Option<usize>,
+    /// Period of each publisher's heartbeat, which lets subscribers notice a loss when nothing
+    /// new is published (`off`: none) [default: 1s].
+    #[arg(long = "heartbeat", value_name = "DURATION|off", global = true, value_parser = parse_heartbeat)]
+    pub heartbeat: Option<Heartbeat>,
+}
+
+/// The `--heartbeat` flag: a period, or none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Heartbeat(pub Option<Duration>);
+
+fn parse_heartbeat(text: &str) -> Result<Heartbeat, String> {
+    if text == "off" {
+        return Ok(Heartbeat(None));
+    }
+    let ns = geomag_messages::time::parse_duration(text).map_err(|e| e.to_string())?;
+    if ns <= 0 {
+        return Err(format!(
+            "heartbeat {text:?}: expected a positive duration or off"
+        ));
+    }
+    Ok(Heartbeat(Some(Duration::from_nanos(ns as u64))))
 }
 
 fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {
@@ -69,7 +96,16 @@ fn json_list(items: &[String]) -> String {
 }
 
 impl BusArgs {
-    /// True when no bus flag was given: the embedded bus.
+    /// What this node's publishers keep (`--cache`, `--heartbeat`).
+    pub fn retention(&self) -> Retention {
+        let default = Retention::default();
+        Retention {
+            cache_samples: self.cache.unwrap_or(default.cache_samples),
+            heartbeat: self.heartbeat.map_or(default.heartbeat, |h| h.0),
+        }
+    }
+
+    /// True when no session flag was given: the embedded bus.
     pub fn is_embedded(&self) -> bool {
         self.config.is_none()
             && self.mode.is_none()

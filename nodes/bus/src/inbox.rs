@@ -1,10 +1,18 @@
 //! Subscribers that drain into a bounded queue of the node's own, with an explicit overflow
 //! policy: `block` back-pressures the publishers (batch and replay runs: nothing is lost),
 //! `drop` discards and counts (a slow live consumer must not stall the sites).
+//!
+//! Every subscription is a zenoh-ext advanced subscriber: it asks the publishers' caches for
+//! their history when it (or a publisher) appears, and for what it missed when a sequence
+//! number jumps or a heartbeat announces samples it never saw. What no cache holds any more is
+//! reported on the next sample from that publisher as [`Received::lost_before`].
 
 use crate::args::BusError;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use zenoh::session::EntityGlobalId;
+use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 /// What a full queue does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,6 +45,9 @@ pub struct Received {
     pub schema: Option<String>,
     /// The payload.
     pub payload: Vec<u8>,
+    /// Samples of the same publisher that were lost just before this one: neither delivered
+    /// nor recoverable from its cache (0 almost always).
+    pub lost_before: u32,
 }
 
 /// Waits for room in a full queue. Delivered in-process, a subscriber callback runs on the
@@ -57,8 +68,18 @@ fn wait_for_room(wait: impl FnOnce()) {
 pub struct Inbox {
     receiver: flume::Receiver<Received>,
     dropped: Arc<AtomicU64>,
-    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    subscribers: Vec<Subscription>,
 }
+
+/// One advanced subscriber and the listener of its unrecoverable losses.
+struct Subscription {
+    _listener: zenoh_ext::SampleMissListener<()>,
+    _subscriber: zenoh_ext::AdvancedSubscriber<()>,
+}
+
+/// Losses reported by the miss listener, waiting for the next sample of their publisher.
+/// zenoh-ext calls the listener just before it delivers that sample, under the same lock.
+type PendingLosses = Arc<Mutex<HashMap<EntityGlobalId, u32>>>;
 
 impl Inbox {
     /// Subscribes to every key expression in `keys`, into one queue of `capacity` samples.
@@ -77,9 +98,28 @@ impl Inbox {
         for key in keys {
             let sender = sender.clone();
             let dropped = dropped.clone();
+            let losses: PendingLosses = Arc::default();
+            let losses_in = losses.clone();
+            let declaration_error = |e: zenoh::Error| BusError::Zenoh {
+                what: "subscriber declaration",
+                key: key.clone(),
+                reason: e.to_string(),
+            };
             let subscriber = session
                 .declare_subscriber(key.clone())
+                .history(HistoryConfig::default().detect_late_publishers())
+                .recovery(RecoveryConfig::default().heartbeat())
+                .subscriber_detection()
                 .callback(move |sample| {
+                    let lost_before = sample
+                        .source_info()
+                        .and_then(|info| {
+                            losses_in
+                                .lock()
+                                .ok()
+                                .and_then(|mut l| l.remove(info.source_id()))
+                        })
+                        .unwrap_or(0);
                     let received = Received {
                         key: sample.key_expr().as_str().to_string(),
                         schema: sample
@@ -87,6 +127,7 @@ impl Inbox {
                             .schema()
                             .map(|s| String::from_utf8_lossy(s).into_owned()),
                         payload: sample.payload().to_bytes().into_owned(),
+                        lost_before,
                     };
                     match overflow {
                         // A disconnected queue means the node is shutting down.
@@ -107,12 +148,20 @@ impl Inbox {
                     }
                 })
                 .await
-                .map_err(|e| BusError::Zenoh {
-                    what: "subscriber declaration",
-                    key: key.clone(),
-                    reason: e.to_string(),
-                })?;
-            subscribers.push(subscriber);
+                .map_err(declaration_error)?;
+            let listener = subscriber
+                .sample_miss_listener()
+                .callback(move |miss| {
+                    if let Ok(mut pending) = losses.lock() {
+                        *pending.entry(miss.source()).or_default() += miss.nb();
+                    }
+                })
+                .await
+                .map_err(declaration_error)?;
+            subscribers.push(Subscription {
+                _listener: listener,
+                _subscriber: subscriber,
+            });
         }
         Ok(Inbox {
             receiver,

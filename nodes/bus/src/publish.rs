@@ -1,11 +1,74 @@
 //! Typed publishers: the payload is the messages codec, the encoding names the schema.
+//!
+//! Every publisher is a zenoh-ext advanced publisher: it numbers its samples, keeps the last
+//! ones in a cache that subscribers query when they join late or recover from a cut link, and
+//! sends a heartbeat with its newest sequence number, so that a subscriber notices a loss even
+//! when nothing new is published.
 
 use crate::args::BusError;
 use geomag_messages::{codec, Message};
 use std::collections::HashMap;
 use std::marker::PhantomData;
+use std::time::Duration;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
+use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+
+/// What a publisher keeps so that subscribers can recover what a router restart or a cut link
+/// lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Retention {
+    /// Samples kept per key (0: no cache, nothing can be recovered).
+    pub cache_samples: usize,
+    /// Period of the heartbeat announcing the newest sequence number (`None`: no heartbeat; a
+    /// loss is then noticed only when the next sample arrives).
+    pub heartbeat: Option<Duration>,
+}
+
+impl Retention {
+    /// The default cache: an hour of 1 Hz samples per key.
+    pub const DEFAULT_CACHE_SAMPLES: usize = 3600;
+    /// The default heartbeat period.
+    pub const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(1);
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Retention {
+            cache_samples: Retention::DEFAULT_CACHE_SAMPLES,
+            heartbeat: Some(Retention::DEFAULT_HEARTBEAT),
+        }
+    }
+}
+
+/// Declares an advanced publisher on `key` with blocking congestion control.
+async fn declare_advanced(
+    session: &zenoh::Session,
+    key: &str,
+    encoding: Encoding,
+    retention: Retention,
+) -> Result<AdvancedPublisher<'static>, BusError> {
+    let mut builder = session
+        .declare_publisher(key.to_string())
+        .congestion_control(CongestionControl::Block)
+        .encoding(encoding)
+        .publisher_detection();
+    if retention.cache_samples > 0 {
+        builder = builder.cache(CacheConfig::default().max_samples(retention.cache_samples));
+    }
+    let miss_detection = match retention.heartbeat {
+        Some(period) => MissDetectionConfig::default().heartbeat(period),
+        None => MissDetectionConfig::default(),
+    };
+    builder
+        .sample_miss_detection(miss_detection)
+        .await
+        .map_err(|e| BusError::Zenoh {
+            what: "publisher declaration",
+            key: key.to_string(),
+            reason: e.to_string(),
+        })
+}
 
 /// The zenoh encoding of a message type: `application/octet-stream;geomag/<Type>/<version>`.
 pub fn encoding_of<M: Message>() -> Encoding {
@@ -16,7 +79,7 @@ pub fn encoding_of<M: Message>() -> Encoding {
 /// silently dropped.
 pub struct TypedPublisher<M> {
     key: String,
-    inner: zenoh::pubsub::Publisher<'static>,
+    inner: AdvancedPublisher<'static>,
     buffer: Vec<u8>,
     _message: PhantomData<fn(M)>,
 }
@@ -26,17 +89,12 @@ impl<M: Message> TypedPublisher<M> {
     ///
     /// # Errors
     /// [`BusError::Zenoh`] when the declaration fails.
-    pub async fn declare(session: &zenoh::Session, key: String) -> Result<Self, BusError> {
-        let inner = session
-            .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Block)
-            .encoding(encoding_of::<M>())
-            .await
-            .map_err(|e| BusError::Zenoh {
-                what: "publisher declaration",
-                key: key.clone(),
-                reason: e.to_string(),
-            })?;
+    pub async fn declare(
+        session: &zenoh::Session,
+        key: String,
+        retention: Retention,
+    ) -> Result<Self, BusError> {
+        let inner = declare_advanced(session, &key, encoding_of::<M>(), retention).await?;
         Ok(TypedPublisher {
             key,
             inner,
@@ -97,15 +155,17 @@ impl<M: Message> TypedPublisher<M> {
 /// Publishers of one type on many keys, declared on first use.
 pub struct Publishers<M> {
     session: zenoh::Session,
+    retention: Retention,
     by_key: HashMap<String, TypedPublisher<M>>,
     wait_for_subscriber: Option<std::time::Duration>,
 }
 
 impl<M: Message> Publishers<M> {
-    /// An empty set on `session`.
-    pub fn new(session: &zenoh::Session) -> Self {
+    /// An empty set on `session`, each publisher keeping what `retention` says.
+    pub fn new(session: &zenoh::Session, retention: Retention) -> Self {
         Publishers {
             session: session.clone(),
+            retention,
             by_key: HashMap::new(),
             wait_for_subscriber: None,
         }
@@ -124,7 +184,8 @@ impl<M: Message> Publishers<M> {
     pub async fn put(&mut self, message: &M) -> Result<(), BusError> {
         let key = message.topic().key();
         if !self.by_key.contains_key(&key) {
-            let publisher = TypedPublisher::declare(&self.session, key.clone()).await?;
+            let publisher =
+                TypedPublisher::declare(&self.session, key.clone(), self.retention).await?;
             if let Some(timeout) = self.wait_for_subscriber {
                 if !publisher.wait_for_subscriber(timeout).await {
                     tracing::warn!(key = %key, "no subscriber after {timeout:?}; publishing anyway");
@@ -144,14 +205,16 @@ impl<M: Message> Publishers<M> {
 /// (replay forwards recorded bytes untouched).
 pub struct RawPublishers {
     session: zenoh::Session,
-    by_key: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+    retention: Retention,
+    by_key: HashMap<String, AdvancedPublisher<'static>>,
 }
 
 impl RawPublishers {
-    /// An empty set on `session`.
-    pub fn new(session: &zenoh::Session) -> Self {
+    /// An empty set on `session`, each publisher keeping what `retention` says.
+    pub fn new(session: &zenoh::Session, retention: Retention) -> Self {
         RawPublishers {
             session: session.clone(),
+            retention,
             by_key: HashMap::new(),
         }
     }
@@ -162,17 +225,8 @@ impl RawPublishers {
     /// [`BusError::Zenoh`] when the declaration or put fails.
     pub async fn put(&mut self, key: &str, schema: &str, payload: Vec<u8>) -> Result<(), BusError> {
         if !self.by_key.contains_key(key) {
-            let publisher = self
-                .session
-                .declare_publisher(key.to_string())
-                .congestion_control(CongestionControl::Block)
-                .encoding(Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string()))
-                .await
-                .map_err(|e| BusError::Zenoh {
-                    what: "publisher declaration",
-                    key: key.to_string(),
-                    reason: e.to_string(),
-                })?;
+            let encoding = Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
+            let publisher = declare_advanced(&self.session, key, encoding, self.retention).await?;
             self.by_key.insert(key.to_string(), publisher);
         }
         let publisher = &self.by_key[key];

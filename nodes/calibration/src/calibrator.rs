@@ -100,7 +100,7 @@ pub enum Output {
 }
 
 /// Counters of what the node saw (for the status line and tests).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Stats {
     /// Variometer samples accepted.
     pub samples: u64,
@@ -120,6 +120,9 @@ pub struct Stats {
     pub corrected: u64,
     /// Alerts raised (not counting the ones that clear).
     pub alerts: u64,
+    /// Inputs skipped by a restored node because its state already covers them (samples
+    /// and spots the publishers' caches deliver again after a restart).
+    pub repeated: u64,
 }
 
 /// Spots are ordered by time, then by their values, so that two different spots at one instant
@@ -130,7 +133,7 @@ fn spot_key(spot: &AbsoluteSpot) -> SpotKey {
     (spot.t_ns, spot.xyz.map(f64::to_bits))
 }
 
-#[derive(Debug, Default)]
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct SensorState {
     samples: VecDeque<VariometerSample>,
     nominal_interval_ns: Option<i64>,
@@ -152,15 +155,21 @@ struct SensorState {
     level_centre: Option<[f64; 3]>,
     /// Since when the absolute stream has been declared silent.
     absolute_silent_since_ns: Option<i64>,
+    /// A restored node skips batches up to here: its state already holds them.
+    repeats_until_ns: Option<i64>,
 }
 
-#[derive(Debug, Default)]
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct StationState {
     /// Spots kept for sensors that appear later (the last window's worth).
     spots: BTreeMap<SpotKey, AbsoluteSpot>,
     sensors: BTreeMap<String, SensorState>,
     /// The newest spot received: its time and its stream's key.
     newest_spot: Option<(i64, String)>,
+    /// The newest spot received per absolute instrument.
+    newest_by_instrument: BTreeMap<String, i64>,
+    /// A restored node skips spots of an instrument up to here: its state already holds them.
+    repeats_until_by_instrument: BTreeMap<String, i64>,
 }
 
 /// The calibration node's state for every station and sensor it serves.
@@ -172,6 +181,36 @@ pub struct Calibrator {
 }
 
 impl Calibrator {
+    /// The node's state as bytes, for a restart that continues where it stopped
+    /// ([`Calibrator::restore`]). The settings are named in it, not stored.
+    pub fn save_state(&self) -> Vec<u8> {
+        crate::state::encode(&self.settings, &(&self.stations, &self.stats))
+    }
+
+    /// A node continuing from [`Calibrator::save_state`]'s bytes, with the same settings.
+    ///
+    /// # Errors
+    /// [`StateError`](crate::state::StateError) when the bytes are not a state of this
+    /// version, or were written with other settings.
+    pub fn restore(
+        settings: CalibratorSettings,
+        bytes: &[u8],
+    ) -> Result<Calibrator, crate::state::StateError> {
+        let (mut stations, stats): (BTreeMap<String, StationState>, Stats) =
+            crate::state::decode(&settings, bytes)?;
+        for station in stations.values_mut() {
+            station.repeats_until_by_instrument = station.newest_by_instrument.clone();
+            for sensor in station.sensors.values_mut() {
+                sensor.repeats_until_ns = sensor.event_time_ns;
+            }
+        }
+        Ok(Calibrator {
+            settings,
+            stations,
+            stats,
+        })
+    }
+
     /// A fresh node (no persisted state).
     pub fn new(settings: CalibratorSettings) -> Calibrator {
         Calibrator {
@@ -221,6 +260,22 @@ impl Calibrator {
         }
         let key = spot_key(&spot);
         let station = self.stations.entry(spot.station.clone()).or_default();
+        if station
+            .repeats_until_by_instrument
+            .get(&spot.instrument)
+            .is_some_and(|until| spot.t_ns <= *until)
+        {
+            self.stats.repeated += 1;
+            return;
+        }
+        match station.newest_by_instrument.get_mut(&spot.instrument) {
+            Some(newest) => *newest = (*newest).max(spot.t_ns),
+            None => {
+                station
+                    .newest_by_instrument
+                    .insert(spot.instrument.clone(), spot.t_ns);
+            }
+        }
         if station.spots.contains_key(&key) {
             self.stats.spots_invalid += 1;
             return;
@@ -287,6 +342,12 @@ impl Calibrator {
             .sensors
             .get_mut(&batch.sensor)
             .expect("inserted above");
+        if let (Some(until), Some(last)) = (sensor.repeats_until_ns, batch.samples.last()) {
+            if last.t_ns <= until {
+                self.stats.repeated += batch.samples.len() as u64;
+                return;
+            }
+        }
         let mut corrected: Vec<CorrectedSample> = Vec::new();
         let mut corrected_with = sensor.current.as_ref().map(|m| (m.seq, m.t_ns));
         for sample in batch.samples {

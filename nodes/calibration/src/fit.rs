@@ -11,7 +11,7 @@ use geomag_messages::{CalibrationMatrix, Decomposition, Model, Refusal};
 pub const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
 /// A spot paired with the variometer value at its instant.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpotPair {
     /// Time of the spot.
     pub t_ns: i64,

@@ -13,6 +13,7 @@
 //! - [`feed`]: input streams merged in data-time order.
 //! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
 //! - [`calibrator`]: the calibration node's state machine (event time, lateness, window).
+//! - [`state`]: the node's persisted state (`--state DIR`): bytes in, bytes out, no I/O.
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
 //!
 //! # Example
@@ -39,6 +40,7 @@ pub mod monitor;
 pub mod pairing;
 pub mod robust;
 pub mod simulate;
+pub mod state;
 
 pub use baseline::{
     apply, daily_quality, AdoptedBaseline, AdoptionModel, BaselinePiece, DailyQuality,

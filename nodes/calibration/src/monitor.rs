@@ -100,7 +100,7 @@ impl Default for MonitorSettings {
 }
 
 /// One spot as the monitor sees it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Innovation {
     /// Spot time.
     pub t_ns: i64,
@@ -188,7 +188,7 @@ pub enum Finding {
 }
 
 /// The monitor of one sensor.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Monitor {
     recent: VecDeque<Innovation>,
     /// The newest spot before `recent` (after a reset).

@@ -286,3 +286,62 @@ fn nothing_is_corrected_before_the_first_matrix() {
     assert_eq!(first_corrected.matrix_seq, 1);
     assert!(first_corrected.samples[0].t_ns > first_matrix_t);
 }
+
+fn give(node: &mut Calibrator, record: Record, out: &mut Vec<Output>) {
+    match record {
+        Record::Variometer(b) => node.on_variometer(b, out),
+        Record::Spot(s) => node.on_spot(s, out),
+    }
+}
+
+#[test]
+fn a_restored_node_continues_as_if_it_had_never_stopped() {
+    let records = feed(&two_days(7), 60);
+    let (_, uninterrupted) = run(records.clone());
+
+    // Stop a third of the way through; restart from the saved state, and deliver again the
+    // last 200 records before the stop, as the publishers' caches do.
+    let stop = records.len() / 3;
+    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut out = Vec::new();
+    for record in records[..stop].iter().cloned() {
+        give(&mut node, record, &mut out);
+    }
+    let saved = node.save_state();
+    let mut restored = Calibrator::restore(CalibratorSettings::default(), &saved).unwrap();
+    assert_eq!(restored.stats(), node.stats());
+    for record in records[stop - 200..].iter().cloned() {
+        give(&mut restored, record, &mut out);
+    }
+    restored.flush(&mut out);
+    // Debug text, not `==`: the outputs hold NaN (no value), which is never equal to itself.
+    assert_eq!(
+        format!("{out:?}"),
+        format!("{uninterrupted:?}"),
+        "the same outputs, in the same order"
+    );
+    assert!(
+        restored.stats().repeated > 0,
+        "the repeated records were skipped"
+    );
+    assert!(matrices(&out).len() > 40);
+}
+
+#[test]
+fn a_state_is_refused_with_other_settings_or_damaged() {
+    let (node, _) = run(feed(&two_days(7), 60).into_iter().take(500));
+    let saved = node.save_state();
+    let other = CalibratorSettings {
+        lateness_ns: 2 * CalibratorSettings::default().lateness_ns,
+        ..CalibratorSettings::default()
+    };
+    let refused = Calibrator::restore(other, &saved).unwrap_err();
+    assert!(refused.to_string().contains("other settings"), "{refused}");
+    let damaged =
+        Calibrator::restore(CalibratorSettings::default(), &saved[..saved.len() / 2]).unwrap_err();
+    assert!(damaged.to_string().contains("damaged"), "{damaged}");
+    let not_a_state = Calibrator::restore(CalibratorSettings::default(), b"hello").unwrap_err();
+    assert!(not_a_state
+        .to_string()
+        .contains("not a calibration node state"));
+}

@@ -1,8 +1,13 @@
 //! The calibration node's shell: subscribe, decode, hand to the state machine, publish.
+//!
+//! With a state directory, the node writes its state there (at most once a second, and when
+//! it stops) and starts from it: a restarted node continues its window, its monitor and its
+//! matrix `seq`, and skips what the publishers' caches deliver again.
 
+use crate::gaps::GapTracker;
 use crate::watch::SilenceWatch;
-use anyhow::Result;
-use geomag_bus::{Inbox, Overflow, Publishers, Received};
+use anyhow::{Context, Result};
+use geomag_bus::{Inbox, Overflow, Publishers, Received, Retention};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
@@ -10,6 +15,7 @@ use geomag_messages::{
     CorrectedBatch, Diagnostic, Message, Topic, VariometerBatch,
 };
 use std::future::Future;
+use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 /// Settings of the node's shell.
@@ -28,6 +34,55 @@ pub struct CalibrateConfig {
     pub variometer_silent_after: Option<std::time::Duration>,
     /// Period of the one-line status log (none: no status line).
     pub status_every: Option<std::time::Duration>,
+    /// What the node's publishers keep for subscribers that recover.
+    pub retention: Retention,
+    /// Where the node persists its state (none: a fresh node, nothing persisted).
+    pub state_dir: Option<PathBuf>,
+}
+
+/// The state file in a state directory.
+pub const STATE_FILE: &str = "calibrate.state";
+/// The state is written at most this often while inputs arrive.
+pub const STATE_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The node's state machine: restored from `state_dir` when a state is there, else fresh.
+///
+/// # Errors
+/// The state cannot be read, is damaged, or was written with other settings.
+pub fn load_state(config: &CalibrateConfig) -> Result<Calibrator> {
+    let Some(dir) = &config.state_dir else {
+        return Ok(Calibrator::new(config.calibrator.clone()));
+    };
+    let path = dir.join(STATE_FILE);
+    match std::fs::read(&path) {
+        Ok(bytes) => {
+            let node = Calibrator::restore(config.calibrator.clone(), &bytes)
+                .with_context(|| format!("{}", path.display()))?;
+            tracing::info!(state = %path.display(), stats = ?node.stats(), "calibration node restored");
+            Ok(node)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            tracing::info!(state = %path.display(), "no state yet: a fresh node");
+            Ok(Calibrator::new(config.calibrator.clone()))
+        }
+        Err(e) => Err(e).with_context(|| format!("cannot read {}", path.display())),
+    }
+}
+
+/// Writes the state beside its final name, then renames it: a kill leaves the old state or
+/// the new one, never half of one.
+///
+/// # Errors
+/// The file cannot be written.
+pub fn save_state(dir: &Path, node: &Calibrator) -> Result<()> {
+    let path = dir.join(STATE_FILE);
+    let partial = dir.join(format!("{STATE_FILE}.partial"));
+    std::fs::write(&partial, node.save_state())
+        .with_context(|| format!("cannot write {}", partial.display()))?;
+    std::fs::rename(&partial, &path)
+        .with_context(|| format!("cannot rename {} to {}", partial.display(), path.display()))
 }
 
 impl Default for CalibrateConfig {
@@ -39,6 +94,8 @@ impl Default for CalibrateConfig {
             overflow: Overflow::Block,
             variometer_silent_after: Some(std::time::Duration::from_secs(120)),
             status_every: None,
+            retention: Retention::default(),
+            state_dir: None,
         }
     }
 }
@@ -67,13 +124,13 @@ struct Outputs {
 }
 
 impl Outputs {
-    fn new(session: &zenoh::Session) -> Outputs {
+    fn new(session: &zenoh::Session, retention: Retention) -> Outputs {
         Outputs {
-            matrices: Publishers::new(session),
-            baselines: Publishers::new(session),
-            diagnostics: Publishers::new(session),
-            corrected: Publishers::new(session),
-            alerts: Publishers::new(session),
+            matrices: Publishers::new(session, retention),
+            baselines: Publishers::new(session, retention),
+            diagnostics: Publishers::new(session, retention),
+            corrected: Publishers::new(session, retention),
+            alerts: Publishers::new(session, retention),
             paired: 0,
             gaps: 0,
         }
@@ -111,9 +168,13 @@ impl Outputs {
 fn handle(
     node: &mut Calibrator,
     watch: &mut Option<SilenceWatch>,
+    gaps: &mut GapTracker,
     received: &Received,
     out: &mut Vec<Output>,
 ) -> Result<(), String> {
+    if let Some(gap) = gaps.on_received(received) {
+        out.push(Output::Alert(gap.alert("calibrate")));
+    }
     let topic = Topic::parse(&received.key).map_err(|e| e.to_string())?;
     match topic {
         Topic::Variometer { station, sensor } => {
@@ -179,7 +240,9 @@ fn log_refused(count: u64, key: &str, reason: &str) {
 }
 
 /// Runs the node until `shutdown` completes; then drains its queue, makes every pending spot
-/// due (as at the end of an input), publishes what follows and returns.
+/// due (as at the end of an input), publishes what follows and returns. A node with a state
+/// directory does not make its pending spots due when it stops: it saves them, and its next
+/// start continues them.
 ///
 /// `ready` is told once the subscriptions are declared.
 ///
@@ -195,13 +258,16 @@ pub async fn run(
         variometers_of(&config.stations),
         absolutes_of(&config.stations),
     ];
+    let mut node = load_state(&config)?;
     let mut inbox = Inbox::subscribe(&session, &keys, config.queue, config.overflow).await?;
     tracing::info!(keys = ?keys, "calibration node subscribed");
     if let Some(ready) = ready {
         let _ = ready.send(());
     }
-    let mut node = Calibrator::new(config.calibrator.clone());
-    let mut outputs = Outputs::new(&session);
+    let mut last_saved = std::time::Instant::now();
+    let mut unsaved = false;
+    let mut gaps = GapTracker::new();
+    let mut outputs = Outputs::new(&session, config.retention);
     let mut out = Vec::new();
     let mut report = Report::default();
     let mut watch = config.variometer_silent_after.map(SilenceWatch::new);
@@ -212,9 +278,17 @@ pub async fn run(
             .max(std::time::Duration::from_millis(10)),
     );
     let mut status = crate::progress::status_ticker(config.status_every);
+    let mut save_tick = tokio::time::interval(STATE_EVERY);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
+            _ = save_tick.tick(), if unsaved => {
+                if let Some(dir) = &config.state_dir {
+                    save_state(dir, &node)?;
+                    last_saved = std::time::Instant::now();
+                    unsaved = false;
+                }
+            }
             _ = watch_tick.tick(), if watch.is_some() => {
                 if let Some(watch) = watch.as_mut() {
                     out.extend(watch.check(SystemTime::now()).into_iter().map(Output::Alert));
@@ -226,25 +300,43 @@ pub async fn run(
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
-                if let Err(reason) = handle(&mut node, &mut watch, &received, &mut out) {
+                if let Err(reason) = handle(&mut node, &mut watch, &mut gaps, &received, &mut out) {
                     report.bad_payloads += 1;
                     log_refused(report.bad_payloads, &received.key, &reason);
                 }
                 outputs.publish(&mut out).await?;
+                if let Some(dir) = &config.state_dir {
+                    unsaved = true;
+                    if last_saved.elapsed() >= STATE_EVERY {
+                        save_state(dir, &node)?;
+                        last_saved = std::time::Instant::now();
+                        unsaved = false;
+                    }
+                }
             }
             _ = &mut shutdown => break,
         }
     }
     inbox.close();
     while let Some(received) = inbox.try_recv() {
-        if let Err(reason) = handle(&mut node, &mut watch, &received, &mut out) {
+        if let Err(reason) = handle(&mut node, &mut watch, &mut gaps, &received, &mut out) {
             report.bad_payloads += 1;
             log_refused(report.bad_payloads, &received.key, &reason);
         }
         outputs.publish(&mut out).await?;
+        unsaved = true;
     }
-    node.flush(&mut out);
-    outputs.publish(&mut out).await?;
+    match &config.state_dir {
+        Some(dir) => {
+            if unsaved {
+                save_state(dir, &node)?;
+            }
+        }
+        None => {
+            node.flush(&mut out);
+            outputs.publish(&mut out).await?;
+        }
+    }
     report.stats = node.stats();
     report.dropped = inbox.dropped();
     tracing::info!(?report, "calibration node stopped");

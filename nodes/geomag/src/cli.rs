@@ -227,6 +227,10 @@ pub struct CalibrateArgs {
     /// Period of the one-line status log (`30s`, `5m`; `off` for none).
     #[arg(long, default_value = crate::progress::STATUS_EVERY)]
     pub status_every: String,
+    /// Persist the node's state in DIR and start from it: a restarted node continues its
+    /// window, monitor and matrix `seq` (default: a fresh node, nothing persisted).
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
 }
 
 /// Flags of `geomag demo`.
@@ -661,7 +665,15 @@ pub async fn variometer(
             let records =
                 batches(samples, args.batch, &station, &args.sensor).map(Record::Variometer);
             let records = status.count(records);
-            feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
+            feeder::publish(
+                &session,
+                bus.retention(),
+                records,
+                args.pace,
+                wait_for(args.pace),
+                shutdown,
+            )
+            .await?
         }
         VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
             let series =
@@ -670,7 +682,15 @@ pub async fn variometer(
             let records = batches(series.samples, args.batch, &series.station, &series.sensor)
                 .map(Record::Variometer);
             let records = status.count(records);
-            feeder::publish(&session, records, args.pace, wait_for(args.pace), shutdown).await?
+            feeder::publish(
+                &session,
+                bus.retention(),
+                records,
+                args.pace,
+                wait_for(args.pace),
+                shutdown,
+            )
+            .await?
         }
     };
     status.stop();
@@ -711,6 +731,7 @@ pub async fn absolute(
     );
     let published = feeder::publish(
         &session,
+        bus.retention(),
         status.count(spots.into_iter().map(Record::Spot)),
         args.pace,
         wait_for(args.pace),
@@ -741,6 +762,8 @@ pub async fn calibrate(
             )),
         },
         status_every: crate::progress::parse_status_every(&args.status_every)?,
+        retention: bus.retention(),
+        state_dir: args.state.clone(),
         ..CalibrateConfig::default()
     };
     geomag_messages::keys::validate_id("station pattern", &args.stations.replace('*', "x"))
@@ -865,6 +888,7 @@ pub async fn record(
         .into_iter()
         .collect(),
         status_every: crate::progress::parse_status_every(&args.status_every)?,
+        retention: bus.retention(),
     };
     let session = geomag_bus::open(bus.to_config()?).await?;
     let report = crate::recording::run(&session, config, None, shutdown).await?;
@@ -892,6 +916,7 @@ pub async fn replay(
         keys: args.keys.clone(),
         looped: args.looped,
         remap: args.remap.clone(),
+        retention: bus.retention(),
     };
     let session = geomag_bus::open(bus.to_config()?).await?;
     let published = crate::replay::run(&session, &config, shutdown).await?;

@@ -2,7 +2,7 @@
 //! accepts (nothing dropped).
 
 use anyhow::Result;
-use geomag_bus::Publishers;
+use geomag_bus::{Publishers, Retention};
 use geomag_calibration::feed::Record;
 use geomag_messages::{AbsoluteSpot, VariometerBatch};
 use std::future::Future;
@@ -45,7 +45,8 @@ pub struct Published {
     pub spots: u64,
 }
 
-/// Publishes records in order on their keys until they run out or `shutdown` completes. With
+/// Publishes records in order on their keys until they run out or `shutdown` completes, each
+/// publisher keeping what `retention` says. With
 /// `wait_for_subscriber`, each new key waits (up to that long) for a subscriber before its
 /// first put, so that a node started just before on another host misses nothing.
 ///
@@ -53,15 +54,16 @@ pub struct Published {
 /// A failed declaration or put.
 pub async fn publish(
     session: &zenoh::Session,
+    retention: Retention,
     records: impl IntoIterator<Item = Record>,
     pace: Pace,
     wait_for_subscriber: Option<Duration>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
     let mut batches: Publishers<VariometerBatch> =
-        Publishers::new(session).waiting_for_subscriber(wait_for_subscriber);
+        Publishers::new(session, retention).waiting_for_subscriber(wait_for_subscriber);
     let mut spots: Publishers<AbsoluteSpot> =
-        Publishers::new(session).waiting_for_subscriber(wait_for_subscriber);
+        Publishers::new(session, retention).waiting_for_subscriber(wait_for_subscriber);
     let mut published = Published::default();
     let mut clock: Option<(tokio::time::Instant, i64)> = None;
     tokio::pin!(shutdown);

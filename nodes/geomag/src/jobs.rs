@@ -10,7 +10,7 @@ use crate::plot;
 use crate::recording::{self, RecordConfig};
 use crate::sources::VariometerSeries;
 use anyhow::{bail, Context, Result};
-use geomag_bus::{Inbox, Overflow};
+use geomag_bus::{Inbox, Overflow, Retention};
 use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::{
     baseline, daily_quality, monitor, AdoptionModel, CalibratorSettings, DailyQuality,
@@ -159,6 +159,7 @@ async fn calibrate_on_embedded_bus(
                 split_duration_ns: None,
                 metadata,
                 status_every: None,
+                retention: Retention::default(),
             };
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
             let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -218,7 +219,15 @@ async fn calibrate_on_embedded_bus(
             bar.inc(b.samples.len() as u64);
         }
     });
-    feeder::publish(&session, records, Pace::Max, None, std::future::pending()).await?;
+    feeder::publish(
+        &session,
+        Retention::default(),
+        records,
+        Pace::Max,
+        None,
+        std::future::pending(),
+    )
+    .await?;
     bar.finish_and_clear();
     // In-process delivery is synchronous: every input is queued at the node by now.
     let _ = stop_tx.send(());

@@ -8,6 +8,7 @@
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`;
 //!   [`watch`]: silent variometer streams on the live clock.
 //! - [`router`]: zenoh's router mode.
+//! - [`gaps`]: losses the bus could not recover, as `gap` alerts with stream and span.
 //! - [`settings`]: `--settings FILE.toml`, one table per command, overridden by flags.
 //! - [`recording`]: the MCAP recorder and reader; [`replay`]: recorded sessions back on the
 //!   bus; `inspect`; [`export`] to JSON MCAP, CSV and IAGA-2002.
@@ -22,6 +23,7 @@ pub mod cli;
 pub mod corrected;
 pub mod export;
 pub mod feeder;
+pub mod gaps;
 pub mod jobs;
 pub mod plot;
 pub mod progress;

@@ -3,11 +3,12 @@
 //! byte for byte (message encoding `x-bincode2`); `log_time` is the instant the message
 //! describes, `publish_time` when the recorder received it.
 
+use crate::gaps::GapTracker;
 use anyhow::{anyhow, bail, Context, Result};
-use geomag_bus::{Inbox, Overflow, Received};
+use geomag_bus::{Inbox, Overflow, Publishers, Received, Retention};
 use geomag_messages::time::format_iso;
 use geomag_messages::types::schemas;
-use geomag_messages::AnyMessage;
+use geomag_messages::{Alert, AnyMessage};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::future::Future;
@@ -167,6 +168,8 @@ pub struct RecordConfig {
     pub metadata: BTreeMap<String, String>,
     /// Period of the one-line status log (none: no status line).
     pub status_every: Option<std::time::Duration>,
+    /// What the publisher of the recorder's `gap` alerts keeps.
+    pub retention: Retention,
 }
 
 /// What the recorder did.
@@ -178,6 +181,8 @@ pub struct RecordReport {
     pub dropped: u64,
     /// Payloads not recorded because they did not decode.
     pub refused: u64,
+    /// Losses the bus could not recover, each published as a `gap` alert.
+    pub gaps: u64,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -192,6 +197,23 @@ fn part_path(out: &Path, part: u32) -> PathBuf {
     out.with_file_name(format!("{stem}-{part:03}.mcap"))
 }
 
+/// Publishes a loss as a `gap` alert on `geomag/<station>/alert/recorder`; the recorder's own
+/// subscription writes it into the recording beside the hole.
+async fn report_gap(
+    gaps: &mut GapTracker,
+    alerts: &mut Publishers<Alert>,
+    received: &Received,
+    report: &mut RecordReport,
+) -> Result<()> {
+    if let Some(gap) = gaps.on_received(received) {
+        let alert = gap.alert("recorder");
+        tracing::warn!(stream = %received.key, "{}", alert.text);
+        report.gaps += 1;
+        alerts.put(&alert).await?;
+    }
+    Ok(())
+}
+
 /// Records until `shutdown`, then drains the queue and finishes the file.
 ///
 /// # Errors
@@ -203,6 +225,8 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<RecordReport> {
     let mut inbox = Inbox::subscribe(session, &config.keys, 4096, config.overflow).await?;
+    let mut gaps = GapTracker::new();
+    let mut alerts: Publishers<Alert> = Publishers::new(session, config.retention);
     let mut metadata = config.metadata.clone();
     metadata.insert(
         "software".into(),
@@ -263,6 +287,7 @@ pub async fn run(
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
+                report_gap(&mut gaps, &mut alerts, &received, &mut report).await?;
                 let log_time_ns = write(&mut file, received, &mut report)?;
                 let too_big = config.split_size.is_some_and(|s| file.bytes >= s);
                 let too_long = match (config.split_duration_ns, file.first_log_time_ns, log_time_ns) {
@@ -286,6 +311,7 @@ pub async fn run(
     }
     inbox.close();
     while let Some(received) = inbox.try_recv() {
+        report_gap(&mut gaps, &mut alerts, &received, &mut report).await?;
         write(&mut file, received, &mut report)?;
     }
     report.dropped = inbox.dropped();

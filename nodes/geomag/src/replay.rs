@@ -5,7 +5,7 @@
 use crate::feeder::Pace;
 use crate::recording::{self, Recorded};
 use anyhow::{bail, Context, Result};
-use geomag_bus::RawPublishers;
+use geomag_bus::{RawPublishers, Retention};
 use geomag_messages::time::format_iso;
 use geomag_messages::AnyMessage;
 use std::collections::BTreeMap;
@@ -31,6 +31,8 @@ pub struct ReplayConfig {
     pub looped: bool,
     /// Key prefix replacements `FROM=TO`.
     pub remap: Vec<(String, String)>,
+    /// What the replay's publishers keep for subscribers that recover.
+    pub retention: Retention,
 }
 
 /// Parses `--remap FROM=TO`.
@@ -99,7 +101,7 @@ pub async fn run(
             config.files
         );
     }
-    let mut publishers = RawPublishers::new(session);
+    let mut publishers = RawPublishers::new(session, config.retention);
     let mut published = 0;
     let bar = crate::progress::bar(messages.len() as u64, "replay", "messages");
     tokio::pin!(shutdown);

@@ -1,0 +1,559 @@
+//! Two sites, each with its router (the committed `deploy/` configurations), the routers
+//! linked: site A replays the committed recording's inputs (variometer and absolute merged in
+//! data time) at an accelerated rate; site B runs the calibration node and the recorder. Then
+//! faults: site A's router restarted, a cut longer than the publishers' cache, the calibration
+//! node killed and restarted from its state.
+
+use crate::util::{bounded, endpoint, free_port, geomag_binary, probe, wait_listening};
+use geomag::recording::{self, Recorded};
+use geomag_messages::time::parse_iso;
+use geomag_messages::{
+    codec, Alert, AlertKind, CalibrationMatrix, CorrectedBatch, VariometerBatch,
+};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// The replayed span of the committed recording (from its start): 24 spots, 720 batches.
+const END: &str = "2025-06-01T12:00:00Z";
+/// 1 000× real time: the 12 hours take 43 s.
+const RATE: &str = "1000";
+/// Longer than any outage below in data time (a few seconds × 1 000), so that what the
+/// caches deliver late, in whatever order across streams, is never a late spot.
+const LATENESS: &str = "3h";
+const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
+const VARIOMETER: &str = "geomag/SIM/variometer/LEMI025";
+const SPOTS: &str = "geomag/SIM/absolute/autodif";
+const MATRICES: &str = "geomag/SIM/calibration/LEMI025/matrix";
+
+fn repo(path: &str) -> String {
+    format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn end_ns() -> i64 {
+    parse_iso(END).unwrap()
+}
+
+/// A child process, killed if the test ends before it does.
+struct Process {
+    what: &'static str,
+    child: Option<Child>,
+}
+
+impl Process {
+    fn start(what: &'static str, args: &[String]) -> Process {
+        let child = Command::new(geomag_binary())
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+        Process {
+            what,
+            child: Some(child),
+        }
+    }
+
+    fn signal(&self, signal: &str) {
+        let pid = self.child.as_ref().expect("running").id().to_string();
+        let status = Command::new("kill").args([signal, &pid]).status().unwrap();
+        assert!(status.success(), "kill {signal} {}", self.what);
+    }
+
+    /// Waits for the process to end by itself (or after a signal); its exit status.
+    async fn wait(mut self) -> std::process::ExitStatus {
+        let mut child = self.child.take().expect("running");
+        bounded(self.what, async move {
+            loop {
+                if let Some(status) = child.try_wait().unwrap() {
+                    return status;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await
+    }
+
+    /// SIGTERM, then waits for a clean exit.
+    async fn stop(self) {
+        self.signal("-TERM");
+        let what = self.what;
+        assert!(
+            self.wait().await.success(),
+            "{what} exits cleanly on SIGTERM"
+        );
+    }
+
+    /// SIGKILL: no goodbye.
+    async fn kill(self) {
+        self.signal("-KILL");
+        self.wait().await;
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if let Some(child) = self.child.as_mut() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Arguments of a node at a site: the committed node configuration, its site's router.
+fn at_site(port: u16, args: &[&str]) -> Vec<String> {
+    let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+    all.extend([
+        "-c".into(),
+        repo("deploy/node.json5"),
+        "-e".into(),
+        endpoint(port),
+    ]);
+    all
+}
+
+fn router_b(port_b: u16) -> Process {
+    Process::start(
+        "router B",
+        &[
+            "router".into(),
+            "-c".into(),
+            repo("deploy/site-router.json5"),
+            "-l".into(),
+            endpoint(port_b),
+        ],
+    )
+}
+
+fn router_a(port_a: u16, port_b: u16) -> Process {
+    Process::start(
+        "router A",
+        &[
+            "router".into(),
+            "-c".into(),
+            repo("deploy/link-router.json5"),
+            "-l".into(),
+            endpoint(port_a),
+            "-e".into(),
+            endpoint(port_b),
+        ],
+    )
+}
+
+fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
+    let mut args = vec![
+        "calibrate",
+        "--overflow",
+        "block",
+        "--lateness",
+        LATENESS,
+        "--variometer-silent-after",
+        "off",
+        "--status-every",
+        "off",
+    ];
+    let state = state.map(|s| s.display().to_string());
+    if let Some(state) = &state {
+        args.extend(["--state", state]);
+    }
+    Process::start("calibrate at B", &at_site(port_b, &args))
+}
+
+fn record(port_b: u16, out: &Path) -> Process {
+    let out = out.display().to_string();
+    Process::start(
+        "record at B",
+        &at_site(
+            port_b,
+            &[
+                "record",
+                "--out",
+                &out,
+                "--overflow",
+                "block",
+                "--status-every",
+                "off",
+            ],
+        ),
+    )
+}
+
+fn replay(port_a: u16, cache: Option<&str>) -> Process {
+    let recording = repo("recordings/demo-1day.mcap");
+    let mut args = vec![
+        "replay", &recording, "--keys", INPUTS[0], "--keys", INPUTS[1], "--end", END, "--rate",
+        RATE,
+    ];
+    if let Some(cache) = cache {
+        args.extend(["--cache", cache]);
+    }
+    Process::start("replay at A", &at_site(port_a, &args))
+}
+
+/// A client session of a site's router, for the test's own probes.
+async fn client_of(port: u16) -> zenoh::Session {
+    let args = geomag_bus::BusArgs {
+        config: Some(repo("deploy/node.json5").into()),
+        connect: vec![endpoint(port)],
+        ..geomag_bus::BusArgs::default()
+    };
+    geomag_bus::open(args.to_config().unwrap()).await.unwrap()
+}
+
+/// Waits until site A sees the subscriptions of site B's calibration node (on the variometer
+/// keys) and recorder (on `geomag/**`): zenoh-ext's liveliness tokens of their subscribers.
+async fn wait_for_site_b(site_a: &zenoh::Session) {
+    bounded("site B's subscribers seen from site A", async {
+        loop {
+            let replies = site_a
+                .liveliness()
+                .get("geomag/**/@adv/sub/**")
+                .await
+                .unwrap();
+            let mut calibrate = false;
+            let mut recorder = false;
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    let key = sample.key_expr().as_str();
+                    calibrate |= key.starts_with("geomag/*/variometer/*/@adv/sub/");
+                    recorder |= key.starts_with("geomag/**/@adv/sub/");
+                }
+            }
+            if calibrate && recorder {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+}
+
+/// The two sites, up and linked, site B's nodes subscribed.
+struct Sites {
+    dir: tempfile::TempDir,
+    port_a: u16,
+    port_b: u16,
+    router_b: Process,
+    router_a: Option<Process>,
+    calibrate: Option<Process>,
+    recorder: Process,
+    /// Site B's view: corrected batches and matrices as they arrive.
+    probe: geomag_bus::Inbox,
+    _probe_session: zenoh::Session,
+    site_a: zenoh::Session,
+}
+
+impl Sites {
+    async fn start(state: bool) -> Sites {
+        let dir = tempfile::tempdir().unwrap();
+        let (port_a, port_b) = (free_port(), free_port());
+        let router_b = router_b(port_b);
+        wait_listening(port_b).await;
+        let router_a = router_a(port_a, port_b);
+        wait_listening(port_a).await;
+        let state_dir = dir.path().join("state");
+        let calibrate = calibrate(port_b, state.then_some(state_dir.as_path()));
+        let recorder = record(port_b, &dir.path().join("b.mcap"));
+        let probe_session = client_of(port_b).await;
+        let probe = probe(
+            &probe_session,
+            &["geomag/SIM/corrected/*", "geomag/SIM/calibration/*/matrix"],
+        )
+        .await;
+        let site_a = client_of(port_a).await;
+        wait_for_site_b(&site_a).await;
+        Sites {
+            dir,
+            port_a,
+            port_b,
+            router_b,
+            router_a: Some(router_a),
+            calibrate: Some(calibrate),
+            recorder,
+            probe,
+            _probe_session: probe_session,
+            site_a,
+        }
+    }
+
+    fn state_dir(&self) -> PathBuf {
+        self.dir.path().join("state")
+    }
+
+    /// Reads site B's probe until the corrected field of the last replayed sample arrives;
+    /// returns the matrices seen on the way, in arrival order.
+    async fn until_last_sample_corrected(&self, matrices: &mut Vec<CalibrationMatrix>) {
+        let last = end_ns() - 1_000_000_000;
+        bounded("the corrected field of the last sample at site B", async {
+            loop {
+                let received = self.probe.recv().await.unwrap();
+                if received.key.ends_with("/matrix") {
+                    matrices.push(codec::decode(&received.payload).unwrap());
+                } else {
+                    let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                    if batch.samples.last().is_some_and(|s| s.t_ns >= last) {
+                        return;
+                    }
+                }
+            }
+        })
+        .await;
+    }
+
+    /// Stops the calibration node (a fresh one flushes its pending spots), waits for its
+    /// matrices up to `last_seq` at site B, stops the recorder and the routers; the recording.
+    async fn finish(mut self, last_seq: Option<u64>) -> Vec<Recorded> {
+        self.calibrate.take().unwrap().stop().await;
+        if let Some(last_seq) = last_seq {
+            bounded("the last matrix at site B", async {
+                loop {
+                    let received = self.probe.recv().await.unwrap();
+                    if received.key.ends_with("/matrix") {
+                        let m: CalibrationMatrix = codec::decode(&received.payload).unwrap();
+                        if m.seq >= last_seq {
+                            return;
+                        }
+                    }
+                }
+            })
+            .await;
+        }
+        // The recorder subscribes to `geomag/**` like the probe, through the same router.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        self.recorder.stop().await;
+        if let Some(router_a) = self.router_a.take() {
+            router_a.stop().await;
+        }
+        self.router_b.stop().await;
+        recording::read(&self.dir.path().join("b.mcap")).unwrap()
+    }
+}
+
+/// The committed recording's messages on `key` before `END`.
+fn reference(key: &str) -> Vec<Recorded> {
+    recording::read(Path::new(&repo("recordings/demo-1day.mcap")))
+        .unwrap()
+        .into_iter()
+        .filter(|m| m.key == key && m.log_time_ns < end_ns())
+        .collect()
+}
+
+/// Every variometer sample time in messages on the variometer key.
+fn sample_times(messages: &[Recorded]) -> Vec<i64> {
+    messages
+        .iter()
+        .filter(|m| m.key == VARIOMETER)
+        .flat_map(|m| {
+            let batch: VariometerBatch = codec::decode(&m.payload).unwrap();
+            batch.samples.into_iter().map(|s| s.t_ns)
+        })
+        .collect()
+}
+
+fn spot_times(messages: &[Recorded]) -> Vec<i64> {
+    messages
+        .iter()
+        .filter(|m| m.key == SPOTS)
+        .map(|m| m.log_time_ns)
+        .collect()
+}
+
+/// Checks that site B recorded every replayed sample and spot, each once.
+fn assert_every_input_recorded(recorded: &[Recorded]) {
+    let expected_samples = sample_times(&reference(VARIOMETER));
+    let expected_spots = spot_times(&reference(SPOTS));
+    assert_eq!(expected_samples.len(), 43_200);
+    assert_eq!(expected_spots.len(), 24);
+    assert_eq!(
+        sample_times(recorded),
+        expected_samples,
+        "variometer samples at B"
+    );
+    assert_eq!(spot_times(recorded), expected_spots, "spots at B");
+}
+
+/// The reference matrices (the uninterrupted run the recording holds), by `seq`.
+fn reference_matrices() -> BTreeMap<u64, Vec<u8>> {
+    reference(MATRICES)
+        .into_iter()
+        .map(|m| {
+            let matrix: CalibrationMatrix = codec::decode(&m.payload).unwrap();
+            (matrix.seq, m.payload)
+        })
+        .collect()
+}
+
+/// Checks that the matrices recorded at B are the uninterrupted run's, `seq` for `seq`, each
+/// `seq` once.
+fn assert_matrices_are_the_uninterrupted_runs(recorded: &[Recorded]) {
+    let reference = reference_matrices();
+    let mut seen = BTreeMap::new();
+    for m in recorded.iter().filter(|m| m.key == MATRICES) {
+        let matrix: CalibrationMatrix = codec::decode(&m.payload).unwrap();
+        assert!(
+            seen.insert(matrix.seq, m.payload.clone()).is_none(),
+            "matrix seq {} recorded twice",
+            matrix.seq
+        );
+    }
+    assert_eq!(
+        seen.keys().collect::<Vec<_>>(),
+        reference.keys().collect::<Vec<_>>()
+    );
+    for (seq, payload) in &reference {
+        assert_eq!(&seen[seq], payload, "matrix seq {seq} differs");
+    }
+}
+
+fn gap_alerts(recorded: &[Recorded], node: &str) -> Vec<Alert> {
+    let key = format!("geomag/SIM/alert/{node}");
+    recorded
+        .iter()
+        .filter(|m| m.key == key)
+        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
+        .filter(|a| a.kind == AlertKind::Gap)
+        .collect()
+}
+
+/// Site A's router stopped for `down` in the middle of the replay, then started again on
+/// its port.
+async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
+    tokio::time::sleep(after).await;
+    sites.router_a.take().unwrap().kill().await;
+    tokio::time::sleep(down).await;
+    sites.router_a = Some(router_a(sites.port_a, sites.port_b));
+    wait_listening(sites.port_a).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn site_b_records_every_sample_published_at_site_a() {
+    let sites = Sites::start(false).await;
+    let replay = replay(sites.port_a, None);
+    sites.until_last_sample_corrected(&mut Vec::new()).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let last_seq = *reference_matrices().keys().last().unwrap();
+    let recorded = sites.finish(Some(last_seq)).await;
+    assert_every_input_recorded(&recorded);
+    assert_matrices_are_the_uninterrupted_runs(&recorded);
+    assert!(gap_alerts(&recorded, "recorder").is_empty());
+    assert!(gap_alerts(&recorded, "calibrate").is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_router_restart_within_the_cache_loses_nothing() {
+    let mut sites = Sites::start(false).await;
+    let replay = replay(sites.port_a, None);
+    // 2 s down at 1 000×: half an hour of data published while site A has no router.
+    restart_router_a(&mut sites, Duration::from_secs(15), Duration::from_secs(2)).await;
+    sites.until_last_sample_corrected(&mut Vec::new()).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let last_seq = *reference_matrices().keys().last().unwrap();
+    let recorded = sites.finish(Some(last_seq)).await;
+    assert_every_input_recorded(&recorded);
+    assert_matrices_are_the_uninterrupted_runs(&recorded);
+    assert!(gap_alerts(&recorded, "recorder").is_empty());
+    assert!(gap_alerts(&recorded, "calibrate").is_empty());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_cut_longer_than_the_cache_is_reported_as_exactly_its_gap() {
+    let mut sites = Sites::start(false).await;
+    // 20 batches (20 min of data) per key, against a cut of about 5 s (over an hour of data).
+    let replay = replay(sites.port_a, Some("20"));
+    restart_router_a(&mut sites, Duration::from_secs(15), Duration::from_secs(5)).await;
+    sites.until_last_sample_corrected(&mut Vec::new()).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let recorded = sites.finish(None).await;
+
+    let expected = sample_times(&reference(VARIOMETER));
+    let got = sample_times(&recorded);
+    let missing: Vec<i64> = expected
+        .iter()
+        .copied()
+        .filter(|t| got.binary_search(t).is_err())
+        .collect();
+    assert!(
+        missing.len() > 600,
+        "the cut lost more than the cache: {} samples missing",
+        missing.len()
+    );
+    let (first, last) = (missing[0], *missing.last().unwrap());
+    let contiguous = expected
+        .iter()
+        .filter(|t| (first..=last).contains(*t))
+        .count();
+    assert_eq!(contiguous, missing.len(), "one contiguous hole");
+    let hole = [first, last + 1_000_000_000];
+    for node in ["recorder", "calibrate"] {
+        let gaps = gap_alerts(&recorded, node);
+        assert_eq!(gaps.len(), 1, "{node}: one gap alert: {gaps:?}");
+        let gap = &gaps[0];
+        assert_eq!(gap.stream.as_deref(), Some(VARIOMETER), "{node}");
+        assert_eq!(
+            gap.span_ns,
+            Some(hole),
+            "{node}: the span is exactly the hole"
+        );
+        assert_eq!(gap.size, missing.len() as f64, "{node}: size in samples");
+    }
+    // Nothing else is missing: the spots were all still in their cache.
+    assert_eq!(spot_times(&recorded), spot_times(&reference(SPOTS)));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_killed_calibration_node_restarts_from_its_state_and_continues_the_sequence() {
+    let mut sites = Sites::start(true).await;
+    let replay = replay(sites.port_a, None);
+    let reference = reference_matrices();
+    // Kill the node once it has published a few matrices.
+    let mut before = Vec::new();
+    bounded("three matrices before the kill", async {
+        while before.len() < 3 {
+            let received = sites.probe.recv().await.unwrap();
+            if received.key.ends_with("/matrix") {
+                before.push(codec::decode::<CalibrationMatrix>(&received.payload).unwrap());
+            }
+        }
+    })
+    .await;
+    sites.calibrate.take().unwrap().kill().await;
+    let state = sites.state_dir();
+    assert!(state.join(geomag::calibrate::STATE_FILE).exists());
+    sites.calibrate = Some(calibrate(sites.port_b, Some(&state)));
+
+    let mut after = Vec::new();
+    sites.until_last_sample_corrected(&mut after).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let last_before = before.iter().chain(&after).map(|m| m.seq).max().unwrap();
+    sites.finish(None).await;
+
+    // Every matrix, before the kill and after the restart (republished or new), is the
+    // uninterrupted run's of the same seq.
+    for m in before.iter().chain(&after) {
+        assert_eq!(
+            codec::encode(m).unwrap(),
+            reference[&m.seq],
+            "matrix seq {}",
+            m.seq
+        );
+    }
+    let killed_at = before.iter().map(|m| m.seq).max().unwrap();
+    let new: Vec<u64> = after
+        .iter()
+        .map(|m| m.seq)
+        .filter(|s| *s > killed_at)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    assert!(
+        new.len() >= 3,
+        "the restarted node published new matrices: {new:?}"
+    );
+    assert_eq!(
+        new,
+        (killed_at + 1..=last_before).collect::<Vec<_>>(),
+        "the sequence continues without a hole or a restart at 1"
+    );
+}

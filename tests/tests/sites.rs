@@ -42,8 +42,13 @@ struct Process {
 }
 
 impl Process {
+    /// Starts `geomag` with `args`.
     fn start(what: &'static str, args: &[String]) -> Process {
-        let child = Command::new(geomag_binary())
+        Process::start_program(what, &geomag_binary(), args)
+    }
+
+    fn start_program(what: &'static str, program: &Path, args: &[String]) -> Process {
+        let child = Command::new(program)
             .args(args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -114,32 +119,25 @@ fn at_site(port: u16, args: &[&str]) -> Vec<String> {
     all
 }
 
+/// A router with a committed configuration: `geomag router`, or the stock `zenohd` named by
+/// `GEOMAG_ZENOHD` (`deploy/check-zenohd.sh`), which takes the same `-c`, `-l` and `-e`.
+fn router(what: &'static str, config: &str, listen: u16, connect: Option<u16>) -> Process {
+    let mut args = vec!["-c".into(), repo(config), "-l".into(), endpoint(listen)];
+    if let Some(port) = connect {
+        args.extend(["-e".into(), endpoint(port)]);
+    }
+    match std::env::var_os("GEOMAG_ZENOHD") {
+        Some(zenohd) => Process::start_program(what, Path::new(&zenohd), &args),
+        None => Process::start(what, &[vec!["router".into()], args].concat()),
+    }
+}
+
 fn router_b(port_b: u16) -> Process {
-    Process::start(
-        "router B",
-        &[
-            "router".into(),
-            "-c".into(),
-            repo("deploy/site-router.json5"),
-            "-l".into(),
-            endpoint(port_b),
-        ],
-    )
+    router("router B", "deploy/site-router.json5", port_b, None)
 }
 
 fn router_a(port_a: u16, port_b: u16) -> Process {
-    Process::start(
-        "router A",
-        &[
-            "router".into(),
-            "-c".into(),
-            repo("deploy/link-router.json5"),
-            "-l".into(),
-            endpoint(port_a),
-            "-e".into(),
-            endpoint(port_b),
-        ],
-    )
+    router("router A", "deploy/link-router.json5", port_a, Some(port_b))
 }
 
 fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
@@ -242,7 +240,6 @@ struct Sites {
     /// Site B's view: corrected batches and matrices as they arrive.
     probe: geomag_bus::Inbox,
     _probe_session: zenoh::Session,
-    site_a: zenoh::Session,
 }
 
 impl Sites {
@@ -264,6 +261,7 @@ impl Sites {
         .await;
         let site_a = client_of(port_a).await;
         wait_for_site_b(&site_a).await;
+        let _ = site_a.close().await;
         Sites {
             dir,
             port_a,
@@ -274,7 +272,6 @@ impl Sites {
             recorder,
             probe,
             _probe_session: probe_session,
-            site_a,
         }
     }
 

@@ -19,3 +19,6 @@ mod plots;
 
 // `--settings FILE.toml`.
 mod settings;
+
+// Security across sites: TLS-only routers, identities, access control (deploy/secure/).
+mod security;

@@ -1,0 +1,590 @@
+//! Security across sites: the committed `deploy/secure/` configurations, exercised by real
+//! `geomag router` processes on loopback with certificates generated here (never committed).
+//!
+//! Each test derives its configurations from the templates in one way only: the certificate
+//! directory `/etc/geomag/tls/` becomes the test's directory and, where a test uses another
+//! station, `DOU`/`dou` become that station's name. Endpoints are given with `-l`/`-e`.
+
+use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening};
+use geomag_bus::BusArgs;
+use geomag_messages::{codec, AbsoluteSpot, VariometerBatch};
+use rcgen::{
+    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
+    KeyUsagePurpose,
+};
+use std::collections::BTreeMap;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use zenoh_ext::{
+    AdvancedPublisherBuilderExt, AdvancedSubscriberBuilderExt, CacheConfig, HistoryConfig,
+    MissDetectionConfig, RecoveryConfig,
+};
+
+/// Where the committed configurations expect their certificates.
+const TEMPLATE_CERT_DIR: &str = "/etc/geomag/tls/";
+
+/// The station of the committed templates.
+const TEMPLATE_STATION: &str = "DOU";
+
+fn template(name: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/secure")).join(name)
+}
+
+/// A TLS endpoint on loopback (the router certificates carry 127.0.0.1).
+fn tls(port: u16) -> String {
+    format!("tls/127.0.0.1:{port}")
+}
+
+/// The deployment's certificates, in a temporary directory: a CA, the two routers, the site's
+/// identity, the calibration service's, the recorder's, and a foreign CA with a certificate
+/// of its own for the negative tests.
+struct Pki {
+    dir: tempfile::TempDir,
+    station: String,
+}
+
+impl Pki {
+    fn new(station: &str) -> Pki {
+        let dir = tempfile::tempdir().unwrap();
+        let site = station.to_lowercase();
+        let ca = Authority::new("geomag test CA");
+        ca.write_ca(dir.path(), "ca");
+        let router = |name: &str| {
+            vec![
+                "127.0.0.1".to_string(),
+                "localhost".to_string(),
+                format!("{name}.example.org"),
+            ]
+        };
+        let site_router = format!("router-{site}");
+        ca.issue(dir.path(), &site_router, router(&site_router), true);
+        ca.issue(dir.path(), "router-central", router("router-central"), true);
+        ca.issue(dir.path(), &format!("site-{site}"), vec![], false);
+        ca.issue(dir.path(), "calibration-central", vec![], false);
+        ca.issue(dir.path(), "recorder-central", vec![], false);
+        // Same names, another CA: what an impostor could make for itself.
+        let foreign = Authority::new("foreign CA");
+        foreign.write_ca(dir.path(), "foreign-ca");
+        foreign.issue(dir.path(), "foreign-calibration-central", vec![], false);
+        Pki {
+            dir,
+            station: station.to_string(),
+        }
+    }
+
+    fn path(&self, file: &str) -> PathBuf {
+        self.dir.path().join(file)
+    }
+
+    /// The committed template `name`, with this test's certificate directory and station.
+    fn config(&self, name: &str) -> PathBuf {
+        let text = std::fs::read_to_string(template(name)).unwrap();
+        let cert_dir = format!("{}/", self.dir.path().display());
+        let text = text
+            .replace(TEMPLATE_CERT_DIR, &cert_dir)
+            .replace(TEMPLATE_STATION, &self.station)
+            .replace(
+                &TEMPLATE_STATION.to_lowercase(),
+                &self.station.to_lowercase(),
+            );
+        let out = self.path(name);
+        std::fs::write(&out, text).unwrap();
+        out
+    }
+}
+
+/// A certificate authority that writes PEM files.
+struct Authority {
+    issuer: Issuer<'static, KeyPair>,
+    pem: String,
+}
+
+impl Authority {
+    fn new(name: &str) -> Authority {
+        let mut params = CertificateParams::new(Vec::<String>::new()).unwrap();
+        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        params.distinguished_name.push(DnType::CommonName, name);
+        params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
+        let key = KeyPair::generate().unwrap();
+        let pem = params.self_signed(&key).unwrap().pem();
+        Authority {
+            issuer: Issuer::new(params, key),
+            pem,
+        }
+    }
+
+    fn write_ca(&self, dir: &Path, name: &str) {
+        std::fs::write(dir.join(format!("{name}.pem")), &self.pem).unwrap();
+    }
+
+    /// `<cn>.pem` and `<cn>-key.pem`, with the common name `cn` (a foreign certificate's file
+    /// name has a `foreign-` prefix, its CN not). A router's certificate serves both ends of
+    /// a link.
+    fn issue(&self, dir: &Path, file: &str, names: Vec<String>, router: bool) {
+        let cn = file.strip_prefix("foreign-").unwrap_or(file);
+        let mut params = CertificateParams::new(names).unwrap();
+        params.distinguished_name.push(DnType::CommonName, cn);
+        params.use_authority_key_identifier_extension = true;
+        params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
+        params.extended_key_usages = if router {
+            vec![
+                ExtendedKeyUsagePurpose::ServerAuth,
+                ExtendedKeyUsagePurpose::ClientAuth,
+            ]
+        } else {
+            vec![ExtendedKeyUsagePurpose::ClientAuth]
+        };
+        let key = KeyPair::generate().unwrap();
+        let cert = params.signed_by(&key, &self.issuer).unwrap();
+        std::fs::write(dir.join(format!("{file}.pem")), cert.pem()).unwrap();
+        std::fs::write(dir.join(format!("{file}-key.pem")), key.serialize_pem()).unwrap();
+    }
+}
+
+/// A child process killed when dropped, so a failing test leaves nothing running.
+struct Process {
+    child: Child,
+    what: String,
+}
+
+impl Process {
+    fn spawn(what: &str, args: &[&str]) -> Process {
+        Process::spawn_with(what, args, Stdio::inherit())
+    }
+
+    fn spawn_with(what: &str, args: &[&str], stderr: Stdio) -> Process {
+        let child = Command::new(geomag_binary())
+            .args(args)
+            .env("RUST_LOG", "info,zenoh=warn,zenoh_ext=warn")
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .unwrap();
+        Process {
+            child,
+            what: what.to_string(),
+        }
+    }
+
+    /// Asks the process to finish (SIGTERM), as an operator would.
+    fn terminate(&self) {
+        let status = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+
+    async fn wait(&mut self) -> std::process::ExitStatus {
+        let what = format!("{} to exit", self.what);
+        bounded(&what, async {
+            loop {
+                if let Some(status) = self.child.try_wait().unwrap() {
+                    return status;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `geomag router -c <config> -l tls/…:<port> [-e tls/…:<upstream>]`, once it listens.
+async fn router(config: &Path, port: u16, upstream: Option<u16>) -> Process {
+    let config = config.to_str().unwrap().to_string();
+    let listen = tls(port);
+    let mut args = vec!["router", "-c", &config, "-l", &listen];
+    let connect = upstream.map(tls);
+    if let Some(connect) = &connect {
+        args.extend(["-e", connect.as_str()]);
+    }
+    let process = Process::spawn(&format!("router on {port}"), &args);
+    wait_listening(port).await;
+    process
+}
+
+/// The two sites: the central router, and the station's site router linked to it.
+struct Sites {
+    pki: Pki,
+    site_port: u16,
+    central_port: u16,
+    _central: Process,
+    _site: Process,
+}
+
+impl Sites {
+    async fn start(station: &str) -> Sites {
+        let pki = Pki::new(station);
+        let central_port = free_port();
+        let central = router(&pki.config("central-router.json5"), central_port, None).await;
+        let site_port = free_port();
+        let site = router(
+            &pki.config("site-router.json5"),
+            site_port,
+            Some(central_port),
+        )
+        .await;
+        Sites {
+            pki,
+            site_port,
+            central_port,
+            _central: central,
+            _site: site,
+        }
+    }
+}
+
+/// Bus flags of a client: the derived configuration `config` connected to `port`, with
+/// further `--cfg` settings.
+fn client_args(config: &Path, port: u16, cfg: &[String]) -> BusArgs {
+    BusArgs {
+        config: Some(config.to_path_buf()),
+        connect: vec![tls(port)],
+        cfg: cfg.to_vec(),
+        ..BusArgs::default()
+    }
+}
+
+async fn open(args: BusArgs) -> Result<zenoh::Session, geomag_bus::BusError> {
+    let config = args.to_config().unwrap();
+    bounded("opening a session", geomag_bus::open(config)).await
+}
+
+async fn open_client(config: &Path, port: u16) -> zenoh::Session {
+    open(client_args(config, port, &[])).await.unwrap()
+}
+
+/// A `--cfg` setting naming a file.
+fn cfg_file(key: &str, path: &Path) -> String {
+    format!("transport/link/tls/{key}:{:?}", path.display().to_string())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_tls_only_router_refuses_tcp_and_certificates_of_another_ca() {
+    let pki = Pki::new(TEMPLATE_STATION);
+    let port = free_port();
+    let _central = router(&pki.config("central-router.json5"), port, None).await;
+    let calibration = pki.config("calibration-node.json5");
+
+    // A plain TCP client on the router's port: no session.
+    let tcp = BusArgs {
+        mode: Some("client".into()),
+        connect: vec![crate::util::endpoint(port)],
+        no_multicast_scouting: true,
+        ..BusArgs::default()
+    };
+    assert!(open(tcp).await.is_err(), "a tcp/ client got a session");
+
+    // The calibration service's configuration, but trusting another CA and presenting that
+    // CA's certificate of the same name: no session.
+    let foreign = client_args(
+        &calibration,
+        port,
+        &[
+            cfg_file("root_ca_certificate", &pki.path("foreign-ca.pem")),
+            cfg_file(
+                "connect_certificate",
+                &pki.path("foreign-calibration-central.pem"),
+            ),
+            cfg_file(
+                "connect_private_key",
+                &pki.path("foreign-calibration-central-key.pem"),
+            ),
+        ],
+    );
+    assert!(
+        open(foreign).await.is_err(),
+        "a client of another CA got a session"
+    );
+
+    // Its own certificate but the wrong CA to check the router's: no session either.
+    let wrong_ca = client_args(
+        &calibration,
+        port,
+        &[cfg_file("root_ca_certificate", &pki.path("foreign-ca.pem"))],
+    );
+    assert!(
+        open(wrong_ca).await.is_err(),
+        "a client trusting another CA got a session"
+    );
+
+    // The configuration as committed opens one.
+    let session = open_client(&calibration, port).await;
+    let _ = session.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_client_without_credentials_cannot_open_a_session_with_either_router() {
+    let sites = Sites::start(TEMPLATE_STATION).await;
+    for (config, port) in [
+        ("site-node.json5", sites.site_port),
+        ("calibration-node.json5", sites.central_port),
+    ] {
+        // The right CA, so the router is trusted, but no certificate of its own.
+        let anonymous = client_args(
+            &sites.pki.config(config),
+            port,
+            &["transport/link/tls/enable_mtls:false".to_string()],
+        );
+        assert!(
+            open(anonymous).await.is_err(),
+            "a client without a certificate got a session on port {port}"
+        );
+    }
+}
+
+/// Waits until the far side's subscription is known to `publisher`'s session.
+async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) {
+    bounded("a matching subscriber across the sites", async {
+        while !publisher.matching_status().await.unwrap().matching() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_site_puts_only_its_own_stations_raw_streams() {
+    let sites = Sites::start(TEMPLATE_STATION).await;
+    // On the far side, the recorder's identity, which may receive everything about DOU.
+    let far = open_client(&sites.pki.config("recorder-node.json5"), sites.central_port).await;
+    let inbox = probe(&far, &["geomag/**"]).await;
+
+    let site = open_client(&sites.pki.config("site-node.json5"), sites.site_port).await;
+    let declare = |key: &'static str| {
+        site.declare_publisher(key)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+    };
+    let other_station = declare("geomag/BOU/variometer/LEMI025").await.unwrap();
+    let own_outputs = declare("geomag/DOU/calibration/LEMI025/matrix")
+        .await
+        .unwrap();
+    let marker = declare("geomag/DOU/variometer/LEMI025").await.unwrap();
+    wait_matching(&marker).await;
+
+    // The forbidden puts first, on the same session and link as the marker: had they passed,
+    // they would arrive before it.
+    other_station
+        .put("forbidden: another station")
+        .await
+        .unwrap();
+    own_outputs
+        .put("forbidden: calibration output")
+        .await
+        .unwrap();
+    marker.put("allowed").await.unwrap();
+
+    let received = bounded("the allowed marker", inbox.recv()).await.unwrap();
+    let mut seen = vec![received];
+    while let Some(more) = inbox.try_recv() {
+        seen.push(more);
+    }
+    let keys: Vec<&str> = seen.iter().map(|r| r.key.as_str()).collect();
+    assert_eq!(keys, ["geomag/DOU/variometer/LEMI025"], "received {seen:?}");
+    assert_eq!(seen[0].payload, b"allowed");
+    let _ = site.close().await;
+    let _ = far.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_late_advanced_subscriber_receives_a_sites_cached_history_across_the_routers() {
+    let sites = Sites::start(TEMPLATE_STATION).await;
+    let site = open_client(&sites.pki.config("site-node.json5"), sites.site_port).await;
+    let key = "geomag/DOU/variometer/LEMI025";
+    let publisher = site
+        .declare_publisher(key)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .cache(CacheConfig::default().max_samples(100))
+        .sample_miss_detection(MissDetectionConfig::default().heartbeat(Duration::from_millis(200)))
+        .publisher_detection()
+        .await
+        .unwrap();
+    // Published before anyone listens: only the publisher's cache holds them.
+    for i in 0..5u32 {
+        publisher.put(format!("cached {i}")).await.unwrap();
+    }
+
+    // The calibration service joins late, subscribed the way the calibration node is (every
+    // station's variometers), as an advanced subscriber.
+    let central = open_client(
+        &sites.pki.config("calibration-node.json5"),
+        sites.central_port,
+    )
+    .await;
+    let subscriber = central
+        .declare_subscriber("geomag/*/variometer/*")
+        .history(HistoryConfig::default().detect_late_publishers())
+        .recovery(RecoveryConfig::default().heartbeat())
+        .subscriber_detection()
+        .await
+        .unwrap();
+    let misses = subscriber.sample_miss_listener().await.unwrap();
+
+    let mut payloads = Vec::new();
+    bounded("the cached history through both routers", async {
+        while payloads.len() < 5 {
+            let sample = subscriber.recv_async().await.unwrap();
+            assert_eq!(sample.key_expr().as_str(), key);
+            payloads.push(String::from_utf8(sample.payload().to_bytes().to_vec()).unwrap());
+        }
+    })
+    .await;
+    let expected: Vec<String> = (0..5).map(|i| format!("cached {i}")).collect();
+    assert_eq!(payloads, expected, "the history, in order");
+
+    // Then the live stream continues behind it.
+    publisher.put("live").await.unwrap();
+    let live = bounded("a live sample", subscriber.recv_async())
+        .await
+        .unwrap();
+    assert_eq!(live.payload().to_bytes().as_ref(), b"live");
+    assert!(misses.try_recv().unwrap().is_none(), "no sample was missed");
+
+    drop(subscriber);
+    drop(publisher);
+    let _ = central.close().await;
+    let _ = site.close().await;
+}
+
+/// Every sample time, per stream, of the replayed input streams in a recording.
+fn sample_times(path: &Path) -> BTreeMap<String, Vec<i64>> {
+    let mut times: BTreeMap<String, Vec<i64>> = BTreeMap::new();
+    for m in geomag::recording::read(path).unwrap() {
+        let entry = times.entry(m.key.clone()).or_default();
+        if m.key.contains("/variometer/") {
+            let batch: VariometerBatch = codec::decode(&m.payload).unwrap();
+            entry.extend(batch.samples.iter().map(|s| s.t_ns));
+        } else if m.key.contains("/absolute/") {
+            let spot: AbsoluteSpot = codec::decode(&m.payload).unwrap();
+            entry.push(spot.t_ns);
+        }
+    }
+    times.retain(|key, _| key.contains("/variometer/") || key.contains("/absolute/"));
+    times
+}
+
+/// Reads a process's log lines, echoes them, and keeps the last "messages written" count of
+/// the recorder's status line.
+fn follow_written(stderr: std::process::ChildStderr) -> Arc<AtomicU64> {
+    let written = Arc::new(AtomicU64::new(0));
+    let count = written.clone();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            eprintln!("{line}");
+            if let Some((_, rest)) = line.split_once("messages written ") {
+                let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+                if let Ok(n) = digits.parse() {
+                    count.store(n, Ordering::SeqCst);
+                }
+            }
+        }
+    });
+    written
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_routers() {
+    const STATION: &str = "SIM";
+    let recording = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../recordings/demo-1day.mcap"
+    ));
+    let expected = sample_times(&recording);
+    let expected_messages: u64 = geomag::recording::read(&recording)
+        .unwrap()
+        .iter()
+        .filter(|m| m.key.contains("/variometer/") || m.key.contains("/absolute/"))
+        .count() as u64;
+    assert!(expected.keys().all(|k| k.starts_with("geomag/SIM/")));
+    assert!(expected.len() >= 2, "streams {:?}", expected.keys());
+
+    let sites = Sites::start(STATION).await;
+    let out = sites.pki.path("recorded.mcap");
+    let central = tls(sites.central_port);
+    let recorder_config = sites.pki.config("recorder-node.json5");
+    let mut recorder = Process::spawn_with(
+        "recorder",
+        &[
+            "record",
+            "--out",
+            out.to_str().unwrap(),
+            "--keys",
+            "geomag/SIM/**",
+            "--overflow",
+            "block",
+            "--status-every",
+            "1s",
+            "-c",
+            recorder_config.to_str().unwrap(),
+            "-e",
+            &central,
+        ],
+        Stdio::piped(),
+    );
+    let written = follow_written(recorder.child.stderr.take().unwrap());
+
+    // The recorder's subscription has crossed both routers when a site publisher sees it.
+    let site_config = sites.pki.config("site-node.json5");
+    let site = open_client(&site_config, sites.site_port).await;
+    let watch = site
+        .declare_publisher("geomag/SIM/variometer/LEMI025")
+        .await
+        .unwrap();
+    wait_matching(&watch).await;
+    drop(watch);
+    let _ = site.close().await;
+
+    let site = tls(sites.site_port);
+    let mut replay = Process::spawn(
+        "replay",
+        &[
+            "replay",
+            recording.to_str().unwrap(),
+            "--rate",
+            "8640",
+            "--keys",
+            "geomag/*/variometer/*",
+            "--keys",
+            "geomag/*/absolute/*",
+            "-c",
+            site_config.to_str().unwrap(),
+            "-e",
+            &site,
+        ],
+    );
+    assert!(replay.wait().await.success(), "replay through the site");
+
+    bounded("the recorder to write every message", async {
+        while written.load(Ordering::SeqCst) < expected_messages {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    })
+    .await;
+    recorder.terminate();
+    assert!(
+        recorder.wait().await.success(),
+        "the recorder exits cleanly"
+    );
+
+    let got = sample_times(&out);
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        expected.keys().collect::<Vec<_>>()
+    );
+    for (key, times) in &expected {
+        assert_eq!(got[key].len(), times.len(), "{key}: sample count");
+        assert_eq!(&got[key], times, "{key}: sample times");
+    }
+}

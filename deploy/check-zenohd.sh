@@ -10,4 +10,4 @@ if [ ! -x "$root/bin/zenohd" ]; then
     cargo install zenohd --version 1.10.2 --locked --root "$root"
 fi
 "$root/bin/zenohd" --version
-GEOMAG_ZENOHD="$root/bin/zenohd" cargo test --workspace --test e2e sites -- --test-threads 1
+GEOMAG_ZENOHD="$root/bin/zenohd" cargo test --workspace --test e2e -- sites --test-threads 1

@@ -53,38 +53,9 @@ pub async fn bounded<F: std::future::Future>(what: &str, f: F) -> F::Output {
         .unwrap_or_else(|_| panic!("timed out after {TIMEOUT:?}: {what}"))
 }
 
-/// The `geomag` binary, built (or found up to date) by cargo once per test run: cargo builds
-/// a workspace binary only for its own package's integration tests.
+/// The `geomag` command under test: its main.rs built by cargo as a binary of this package.
 pub fn geomag_binary() -> PathBuf {
-    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let manifest = concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.toml");
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-            let status = std::process::Command::new(cargo)
-                .args([
-                    "build",
-                    "--quiet",
-                    "-p",
-                    "geomag",
-                    "--bin",
-                    "geomag",
-                    "--manifest-path",
-                    manifest,
-                ])
-                .status()
-                .expect("cargo runs");
-            assert!(status.success(), "cargo build -p geomag failed");
-            let exe = std::env::current_exe().unwrap();
-            let binary = exe.parent().unwrap().parent().unwrap().join("geomag");
-            assert!(
-                binary.exists(),
-                "{} is missing after the build",
-                binary.display()
-            );
-            binary
-        })
-        .clone()
+    PathBuf::from(env!("CARGO_BIN_EXE_geomag-under-test"))
 }
 
 /// Waits until something listens on a loopback port (a process starting up).

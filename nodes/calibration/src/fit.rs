@@ -3,7 +3,7 @@
 
 use crate::baseline;
 use crate::decompose::decompose;
-use crate::lsq::{fit_component, fit_mean, ComponentFit, LsqError, PARAMETERS};
+use crate::lsq::{fit_component, fit_mean, fit_residuals, ComponentFit, LsqError, PARAMETERS};
 use crate::robust::{identify_outliers, RobustRule};
 use geomag_messages::{CalibrationMatrix, Decomposition, Model, Refusal};
 
@@ -231,14 +231,40 @@ impl FittedCalibration {
     }
 }
 
-fn full_fit(pairs: &[&SpotPair], weights: &[[f64; 3]]) -> Result<[ComponentFit; 3], LsqError> {
-    let x: Vec<[f64; 3]> = pairs.iter().map(|p| p.variometer).collect();
-    let fit = |c: usize| {
-        let y: Vec<f64> = pairs.iter().map(|p| p.spot[c]).collect();
-        let w: Vec<f64> = weights.iter().map(|w| w[c]).collect();
-        fit_component(&x, &y, &w)
-    };
-    Ok([fit(0)?, fit(1)?, fit(2)?])
+/// The regressors and the three observed components of some spot pairs, laid out once for
+/// every fit of the same spots.
+struct Columns {
+    x: Vec<[f64; 3]>,
+    y: [Vec<f64>; 3],
+}
+
+impl Columns {
+    fn of<'a>(pairs: impl Iterator<Item = &'a SpotPair> + Clone) -> Columns {
+        Columns {
+            x: pairs.clone().map(|p| p.variometer).collect(),
+            y: [0, 1, 2].map(|c| pairs.clone().map(|p| p.spot[c]).collect()),
+        }
+    }
+
+    fn full_fit(&self, weights: &[[f64; 3]]) -> Result<[ComponentFit; 3], LsqError> {
+        let fit = |c: usize| {
+            let w: Vec<f64> = weights.iter().map(|w| w[c]).collect();
+            fit_component(&self.x, &self.y[c], &w)
+        };
+        Ok([fit(0)?, fit(1)?, fit(2)?])
+    }
+
+    /// The residuals of [`Columns::full_fit`] alone.
+    fn residuals(&self, weights: &[[f64; 3]]) -> Option<[Vec<f64>; 3]> {
+        let mut w = Vec::with_capacity(weights.len());
+        let mut residuals = [Vec::new(), Vec::new(), Vec::new()];
+        for (c, r) in residuals.iter_mut().enumerate() {
+            w.clear();
+            w.extend(weights.iter().map(|w| w[c]));
+            fit_residuals(&self.x, &self.y[c], &w, r).ok()?;
+        }
+        Some(residuals)
+    }
 }
 
 fn range_of(pairs: &[&SpotPair]) -> [[f64; 2]; 3] {
@@ -269,7 +295,6 @@ pub fn fit(
         return Err(FitError::NoSpots);
     }
     let prior: Vec<[f64; 3]> = pairs.iter().map(SpotPair::weights).collect();
-    let all: Vec<&SpotPair> = pairs.iter().collect();
     let mut condition_number = [f64::NAN; 3];
 
     let refusal = if pairs.len() < settings.min_spots {
@@ -278,15 +303,21 @@ pub fn fit(
             need: settings.min_spots as u32,
         }
     } else {
+        let columns = Columns::of(pairs.iter());
         let rejected = identify_outliers(&prior, settings.robust, settings.min_spots, |w| {
-            full_fit(&all, w).ok().map(|fits| fits.map(|f| f.residuals))
+            columns.residuals(w)
         });
         let kept: Vec<&SpotPair> = (0..pairs.len())
             .filter(|k| !rejected[*k])
             .map(|k| &pairs[k])
             .collect();
         let kept_weights: Vec<[f64; 3]> = kept.iter().map(|p| p.weights()).collect();
-        match full_fit(&kept, &kept_weights) {
+        let final_fit = if kept.len() == pairs.len() {
+            columns.full_fit(&kept_weights)
+        } else {
+            Columns::of(kept.iter().copied()).full_fit(&kept_weights)
+        };
+        match final_fit {
             Err(_) => Refusal::IllConditioned {
                 condition_number: f64::INFINITY,
                 limit: settings.max_condition,

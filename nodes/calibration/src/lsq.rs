@@ -69,14 +69,20 @@ impl ComponentFit {
     }
 }
 
-/// Fits `y = slopes · x + intercept` by weighted least squares.
-///
-/// `weights` are relative (typically 1/σ²); a zero weight removes a point. Standard errors are
-/// NaN when there are exactly four points (no degree of freedom left).
-///
-/// # Errors
-/// [`LsqError`] when the problem has no unique solution.
-pub fn fit_component(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<ComponentFit, LsqError> {
+/// The solved regression before its uncertainties: what the robust iterations need.
+struct Solution {
+    slopes: [f64; 3],
+    intercept: f64,
+    mean_x: [f64; 3],
+    mean_y: f64,
+    scale: [f64; 3],
+    r_inv: Matrix3<f64>,
+    condition_number: f64,
+    weight_sum: f64,
+    active: usize,
+}
+
+fn solve(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<Solution, LsqError> {
     assert_eq!(x.len(), y.len(), "one regressor row per observation");
     assert_eq!(x.len(), weights.len(), "one weight per observation");
     if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
@@ -129,8 +135,18 @@ pub fn fit_component(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<Compo
         return Err(LsqError::Singular);
     }
     let r_inv = r.try_inverse().ok_or(LsqError::Singular)?;
-    let qtb = qr.q().transpose() * &rhs;
-    let scaled_slopes = r_inv * Vector3::new(qtb[0], qtb[1], qtb[2]);
+    // Qᵀb, summed over the rows in order (the same sums as `q.transpose() * rhs`, without
+    // the transposed copy).
+    let q = qr.q();
+    let qtb = Vector3::from([0, 1, 2].map(|j| {
+        let column = q.column(j);
+        let mut sum = column[0] * rhs[0];
+        for k in 1..n {
+            sum += column[k] * rhs[k];
+        }
+        sum
+    }));
+    let scaled_slopes = r_inv * qtb;
     let slopes = [
         scaled_slopes[0] / scale[0],
         scaled_slopes[1] / scale[1],
@@ -138,18 +154,79 @@ pub fn fit_component(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<Compo
     ];
     let intercept =
         mean_y - (slopes[0] * mean_x[0] + slopes[1] * mean_x[1] + slopes[2] * mean_x[2]);
+    Ok(Solution {
+        slopes,
+        intercept,
+        mean_x,
+        mean_y,
+        scale,
+        r_inv,
+        condition_number,
+        weight_sum,
+        active,
+    })
+}
 
+/// Writes the residuals `y − ŷ` into `out` (cleared first) and returns `Σ w r²`.
+fn residuals_into(
+    x: &[[f64; 3]],
+    y: &[f64],
+    weights: &[f64],
+    s: &Solution,
+    out: &mut Vec<f64>,
+) -> f64 {
+    let (slopes, mean_x, mean_y) = (s.slopes, s.mean_x, s.mean_y);
     let mut weighted_sq = 0.0;
-    let residuals: Vec<f64> = (0..n)
-        .map(|k| {
-            let centred = (y[k] - mean_y)
-                - (slopes[0] * (x[k][0] - mean_x[0])
-                    + slopes[1] * (x[k][1] - mean_x[1])
-                    + slopes[2] * (x[k][2] - mean_x[2]));
-            weighted_sq += weights[k] * centred * centred;
-            centred
-        })
-        .collect();
+    out.clear();
+    out.extend((0..x.len()).map(|k| {
+        let centred = (y[k] - mean_y)
+            - (slopes[0] * (x[k][0] - mean_x[0])
+                + slopes[1] * (x[k][1] - mean_x[1])
+                + slopes[2] * (x[k][2] - mean_x[2]));
+        weighted_sq += weights[k] * centred * centred;
+        centred
+    }));
+    weighted_sq
+}
+
+/// The residuals `y − ŷ` of the weighted least-squares fit, without its uncertainties: the
+/// same numbers as [`fit_component`]'s `residuals`, for iterations that need nothing else.
+///
+/// # Errors
+/// [`LsqError`] when the problem has no unique solution.
+pub fn fit_residuals(
+    x: &[[f64; 3]],
+    y: &[f64],
+    weights: &[f64],
+    out: &mut Vec<f64>,
+) -> Result<(), LsqError> {
+    let solution = solve(x, y, weights)?;
+    residuals_into(x, y, weights, &solution, out);
+    Ok(())
+}
+
+/// Fits `y = slopes · x + intercept` by weighted least squares.
+///
+/// `weights` are relative (typically 1/σ²); a zero weight removes a point. Standard errors are
+/// NaN when there are exactly four points (no degree of freedom left).
+///
+/// # Errors
+/// [`LsqError`] when the problem has no unique solution.
+pub fn fit_component(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<ComponentFit, LsqError> {
+    let solution = solve(x, y, weights)?;
+    let mut residuals = Vec::with_capacity(x.len());
+    let weighted_sq = residuals_into(x, y, weights, &solution, &mut residuals);
+    let Solution {
+        slopes,
+        intercept,
+        mean_x,
+        scale,
+        r_inv,
+        condition_number,
+        weight_sum,
+        active,
+        ..
+    } = solution;
     let dof = active as f64 - PARAMETERS as f64;
     let residual_variance = if dof > 0.0 {
         weighted_sq / dof

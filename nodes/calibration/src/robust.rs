@@ -70,13 +70,21 @@ impl FromStr for RobustRule {
     }
 }
 
+/// The median, by selection: the same value a full sort would give (the middle element, or
+/// the mean of the two middle ones), in linear time. Reorders `values`.
 fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
     let n = values.len();
+    let (lower, middle, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let middle = *middle;
     if n % 2 == 1 {
-        values[n / 2]
+        middle
     } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
+        let below = lower
+            .iter()
+            .copied()
+            .max_by(f64::total_cmp)
+            .expect("an even count of at least two");
+        0.5 * (below + middle)
     }
 }
 
@@ -87,20 +95,19 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
-/// Robust scale of the standardised residuals of the points with positive weight.
-fn robust_scale(z: &[f64], active: &[bool]) -> f64 {
-    let mut values: Vec<f64> = z
-        .iter()
-        .zip(active)
-        .filter(|(_, a)| **a)
-        .map(|(z, _)| *z)
-        .collect();
+/// Robust scale of the standardised residuals of the points with positive weight; `values`
+/// is scratch space.
+fn robust_scale(z: &[f64], active: &[bool], values: &mut Vec<f64>) -> f64 {
+    values.clear();
+    values.extend(z.iter().zip(active).filter(|(_, a)| **a).map(|(z, _)| *z));
     if values.is_empty() {
         return MIN_SCALE;
     }
-    let centre = median(&mut values);
-    let mut deviations: Vec<f64> = values.iter().map(|z| (z - centre).abs()).collect();
-    (MAD_TO_SIGMA * median(&mut deviations)).max(MIN_SCALE)
+    let centre = median(values);
+    for v in values.iter_mut() {
+        *v = (*v - centre).abs();
+    }
+    (MAD_TO_SIGMA * median(values)).max(MIN_SCALE)
 }
 
 /// Finds the spots to reject.
@@ -123,22 +130,34 @@ where
     if rule == RobustRule::None || n <= min_kept {
         return none;
     }
+    let sqrt_prior: Vec<[f64; 3]> = prior.iter().map(|p| p.map(f64::sqrt)).collect();
     let standardise = |r: &[Vec<f64>; 3]| -> [Vec<f64>; 3] {
-        [0, 1, 2].map(|c| (0..n).map(|k| r[c][k] * prior[k][c].sqrt()).collect())
+        [0, 1, 2].map(|c| (0..n).map(|k| r[c][k] * sqrt_prior[k][c]).collect())
     };
     let rejected = match rule {
         RobustRule::None => none,
         RobustRule::Tukey | RobustRule::Huber => {
+            let active: [Vec<bool>; 3] =
+                [0, 1, 2].map(|c| (0..n).map(|k| prior[k][c] > 0.0).collect());
+            let mut scratch = Vec::with_capacity(n);
+            let standardise_in_place = |mut r: [Vec<f64>; 3]| -> [Vec<f64>; 3] {
+                for (c, r) in r.iter_mut().enumerate() {
+                    for (r, s) in r.iter_mut().zip(&sqrt_prior) {
+                        *r *= s[c];
+                    }
+                }
+                r
+            };
             let mut weights = prior.to_vec();
+            let mut next = prior.to_vec();
             let mut z = match residuals(&weights) {
-                Some(r) => standardise(&r),
+                Some(r) => standardise_in_place(r),
                 None => return none,
             };
             for _ in 0..MAX_ITERATIONS {
-                let mut next = prior.to_vec();
+                next.copy_from_slice(prior);
                 for c in 0..3 {
-                    let active: Vec<bool> = (0..n).map(|k| prior[k][c] > 0.0).collect();
-                    let scale = robust_scale(&z[c], &active);
+                    let scale = robust_scale(&z[c], &active[c], &mut scratch);
                     for k in 0..n {
                         let u = z[c][k] / scale;
                         let factor = match rule {
@@ -158,9 +177,9 @@ where
                         (0..3).map(move |c| (a[c] - b[c]).abs() / b[c].max(f64::MIN_POSITIVE))
                     })
                     .fold(0.0, f64::max);
-                weights = next;
+                std::mem::swap(&mut weights, &mut next);
                 z = match residuals(&weights) {
-                    Some(r) => standardise(&r),
+                    Some(r) => standardise_in_place(r),
                     None => return vec![false; n],
                 };
                 if change < 1e-9 {
@@ -169,8 +188,7 @@ where
             }
             let mut rejected = vec![false; n];
             for c in 0..3 {
-                let active: Vec<bool> = (0..n).map(|k| prior[k][c] > 0.0).collect();
-                let scale = robust_scale(&z[c], &active);
+                let scale = robust_scale(&z[c], &active[c], &mut scratch);
                 for k in 0..n {
                     rejected[k] |= (z[c][k] / scale).abs() >= TUKEY_C;
                 }

@@ -596,6 +596,23 @@ impl AnyMessage {
         Ok(any)
     }
 
+    /// The instant a payload of the named schema describes, with the payload checked as
+    /// [`AnyMessage::decode`] checks it; the batch types are read in place, without building
+    /// the message (the recorder's hot path).
+    ///
+    /// # Errors
+    /// As [`AnyMessage::decode`].
+    pub fn log_time_of(schema: &str, payload: &[u8]) -> Result<i64, crate::CodecError> {
+        let type_name = schema
+            .strip_prefix("geomag/")
+            .and_then(|rest| rest.rsplit_once('/'))
+            .map(|(name, _)| name);
+        if let Some(result) = type_name.and_then(|t| crate::codec::batch_log_time_ns(t, payload)) {
+            return result;
+        }
+        AnyMessage::decode(schema, payload).map(|m| m.log_time_ns())
+    }
+
     /// The instant the message describes.
     pub fn log_time_ns(&self) -> i64 {
         match self {

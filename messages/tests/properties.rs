@@ -464,3 +464,57 @@ fn messages_derive_their_topics() {
     };
     assert_eq!(batch.topic().key(), "geomag/DOU/variometer/L");
 }
+
+/// The in-place log time agrees with a full decode: the same time for a valid payload, an
+/// error exactly when the full decode fails.
+fn log_time_agrees(schema: &str, bytes: &[u8]) -> Result<(), TestCaseError> {
+    let full = AnyMessage::decode(schema, bytes).map(|m| m.log_time_ns());
+    let fast = AnyMessage::log_time_of(schema, bytes);
+    prop_assert_eq!(full.is_ok(), fast.is_ok(), "{} of {} bytes", schema, bytes.len());
+    if let (Ok(a), Ok(b)) = (full, fast) {
+        prop_assert_eq!(a, b);
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn batch_log_times_read_in_place_agree_with_decoding(
+        b in batch(),
+        c in corrected(),
+        flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..4),
+        noise in prop::collection::vec(any::<u8>(), 0..120),
+    ) {
+        for (schema, bytes) in [
+            (VariometerBatch::schema(), codec::encode(&b).unwrap()),
+            (CorrectedBatch::schema(), codec::encode(&c).unwrap()),
+        ] {
+            log_time_agrees(&schema, &bytes)?;
+            for cut in 0..bytes.len() {
+                log_time_agrees(&schema, &bytes[..cut])?;
+            }
+            let mut longer = bytes.clone();
+            longer.push(0);
+            log_time_agrees(&schema, &longer)?;
+            let mut corrupt = bytes.clone();
+            for (at, value) in &flips {
+                corrupt[at.index(bytes.len())] = *value;
+            }
+            log_time_agrees(&schema, &corrupt)?;
+            let mut random = bytes[..2].to_vec();
+            random.extend_from_slice(&noise);
+            log_time_agrees(&schema, &random)?;
+        }
+    }
+}
+
+#[test]
+fn log_time_of_other_schemas_decodes() {
+    let spot = AbsoluteSpot::new("DOU", "autodif", 42, [1.0, 2.0, 3.0]);
+    let bytes = codec::encode(&spot).unwrap();
+    assert_eq!(AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes).unwrap(), 42);
+    assert!(AnyMessage::log_time_of("geomag/Nothing/1", &bytes).is_err());
+    assert!(AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes[..5]).is_err());
+}

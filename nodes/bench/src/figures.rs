@@ -826,8 +826,8 @@ pub struct Stages {
     pub calibrate: f64,
     /// Encoding the node's outputs.
     pub encode: f64,
-    /// The recorder's work for inputs and outputs: decode for the log time, MCAP write with
-    /// zstd chunks.
+    /// The recorder's work for inputs and outputs: reading the log time (checking the
+    /// payload), MCAP write with zstd chunks.
     pub record: f64,
 }
 
@@ -893,8 +893,8 @@ pub fn stages(selection: &[Recorded], samples: u64, scratch: &Path) -> Result<St
                 .map(|(k, s, p)| (k.as_str(), s.as_str(), p.as_slice())),
         );
     for (key, schema, payload) in all {
-        let message = AnyMessage::decode(schema, payload)?;
-        file.write(key, schema, message.log_time_ns(), 0, payload)?;
+        let log_time_ns = AnyMessage::log_time_of(schema, payload)?;
+        file.write(key, schema, log_time_ns, 0, payload)?;
     }
     file.finish()?;
     let record = per(t.elapsed());
@@ -1146,7 +1146,7 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         let stages = stages(&replay.selection, samples, dir.path())?;
         let total = stages.decode + stages.calibrate + stages.encode + stages.record;
         println!(
-        "  where the time goes, one thread, per sample: decode {:.0} ns, calibration state machine {:.0} ns, encode outputs {:.0} ns, recorder (decode + MCAP/zstd) {:.0} ns; sum {:.0} ns = {} samples/s on one core; pipeline wall {:.0} ns/sample",
+        "  where the time goes, one thread, per sample: decode {:.0} ns, calibration state machine {:.0} ns, encode outputs {:.0} ns, recorder (log time + MCAP/zstd) {:.0} ns; sum {:.0} ns = {} samples/s on one core; pipeline wall {:.0} ns/sample",
         stages.decode,
         stages.calibrate,
         stages.encode,

@@ -24,6 +24,8 @@ pub const SESSION_METADATA: &str = "geomag-session";
 /// The recorder closes a chunk at least this often (wall time), so a killed recorder loses
 /// little.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(2);
+/// zstd level of the chunks.
+pub const ZSTD_LEVEL: u32 = 1;
 
 fn wall_clock_ns() -> u64 {
     std::time::SystemTime::now()
@@ -57,6 +59,10 @@ impl McapFile {
             File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // Level 1 and no worker threads: the payloads are mostly f64s that compress
+            // little at any level, and the recorder shares its cores with the nodes.
+            .compression_level(ZSTD_LEVEL)
+            .compression_threads(0)
             .chunk_size(Some(1 << 20))
             .profile("")
             .library(format!("geomag {}", env!("CARGO_PKG_VERSION")))
@@ -176,7 +182,8 @@ pub struct RecordReport {
     pub messages: u64,
     /// Samples dropped by a full queue (`drop` policy).
     pub dropped: u64,
-    /// Payloads not recorded because they did not decode.
+    /// Payloads not recorded because they did not decode (checked without building the batch
+    /// types, see [`AnyMessage::log_time_of`]).
     pub refused: u64,
     /// Files written.
     pub files: Vec<PathBuf>,
@@ -223,9 +230,8 @@ pub async fn run(
                  report: &mut RecordReport|
      -> Result<Option<i64>> {
         let schema = received.schema.clone().unwrap_or_default();
-        match AnyMessage::decode(&schema, &received.payload) {
-            Ok(message) => {
-                let log_time_ns = message.log_time_ns();
+        match AnyMessage::log_time_of(&schema, &received.payload) {
+            Ok(log_time_ns) => {
                 file.write(
                     &received.key,
                     &schema,

@@ -107,15 +107,10 @@ fn solve(x: &[[f64; 3]], y: &[f64], weights: &[f64]) -> Result<Solution, LsqErro
     mean_y /= weight_sum;
 
     let n = x.len();
-    let mut design = DMatrix::<f64>::zeros(n, 3);
-    let mut rhs = DVector::<f64>::zeros(n);
-    for k in 0..n {
-        let sw = weights[k].sqrt();
-        for j in 0..3 {
-            design[(k, j)] = sw * (x[k][j] - mean_x[j]);
-        }
-        rhs[k] = sw * (y[k] - mean_y);
-    }
+    // Filled in place (no zeroing first); √w is computed per element, the same value.
+    let mut design =
+        DMatrix::<f64>::from_fn(n, 3, |k, j| weights[k].sqrt() * (x[k][j] - mean_x[j]));
+    let rhs = DVector::<f64>::from_fn(n, |k, _| weights[k].sqrt() * (y[k] - mean_y));
     let mut scale = [0.0; 3];
     for (j, s) in scale.iter_mut().enumerate() {
         *s = design.column(j).norm();

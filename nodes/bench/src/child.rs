@@ -5,7 +5,7 @@
 //! | role | what it runs | stops on |
 //! |---|---|---|
 //! | `router ENDPOINT` | a zenoh router (`geomag router`'s configuration) | stdin closed |
-//! | `calibrate ENDPOINT` | the calibration node (`geomag calibrate`), `done` with its counters and peak RSS | a put on [`FENCE`] |
+//! | `calibrate ENDPOINT [WINDOW_DAYS]` | the calibration node (`geomag calibrate`, window of 4 days unless given), `done` with its counters and peak RSS | a put on [`FENCE`] |
 //! | `record ENDPOINT FILE` | the recorder (`geomag record`, blocking queue) | a put on [`FENCE`] |
 //! | `sink ENDPOINT N` | a raw zenoh subscriber on `geomag/**` that only counts | N samples |
 //! | `echo ENDPOINT` | raw zenoh: every `bench/ping/X` put back on `bench/pong/X` | stdin closed |
@@ -246,10 +246,15 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let session = geomag_bus::open(bus.to_config()?).await?;
             let stop = fence(&session).await?;
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-            let config = CalibrateConfig {
+            let mut config = CalibrateConfig {
                 overflow: Overflow::Block,
                 ..CalibrateConfig::default()
             };
+            if let Some(days) = args.get(1) {
+                let days: i64 = days.parse().context("window in days")?;
+                config.calibrator.window =
+                    geomag_calibration::Window::Span(days * geomag_messages::time::NANOS_PER_DAY);
+            }
             let node = tokio::spawn(calibrate::run(
                 session.clone(),
                 config,

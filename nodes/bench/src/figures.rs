@@ -2,7 +2,7 @@
 //! the target, and printed as one table.
 
 use crate::child::{self, field, free_endpoint, Process, FENCE};
-use crate::session::{self, SessionCounts, SparseStation, FULL_WINDOW_SPOTS};
+use crate::session::{self, SessionCounts, SparseStation};
 use crate::stats::{median, quantile};
 use anyhow::{bail, Context, Result};
 use geomag::calibrate::{self, CalibrateConfig};
@@ -40,10 +40,8 @@ pub struct Sizes {
     pub many_ticks: usize,
     /// Tick of the many-station figures (1 s: 1 Hz).
     pub tick: Duration,
-    /// Station counts of the memory figure.
-    pub memory_stations: Vec<usize>,
-    /// Spots per station in the memory figure.
-    pub memory_spots: u64,
+    /// The memory figures: (stations, window in days); each window is filled and trimmed.
+    pub memory: Vec<(usize, u64)>,
     /// Runs of the whole-process `correct` figures (median reported).
     pub correct_runs: usize,
     /// A measurement (`cargo bench`), or a check that every figure works (`cargo test`): a
@@ -63,8 +61,7 @@ impl Sizes {
             many_stations: 1000,
             many_ticks: 20,
             tick: Duration::from_secs(1),
-            memory_stations: vec![1, 100, 1000],
-            memory_spots: FULL_WINDOW_SPOTS,
+            memory: vec![(1, 4), (100, 4), (1000, 4), (1000, 2)],
             correct_runs: 5,
             measure: true,
         }
@@ -81,8 +78,7 @@ impl Sizes {
             many_stations: 5,
             many_ticks: 3,
             tick: Duration::from_millis(100),
-            memory_stations: vec![1, 3],
-            memory_spots: 30,
+            memory: vec![(1, 1), (3, 1)],
             correct_runs: 1,
             measure: false,
         }
@@ -729,18 +725,27 @@ pub fn raw_one_way(
     Ok(l)
 }
 
-/// Peak and base resident memory (kB) of a calibration node process serving `stations`
-/// stations whose windows were filled with `spots` spots each.
+/// Peak and base resident memory (kB) of a calibration node process with a window of
+/// `window_days` serving `stations` stations whose windows were filled (and trimmed) with
+/// spots, and the number of matrices fitted.
+///
+/// The feed keeps at most about one and a half rounds of spots (one per station) ahead of the
+/// matrices received. Left unbounded it outran the node (one fit per spot, ≈ 0.5 ms in a
+/// full window) by seconds of work: the router's socket to the node held ~4 MB (≈ 13 000
+/// messages), so a put from the router with blocking congestion control waited longer than
+/// zenoh's `wait_before_close` (5 s) and zenoh closed the node's transport, losing what was
+/// queued on it (the node reconnected and sat idle; seen as new client ports on the router).
 ///
 /// # Errors
-/// A process or put failed.
+/// A process or put failed, or the node stopped fitting.
 pub fn node_memory(
     runtime: &tokio::runtime::Runtime,
     router: &str,
     stations: usize,
-    spots: u64,
+    window_days: u64,
 ) -> Result<(u64, u64, u64)> {
-    let mut node = Process::start("calibrate", &[router.to_string()])?;
+    let spots = session::full_window_spots(window_days);
+    let mut node = Process::start("calibrate", &[router.to_string(), window_days.to_string()])?;
     let session = runtime.block_on(geomag_bus::open(child::client_of(router).to_config()?))?;
     let sites: Vec<SparseStation> = (0..stations).map(SparseStation::new).collect();
     let matrices = Arc::new(AtomicU64::new(0));
@@ -763,8 +768,25 @@ pub fn node_memory(
             Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
         let mut batch_pubs: Publishers<VariometerBatch> =
             Publishers::new(&session).waiting_for_subscriber(Some(Duration::from_secs(10)));
-        // Data-time order across stations, generated as it is published.
+        // Data-time order across stations, generated as it is published. Round k makes the
+        // spots of round k − 1 due; at most `credit` spots (about one and a half rounds) wait
+        // for their matrix. The slack also covers matrices lost right after the node declares
+        // a station's publisher (see below); should the count still stop moving, the feed goes
+        // on after 10 s and the node's own count decides.
+        let credit = 3 * stations as u64 / 2 + 256;
         for k in 0..spots {
+            let target = (k * stations as u64).saturating_sub(credit);
+            let (mut seen, mut since) = (matrices.load(Ordering::Relaxed), Instant::now());
+            while seen < target {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+                let now = matrices.load(Ordering::Relaxed);
+                if now > seen {
+                    (seen, since) = (now, Instant::now());
+                } else if since.elapsed() > Duration::from_secs(10) {
+                    println!("  note: {seen} matrices received, {target} awaited before round {k}; feeding on");
+                    break;
+                }
+            }
             for site in &sites {
                 spot_pubs.put(&site.spot(k)).await?;
                 batch_pubs.put(&site.around_spot(k)).await?;
@@ -1317,39 +1339,42 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
 
     // 4. Memory.
     if wanted("memory") {
-        for &n in &sizes.memory_stations {
-            let (base, peak, matrices) =
-                match node_memory(&runtime, &router_ep, n, sizes.memory_spots) {
-                    Ok(x) => x,
-                    Err(e) if sizes.measure => {
-                        report.add(
-                            &format!(
-                                "peak RSS, calibration node, {n} stations × {} spots",
-                                sizes.memory_spots
-                            ),
-                            "not measured".to_string(),
-                            format!("{e:#}"),
-                            if n == 1000 { "≤ 200 MB" } else { "reported" },
-                            None,
-                        );
-                        continue;
-                    }
-                    Err(e) => return Err(e),
-                };
+        for &(n, days) in &sizes.memory {
+            let spots = session::full_window_spots(days);
+            let name = format!(
+                "peak RSS, calibration node, {n} station{} × {spots} spots ({days}-day window)",
+                if n == 1 { "" } else { "s" }
+            );
+            let target = if n == 1000 && days == 4 {
+                "≤ 200 MB"
+            } else {
+                "reported"
+            };
+            let (base, peak, matrices) = match node_memory(&runtime, &router_ep, n, days) {
+                Ok(x) => x,
+                Err(e) if sizes.measure => {
+                    report.add(
+                        &name,
+                        "not measured".to_string(),
+                        format!("{e:#}"),
+                        target,
+                        None,
+                    );
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
             let per = (peak.saturating_sub(base)) as f64 / n as f64;
             report.add(
-                &format!(
-                    "peak RSS, calibration node, {n} stations × {} spots",
-                    sizes.memory_spots
-                ),
+                &name,
                 format!("{:.1} MB", peak as f64 / 1024.0),
                 format!(
                     "node at start {:.1} MB; {:.1} kB/station above it; {matrices} matrices fitted",
                     base as f64 / 1024.0,
                     per
                 ),
-                if n == 1000 { "≤ 200 MB" } else { "reported" },
-                (n == 1000).then_some(peak as f64 / 1024.0 <= 200.0),
+                target,
+                (target != "reported").then_some(peak as f64 / 1024.0 <= 200.0),
             );
         }
     }

@@ -240,9 +240,14 @@ impl SparseStation {
     }
 }
 
-/// Spots in a full 4-day window at one every 30 min, plus a quarter day so that the window
-/// has been trimmed (the steady state).
-pub const FULL_WINDOW_SPOTS: u64 = 4 * 48 + 12;
+/// Spots that fill a window of `days` at one every 30 min, plus a quarter day so that the
+/// window has been trimmed (the steady state).
+pub const fn full_window_spots(days: u64) -> u64 {
+    days * 48 + 12
+}
+
+/// Spots in a full 4-day window (the default window) plus a quarter day.
+pub const FULL_WINDOW_SPOTS: u64 = full_window_spots(4);
 
 #[cfg(test)]
 mod tests {

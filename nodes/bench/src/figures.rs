@@ -779,8 +779,10 @@ pub fn node_memory(
         // a station's publisher (see below); should the count still stop moving, the feed goes
         // on after 10 s and the node's own count decides.
         let credit = 3 * stations as u64 / 2 + 256;
+        // Matrices that never came back (given up after 10 s), not awaited again.
+        let mut missing = 0;
         for k in 0..spots {
-            let target = (k * stations as u64).saturating_sub(credit);
+            let target = (k * stations as u64).saturating_sub(credit + missing);
             let (mut seen, mut since) = (matrices.load(Ordering::Relaxed), Instant::now());
             while seen < target {
                 tokio::time::sleep(Duration::from_millis(1)).await;
@@ -789,6 +791,7 @@ pub fn node_memory(
                     (seen, since) = (now, Instant::now());
                 } else if since.elapsed() > Duration::from_secs(10) {
                     println!("  note: {seen} matrices received, {target} awaited before round {k}; feeding on");
+                    missing += target - seen;
                     break;
                 }
             }

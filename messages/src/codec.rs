@@ -207,7 +207,12 @@ impl<'a> Walk<'a> {
 pub fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecError>> {
     use crate::types::{CorrectedBatch, VariometerBatch};
     let (schema_type, supported, fixed, flag) = match type_name {
-        VariometerBatch::TYPE => (VariometerBatch::TYPE, VariometerBatch::VERSION, 5 * 8, false),
+        VariometerBatch::TYPE => (
+            VariometerBatch::TYPE,
+            VariometerBatch::VERSION,
+            5 * 8,
+            false,
+        ),
         CorrectedBatch::TYPE => (CorrectedBatch::TYPE, CorrectedBatch::VERSION, 4 * 8, true),
         _ => return None,
     };

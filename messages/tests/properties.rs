@@ -470,7 +470,13 @@ fn messages_derive_their_topics() {
 fn log_time_agrees(schema: &str, bytes: &[u8]) -> Result<(), TestCaseError> {
     let full = AnyMessage::decode(schema, bytes).map(|m| m.log_time_ns());
     let fast = AnyMessage::log_time_of(schema, bytes);
-    prop_assert_eq!(full.is_ok(), fast.is_ok(), "{} of {} bytes", schema, bytes.len());
+    prop_assert_eq!(
+        full.is_ok(),
+        fast.is_ok(),
+        "{} of {} bytes",
+        schema,
+        bytes.len()
+    );
     if let (Ok(a), Ok(b)) = (full, fast) {
         prop_assert_eq!(a, b);
     }
@@ -514,7 +520,10 @@ proptest! {
 fn log_time_of_other_schemas_decodes() {
     let spot = AbsoluteSpot::new("DOU", "autodif", 42, [1.0, 2.0, 3.0]);
     let bytes = codec::encode(&spot).unwrap();
-    assert_eq!(AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes).unwrap(), 42);
+    assert_eq!(
+        AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes).unwrap(),
+        42
+    );
     assert!(AnyMessage::log_time_of("geomag/Nothing/1", &bytes).is_err());
     assert!(AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes[..5]).is_err());
 }

@@ -41,6 +41,14 @@ impl Default for Retention {
     }
 }
 
+/// Yields once after a put. Delivered in-process, a put runs the subscribers' callbacks on this
+/// worker and wakes their consumers into its LIFO slot, which other workers never steal. If the
+/// next put then blocked on a subscriber's lock (held by a callback waiting for room in that
+/// consumer's full queue), the consumer would never run: yielding lets it drain first.
+async fn let_woken_consumers_run() {
+    tokio::task::yield_now().await;
+}
+
 /// Declares an advanced publisher on `key` with blocking congestion control.
 async fn declare_advanced(
     session: &zenoh::Session,
@@ -127,7 +135,9 @@ impl<M: Message> TypedPublisher<M> {
             what: "put",
             key: self.key.clone(),
             reason: e.to_string(),
-        })
+        })?;
+        let_woken_consumers_run().await;
+        Ok(())
     }
 
     /// Waits until at least one subscriber matches, or the timeout passes; returns whether
@@ -234,6 +244,8 @@ impl RawPublishers {
             what: "put",
             key: key.to_string(),
             reason: e.to_string(),
-        })
+        })?;
+        let_woken_consumers_run().await;
+        Ok(())
     }
 }

@@ -39,6 +39,8 @@ fn end_ns() -> i64 {
 struct Process {
     what: &'static str,
     child: Option<Child>,
+    /// Whether SIGTERM must give exit status 0 (the stock `zenohd` has its own convention).
+    clean_exit: bool,
 }
 
 impl Process {
@@ -58,6 +60,7 @@ impl Process {
         Process {
             what,
             child: Some(child),
+            clean_exit: true,
         }
     }
 
@@ -84,9 +87,10 @@ impl Process {
     /// SIGTERM, then waits for a clean exit.
     async fn stop(self) {
         self.signal("-TERM");
-        let what = self.what;
+        let (what, clean_exit) = (self.what, self.clean_exit);
+        let status = self.wait().await;
         assert!(
-            self.wait().await.success(),
+            status.success() || !clean_exit,
             "{what} exits cleanly on SIGTERM"
         );
     }
@@ -127,7 +131,11 @@ fn router(what: &'static str, config: &str, listen: u16, connect: Option<u16>) -
         args.extend(["-e".into(), endpoint(port)]);
     }
     match std::env::var_os("GEOMAG_ZENOHD") {
-        Some(zenohd) => Process::start_program(what, Path::new(&zenohd), &args),
+        Some(zenohd) => {
+            let mut process = Process::start_program(what, Path::new(&zenohd), &args);
+            process.clean_exit = false;
+            process
+        }
         None => Process::start(what, &[vec!["router".into()], args].concat()),
     }
 }

@@ -373,26 +373,37 @@ async fn a_site_puts_only_its_own_stations_raw_streams() {
     let marker = declare("geomag/DOU/variometer/LEMI025").await.unwrap();
     wait_matching(&marker).await;
 
-    // The forbidden puts first, on the same session and link as the marker: had they passed,
-    // they would arrive before it.
-    other_station
-        .put("forbidden: another station")
-        .await
-        .unwrap();
-    own_outputs
-        .put("forbidden: calibration output")
-        .await
-        .unwrap();
-    marker.put("allowed").await.unwrap();
-
-    let received = bounded("the allowed marker", inbox.recv()).await.unwrap();
+    // The forbidden puts, then the marker, on the same session and link: had the forbidden ones
+    // passed, they would arrive before it. Again until the marker arrives: the test is about what
+    // does not pass, not about how fast the far side's subscription settles.
+    let received = bounded("the allowed marker", async {
+        loop {
+            other_station
+                .put("forbidden: another station")
+                .await
+                .unwrap();
+            own_outputs
+                .put("forbidden: calibration output")
+                .await
+                .unwrap();
+            marker.put("allowed").await.unwrap();
+            if let Ok(Some(received)) =
+                tokio::time::timeout(Duration::from_millis(500), inbox.recv()).await
+            {
+                return received;
+            }
+        }
+    })
+    .await;
     let mut seen = vec![received];
     while let Some(more) = inbox.try_recv() {
         seen.push(more);
     }
-    let keys: Vec<&str> = seen.iter().map(|r| r.key.as_str()).collect();
-    assert_eq!(keys, ["geomag/DOU/variometer/LEMI025"], "received {seen:?}");
-    assert_eq!(seen[0].payload, b"allowed");
+    assert!(
+        seen.iter()
+            .all(|r| r.key == "geomag/DOU/variometer/LEMI025" && r.payload == b"allowed"),
+        "received {seen:?}"
+    );
     let _ = site.close().await;
     let _ = far.close().await;
 }

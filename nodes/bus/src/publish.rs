@@ -49,6 +49,26 @@ async fn let_woken_consumers_run() {
     tokio::task::yield_now().await;
 }
 
+/// Waits until at least one subscriber matches `publisher`, or `timeout` passes; whether one
+/// did.
+async fn wait_for_matching(publisher: &AdvancedPublisher<'static>, timeout: Duration) -> bool {
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        if publisher
+            .matching_status()
+            .await
+            .map(|s| s.matching())
+            .unwrap_or(false)
+        {
+            return true;
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return false;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// Declares an advanced publisher on `key` with blocking congestion control.
 async fn declare_advanced(
     session: &zenoh::Session,
@@ -143,22 +163,7 @@ impl<M: Message> TypedPublisher<M> {
     /// Waits until at least one subscriber matches, or the timeout passes; returns whether
     /// one did.
     pub async fn wait_for_subscriber(&self, timeout: std::time::Duration) -> bool {
-        let deadline = tokio::time::Instant::now() + timeout;
-        loop {
-            if self
-                .inner
-                .matching_status()
-                .await
-                .map(|s| s.matching())
-                .unwrap_or(false)
-            {
-                return true;
-            }
-            if tokio::time::Instant::now() >= deadline {
-                return false;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-        }
+        wait_for_matching(&self.inner, timeout).await
     }
 }
 
@@ -217,6 +222,7 @@ pub struct RawPublishers {
     session: zenoh::Session,
     retention: Retention,
     by_key: HashMap<String, AdvancedPublisher<'static>>,
+    wait_for_subscriber: Option<std::time::Duration>,
 }
 
 impl RawPublishers {
@@ -226,7 +232,17 @@ impl RawPublishers {
             session: session.clone(),
             retention,
             by_key: HashMap::new(),
+            wait_for_subscriber: None,
         }
+    }
+
+    /// Before the first put on a new key, wait up to `timeout` for a subscriber to match: a
+    /// session just opened learns of remote subscribers a moment later, and a sample put before
+    /// that goes nowhere (and a subscriber that sees this publisher's next one first does not
+    /// ask its cache for it).
+    pub fn waiting_for_subscriber(mut self, timeout: Option<std::time::Duration>) -> Self {
+        self.wait_for_subscriber = timeout;
+        self
     }
 
     /// Publishes `payload` on `key` with encoding `application/octet-stream;<schema>`.
@@ -237,6 +253,11 @@ impl RawPublishers {
         if !self.by_key.contains_key(key) {
             let encoding = Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
             let publisher = declare_advanced(&self.session, key, encoding, self.retention).await?;
+            if let Some(timeout) = self.wait_for_subscriber {
+                if !wait_for_matching(&publisher, timeout).await {
+                    tracing::warn!(key, "no subscriber after {timeout:?}; publishing anyway");
+                }
+            }
             self.by_key.insert(key.to_string(), publisher);
         }
         let publisher = &self.by_key[key];

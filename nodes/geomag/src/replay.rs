@@ -14,6 +14,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use zenoh::key_expr::KeyExpr;
 
+/// How long the first put on each key waits for a subscriber to match.
+pub const WAIT_FOR_SUBSCRIBER: Duration = Duration::from_secs(5);
+
 /// Settings of a replay.
 #[derive(Debug, Clone)]
 pub struct ReplayConfig {
@@ -101,7 +104,9 @@ pub async fn run(
             config.files
         );
     }
-    let mut publishers = RawPublishers::new(session, config.retention);
+    // Paced or not, the first sample of each key waits (a little) for its subscribers.
+    let mut publishers = RawPublishers::new(session, config.retention)
+        .waiting_for_subscriber(Some(WAIT_FOR_SUBSCRIBER));
     let mut published = 0;
     let bar = crate::progress::bar(messages.len() as u64, "replay", "messages");
     tokio::pin!(shutdown);

@@ -430,7 +430,7 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
     let port = crate::util::free_port();
     let node_session = listening(port).await;
     let alerts = probe(&node_session, &["geomag/*/calibration/*/alert"]).await;
-    let (stop_tx, node) = crate::util::start_calibration_node(
+    let node = geomag::calibrate::start_embedded(
         &node_session,
         CalibrateConfig {
             overflow: Overflow::Block,
@@ -438,7 +438,8 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
             ..CalibrateConfig::default()
         },
     )
-    .await;
+    .await
+    .unwrap();
     let source = connected(port).await;
     let batch = |from: u64| VariometerBatch {
         station: scenario.station.clone(),
@@ -473,6 +474,5 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
     })
     .await;
     assert!(cleared.kind == AlertKind::Silent && cleared.cleared);
-    let _ = stop_tx.send(());
-    bounded("node stop", node).await.unwrap().unwrap();
+    bounded("node stop", node.stop()).await.unwrap();
 }

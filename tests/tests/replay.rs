@@ -194,9 +194,6 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     let session = geomag_bus::open(geomag_bus::args::embedded_config().unwrap())
         .await
         .unwrap();
-    let recorder_session = session.clone();
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let config = RecordConfig {
         out: out.clone(),
         keys: vec!["replay/**".to_string()],
@@ -207,13 +204,12 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
         status_every: None,
         retention: Retention::default(),
     };
-    let task = tokio::spawn(async move {
-        recording::run(&recorder_session, config, Some(ready_tx), async {
-            let _ = stop_rx.await;
-        })
-        .await
-    });
-    bounded("recorder ready", ready_rx).await.unwrap();
+    let recorder = bounded(
+        "recorder ready",
+        recording::start_embedded(&session, config),
+    )
+    .await
+    .unwrap();
     let source = session.clone();
     let config = ReplayConfig {
         files: vec![recording_path()],
@@ -237,8 +233,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     .await
     .unwrap();
     assert_eq!(published as usize, expected.len());
-    let _ = stop_tx.send(());
-    let report = bounded("recorder stop", task).await.unwrap().unwrap();
+    let report = bounded("recorder stop", recorder.stop()).await.unwrap();
     assert_eq!(report.messages as usize, expected.len(), "{report:?}");
     let again = recording::read(&out).unwrap();
     assert_eq!(

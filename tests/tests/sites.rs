@@ -432,10 +432,15 @@ async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
     wait_listening(sites.port_a).await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn site_b_records_every_sample_published_at_site_a() {
-    let sites = Sites::start(false).await;
+/// Replays at site A, with site A's router restarted mid-stream when `outage` says so (after,
+/// down), and checks that site B recorded every input and the uninterrupted run's matrices,
+/// with no gap.
+async fn replay_and_check_nothing_lost(outage: Option<(Duration, Duration)>) {
+    let mut sites = Sites::start(false).await;
     let replay = replay(sites.port_a, None);
+    if let Some((after, down)) = outage {
+        restart_router_a(&mut sites, after, down).await;
+    }
     sites.until_last_sample_corrected(&mut Vec::new()).await;
     assert!(replay.wait().await.success(), "replay ends by itself");
     let last_seq = *reference_matrices().keys().last().unwrap();
@@ -447,19 +452,14 @@ async fn site_b_records_every_sample_published_at_site_a() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn site_b_records_every_sample_published_at_site_a() {
+    replay_and_check_nothing_lost(None).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_router_restart_within_the_cache_loses_nothing() {
-    let mut sites = Sites::start(false).await;
-    let replay = replay(sites.port_a, None);
     // 2 s down at 1 000×: half an hour of data published while site A has no router.
-    restart_router_a(&mut sites, Duration::from_secs(15), Duration::from_secs(2)).await;
-    sites.until_last_sample_corrected(&mut Vec::new()).await;
-    assert!(replay.wait().await.success(), "replay ends by itself");
-    let last_seq = *reference_matrices().keys().last().unwrap();
-    let recorded = sites.finish(Some(last_seq)).await;
-    assert_every_input_recorded(&recorded);
-    assert_matrices_are_the_uninterrupted_runs(&recorded);
-    assert!(gap_alerts(&recorded, "recorder").is_empty());
-    assert!(gap_alerts(&recorded, "calibrate").is_empty());
+    replay_and_check_nothing_lost(Some((Duration::from_secs(15), Duration::from_secs(2)))).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

@@ -68,31 +68,6 @@ pub async fn wait_listening(port: u16) {
     .await;
 }
 
-/// A running calibration node: send on the first to stop it, await the second for its report.
-pub type RunningNode = (
-    tokio::sync::oneshot::Sender<()>,
-    tokio::task::JoinHandle<anyhow::Result<Report>>,
-);
-
-/// Starts a calibration node on `session` and waits until it has subscribed.
-pub async fn start_calibration_node(
-    session: &zenoh::Session,
-    config: CalibrateConfig,
-) -> RunningNode {
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let node = tokio::spawn(calibrate::run(
-        session.clone(),
-        config,
-        Some(ready_tx),
-        async {
-            let _ = stop_rx.await;
-        },
-    ));
-    bounded("calibration node ready", ready_rx).await.unwrap();
-    (stop_tx, node)
-}
-
 /// Runs a fresh calibration node in a session of its own, lets `feed` publish from another
 /// session, waits until the node has corrected each station's last sample (`last_sample`),
 /// stops it, and returns everything it published, in order, with its report.
@@ -111,14 +86,15 @@ where
         &["geomag/*/calibration/*/*", "geomag/*/corrected/*"],
     )
     .await;
-    let (stop_tx, node) = start_calibration_node(
+    let node = calibrate::start_embedded(
         &node_session,
         CalibrateConfig {
             overflow: Overflow::Block,
             ..CalibrateConfig::default()
         },
     )
-    .await;
+    .await
+    .unwrap();
     let source = connected(port).await;
     bounded("publishing", feed(source.clone())).await;
 
@@ -139,11 +115,7 @@ where
         }
     })
     .await;
-    let _ = stop_tx.send(());
-    let report = bounded("calibration node stop", node)
-        .await
-        .unwrap()
-        .unwrap();
+    let report = bounded("calibration node stop", node.stop()).await.unwrap();
     // The probe shares the node's session: everything published is already queued.
     while let Some(received) = probe.try_recv() {
         seen.push(received);

@@ -52,6 +52,10 @@ pub fn client_of(router: &str) -> BusArgs {
     }
 }
 
+/// A command prefix (program and arguments, split on spaces) that the calibration node's
+/// process runs under, e.g. `valgrind --tool=massif --massif-out-file=/tmp/node.%p`.
+pub const NODE_WRAPPER_VAR: &str = "GEOMAG_BENCH_NODE_WRAPPER";
+
 /// A running child process.
 pub struct Process {
     role: String,
@@ -67,7 +71,17 @@ impl Process {
     /// The process cannot start, or exits before it is ready.
     pub fn start(role: &str, args: &[String]) -> Result<Process> {
         let exe = std::env::current_exe().context("the bench executable")?;
-        let mut child = Command::new(exe)
+        // A profiler in front of the calibration node (its memory and time, not the bench's).
+        let wrapper = std::env::var(NODE_WRAPPER_VAR).unwrap_or_default();
+        let mut command = match wrapper.split_whitespace().collect::<Vec<_>>().split_first() {
+            Some((program, wrapper_args)) if role == "calibrate" => {
+                let mut command = Command::new(program);
+                command.args(wrapper_args).arg(exe);
+                command
+            }
+            _ => Command::new(exe),
+        };
+        let mut child = command
             .env(ROLE_VAR, role)
             .args(args)
             .stdin(Stdio::piped())

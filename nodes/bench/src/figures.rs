@@ -357,23 +357,19 @@ async fn declare_raw_publishers(
 }
 
 async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<()> {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    loop {
-        if publisher
+    let matched = geomag_bus::wait_until(Duration::from_secs(10), || async {
+        publisher
             .matching_status()
             .await
-            .map(|s| s.matching())
-            .unwrap_or(false)
-        {
-            // Every subscriber declared before `ready` is known a moment after the first.
-            tokio::time::sleep(Duration::from_millis(300)).await;
-            return Ok(());
-        }
-        if Instant::now() > deadline {
-            bail!("no subscriber matched {} in 10 s", publisher.key_expr());
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
+            .is_ok_and(|s| s.matching())
+    })
+    .await;
+    if !matched {
+        bail!("no subscriber matched {} in 10 s", publisher.key_expr());
     }
+    // Every subscriber declared before `ready` is known a moment after the first.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    Ok(())
 }
 
 /// Replays `selection` from this process through a router into a calibration node and a
@@ -844,6 +840,25 @@ pub fn node_memory(
         field(&fields, "peak_kb").unwrap_or(0),
         m,
     ))
+}
+
+/// The memory figures' (stations, window in days): `GEOMAG_BENCH_MEMORY` (e.g. `100x4,1000x2`)
+/// or the sizes'.
+fn memory_sizes(sizes: &Sizes) -> Result<Vec<(usize, u64)>> {
+    let Ok(list) = std::env::var("GEOMAG_BENCH_MEMORY") else {
+        return Ok(sizes.memory.clone());
+    };
+    list.split(',')
+        .map(|item| {
+            let (n, days) = item
+                .split_once('x')
+                .with_context(|| format!("GEOMAG_BENCH_MEMORY: {item:?} is not STATIONSxDAYS"))?;
+            Ok((
+                n.trim().parse().context("GEOMAG_BENCH_MEMORY: stations")?,
+                days.trim().parse().context("GEOMAG_BENCH_MEMORY: days")?,
+            ))
+        })
+        .collect()
 }
 
 /// Where the pipeline's time goes: each stage of the in-process replay run alone on one
@@ -1347,7 +1362,7 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
 
     // 4. Memory.
     if wanted("memory") {
-        for &(n, days) in &sizes.memory {
+        for (n, days) in memory_sizes(sizes)? {
             let spots = session::full_window_spots(days);
             let name = format!(
                 "peak RSS, calibration node, {n} station{} × {spots} spots ({days}-day window)",

@@ -14,7 +14,7 @@ pub mod shutdown;
 
 pub use args::{BusArgs, BusError};
 pub use inbox::{Inbox, Overflow, Received};
-pub use publish::{Publishers, RawPublishers, Retention, TypedPublisher};
+pub use publish::{wait_until, Publishers, RawPublishers, Retention, TypedPublisher};
 
 /// Opens a zenoh session.
 ///

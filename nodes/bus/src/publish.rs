@@ -49,17 +49,15 @@ async fn let_woken_consumers_run() {
     tokio::task::yield_now().await;
 }
 
-/// Waits until at least one subscriber matches `publisher`, or `timeout` passes; whether one
-/// did.
-async fn wait_for_matching(publisher: &AdvancedPublisher<'static>, timeout: Duration) -> bool {
+/// Polls `condition` every 20 ms until it holds or `timeout` passes; whether it held. The one
+/// way to wait for a route (a matching subscriber) to exist, for every kind of publisher.
+pub async fn wait_until<F>(timeout: Duration, mut condition: impl FnMut() -> F) -> bool
+where
+    F: std::future::Future<Output = bool>,
+{
     let deadline = tokio::time::Instant::now() + timeout;
     loop {
-        if publisher
-            .matching_status()
-            .await
-            .map(|s| s.matching())
-            .unwrap_or(false)
-        {
+        if condition().await {
             return true;
         }
         if tokio::time::Instant::now() >= deadline {
@@ -67,6 +65,18 @@ async fn wait_for_matching(publisher: &AdvancedPublisher<'static>, timeout: Dura
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+}
+
+/// Waits until at least one subscriber matches `publisher`, or `timeout` passes; whether one
+/// did.
+async fn wait_for_matching(publisher: &AdvancedPublisher<'static>, timeout: Duration) -> bool {
+    wait_until(timeout, || async {
+        publisher
+            .matching_status()
+            .await
+            .is_ok_and(|s| s.matching())
+    })
+    .await
 }
 
 /// Declares an advanced publisher on `key` with blocking congestion control.

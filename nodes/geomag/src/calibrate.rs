@@ -239,6 +239,25 @@ fn log_refused(count: u64, key: &str, reason: &str) {
     }
 }
 
+/// A calibration node running as a task of this process (jobs, tests, embedded runs).
+pub type EmbeddedNode = crate::embedded::Embedded<Report>;
+
+/// Starts a calibration node on `session` as a task of this process and waits until it has
+/// subscribed.
+///
+/// # Errors
+/// The node failed before subscribing (its error).
+pub async fn start_embedded(
+    session: &zenoh::Session,
+    config: CalibrateConfig,
+) -> Result<EmbeddedNode> {
+    let session = session.clone();
+    crate::embedded::Embedded::start("the calibration node", |ready, shutdown| {
+        run(session, config, Some(ready), shutdown)
+    })
+    .await
+}
+
 /// Runs the node until `shutdown` completes; then drains its queue, makes every pending spot
 /// due (as at the end of an input), publishes what follows and returns. A node with a state
 /// directory does not make its pending spots due when it stops: it saves them, and its next

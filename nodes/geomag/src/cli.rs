@@ -12,6 +12,7 @@ use geomag_calibration::feed::{batches, Record};
 use geomag_calibration::AdoptionModel;
 use geomag_calibration::{CalibratorSettings, FitSettings, MonitorSettings, RobustRule, Window};
 use geomag_messages::time::{parse_duration, NANOS_PER_DAY, NANOS_PER_SECOND};
+use geomag_messages::VariometerSample;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -647,52 +648,47 @@ pub async fn variometer(
         crate::progress::parse_status_every(&args.status_every)?,
     );
     let live = matches!(args.pace, Pace::Rate(r) if r == 1.0);
-    let published = match &args.source {
-        VariometerSource::Sim(seed) => {
-            let station = args.station.clone().unwrap_or_else(|| "SIM".to_string());
-            let scenario = if live {
-                live_scenario(*seed, &station, &args.sensor, "autodif")
-            } else {
-                sources::scenario(*seed, &station, &args.sensor, "autodif")
-            };
-            let now = wall_clock_ns();
-            let first = if live {
-                ((now - scenario.start_ns) / scenario.sample_interval_ns).max(0) as u64
-            } else {
-                0
-            };
-            let samples = (first..scenario.sample_count()).map(|k| scenario.variometer_sample(k));
-            let records =
-                batches(samples, args.batch, &station, &args.sensor).map(Record::Variometer);
-            let records = status.count(records);
-            feeder::publish(
-                &session,
-                bus.retention(),
-                records,
-                args.pace,
-                wait_for(args.pace),
-                shutdown,
-            )
-            .await?
-        }
-        VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
-            let series =
-                sources::load_variometer_file(path, args.station.as_deref(), &args.sensor)?;
-            tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
-            let records = batches(series.samples, args.batch, &series.station, &series.sensor)
-                .map(Record::Variometer);
-            let records = status.count(records);
-            feeder::publish(
-                &session,
-                bus.retention(),
-                records,
-                args.pace,
-                wait_for(args.pace),
-                shutdown,
-            )
-            .await?
-        }
-    };
+    // The simulation generates its samples as they are published; a file is read whole.
+    let (samples, station, sensor): (Box<dyn Iterator<Item = VariometerSample> + Send>, _, _) =
+        match &args.source {
+            VariometerSource::Sim(seed) => {
+                let station = args.station.clone().unwrap_or_else(|| "SIM".to_string());
+                let scenario = if live {
+                    live_scenario(*seed, &station, &args.sensor, "autodif")
+                } else {
+                    sources::scenario(*seed, &station, &args.sensor, "autodif")
+                };
+                let first = if live {
+                    let now = wall_clock_ns();
+                    ((now - scenario.start_ns) / scenario.sample_interval_ns).max(0) as u64
+                } else {
+                    0
+                };
+                let samples =
+                    (first..scenario.sample_count()).map(move |k| scenario.variometer_sample(k));
+                (Box::new(samples), station, args.sensor.clone())
+            }
+            VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
+                let series =
+                    sources::load_variometer_file(path, args.station.as_deref(), &args.sensor)?;
+                tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
+                (
+                    Box::new(series.samples.into_iter()),
+                    series.station,
+                    series.sensor,
+                )
+            }
+        };
+    let records = batches(samples, args.batch, &station, &sensor).map(Record::Variometer);
+    let published = feeder::publish(
+        &session,
+        bus.retention(),
+        status.count(records),
+        args.pace,
+        wait_for(args.pace),
+        shutdown,
+    )
+    .await?;
     status.stop();
     tracing::info!(?published, "variometer source done");
     let _ = session.close().await;

@@ -161,30 +161,12 @@ async fn calibrate_on_embedded_bus(
                 status_every: None,
                 retention: Retention::default(),
             };
-            let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-            let session = session.clone();
-            let task = tokio::spawn(async move {
-                recording::run(&session, config, Some(ready_tx), async {
-                    let _ = stop_rx.await;
-                })
-                .await
-            });
-            if ready_rx.await.is_err() {
-                return Err(task
-                    .await
-                    .context("the recorder failed")?
-                    .err()
-                    .unwrap_or_else(|| anyhow::anyhow!("the recorder did not start")));
-            }
-            Some((stop_tx, task))
+            Some(recording::start_embedded(&session, config).await?)
         }
         None => None,
     };
     let outputs = format!("geomag/{}/calibration/{}/*", series.station, series.sensor);
     let collector = Inbox::subscribe(&session, &[outputs], 1 << 20, Overflow::Block).await?;
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let config = CalibrateConfig {
         stations: series.station.clone(),
         calibrator: settings.clone(),
@@ -193,17 +175,7 @@ async fn calibrate_on_embedded_bus(
         variometer_silent_after: None,
         ..CalibrateConfig::default()
     };
-    let node = tokio::spawn(calibrate::run(
-        session.clone(),
-        config,
-        Some(ready_tx),
-        async {
-            let _ = stop_rx.await;
-        },
-    ));
-    ready_rx
-        .await
-        .context("the calibration node did not start")?;
+    let node = calibrate::start_embedded(&session, config).await?;
     let records = merged(
         batches(
             series.samples.iter().copied(),
@@ -230,11 +202,9 @@ async fn calibrate_on_embedded_bus(
     .await?;
     bar.finish_and_clear();
     // In-process delivery is synchronous: every input is queued at the node by now.
-    let _ = stop_tx.send(());
-    let report = node.await.context("the calibration node failed")??;
-    if let Some((stop, task)) = recorder {
-        let _ = stop.send(());
-        let recorded = task.await.context("the recorder failed")??;
+    let report = node.stop().await?;
+    if let Some(recorder) = recorder {
+        let recorded = recorder.stop().await?;
         tracing::info!(messages = recorded.messages, "session recorded");
     }
     let (mut matrices, mut baselines, mut diagnostics, mut alerts) =

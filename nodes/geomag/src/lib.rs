@@ -21,6 +21,7 @@ pub mod calibrate;
 pub mod calibration_file;
 pub mod cli;
 pub mod corrected;
+pub mod embedded;
 pub mod export;
 pub mod feeder;
 pub mod gaps;

@@ -221,6 +221,22 @@ async fn report_gap(
     Ok(())
 }
 
+/// Starts a recorder on `session` as a task of this process and waits until it has
+/// subscribed.
+///
+/// # Errors
+/// The recorder failed before subscribing (its error).
+pub async fn start_embedded(
+    session: &zenoh::Session,
+    config: RecordConfig,
+) -> Result<crate::embedded::Embedded<RecordReport>> {
+    let session = session.clone();
+    crate::embedded::Embedded::start("the recorder", |ready, shutdown| async move {
+        run(&session, config, Some(ready), shutdown).await
+    })
+    .await
+}
+
 /// Records until `shutdown`, then drains the queue and finishes the file.
 ///
 /// # Errors

@@ -380,27 +380,157 @@ pub fn write(
     out
 }
 
+/// Room for one value written by the fast path: at most 17 bytes (sign, 13 integer digits as
+/// |v|·100 may round up to 10¹⁴, point, 2 decimals).
+const VALUE_FIELD: usize = 20;
+
+/// Bytes of a data line when every field takes the fast path: 30 for the date, time and day
+/// of year, one field per value, the line end.
+const LINE_BUFFER: usize = 30 + 4 * VALUE_FIELD + 1;
+
 /// Appends one data line.
+///
+/// The digits are written straight into a stack buffer, which is appended once: the `fmt`
+/// machinery (`{:04}`, `{:10.2}`) took most of the time of writing a 1 Hz day. The output is
+/// byte for byte what `write!` with those formats gives; a year outside 0–9999 and a value the
+/// fast path cannot round with certainty (see [`value_10_2`]) go through `write!` itself.
 pub fn write_data_line(out: &mut String, t_ns: i64, row: &[f64; 4], fills: &[f64; 4]) {
+    let mut line = [b' '; LINE_BUFFER];
+    let mut len = 0;
     let c = Civil::from_nanos(t_ns);
-    let millis = c.nanos / 1_000_000;
-    let _ = write!(
-        out,
-        "{:04}-{:02}-{:02} {:02}:{:02}:{:02}.{:03} {:03}   ",
-        c.year,
-        c.month,
-        c.day,
-        c.hour,
-        c.minute,
-        c.second,
-        millis,
-        time::day_of_year(c.year, c.month, c.day)
-    );
+    // Always so for i64 nanoseconds (1677 to 2262); `{:04}` pads a shorter year and writes a
+    // negative one as `-001`, which the fast path does not attempt.
+    if (0..=9999).contains(&c.year) {
+        date_time(&mut line, &c);
+        len = 30;
+    } else {
+        let _ = write!(
+            out,
+            "{:04}-{:02}-{:02} {:02}:{:02}:{:02}.{:03} {:03}   ",
+            c.year,
+            c.month,
+            c.day,
+            c.hour,
+            c.minute,
+            c.second,
+            c.nanos / 1_000_000,
+            time::day_of_year(c.year, c.month, c.day)
+        );
+    }
     for (v, fill) in row.iter().zip(fills) {
         let v = if v.is_finite() { *v } else { *fill };
-        let _ = write!(out, "{v:10.2}");
+        let field: &mut [u8; VALUE_FIELD] = (&mut line[len..len + VALUE_FIELD])
+            .try_into()
+            .expect("a whole field");
+        match value_10_2(field, v) {
+            Some(n) => len += n,
+            None => {
+                out.push_str(ascii(&line[..len]));
+                len = 0;
+                let _ = write!(out, "{v:10.2}");
+            }
+        }
     }
-    out.push('\n');
+    line[len] = b'\n';
+    out.push_str(ascii(&line[..=len]));
+}
+
+/// The bytes written by the fast paths, which are ASCII.
+fn ascii(bytes: &[u8]) -> &str {
+    std::str::from_utf8(bytes).expect("data line bytes are ASCII")
+}
+
+/// Writes `YYYY-MM-DD hh:mm:ss.sss DDD   ` (30 bytes, a year in 0–9999) into `line[..30]`,
+/// as `{:04}-{:02}-{:02} {:02}:{:02}:{:02}.{:03} {:03}   ` does.
+fn date_time(line: &mut [u8; LINE_BUFFER], c: &Civil) {
+    fn digits<const N: usize>(slot: &mut [u8], mut value: u32) {
+        for byte in slot[..N].iter_mut().rev() {
+            *byte = b'0' + (value % 10) as u8;
+            value /= 10;
+        }
+    }
+    let year = c.year as u32;
+    digits::<4>(&mut line[0..], year);
+    line[4] = b'-';
+    digits::<2>(&mut line[5..], c.month);
+    line[7] = b'-';
+    digits::<2>(&mut line[8..], c.day);
+    line[10] = b' ';
+    digits::<2>(&mut line[11..], c.hour);
+    line[13] = b':';
+    digits::<2>(&mut line[14..], c.minute);
+    line[16] = b':';
+    digits::<2>(&mut line[17..], c.second);
+    line[19] = b'.';
+    digits::<3>(&mut line[20..], c.nanos / 1_000_000);
+    line[23] = b' ';
+    digits::<3>(&mut line[24..], day_of_year(c));
+    line[27..30].fill(b' ');
+}
+
+/// Day of the year of a broken-down time, equal to [`time::day_of_year`] without its two
+/// calls of `days_from_civil`.
+fn day_of_year(c: &Civil) -> u32 {
+    const BEFORE_MONTH: [u32; 12] = [0, 31, 59, 90, 120, 151, 181, 212, 243, 273, 304, 334];
+    let leap_day = u32::from(c.month > 2 && time::is_leap_year(c.year));
+    BEFORE_MONTH[(c.month - 1) as usize] + c.day + leap_day
+}
+
+/// Writes `v` as `{:10.2}` would into `field`, returning the number of bytes, when that can be
+/// done without the exact decimal expansion of `v`; `None` otherwise (nothing to use).
+///
+/// `{:.2}` rounds the exact binary value of `v` to two decimals (ties to even, which only
+/// odd multiples of 1/8 reach), prints a minus sign for every negative value, -0.0 and values
+/// rounding to zero included, and `{:10}` pads with spaces on the left to 10 bytes, never
+/// truncating. Here `s = |v| · 100` is rounded by the multiplication by at most half an ulp,
+/// less than `s · 2⁻⁵³` (for a subnormal `s`, less than 2⁻¹⁰⁷⁴, far below a half). When the fraction of `s` is further than `s · 10⁻¹⁵` from ½, the
+/// exact product lies on the same side of the same half-integer, so both round to the same
+/// integer `n`, and `n` printed with a point before its last two digits is the exact answer.
+/// Values with `|v| ≥ 10¹²`, non-finite values and near-ties take `None`.
+fn value_10_2(field: &mut [u8; VALUE_FIELD], v: f64) -> Option<usize> {
+    let a = v.abs();
+    // Infinity is not below the bound either.
+    if a.is_nan() || a >= 1e12 {
+        return None;
+    }
+    let s = a * 100.0;
+    // s < 10¹⁴ < 2⁶³: the conversion truncates, i.e. takes the floor; `s - whole` is exact.
+    let whole = s as u64;
+    let fraction = s - whole as f64;
+    if (fraction - 0.5).abs() <= s * 1e-15 {
+        return None;
+    }
+    let n = whole + u64::from(fraction > 0.5);
+    // Bytes of the text: the integer part (at least one digit), the point, two decimals, the
+    // sign; at most 13 + 3 + 1 = 17 as n ≤ 10¹⁴.
+    let mut integer_digits = 1;
+    let mut rest = n / 100;
+    while rest >= 10 {
+        integer_digits += 1;
+        rest /= 10;
+    }
+    let negative = v.is_sign_negative();
+    let width = (integer_digits + 3 + usize::from(negative)).max(10);
+    // Spaces on the left, then the text right-aligned in `width`, written from the right.
+    field.fill(b' ');
+    let mut n = n;
+    let mut at = width;
+    for _ in 0..2 {
+        at -= 1;
+        field[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+    }
+    at -= 1;
+    field[at] = b'.';
+    for _ in 0..integer_digits {
+        at -= 1;
+        field[at] = b'0' + (n % 10) as u8;
+        n /= 10;
+    }
+    if negative {
+        field[at - 1] = b'-';
+    }
+    Some(width)
 }
 
 /// Splits times (in increasing order) into UTC days: `(day start, index range)` per day.
@@ -455,5 +585,313 @@ pub fn interval_text(interval_ns: i64) -> String {
         format!("{}-minute", interval_ns / (60 * NANOS_PER_SECOND))
     } else {
         format!("{seconds}-second")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The data-line writer as it was before the fast paths: the reference the output must
+    /// equal byte for byte.
+    fn reference_write_data_line(out: &mut String, t_ns: i64, row: &[f64; 4], fills: &[f64; 4]) {
+        let c = Civil::from_nanos(t_ns);
+        let millis = c.nanos / 1_000_000;
+        let _ = write!(
+            out,
+            "{:04}-{:02}-{:02} {:02}:{:02}:{:02}.{:03} {:03}   ",
+            c.year,
+            c.month,
+            c.day,
+            c.hour,
+            c.minute,
+            c.second,
+            millis,
+            time::day_of_year(c.year, c.month, c.day)
+        );
+        for (v, fill) in row.iter().zip(fills) {
+            let v = if v.is_finite() { *v } else { *fill };
+            let _ = write!(out, "{v:10.2}");
+        }
+        out.push('\n');
+    }
+
+    /// Deterministic pseudo-random numbers (xorshift64*).
+    struct XorShift(u64);
+
+    impl XorShift {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+        }
+
+        /// Uniform in [0, 1).
+        fn unit(&mut self) -> f64 {
+            (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// The fast path's text for `v`, if it takes `v`.
+    fn fast(v: f64) -> Option<String> {
+        let mut field = [0u8; VALUE_FIELD];
+        value_10_2(&mut field, v).map(|n| ascii(&field[..n]).to_string())
+    }
+
+    /// Checks the fast path against `{:10.2}`; whether it took `v`.
+    fn check_value(v: f64) -> bool {
+        let fast = fast(v);
+        if let Some(text) = &fast {
+            assert_eq!(*text, format!("{v:10.2}"), "{v:e} ({:#018x})", v.to_bits());
+        }
+        fast.is_some()
+    }
+
+    /// Checks a whole line with `v` in it against the reference, and the fast path.
+    fn check_line(v: f64) -> bool {
+        let row = [v, -v, 1.0, v];
+        let (mut ours, mut theirs) = (String::new(), String::new());
+        write_data_line(&mut ours, 1_600_000_000_000_000_000, &row, &[MISSING; 4]);
+        reference_write_data_line(&mut theirs, 1_600_000_000_000_000_000, &row, &[MISSING; 4]);
+        assert_eq!(ours, theirs, "{v:e}");
+        check_value(v)
+    }
+
+    /// [`check_line`] for one value in 16, [`check_value`] for the others.
+    fn check(i: usize, v: f64) -> bool {
+        if i.is_multiple_of(16) {
+            check_line(v)
+        } else {
+            check_value(v)
+        }
+    }
+
+    #[test]
+    fn values_match_the_fmt_machinery() {
+        let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
+        let mut fast_taken = 0;
+        let count = 400_000;
+        for i in 0..count {
+            // Magnitudes 1e-4 to 1e12, log-uniform, both signs.
+            let v = 10f64.powf(-4.0 + 16.0 * rng.unit());
+            let v = if i % 2 == 0 { v } else { -v };
+            if check(i, v) {
+                fast_taken += 1;
+            }
+        }
+        // Near-ties are rare: nearly every value takes the fast path.
+        assert!(fast_taken > count * 99 / 100, "{fast_taken} of {count}");
+
+        // Values with two decimals as files carry them (and their neighbours in binary), which
+        // are never ties but sit close to the half-cent boundaries when computed.
+        for i in 0..200_000 {
+            let cents = (rng.next() % 20_000_000) as i64 - 10_000_000;
+            let v = cents as f64 / 100.0;
+            assert!(check(i, v), "{v} should take the fast path");
+            check(i + 1, f64::from_bits(v.to_bits() + 1));
+            check(i + 2, f64::from_bits(v.to_bits().wrapping_sub(1)));
+            // Half-cents: v ± 0.005, most of them not exact ties in binary.
+            let half = (2 * cents + if i % 2 == 0 { 1 } else { -1 }) as f64 / 200.0;
+            check(i + 3, half);
+            check(i + 4, f64::from_bits(half.to_bits() + 1));
+            check(i + 5, f64::from_bits(half.to_bits().wrapping_sub(1)));
+        }
+
+        // Random bit patterns: every exponent, subnormals, NaNs and infinities (a line writes
+        // the fill for those; the fast path must refuse them).
+        for i in 0..200_000 {
+            check(i, f64::from_bits(rng.next()));
+        }
+    }
+
+    #[test]
+    fn edge_values_match_the_fmt_machinery() {
+        let edges = [
+            0.125,
+            0.375,
+            0.625,
+            0.875,
+            2.675,
+            1.005,
+            1.015,
+            1.025,
+            0.005,
+            0.015,
+            0.045,
+            -0.005,
+            -0.004,
+            -0.001,
+            -0.0,
+            0.0,
+            0.5,
+            1.5,
+            2.5,
+            -2.5,
+            99999.0,
+            88888.0,
+            99998.995,
+            9999999.99,
+            9999999.995,
+            -999999.995,
+            10000000.0,
+            12345678.9,
+            -1234567.891,
+            999_999_999_999.99,
+            999_999_999_999.995,
+            1e12,
+            -1e12,
+            f64::from_bits(1e12f64.to_bits() - 1),
+            -f64::from_bits(1e12f64.to_bits() - 1),
+            f64::from_bits(1e11f64.to_bits() - 1),
+            -f64::from_bits(1e11f64.to_bits() - 1),
+            1e15 + 0.5,
+            4503599627370495.5,
+            f64::MAX,
+            f64::MIN,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            5e-324,
+            -5e-324,
+            1e-310,
+            f64::EPSILON,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for v in edges {
+            check_line(v);
+        }
+        // What the fast path says on the cases the formatting is subtle about.
+        assert_eq!(fast(-0.0).as_deref(), Some("     -0.00"));
+        assert_eq!(fast(-0.004).as_deref(), Some("     -0.00"));
+        assert_eq!(fast(-5e-324).as_deref(), Some("     -0.00"));
+        // -0.005 is a little beyond -0.005 in binary and `{:.2}` gives -0.01, but |v|·100
+        // rounds to exactly 0.5: `write!` has to decide.
+        assert_eq!(format!("{:10.2}", -0.005), "     -0.01");
+        assert_eq!(fast(-0.005), None);
+        assert_eq!(fast(12345678.9).as_deref(), Some("12345678.90"));
+        assert_eq!(fast(-1234567.891).as_deref(), Some("-1234567.89"));
+        assert_eq!(fast(99999.0).as_deref(), Some("  99999.00"));
+        // The widest: just below the bound, |v|·100 rounds up to 10¹⁴.
+        let below = -f64::from_bits(1e12f64.to_bits() - 1);
+        assert_eq!(fast(below).as_deref(), Some("-1000000000000.00"));
+        // Exact ties (odd multiples of 1/8) and near-ties go to `write!`, which rounds ties to
+        // even: 0.125 gives 0.12, 0.375 gives 0.38.
+        for tie in [0.125, 0.375, -0.625, 2.675, 1.005, 9999999.995] {
+            assert_eq!(fast(tie), None, "{tie}");
+        }
+        assert_eq!(format!("{:10.2}", 0.125), "      0.12");
+        assert_eq!(format!("{:10.2}", 0.375), "      0.38");
+        for big in [1e12, f64::MAX, f64::NAN, f64::INFINITY] {
+            assert_eq!(fast(big), None, "{big}");
+        }
+    }
+
+    #[test]
+    fn fills_replace_non_finite_values_as_before() {
+        let fills = [MISSING, NOT_RECORDED, f64::NAN, f64::INFINITY];
+        for row in [
+            [f64::NAN; 4],
+            [f64::INFINITY, f64::NEG_INFINITY, f64::NAN, 1.0],
+            [21027.32, 16.56, 43859.29, f64::NAN],
+        ] {
+            let (mut ours, mut theirs) = (String::new(), String::new());
+            write_data_line(&mut ours, 0, &row, &fills);
+            reference_write_data_line(&mut theirs, 0, &row, &fills);
+            assert_eq!(ours, theirs);
+        }
+    }
+
+    #[test]
+    fn date_and_time_match_the_fmt_machinery() {
+        let row = [21027.32, 16.56, 43859.29, 88888.0];
+        let check = |t_ns: i64| {
+            let (mut ours, mut theirs) = (String::new(), String::new());
+            write_data_line(&mut ours, t_ns, &row, &[MISSING; 4]);
+            reference_write_data_line(&mut theirs, t_ns, &row, &[MISSING; 4]);
+            assert_eq!(ours, theirs, "{t_ns}");
+        };
+        // Every whole day that i64 nanoseconds reach (1677-09-22 to 2262-04-10: leap years,
+        // 1700, 1800, 1900, 2100, 2200 not leap, 2000 leap, day 366, before and after 1970),
+        // at its first and last nanosecond and a pseudo-random time of day with millisecond
+        // and sub-millisecond fractions.
+        let mut rng = XorShift(12345);
+        let first = i64::MIN.div_euclid(NANOS_PER_DAY) + 1;
+        let last = i64::MAX.div_euclid(NANOS_PER_DAY) - 1;
+        assert_eq!(Civil::from_nanos(first * NANOS_PER_DAY).year, 1677);
+        assert_eq!(Civil::from_nanos(last * NANOS_PER_DAY).year, 2262);
+        for day in first..=last {
+            let start = day * NANOS_PER_DAY;
+            check(start);
+            check(start + NANOS_PER_DAY - 1);
+            check(start + (rng.next() % NANOS_PER_DAY as u64) as i64);
+        }
+        let last_of_2020 = time::days_from_civil(2020, 12, 31) * NANOS_PER_DAY;
+        let mut line = String::new();
+        write_data_line(&mut line, last_of_2020 + 1_500_000, &row, &[MISSING; 4]);
+        assert!(line.starts_with("2020-12-31 00:00:00.001 366   "), "{line}");
+        // Instants over the whole range, and its ends.
+        for _ in 0..200_000 {
+            check(rng.next() as i64);
+        }
+        for t_ns in [i64::MIN, i64::MAX, -1, 0, 1, -NANOS_PER_DAY] {
+            check(t_ns);
+        }
+        // Day of year against the calendar's own, over years i64 nanoseconds do not reach too.
+        for day in time::days_from_civil(-401, 1, 1)..time::days_from_civil(10_001, 1, 1) {
+            let (year, month, day) = time::civil_from_days(day);
+            let c = Civil {
+                year,
+                month,
+                day,
+                hour: 0,
+                minute: 0,
+                second: 0,
+                nanos: 0,
+            };
+            assert_eq!(
+                day_of_year(&c),
+                time::day_of_year(c.year, c.month, c.day),
+                "{c:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_shared_1hz_day_is_written_as_before() {
+        let path = format!(
+            "{}/../../../shared/data/magpy/example5.sec",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let file = IagaFile::parse(&text).unwrap();
+        assert_eq!(file.times_ns.len(), 86_400);
+        let header = IagaHeader {
+            fields: file.header.clone(),
+            comments: file.comments.clone(),
+            station: file.station.clone(),
+            elements: file.elements.clone(),
+        };
+        for fills in [[MISSING; 4], [MISSING, MISSING, MISSING, NOT_RECORDED]] {
+            let written = write(&header, &file.times_ns, &file.values, fills);
+            let mut expected = write(&header, &[], &[], fills);
+            for (t_ns, row) in file.times_ns.iter().zip(&file.values) {
+                reference_write_data_line(&mut expected, *t_ns, row, &fills);
+            }
+            assert!(
+                written == expected,
+                "the written day differs from the reference"
+            );
+        }
+        // And the values a correction computes: the day's rows scaled and shifted.
+        let mut ours = String::new();
+        let mut theirs = String::new();
+        for (t_ns, row) in file.times_ns.iter().zip(&file.values) {
+            let computed = row.map(|v| v * 1.000_137 - 17.372_905_1);
+            write_data_line(&mut ours, *t_ns, &computed, &[MISSING; 4]);
+            reference_write_data_line(&mut theirs, *t_ns, &computed, &[MISSING; 4]);
+        }
+        assert!(ours == theirs, "computed values are written differently");
     }
 }

@@ -824,6 +824,8 @@ pub fn node_memory(
         anyhow::Ok(())
     })?;
     let fields = node.done()?;
+    // Waits for the exit: a profiler wrapping the node writes its report then.
+    node.stop()?;
     runtime
         .block_on(async { session.close().await })
         .map_err(zerr("closing"))?;

@@ -159,11 +159,115 @@ struct SensorState {
     repeats_until_ns: Option<i64>,
 }
 
+/// A spot as its station keeps it: the message without the ids the station already holds.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct KeptSpot {
+    t_ns: i64,
+    xyz: [f64; 3],
+    f: f64,
+    d_deg: f64,
+    i_deg: f64,
+    sigma: Option<[f64; 3]>,
+    /// Index of the spot's (instrument, pier) in [`KeptSpots::sources`].
+    source: usize,
+}
+
+/// The spots a station keeps for sensors that appear later (the last window's worth), in
+/// [`SpotKey`] order. Compact: a full 4-day window is a few hundred spots per station, and a
+/// node serves many stations.
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
+struct KeptSpots {
+    spots: VecDeque<KeptSpot>,
+    /// The distinct (instrument, pier) of the kept spots.
+    sources: Vec<(String, String)>,
+}
+
+impl KeptSpots {
+    fn key(spot: &KeptSpot) -> SpotKey {
+        (spot.t_ns, spot.xyz.map(f64::to_bits))
+    }
+
+    /// Where `key` is, or would be inserted.
+    fn position(&self, key: &SpotKey) -> Result<usize, usize> {
+        self.spots.binary_search_by(|s| KeptSpots::key(s).cmp(key))
+    }
+
+    fn contains(&self, key: &SpotKey) -> bool {
+        self.position(key).is_ok()
+    }
+
+    fn insert(&mut self, spot: &AbsoluteSpot) {
+        let key = spot_key(spot);
+        let Err(at) = self.position(&key) else {
+            return;
+        };
+        let source = (spot.instrument.as_str(), spot.pier.as_str());
+        let source = match self
+            .sources
+            .iter()
+            .position(|(i, p)| (i.as_str(), p.as_str()) == source)
+        {
+            Some(k) => k,
+            None => {
+                self.sources
+                    .push((spot.instrument.clone(), spot.pier.clone()));
+                self.sources.len() - 1
+            }
+        };
+        self.spots.insert(
+            at,
+            KeptSpot {
+                t_ns: spot.t_ns,
+                xyz: spot.xyz,
+                f: spot.f,
+                d_deg: spot.d_deg,
+                i_deg: spot.i_deg,
+                sigma: spot.sigma,
+                source,
+            },
+        );
+    }
+
+    /// Drops the spots at or before `horizon`.
+    fn drop_until(&mut self, horizon: i64) {
+        while self.spots.front().is_some_and(|s| s.t_ns <= horizon) {
+            self.spots.pop_front();
+        }
+    }
+
+    fn newest_ns(&self) -> Option<i64> {
+        self.spots.back().map(|s| s.t_ns)
+    }
+
+    /// The kept spots as messages of `station`, by key.
+    fn to_messages(&self, station: &str) -> BTreeMap<SpotKey, AbsoluteSpot> {
+        self.spots
+            .iter()
+            .map(|s| {
+                let (instrument, pier) = &self.sources[s.source];
+                let spot = AbsoluteSpot {
+                    station: station.to_string(),
+                    instrument: instrument.clone(),
+                    pier: pier.clone(),
+                    t_ns: s.t_ns,
+                    xyz: s.xyz,
+                    f: s.f,
+                    d_deg: s.d_deg,
+                    i_deg: s.i_deg,
+                    sigma: s.sigma,
+                };
+                (KeptSpots::key(s), spot)
+            })
+            .collect()
+    }
+}
+
 #[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct StationState {
-    /// Spots kept for sensors that appear later (the last window's worth).
-    spots: BTreeMap<SpotKey, AbsoluteSpot>,
-    sensors: BTreeMap<String, SensorState>,
+    /// Spots kept for sensors that appear later.
+    spots: KeptSpots,
+    /// Boxed: a map node has room for eleven entries, and most stations have one sensor.
+    sensors: BTreeMap<String, Box<SensorState>>,
     /// The newest spot received: its time and its stream's key.
     newest_spot: Option<(i64, String)>,
     /// The newest spot received per absolute instrument.
@@ -276,7 +380,7 @@ impl Calibrator {
                     .insert(spot.instrument.clone(), spot.t_ns);
             }
         }
-        if station.spots.contains_key(&key) {
+        if station.spots.contains(&key) {
             self.stats.spots_invalid += 1;
             return;
         }
@@ -319,24 +423,34 @@ impl Calibrator {
                 sensor.pending.insert(key, spot.clone());
             }
         }
-        station.spots.insert(key, spot);
+        station.spots.insert(&spot);
         if let Window::Span(w) = self.settings.window {
-            let newest = station.spots.keys().next_back().map_or(i64::MIN, |k| k.0);
-            let horizon = newest.saturating_sub(w + self.settings.lateness_ns);
-            station.spots.retain(|k, _| k.0 > horizon);
+            let newest = station.spots.newest_ns().unwrap_or(i64::MIN);
+            station
+                .spots
+                .drop_until(newest.saturating_sub(w + self.settings.lateness_ns));
         }
     }
 
     /// Takes a variometer batch.
     pub fn on_variometer(&mut self, batch: VariometerBatch, out: &mut Vec<Output>) {
         let settings = &self.settings;
-        let station = self.stations.entry(batch.station.clone()).or_default();
+        if !self.stations.contains_key(&batch.station) {
+            self.stations
+                .insert(batch.station.clone(), StationState::default());
+        }
+        let station = self
+            .stations
+            .get_mut(&batch.station)
+            .expect("inserted above");
         if !station.sensors.contains_key(&batch.sensor) {
             let sensor = SensorState {
-                pending: station.spots.clone(),
+                pending: station.spots.to_messages(&batch.station),
                 ..SensorState::default()
             };
-            station.sensors.insert(batch.sensor.clone(), sensor);
+            station
+                .sensors
+                .insert(batch.sensor.clone(), Box::new(sensor));
         }
         let sensor = station
             .sensors

@@ -557,6 +557,24 @@ pub fn pipeline_latency(
                 .await
                 .map_err(zerr("corrected subscriber"))?
         };
+        // The corrected keys declared to this session, as a node's inbox declares what it
+        // receives: through a wildcard subscription, zenoh would otherwise compute each
+        // sample's route again, a walk over the 1 000 stations' keys.
+        let mut declared = Vec::with_capacity(sites.len());
+        for site in &sites {
+            let batch = site.batch(&[]);
+            let key = geomag_messages::Topic::Corrected {
+                station: batch.station,
+                sensor: batch.sensor,
+            }
+            .key();
+            declared.push(
+                session
+                    .declare_keyexpr(key)
+                    .await
+                    .map_err(zerr("corrected key"))?,
+            );
+        }
         let mut spots: Publishers<AbsoluteSpot> = Publishers::new(&session, Retention::default())
             .waiting_for_subscriber(Some(Duration::from_secs(10)));
         let mut batches: Publishers<VariometerBatch> =

@@ -12,6 +12,7 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use zenoh::session::EntityGlobalId;
+use zenoh::Wait;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 /// What a full queue does.
@@ -69,6 +70,9 @@ pub struct Inbox {
     receiver: flume::Receiver<Received>,
     dropped: Arc<AtomicU64>,
     subscribers: Vec<Subscription>,
+    session: zenoh::Session,
+    /// The exact keys received so far, declared to the session (see [`Inbox::declare_key`]).
+    declared: Mutex<HashMap<String, zenoh::key_expr::KeyExpr<'static>>>,
 }
 
 /// One advanced subscriber and the listener of its unrecoverable losses.
@@ -167,22 +171,53 @@ impl Inbox {
             receiver,
             dropped,
             subscribers,
+            session: session.clone(),
+            declared: Mutex::default(),
         })
     }
 
     /// The next sample; `None` once every subscription is gone.
     pub async fn recv(&self) -> Option<Received> {
-        self.receiver.recv_async().await.ok()
+        self.receiver
+            .recv_async()
+            .await
+            .ok()
+            .inspect(|r| self.declare_key(&r.key))
     }
 
     /// The next sample, without waiting.
     pub fn try_recv(&self) -> Option<Received> {
-        self.receiver.try_recv().ok()
+        self.receiver
+            .try_recv()
+            .ok()
+            .inspect(|r| self.declare_key(&r.key))
     }
 
     /// The next sample, blocking the thread (for consumers on threads of their own).
     pub fn recv_blocking(&self) -> Option<Received> {
-        self.receiver.recv().ok()
+        self.receiver
+            .recv()
+            .ok()
+            .inspect(|r| self.declare_key(&r.key))
+    }
+
+    /// Declares a key received for the first time to the session. A sample arriving on a key
+    /// the session has no resource for (a subscription with wildcards) has its route computed
+    /// again for every sample, by a walk over every resource that could match: with 1 000
+    /// stations, most of a node's time. Declared, the route is computed once and cached.
+    fn declare_key(&self, key: &str) {
+        let Ok(mut declared) = self.declared.lock() else {
+            return;
+        };
+        if declared.contains_key(key) {
+            return;
+        }
+        match self.session.declare_keyexpr(key.to_string()).wait() {
+            Ok(expr) => {
+                declared.insert(key.to_string(), expr);
+            }
+            Err(e) => tracing::debug!(key, "key not declared: {e}"),
+        }
     }
 
     /// Samples discarded by the `drop` policy so far.

@@ -557,24 +557,17 @@ pub fn pipeline_latency(
                 .await
                 .map_err(zerr("corrected subscriber"))?
         };
-        // The corrected keys declared to this session, as a node's inbox declares what it
-        // receives: through a wildcard subscription, zenoh would otherwise compute each
-        // sample's route again, a walk over the 1 000 stations' keys.
-        let mut declared = Vec::with_capacity(sites.len());
-        for site in &sites {
-            let batch = site.batch(&[]);
-            let key = geomag_messages::Topic::Corrected {
-                station: batch.station,
-                sensor: batch.sensor,
-            }
-            .key();
-            declared.push(
-                session
-                    .declare_keyexpr(key)
-                    .await
-                    .map_err(zerr("corrected key"))?,
-            );
-        }
+        let _declared = declare_keys(
+            &session,
+            sites.iter().map(|site| {
+                let batch = site.batch(&[]);
+                geomag_messages::Topic::Corrected {
+                    station: batch.station,
+                    sensor: batch.sensor,
+                }
+            }),
+        )
+        .await?;
         let mut spots: Publishers<AbsoluteSpot> = Publishers::new(&session, Retention::default())
             .waiting_for_subscriber(Some(Duration::from_secs(10)));
         let mut batches: Publishers<VariometerBatch> =
@@ -641,6 +634,26 @@ pub fn pipeline_latency(
         .map_err(zerr("closing"))?;
     let l = latencies.lock().expect("not poisoned").clone();
     Ok(l)
+}
+
+/// Declares the keys of `topics` to `session`, as a node's inbox declares the keys it receives:
+/// through a wildcard subscription, zenoh 1.10 otherwise computes each sample's route again, a
+/// walk over every station's keys, and the bench's own subscriber would become the bottleneck
+/// (and, behind blocking congestion control, stall the node). Keep the result alive.
+async fn declare_keys(
+    session: &zenoh::Session,
+    topics: impl Iterator<Item = geomag_messages::Topic>,
+) -> Result<Vec<zenoh::key_expr::KeyExpr<'static>>> {
+    let mut declared = Vec::new();
+    for topic in topics {
+        declared.push(
+            session
+                .declare_keyexpr(topic.key())
+                .await
+                .map_err(zerr("key declaration"))?,
+        );
+    }
+    Ok(declared)
 }
 
 /// Raw zenoh one-way latencies (s): round trip through the router to an echo process and
@@ -769,6 +782,18 @@ pub fn node_memory(
     let done = Arc::new(tokio::sync::Notify::new());
     let expected = stations as u64 * spots;
     runtime.block_on(async {
+        let _declared = declare_keys(
+            &session,
+            sites.iter().map(|site| {
+                let batch = site.batch(&[]);
+                geomag_messages::Topic::Calibration {
+                    station: batch.station,
+                    sensor: batch.sensor,
+                    stream: geomag_messages::keys::CalibrationStream::Matrix,
+                }
+            }),
+        )
+        .await?;
         let _subscriber = {
             let (matrices, done) = (matrices.clone(), done.clone());
             session

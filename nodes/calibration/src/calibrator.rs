@@ -1017,3 +1017,49 @@ fn flush_corrected(
         samples: std::mem::take(samples),
     }));
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spot(t_s: i64, instrument: &str, pier: &str, x: f64) -> AbsoluteSpot {
+        let mut spot = AbsoluteSpot::new("DOU", instrument, t_s * NANOS_PER_SECOND, [x, 1.0, 2.0]);
+        spot.pier = pier.to_string();
+        // Finite throughout, so that the messages compare equal.
+        (spot.f, spot.d_deg, spot.i_deg) = (3.0, -1.5, 65.0);
+        spot.sigma = Some([0.1, 0.2, 0.3]);
+        spot
+    }
+
+    #[test]
+    fn kept_spots_give_back_the_messages_in_key_order_once_each() {
+        let spots = [
+            spot(30, "autodif", "A", 1.0),
+            spot(10, "diflux", "B", 2.0),
+            spot(20, "autodif", "A", 3.0),
+            spot(20, "autodif", "A", 0.5),
+            spot(40, "diflux", "", 4.0),
+        ];
+        let mut kept = KeptSpots::default();
+        for s in &spots {
+            kept.insert(s);
+        }
+        kept.insert(&spots[0]);
+        assert!(kept.contains(&spot_key(&spots[1])));
+        assert_eq!(kept.sources.len(), 3, "(instrument, pier) kept once each");
+        let mut expected: Vec<AbsoluteSpot> = spots.to_vec();
+        expected.sort_by_key(spot_key);
+        let back: Vec<AbsoluteSpot> = kept.to_messages("DOU").into_values().collect();
+        assert_eq!(back, expected);
+
+        kept.drop_until(20 * NANOS_PER_SECOND);
+        let times: Vec<i64> = kept
+            .spots
+            .iter()
+            .map(|s| s.t_ns / NANOS_PER_SECOND)
+            .collect();
+        assert_eq!(times, [30, 40]);
+        assert_eq!(kept.newest_ns(), Some(40 * NANOS_PER_SECOND));
+        assert!(!kept.contains(&spot_key(&spots[1])));
+    }
+}

@@ -100,6 +100,42 @@ impl Default for CalibrateConfig {
     }
 }
 
+/// Saves the state in its directory at most once per [`STATE_EVERY`] while inputs arrive.
+struct StateSaver {
+    dir: PathBuf,
+    last_saved: std::time::Instant,
+    /// Inputs were taken since the last save.
+    unsaved: bool,
+}
+
+impl StateSaver {
+    fn new(dir: PathBuf) -> StateSaver {
+        StateSaver {
+            dir,
+            last_saved: std::time::Instant::now(),
+            unsaved: false,
+        }
+    }
+
+    /// An input was taken: saves if the last save is [`STATE_EVERY`] old.
+    fn changed(&mut self, node: &Calibrator) -> Result<()> {
+        self.unsaved = true;
+        if self.last_saved.elapsed() >= STATE_EVERY {
+            self.save_if_unsaved(node)?;
+        }
+        Ok(())
+    }
+
+    fn save_if_unsaved(&mut self, node: &Calibrator) -> Result<()> {
+        if self.unsaved {
+            save_state(&self.dir, node)?;
+            self.last_saved = std::time::Instant::now();
+            self.unsaved = false;
+        }
+        Ok(())
+    }
+}
+
 /// What the node did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Report {
@@ -161,6 +197,21 @@ impl Outputs {
             }
         }
         Ok(())
+    }
+}
+
+/// Hands a received sample to the state machine; one that is refused is counted and logged.
+fn take(
+    node: &mut Calibrator,
+    watch: &mut Option<SilenceWatch>,
+    gaps: &mut GapTracker,
+    received: &Received,
+    out: &mut Vec<Output>,
+    report: &mut Report,
+) {
+    if let Err(reason) = handle(node, watch, gaps, received, out) {
+        report.bad_payloads += 1;
+        log_refused(report.bad_payloads, &received.key, &reason);
     }
 }
 
@@ -283,8 +334,7 @@ pub async fn run(
     if let Some(ready) = ready {
         let _ = ready.send(());
     }
-    let mut last_saved = std::time::Instant::now();
-    let mut unsaved = false;
+    let mut saver = config.state_dir.clone().map(StateSaver::new);
     let mut gaps = GapTracker::new();
     let mut outputs = Outputs::new(&session, config.retention);
     let mut out = Vec::new();
@@ -301,11 +351,9 @@ pub async fn run(
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
-            _ = save_tick.tick(), if unsaved => {
-                if let Some(dir) = &config.state_dir {
-                    save_state(dir, &node)?;
-                    last_saved = std::time::Instant::now();
-                    unsaved = false;
+            _ = save_tick.tick(), if saver.as_ref().is_some_and(|s| s.unsaved) => {
+                if let Some(saver) = saver.as_mut() {
+                    saver.save_if_unsaved(&node)?;
                 }
             }
             _ = watch_tick.tick(), if watch.is_some() => {
@@ -319,18 +367,10 @@ pub async fn run(
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
-                if let Err(reason) = handle(&mut node, &mut watch, &mut gaps, &received, &mut out) {
-                    report.bad_payloads += 1;
-                    log_refused(report.bad_payloads, &received.key, &reason);
-                }
+                take(&mut node, &mut watch, &mut gaps, &received, &mut out, &mut report);
                 outputs.publish(&mut out).await?;
-                if let Some(dir) = &config.state_dir {
-                    unsaved = true;
-                    if last_saved.elapsed() >= STATE_EVERY {
-                        save_state(dir, &node)?;
-                        last_saved = std::time::Instant::now();
-                        unsaved = false;
-                    }
+                if let Some(saver) = saver.as_mut() {
+                    saver.changed(&node)?;
                 }
             }
             _ = &mut shutdown => break,
@@ -338,19 +378,21 @@ pub async fn run(
     }
     inbox.close();
     while let Some(received) = inbox.try_recv() {
-        if let Err(reason) = handle(&mut node, &mut watch, &mut gaps, &received, &mut out) {
-            report.bad_payloads += 1;
-            log_refused(report.bad_payloads, &received.key, &reason);
-        }
+        take(
+            &mut node,
+            &mut watch,
+            &mut gaps,
+            &received,
+            &mut out,
+            &mut report,
+        );
         outputs.publish(&mut out).await?;
-        unsaved = true;
-    }
-    match &config.state_dir {
-        Some(dir) => {
-            if unsaved {
-                save_state(dir, &node)?;
-            }
+        if let Some(saver) = saver.as_mut() {
+            saver.unsaved = true;
         }
+    }
+    match saver.as_mut() {
+        Some(saver) => saver.save_if_unsaved(&node)?,
         None => {
             node.flush(&mut out);
             outputs.publish(&mut out).await?;

@@ -112,7 +112,11 @@ impl GapTracker {
     /// Notes a received message; the gap before it, if the bus reported one.
     pub fn on_received(&mut self, received: &Received) -> Option<Gap> {
         let schema = received.schema.as_deref().unwrap_or_default();
-        let stream = self.streams.entry(received.key.clone()).or_default();
+        // Looked up before inserting: no copy of the key for every message.
+        if !self.streams.contains_key(&received.key) {
+            self.streams.insert(received.key.clone(), Stream::default());
+        }
+        let stream = self.streams.get_mut(&received.key).expect("inserted above");
         let gap = (received.lost_before > 0).then(|| {
             let decode = |schema: &str, payload: &[u8]| AnyMessage::decode(schema, payload).ok();
             let after = decode(schema, &received.payload);

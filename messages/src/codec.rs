@@ -26,14 +26,14 @@ pub enum CodecError {
     TooLarge(usize),
     /// The version prefix names a version this build cannot read.
     #[error(
-        "{schema_type} version {found} is not supported (this build reads version {supported})"
+        "{schema_type} version {found} is not supported (this build reads versions 1 to {supported})"
     )]
     UnknownVersion {
         /// Message type expected.
         schema_type: &'static str,
         /// Version found in the payload.
         found: u16,
-        /// Version this build reads.
+        /// The newest version this build reads (it reads the earlier ones too).
         supported: u16,
     },
     /// The body does not decode as the expected type.
@@ -100,7 +100,9 @@ pub fn version(bytes: &[u8]) -> Result<u16, CodecError> {
     }
 }
 
-/// Decodes a payload as `M`, checking its version and that nothing trails it.
+/// Decodes a payload as `M`, checking its version and that nothing trails it. A payload of an
+/// earlier version of `M` is decoded in its own layout and converted
+/// ([`Message::decode_older`]).
 ///
 /// # Errors
 /// Any [`CodecError`]; never panics, whatever the bytes.
@@ -109,22 +111,30 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, CodecError> {
         return Err(CodecError::TooLarge(bytes.len()));
     }
     let found = version(bytes)?;
-    if found != M::VERSION {
-        return Err(CodecError::UnknownVersion {
-            schema_type: M::TYPE,
-            found,
-            supported: M::VERSION,
-        });
-    }
     let body = &bytes[2..];
+    if found == M::VERSION {
+        return decode_body(M::TYPE, body);
+    }
+    M::decode_older(found, body).unwrap_or(Err(CodecError::UnknownVersion {
+        schema_type: M::TYPE,
+        found,
+        supported: M::VERSION,
+    }))
+}
+
+/// Decodes a payload's body (after the version) as `T`, checking that nothing trails it.
+pub(crate) fn decode_body<T: serde::de::DeserializeOwned>(
+    schema_type: &'static str,
+    body: &[u8],
+) -> Result<T, CodecError> {
     let (message, read) =
         bincode::serde::decode_from_slice(body, config()).map_err(|source| CodecError::Decode {
-            schema_type: M::TYPE,
+            schema_type,
             source,
         })?;
     if read != body.len() {
         return Err(CodecError::TrailingBytes {
-            schema_type: M::TYPE,
+            schema_type,
             extra: body.len() - read,
         });
     }

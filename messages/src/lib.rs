@@ -9,7 +9,8 @@
 //!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`) and the [`Message`] trait that
 //!   names each type's schema and version.
 //! - [`codec`]: the one wire format (version first, then bincode 2 `standard()`), with a decode
-//!   size limit and typed errors.
+//!   size limit and typed errors; payloads of earlier versions decode into the current types
+//!   (their layouts are kept in a private module).
 //! - [`keys`]: key-expression builders and parsers; station and sensor id validation.
 //! - [`time`]: nanoseconds since the Unix epoch (UTC) and ISO-8601 conversion.
 //!
@@ -29,6 +30,7 @@ pub mod codec;
 pub mod keys;
 pub mod time;
 pub mod types;
+mod v1;
 
 pub use codec::{CodecError, MAX_PAYLOAD_BYTES};
 pub use keys::{KeyError, Topic};

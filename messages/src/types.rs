@@ -21,6 +21,21 @@ pub trait Message: Serialize + DeserializeOwned {
     fn topic(&self) -> Topic;
     /// The instant the message describes (MCAP `log_time`).
     fn log_time_ns(&self) -> i64;
+    /// Decodes the body of an earlier version's payload (the codec asks for every version
+    /// but [`Message::VERSION`]); `None` when this build does not read that version.
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        let _ = (version, body);
+        None
+    }
+}
+
+/// Decodes an earlier version's body as layout `Old` and converts it.
+fn upgrade<Old, New>(body: &[u8]) -> Result<New, crate::CodecError>
+where
+    Old: DeserializeOwned + Into<New>,
+    New: Message,
+{
+    crate::codec::decode_body::<Old>(New::TYPE, body).map(Into::into)
 }
 
 /// One variometer reading: relative components U, V, W (nT) in the sensor's frame.
@@ -69,6 +84,9 @@ pub struct AbsoluteSpot {
     pub i_deg: f64,
     /// 1-σ uncertainty of X, Y, Z (nT); the fit weighs by 1/σ². `None`: equal weights.
     pub sigma: Option<[f64; 3]>,
+    /// The raw variometer U, V, W (nT) the spot was reduced with at its instant (a DI
+    /// reading carries them); the calibration pairs with these when present.
+    pub variometer: Option<[f64; 3]>,
 }
 
 impl AbsoluteSpot {
@@ -84,6 +102,7 @@ impl AbsoluteSpot {
             d_deg: f64::NAN,
             i_deg: f64::NAN,
             sigma: None,
+            variometer: None,
         }
     }
 }
@@ -110,7 +129,7 @@ impl Model {
 /// Why a full matrix was not published.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Refusal {
-    /// Fewer usable spots than the minimum.
+    /// Fewer spots kept after the robust rule than the minimum.
     TooFewSpots {
         /// Usable spots in the window.
         got: u32,
@@ -124,12 +143,29 @@ pub enum Refusal {
         /// The configured limit.
         limit: f64,
     },
-    /// The propagated 1-σ uncertainty of the corrected field is too large.
+    /// The scatter guard: the propagated 1-σ uncertainty of the corrected field at the
+    /// window's own variometer values is too large.
     FieldUncertainty {
         /// Largest component uncertainty (nT).
         uncertainty_nt: f64,
         /// The configured limit (nT).
         limit_nt: f64,
+    },
+    /// The new full fit is determined worse than the full matrix in use, beyond the limit:
+    /// the matrix in use stays and only its offsets are refitted.
+    Undetermined {
+        /// Excursion uncertainty of the new fit per X, Y, Z (nT).
+        new: [f64; 3],
+        /// Excursion uncertainty of the full matrix in use per X, Y, Z (nT).
+        current: [f64; 3],
+    },
+    /// The fitted matrix is physically implausible for a variometer (the units of the
+    /// spots are the usual cause).
+    Implausible {
+        /// Scale factors of the fitted matrix.
+        scale: [f64; 3],
+        /// Non-orthogonality angles of the fitted matrix (degrees).
+        non_orthogonality_deg: [f64; 3],
     },
 }
 
@@ -137,7 +173,7 @@ impl std::fmt::Display for Refusal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Refusal::TooFewSpots { got, need } => {
-                write!(f, "too few spots: {got} usable, {need} needed")
+                write!(f, "too few spots: {got} kept after the robust rule, {need} needed")
             }
             Refusal::IllConditioned {
                 condition_number,
@@ -151,7 +187,20 @@ impl std::fmt::Display for Refusal {
                 limit_nt,
             } => write!(
                 f,
-                "corrected-field uncertainty {uncertainty_nt:.3} nT (1 sigma) exceeds {limit_nt} nT"
+                "in-window corrected-field uncertainty {uncertainty_nt:.3} nT (1 sigma, the scatter guard) exceeds {limit_nt} nT"
+            ),
+            Refusal::Undetermined { new, current } => write!(
+                f,
+                "undetermined: the new fit's excursion uncertainty [{:.3}, {:.3}, {:.3}] nT exceeds the limit and that of the full matrix in use [{:.3}, {:.3}, {:.3}] nT; the matrix in use is kept and its offsets refitted",
+                new[0], new[1], new[2], current[0], current[1], current[2]
+            ),
+            Refusal::Implausible {
+                scale,
+                non_orthogonality_deg: n,
+            } => write!(
+                f,
+                "implausible: scale factors [{:.4}, {:.4}, {:.4}] (0.8–1.2 expected), non-orthogonality [{:.3}, {:.3}, {:.3}]° (at most 5° expected); are D and I in degrees and X, Y, Z in nT?",
+                scale[0], scale[1], scale[2], n[0], n[1], n[2]
             ),
         }
     }
@@ -217,6 +266,39 @@ pub struct CalibrationMatrix {
     pub decomposition: Decomposition,
     /// Why the full model was refused (then `model` is `OffsetsOnly`).
     pub refusal: Option<Refusal>,
+    /// Covariance per component X, Y, Z of (m1, m2, m3, offset), uncentred: slopes
+    /// dimensionless, offset in nT (an offsets-only matrix: the kept matrix's slope covariance
+    /// and the refitted offset's; NaN where unknown, as for the identity).
+    pub covariance: [[[f64; 4]; 4]; 3],
+    /// The field excursion E at which `excursion_uncertainty` is judged (nT).
+    pub excursion_nt: f64,
+    /// 1-σ uncertainty of the corrected X, Y, Z for an excursion of `excursion_nt` from the
+    /// window's mean variometer value along U, V or W, the largest of the three (nT).
+    pub excursion_uncertainty: [f64; 3],
+    /// While a baseline drift lasts, the offsets follow the fitted drift line:
+    /// `offset(t) = offset + offset_rate_nt_per_day · (t − t_ns) / 1 day`; zero otherwise.
+    pub offset_rate_nt_per_day: [f64; 3],
+}
+
+impl CalibrationMatrix {
+    /// The offsets at `t_ns` (the drift line of `offset_rate_nt_per_day` from `t_ns`).
+    pub fn offset_at(&self, t_ns: i64) -> [f64; 3] {
+        if self.offset_rate_nt_per_day == [0.0; 3] {
+            return self.offset;
+        }
+        let days = (t_ns - self.t_ns) as f64 / crate::time::NANOS_PER_DAY as f64;
+        [0, 1, 2].map(|c| self.offset[c] + self.offset_rate_nt_per_day[c] * days)
+    }
+
+    /// The largest excursion uncertainty over X, Y, Z (nT; NaN when unknown).
+    pub fn worst_excursion_uncertainty(&self) -> f64 {
+        let [x, y, z] = self.excursion_uncertainty;
+        if [x, y, z].iter().any(|u| u.is_nan()) {
+            f64::NAN
+        } else {
+            x.max(y).max(z)
+        }
+    }
 }
 
 /// What became of a spot.
@@ -261,6 +343,36 @@ pub struct BaselinePoint {
     pub after: [f64; 3],
     /// The matrix used for `after` (0: none yet, identity used).
     pub matrix_seq: u64,
+    /// The out-of-sample check: spot − (M·v + o) with the matrix in use *before* this spot
+    /// entered a fit (nT); NaN before the first matrix or when uncovered.
+    pub innovation: [f64; 3],
+    /// Why an uncovered spot had no variometer value (`None` otherwise).
+    pub uncovered_reason: Option<UncoveredReason>,
+}
+
+/// Why a spot had no variometer value at its instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum UncoveredReason {
+    /// The samples around the instant are further apart than the gap tolerance.
+    Gap,
+    /// The samples around the instant are missing (NaN) and cannot be bridged.
+    Missing,
+    /// The instant lies outside the variometer record.
+    Outside,
+    /// The variometer value at the instant is a spike against its neighbourhood.
+    Spike,
+}
+
+impl UncoveredReason {
+    /// The name used in files: `gap`, `missing`, `outside`, `spike`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            UncoveredReason::Gap => "gap",
+            UncoveredReason::Missing => "missing",
+            UncoveredReason::Outside => "outside",
+            UncoveredReason::Spike => "spike",
+        }
+    }
 }
 
 /// Detection verdict for one baseline component (paper §2).
@@ -314,8 +426,13 @@ pub struct Diagnostic {
     pub matrix_seq: u64,
     /// Baselines before calibration, per X, Y, Z.
     pub before: [ComponentDetection; 3],
-    /// Baselines after calibration with the matrix `matrix_seq`, per X, Y, Z.
+    /// Baselines after calibration with the matrix `matrix_seq`, per X, Y, Z (in-sample:
+    /// flat by construction when the matrix was fitted on the same spots).
     pub after: [ComponentDetection; 3],
+    /// The out-of-sample detection: the same regression on the innovations of the last 48
+    /// spots used (each against the matrix in use before it), per X, Y, Z; `None` until
+    /// enough innovations exist.
+    pub innovations: Option<[ComponentDetection; 3]>,
 }
 
 /// One corrected sample in the geodetic frame.
@@ -441,8 +558,11 @@ impl Message for VariometerBatch {
 
 impl Message for AbsoluteSpot {
     const TYPE: &'static str = "AbsoluteSpot";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station: string, instrument: string, pier: string, t_ns: i64, xyz: [f64; 3] (nT), f: f64 (nT, NaN = none), d_deg: f64, i_deg: f64, sigma: option<[f64; 3]> (nT)";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station: string, instrument: string, pier: string, t_ns: i64, xyz: [f64; 3] (nT), f: f64 (nT, NaN = none), d_deg: f64, i_deg: f64, sigma: option<[f64; 3]> (nT), variometer: option<[f64; 3]> (nT, raw U, V, W the spot was reduced with)";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        (version == 1).then(|| upgrade::<crate::v1::AbsoluteSpotV1, Self>(body))
+    }
     fn topic(&self) -> Topic {
         Topic::Absolute {
             station: self.station.clone(),
@@ -456,8 +576,11 @@ impl Message for AbsoluteSpot {
 
 impl Message for CalibrationMatrix {
     const TYPE: &'static str = "CalibrationMatrix";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 } }>";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 }, Undetermined { new, current: [f64; 3] (nT) }, Implausible { scale, non_orthogonality_deg: [f64; 3] } }>, covariance: [[[f64; 4]; 4]; 3] (per X, Y, Z over m1, m2, m3, offset), excursion_nt: f64, excursion_uncertainty: [f64; 3] (nT), offset_rate_nt_per_day: [f64; 3]";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        (version == 1).then(|| upgrade::<crate::v1::CalibrationMatrixV1, Self>(body))
+    }
     fn topic(&self) -> Topic {
         Topic::Calibration {
             station: self.station.clone(),
@@ -472,8 +595,11 @@ impl Message for CalibrationMatrix {
 
 impl Message for BaselinePoint {
     const TYPE: &'static str = "BaselinePoint";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64, innovation: [f64; 3] (nT, NaN = none), uncovered_reason: option<enum { Gap, Missing, Outside, Spike }>";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        (version == 1).then(|| upgrade::<crate::v1::BaselinePointV1, Self>(body))
+    }
     fn topic(&self) -> Topic {
         Topic::Calibration {
             station: self.station.clone(),
@@ -488,8 +614,11 @@ impl Message for BaselinePoint {
 
 impl Message for Diagnostic {
     const TYPE: &'static str = "Diagnostic";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, matrix_seq: u64, before, after: [ { slopes, std_errors, correlations: [f64; 3], verdict: enum { Ok, Scale, Orientation, Undetermined } }; 3 ]";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, matrix_seq: u64, before, after: [ { slopes, std_errors, correlations: [f64; 3], verdict: enum { Ok, Scale, Orientation, Undetermined } }; 3 ], innovations: option<[ { slopes, std_errors, correlations: [f64; 3], verdict }; 3 ]>";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        (version == 1).then(|| upgrade::<crate::v1::DiagnosticV1, Self>(body))
+    }
     fn topic(&self) -> Topic {
         Topic::Calibration {
             station: self.station.clone(),
@@ -540,6 +669,9 @@ impl Message for Alert {
 }
 
 /// Any message, decoded by its schema name.
+// A matrix (with its covariance) is the largest variant; values are decoded one at a time and
+// handed on, so the size costs nothing that a box per message would not cost more.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum AnyMessage {
     /// A `VariometerBatch`.

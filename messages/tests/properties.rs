@@ -21,6 +21,10 @@ fn triple() -> impl Strategy<Value = [f64; 3]> {
     [any_f64(), any_f64(), any_f64()]
 }
 
+fn quad() -> impl Strategy<Value = [f64; 4]> {
+    [any_f64(), any_f64(), any_f64(), any_f64()]
+}
+
 fn sample() -> impl Strategy<Value = VariometerSample> {
     (any::<i64>(), triple(), any_f64(), any_f64()).prop_map(|(t_ns, uvw, f, temperature_c)| {
         VariometerSample {
@@ -53,18 +57,22 @@ fn spot() -> impl Strategy<Value = AbsoluteSpot> {
         any_f64(),
         any_f64(),
         prop::option::of(triple()),
+        prop::option::of(triple()),
     )
         .prop_map(
-            |(station, instrument, pier, t_ns, xyz, f, d_deg, i_deg, sigma)| AbsoluteSpot {
-                station,
-                instrument,
-                pier,
-                t_ns,
-                xyz,
-                f,
-                d_deg,
-                i_deg,
-                sigma,
+            |(station, instrument, pier, t_ns, xyz, f, d_deg, i_deg, sigma, variometer)| {
+                AbsoluteSpot {
+                    station,
+                    instrument,
+                    pier,
+                    t_ns,
+                    xyz,
+                    f,
+                    d_deg,
+                    i_deg,
+                    sigma,
+                    variometer,
+                }
             },
         )
 }
@@ -84,6 +92,14 @@ fn refusal() -> impl Strategy<Value = Option<Refusal>> {
             Refusal::FieldUncertainty {
                 uncertainty_nt,
                 limit_nt
+            }
+        )),
+        (triple(), triple())
+            .prop_map(|(new, current)| Some(Refusal::Undetermined { new, current })),
+        (triple(), triple()).prop_map(|(scale, non_orthogonality_deg)| Some(
+            Refusal::Implausible {
+                scale,
+                non_orthogonality_deg
             }
         )),
     ]
@@ -126,6 +142,12 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
             ],
         ),
         (decomposition, refusal()),
+        (
+            [quad(), quad(), quad(), quad()],
+            any_f64(),
+            triple(),
+            triple(),
+        ),
     )
         .prop_map(
             |(
@@ -134,6 +156,7 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                 (residual_rms, field_uncertainty, condition_number, spots_used),
                 (spots_rejected_ns, spots_uncovered_ns, variometer_range),
                 (decomposition, refusal),
+                (block, excursion_nt, excursion_uncertainty, offset_rate_nt_per_day),
             )| {
                 CalibrationMatrix {
                     station,
@@ -159,6 +182,12 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                     variometer_range,
                     decomposition,
                     refusal,
+                    // One random 4×4 block for the three components: the layout is what is
+                    // under test.
+                    covariance: [block; 3],
+                    excursion_nt,
+                    excursion_uncertainty,
+                    offset_rate_nt_per_day,
                 }
             },
         )
@@ -182,9 +211,16 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
         triple(),
         triple(),
         any::<u64>(),
+        triple(),
+        prop::option::of(prop_oneof![
+            Just(UncoveredReason::Gap),
+            Just(UncoveredReason::Missing),
+            Just(UncoveredReason::Outside),
+            Just(UncoveredReason::Spike)
+        ]),
     )
         .prop_map(
-            |(station, sensor, t_ns, status, before, after, matrix_seq)| BaselinePoint {
+            |(
                 station,
                 sensor,
                 t_ns,
@@ -192,6 +228,18 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
                 before,
                 after,
                 matrix_seq,
+                innovation,
+                uncovered_reason,
+            )| BaselinePoint {
+                station,
+                sensor,
+                t_ns,
+                status,
+                before,
+                after,
+                matrix_seq,
+                innovation,
+                uncovered_reason,
             },
         )
 }
@@ -221,15 +269,17 @@ fn diagnostic() -> impl Strategy<Value = Diagnostic> {
         any::<u64>(),
         [detection(), detection(), detection()],
         [detection(), detection(), detection()],
+        prop::option::of([detection(), detection(), detection()]),
     )
         .prop_map(
-            |(station, sensor, t_ns, matrix_seq, before, after)| Diagnostic {
+            |(station, sensor, t_ns, matrix_seq, before, after, innovations)| Diagnostic {
                 station,
                 sensor,
                 t_ns,
                 matrix_seq,
                 before,
                 after,
+                innovations,
             },
         )
 }
@@ -409,7 +459,7 @@ fn unknown_version_and_trailing_bytes_are_named() {
         codec::decode::<AbsoluteSpot>(&bytes),
         Err(CodecError::UnknownVersion {
             found: 9,
-            supported: 1,
+            supported: 2,
             ..
         })
     ));
@@ -436,7 +486,10 @@ fn a_huge_length_prefix_is_refused_without_allocating() {
 #[test]
 fn schema_names_carry_type_and_version() {
     assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/1");
-    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/1");
+    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/2");
+    assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/2");
+    assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
+    assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
     assert_eq!(Alert::schema(), "geomag/Alert/1");
 }
 
@@ -526,4 +579,60 @@ fn log_time_of_other_schemas_decodes() {
     );
     assert!(AnyMessage::log_time_of("geomag/Nothing/1", &bytes).is_err());
     assert!(AnyMessage::log_time_of(&AbsoluteSpot::schema(), &bytes[..5]).is_err());
+}
+
+/// Version 1 payloads, as the first-stage recording holds them (the last matrix, baseline,
+/// diagnostic and spot of `recordings/demo-1day.mcap` before version 2), decode into the
+/// current types with the fields version 1 did not carry unknown.
+#[test]
+fn version_1_payloads_still_decode() {
+    let read = |name: &str| {
+        let path = format!("{}/tests/v1/{name}.bin", env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(codec::version(&bytes).unwrap(), 1, "{path}");
+        bytes
+    };
+    let matrix: CalibrationMatrix = codec::decode(&read("CalibrationMatrix")).unwrap();
+    assert_eq!(
+        (matrix.station.as_str(), matrix.sensor.as_str()),
+        ("SIM", "LEMI025")
+    );
+    assert_eq!(matrix.seq, 48);
+    assert_eq!(matrix.model, Model::Full);
+    assert!(
+        (matrix.matrix[0][0] - 0.95).abs() < 0.05,
+        "{:?}",
+        matrix.matrix
+    );
+    assert!(matrix.excursion_uncertainty.iter().all(|u| u.is_nan()));
+    assert!(matrix
+        .covariance
+        .iter()
+        .flatten()
+        .flatten()
+        .all(|c| c.is_nan()));
+    assert_eq!(matrix.offset_rate_nt_per_day, [0.0; 3]);
+
+    let baseline: BaselinePoint = codec::decode(&read("BaselinePoint")).unwrap();
+    assert_eq!(baseline.matrix_seq, 48);
+    assert!(baseline.innovation.iter().all(|i| i.is_nan()));
+    assert_eq!(baseline.uncovered_reason, None);
+
+    let diagnostic: Diagnostic = codec::decode(&read("Diagnostic")).unwrap();
+    assert_eq!(diagnostic.matrix_seq, 48);
+    assert_eq!(diagnostic.innovations, None);
+
+    let spot: AbsoluteSpot = codec::decode(&read("AbsoluteSpot")).unwrap();
+    assert_eq!(spot.instrument, "autodif");
+    assert_eq!(spot.variometer, None);
+    // Through the schema name, as a recording names it.
+    let any = AnyMessage::decode("geomag/AbsoluteSpot/1", &read("AbsoluteSpot")).unwrap();
+    let AnyMessage::AbsoluteSpot(again) = any else {
+        panic!("{any:?}")
+    };
+    // Bytes, not values: D and I are NaN.
+    assert_eq!(
+        codec::encode(&again).unwrap(),
+        codec::encode(&spot).unwrap()
+    );
 }

@@ -67,6 +67,39 @@ fn assert_matches_truth(json: &Value, scenario: &Scenario) {
     }
 }
 
+/// calibration.json's determinacy fields (architecture.md, "Second stage"), consistent with
+/// each other: the covariance's diagonal gives the published standard errors.
+fn assert_second_stage_fields(json: &Value) {
+    for (c, name) in ["x", "y", "z"].iter().enumerate() {
+        let covariance = &json["covariance"][name];
+        for j in 0..3 {
+            let variance = covariance[j][j].as_f64().unwrap();
+            let se = json["std_error"]["matrix"][c][j].as_f64().unwrap();
+            assert!((variance.sqrt() - se).abs() <= 1e-9 * se, "{name}[{j}]");
+        }
+        let offset_se = json["std_error"]["offset"][c].as_f64().unwrap();
+        assert!((covariance[3][3].as_f64().unwrap().sqrt() - offset_se).abs() <= 1e-6 * offset_se);
+        let u = json["excursion"]["uncertainty"][name].as_f64().unwrap();
+        assert!(
+            u > 0.0 && u.is_finite(),
+            "excursion uncertainty {name}: {u}"
+        );
+    }
+    assert_eq!(json["excursion"]["nt"], 100.0);
+    for key in ["scale", "non_orthogonality_deg"] {
+        let se = json["decomposition"]["std_error"][key].as_array().unwrap();
+        assert!(se.iter().all(|v| v.as_f64().unwrap() > 0.0), "{key}");
+    }
+    assert!(
+        json["decomposition"]["std_error"]["angles_deg"]["gamma"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    assert!(json["detection"]["innovations"]["x"]["verdict"].is_string());
+    assert!(json["warnings"].is_array());
+}
+
 fn corrected_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("corrected"))
         .unwrap()
@@ -138,6 +171,7 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
         assert_eq!(json["format"], "geomag-calibration/1");
         assert_eq!(json["model"], "full");
         assert_matches_truth(&json, &scenario);
+        assert_second_stage_fields(&json);
         assert_eq!(corrected_files(&out).len(), 2, "one file per UTC day");
 
         let again = dir.path().join("again");
@@ -432,9 +466,22 @@ async fn run_with_a_10_nt_jump_in_y_has_no_step_in_corrected() {
     run_with_a_jump(1, 10.0).await;
 }
 
+/// A blunder before a jump: rejected at its own fit, it stays `rejected` in baselines.csv
+/// (its `final_status` is `outside`: the final window restarted at the jump) and out of the
+/// adopted baseline's first piece.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_keeps_a_blunder_before_a_jump_rejected() {
+    run_with_a_jump_and(0, 3.0, true).await;
+}
+
 /// `run` on a session whose baseline steps: a piecewise adopted baseline broken at the step's
-/// sample, and corrected files that follow the truth across it.
+/// sample, and corrected files that follow the truth across it. With `blunder`, spot 40 (day 1)
+/// is 15 nT off in X.
 async fn run_with_a_jump(component: usize, size_nt: f64) {
+    run_with_a_jump_and(component, size_nt, false).await;
+}
+
+async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
     use geomag_messages::time::{NANOS_PER_HOUR, NANOS_PER_MINUTE};
     use geomag_messages::AlertKind;
     let mut scenario = Scenario::paper_case(62);
@@ -448,12 +495,55 @@ async fn run_with_a_jump(component: usize, size_nt: f64) {
     let samples: Vec<_> = scenario.variometer_samples().collect();
     let csv = dir.path().join("variometer.csv");
     std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let mut spot_values = scenario.spots();
+    let blunder_at = spot_values[40].t_ns;
+    if blunder {
+        spot_values[40].xyz[0] += 15.0;
+    }
     let spots = dir.path().join("spots.csv");
-    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    std::fs::write(&spots, write_spots(&spot_values)).unwrap();
     let out = dir.path().join("out");
     let mut args = run_args(&csv, &spots, &out);
     args.adopt = AdoptionModel::Polynomial(1);
     let outcome = cli::run(args).await.unwrap();
+    if blunder {
+        let csv = std::fs::read_to_string(out.join("baselines.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(
+            header[11..],
+            [
+                "reason",
+                "innovation_x",
+                "innovation_y",
+                "innovation_z",
+                "final_status"
+            ]
+        );
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        let row = rows
+            .iter()
+            .find(|r| r[0] == geomag_messages::time::format_iso(blunder_at))
+            .expect("the blunder's row");
+        assert_eq!((row[1], row[15]), ("rejected", "outside"), "{row:?}");
+        // Its innovation (against the matrix in use before it) shows the blunder.
+        let innovation_x: f64 = row[12].parse().unwrap();
+        assert!((innovation_x - 15.0).abs() < 2.0, "{row:?}");
+        // Spots before the first matrix have no innovation.
+        assert_eq!(rows[0][12..15], ["", "", ""]);
+        // Day 1 in quality.csv counts the spots the adopted baseline used: all but the blunder.
+        let day_one = scenario.start_ns + NANOS_PER_DAY;
+        let covered_day_one = rows
+            .iter()
+            .filter(|r| {
+                let t = geomag_messages::time::parse_iso(r[0]).unwrap();
+                t < day_one && r[1] != "uncovered" && r[1] != "late"
+            })
+            .count();
+        let quality = std::fs::read_to_string(out.join("quality.csv")).unwrap();
+        let first_day: Vec<&str> = quality.lines().nth(1).unwrap().split(',').collect();
+        assert_eq!(first_day[1], (covered_day_one - 1).to_string(), "{quality}");
+    }
 
     let jumps: Vec<_> = outcome
         .alerts

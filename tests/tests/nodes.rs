@@ -194,7 +194,7 @@ async fn a_four_day_session_calibrates_through_the_bus() {
             let truth = scenario.true_field(s.t_ns);
             for c in 0..3 {
                 let x = ((m.matrix[c][0] * v[0] + m.matrix[c][1] * v[1]) + m.matrix[c][2] * v[2])
-                    + m.offset[c];
+                    + m.offset_at(s.t_ns)[c];
                 assert_eq!(
                     s.xyz[c].to_bits(),
                     x.to_bits(),

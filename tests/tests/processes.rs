@@ -153,7 +153,7 @@ async fn the_router_carries_samples_between_clients() {
     assert_eq!(received.key, "geomag/DOU/absolute/autodif");
     assert_eq!(
         received.schema.as_deref(),
-        Some("geomag/AbsoluteSpot/1"),
+        Some("geomag/AbsoluteSpot/2"),
         "the encoding names the schema"
     );
     let back: AbsoluteSpot = codec::decode(&received.payload).unwrap();

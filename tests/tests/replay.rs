@@ -177,7 +177,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
         "{full}"
     );
     assert!(
-        full.contains("[geomag/CalibrationMatrix/1]  48 messages"),
+        full.contains("[geomag/CalibrationMatrix/2]  48 messages"),
         "{full}"
     );
 }

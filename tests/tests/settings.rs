@@ -37,6 +37,8 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
     assert_eq!(settings.window, Window::Span(4 * 86_400_000_000_000));
     assert_eq!(settings.lateness_ns, 15 * 60_000_000_000);
     assert_eq!(settings.fit.robust(), RobustRule::Tukey);
+    assert_eq!(settings.fit.excursion_nt(), 100.0);
+    assert_eq!(settings.fit.max_excursion_uncertainty_nt(), 1.5);
 
     let Command::Calibrate(calibrate) = parse(&[
         "calibrate",

@@ -12,6 +12,12 @@
 //! - each sample is corrected with the newest matrix published before it (batches are split at
 //!   matrix changes), so the corrected field does not depend on how samples were batched;
 //! - nothing is corrected before the first matrix;
+//! - each due spot's *innovation* (the spot against the matrix in use before it) is published
+//!   on its baseline point, and the §2 detection runs on the innovations of the last
+//!   `detection_spots` spots used (`Diagnostic.innovations`);
+//! - the full matrix in use is *protected*: a new full fit worse determined at the excursion
+//!   (and over the limit) does not replace it ([`crate::fit`]); a scale or orientation alert,
+//!   a jump or the end of a drift lifts the protection until the next full matrix;
 //! - once a full matrix is determined, every due spot goes through the [`Monitor`] before it
 //!   enters the fit. A confirmed jump restarts the window at the jump (the previous matrix is
 //!   kept, its offsets refitted on the post-jump spots until the new window determines a full
@@ -24,15 +30,16 @@
 //! pairs of the window and the monitor's recent spots.
 
 use crate::baseline::{self, apply};
-use crate::detection::detect;
-use crate::fit::{fit, FitSettings, SpotPair};
+use crate::detection::{detect, detect_innovations, worst_std_error};
+use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
+use crate::lsq::PARAMETERS;
 use crate::monitor::{confidence, Finding, Innovation, Monitor, MonitorSettings};
-use crate::pairing::interpolate;
+use crate::pairing::{interpolate, Uncovered};
 use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, CorrectedSample, Diagnostic, Message, Model, Severity, VariometerBatch,
-    VariometerSample, Verdict,
+    CorrectedBatch, CorrectedSample, Diagnostic, Message, Model, Severity, UncoveredReason,
+    VariometerBatch, VariometerSample, Verdict,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -85,6 +92,9 @@ impl Default for CalibratorSettings {
 }
 
 /// A message the node publishes.
+// A matrix (with its covariance) is the largest variant; outputs are handed to the publisher
+// one at a time, so the size costs nothing that a box per output would not cost more.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Output {
     /// A new matrix.
@@ -157,6 +167,22 @@ struct SensorState {
     absolute_silent_since_ns: Option<i64>,
     /// A restored node skips batches up to here: its state already holds them.
     repeats_until_ns: Option<i64>,
+    /// The full matrix in use is known wrong or stale (a scale or orientation alert, a
+    /// window restart): a worse-determined full fit may replace it.
+    protection_lifted: bool,
+    /// The out-of-sample checks of the most recent spots used, for the detection on
+    /// innovations.
+    recent_innovations: VecDeque<RecentInnovation>,
+}
+
+/// One spot's out-of-sample check, as the detection on innovations needs it.
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+struct RecentInnovation {
+    variometer: [f64; 3],
+    innovation: [f64; 3],
+    weights: [f64; 3],
+    /// Standard errors of the coefficients of the matrix that predicted it.
+    matrix_std_error: [[f64; 3]; 3],
 }
 
 /// A spot as its station keeps it: the message without the ids the station already holds.
@@ -168,6 +194,7 @@ struct KeptSpot {
     d_deg: f64,
     i_deg: f64,
     sigma: Option<[f64; 3]>,
+    variometer: Option<[f64; 3]>,
     /// Index of the spot's (instrument, pier) in [`KeptSpots::sources`].
     source: usize,
 }
@@ -223,6 +250,7 @@ impl KeptSpots {
                 d_deg: spot.d_deg,
                 i_deg: spot.i_deg,
                 sigma: spot.sigma,
+                variometer: spot.variometer,
                 source,
             },
         );
@@ -255,6 +283,7 @@ impl KeptSpots {
                     d_deg: s.d_deg,
                     i_deg: s.i_deg,
                     sigma: s.sigma,
+                    variometer: s.variometer,
                 };
                 (KeptSpots::key(s), spot)
             })
@@ -587,11 +616,16 @@ fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
     (interval as f64 * settings.gap_tolerance_samples).round() as i64
 }
 
+/// The variometer at the spot's instant: the values the spot was reduced with when it
+/// carries them, else interpolated in the record.
 fn pair_spot(
     settings: &CalibratorSettings,
     sensor: &SensorState,
     spot: &AbsoluteSpot,
-) -> Option<[f64; 3]> {
+) -> Result<[f64; 3], Uncovered> {
+    if let Some(v) = spot.variometer.filter(|v| v.iter().all(|x| x.is_finite())) {
+        return Ok(v);
+    }
     let (a, b) = sensor.samples.as_slices();
     let samples: Vec<VariometerSample>;
     let slice = if b.is_empty() {
@@ -600,7 +634,7 @@ fn pair_spot(
         samples = sensor.samples.iter().copied().collect();
         &samples
     };
-    interpolate(slice, spot.t_ns, tolerance_ns(settings, sensor)).ok()
+    interpolate(slice, spot.t_ns, tolerance_ns(settings, sensor))
 }
 
 fn late_outputs(
@@ -614,6 +648,18 @@ fn late_outputs(
         .current
         .as_ref()
         .map_or((crate::fit::IDENTITY, 0), |m| (m.matrix, m.seq));
+    let innovation = match (&v, &sensor.current) {
+        (Ok(variometer), Some(current)) => innovation_against(
+            current,
+            &SpotPair {
+                t_ns: spot.t_ns,
+                spot: spot.xyz,
+                variometer: *variometer,
+                sigma: spot.sigma,
+            },
+        ),
+        _ => [f64::NAN; 3],
+    };
     let baseline = BaselinePoint {
         station: spot.station.clone(),
         sensor: sensor_id.to_string(),
@@ -622,6 +668,8 @@ fn late_outputs(
         before: v.map_or([f64::NAN; 3], |v| baseline::before(&spot.xyz, &v)),
         after: v.map_or([f64::NAN; 3], |v| baseline::after(&spot.xyz, &matrix, &v)),
         matrix_seq: seq,
+        innovation,
+        uncovered_reason: v.err().map(uncovered_reason),
     };
     let now = sensor.event_time_ns.unwrap_or(spot.t_ns);
     let alert = Alert {
@@ -664,19 +712,24 @@ fn process_due_spot(
             sensor.uncovered_ns.pop_front();
         }
     }
-    let Some(variometer) = pair_spot(settings, sensor, spot) else {
-        stats.spots_uncovered += 1;
-        sensor.uncovered_ns.push_back(spot.t_ns);
-        out.push(Output::Baseline(BaselinePoint {
-            station: station.to_string(),
-            sensor: sensor_id.to_string(),
-            t_ns: spot.t_ns,
-            status: BaselineStatus::Uncovered,
-            before: [f64::NAN; 3],
-            after: [f64::NAN; 3],
-            matrix_seq: sensor.current.as_ref().map_or(0, |m| m.seq),
-        }));
-        return;
+    let variometer = match pair_spot(settings, sensor, spot) {
+        Ok(v) => v,
+        Err(why) => {
+            stats.spots_uncovered += 1;
+            sensor.uncovered_ns.push_back(spot.t_ns);
+            out.push(Output::Baseline(BaselinePoint {
+                station: station.to_string(),
+                sensor: sensor_id.to_string(),
+                t_ns: spot.t_ns,
+                status: BaselineStatus::Uncovered,
+                before: [f64::NAN; 3],
+                after: [f64::NAN; 3],
+                matrix_seq: sensor.current.as_ref().map_or(0, |m| m.seq),
+                innovation: [f64::NAN; 3],
+                uncovered_reason: Some(uncovered_reason(why)),
+            }));
+            return;
+        }
     };
     let pair = SpotPair {
         t_ns: spot.t_ns,
@@ -684,6 +737,14 @@ fn process_due_spot(
         variometer,
         sigma: spot.sigma,
     };
+    // The out-of-sample check: the spot against the matrix in use before it, whose
+    // coefficients' errors are those of the newest full matrix (an offsets-only matrix keeps
+    // its coefficients).
+    let innovation = sensor
+        .current
+        .as_ref()
+        .map_or([f64::NAN; 3], |m| innovation_against(m, &pair));
+    let predictor_std_error = sensor.last_full.as_ref().map(|m| m.std_error_matrix);
     if let (Some(full), Some(current)) = (&sensor.last_full, &sensor.current) {
         if full.spots_used as usize >= settings.monitor.arm_after_spots {
             let centre = *sensor
@@ -692,15 +753,20 @@ fn process_due_spot(
             let innovation = innovation_of(&settings.monitor, full, current, centre, &pair);
             let findings = sensor.monitor.observe(&settings.monitor, innovation);
             for finding in findings {
-                if let Finding::Jump { first_after_ns, .. } = finding {
-                    sensor.window_start_ns = Some(first_after_ns);
-                    sensor.monitor.reset();
-                }
-                if let Finding::DriftEnded {
-                    stable_since_ns, ..
-                } = finding
-                {
-                    sensor.window_start_ns = Some(stable_since_ns);
+                match finding {
+                    Finding::Jump { first_after_ns, .. } => {
+                        sensor.window_start_ns = Some(first_after_ns);
+                        sensor.monitor.reset();
+                        sensor.protection_lifted = true;
+                    }
+                    Finding::DriftEnded {
+                        stable_since_ns, ..
+                    } => {
+                        sensor.window_start_ns = Some(stable_since_ns);
+                        sensor.protection_lifted = true;
+                    }
+                    Finding::Appearing { .. } => sensor.protection_lifted = true,
+                    _ => {}
                 }
                 let alert = alert_of(station, sensor_id, spot.t_ns, &finding);
                 if !alert.cleared {
@@ -714,8 +780,10 @@ fn process_due_spot(
         sensor.pairs.retain(|p| p.t_ns >= start);
         sensor.uncovered_ns.retain(|t| *t >= start);
     }
-    if sensor.monitor.drifting() {
-        // The offsets follow the drift: only the most recent spots enter the fit.
+    let drifting = sensor.monitor.drifting();
+    if drifting {
+        // The offsets follow the drift: only the most recent spots enter the fit, and the
+        // offsets-only fit on them becomes a line in time.
         let keep = settings.monitor.drift_refit_spots.max(1) - 1;
         while sensor.pairs.len() > keep {
             sensor.pairs.pop_front();
@@ -723,13 +791,16 @@ fn process_due_spot(
     }
     sensor.pairs.push_back(pair);
     let pairs: Vec<SpotPair> = sensor.pairs.iter().copied().collect();
-    let Ok(fitted) = fit(
-        &pairs,
-        sensor.last_full.as_ref().map(|m| &m.matrix),
-        &settings.fit,
-    ) else {
+    let in_use = sensor.last_full.as_ref().map(|m| InUse {
+        protected: !sensor.protection_lifted,
+        ..InUse::of(m)
+    });
+    let Ok(mut fitted) = fit(&pairs, in_use.as_ref(), &settings.fit) else {
         return;
     };
+    if drifting && fitted.model == Model::OffsetsOnly {
+        follow_drift(&mut fitted, &pairs, spot.t_ns);
+    }
     sensor.seq += 1;
     stats.matrices += 1;
     let matrix = fitted.to_message(
@@ -741,8 +812,24 @@ fn process_due_spot(
     );
     if matrix.model == Model::Full {
         sensor.last_full = Some(matrix.clone());
+        sensor.protection_lifted = false;
     }
     let rejected = fitted.rejected.iter().any(|r| r.t_ns == spot.t_ns);
+    if let (false, true, Some(predictor)) = (
+        rejected,
+        innovation.iter().all(|i| i.is_finite()),
+        &predictor_std_error,
+    ) {
+        sensor.recent_innovations.push_back(RecentInnovation {
+            variometer,
+            innovation,
+            weights: pair.weights(),
+            matrix_std_error: *predictor,
+        });
+        while sensor.recent_innovations.len() > settings.monitor.detection_spots.max(1) {
+            sensor.recent_innovations.pop_front();
+        }
+    }
     out.push(Output::Baseline(BaselinePoint {
         station: station.to_string(),
         sensor: sensor_id.to_string(),
@@ -755,6 +842,8 @@ fn process_due_spot(
         before: baseline::before(&spot.xyz, &variometer),
         after: baseline::after(&spot.xyz, &matrix.matrix, &variometer),
         matrix_seq: matrix.seq,
+        innovation,
+        uncovered_reason: None,
     }));
     let used: Vec<&SpotPair> = pairs
         .iter()
@@ -777,9 +866,43 @@ fn process_due_spot(
         matrix_seq: matrix.seq,
         before: detect(&v, &before, &w),
         after: detect(&v, &after, &w),
+        innovations: innovations_detection(&sensor.recent_innovations),
     }));
     out.push(Output::Matrix(matrix.clone()));
     sensor.current = Some(matrix);
+}
+
+/// The detection of paper §2 on the innovations of the recent spots, once they outnumber the
+/// regression's parameters twice.
+fn innovations_detection(
+    recent: &VecDeque<RecentInnovation>,
+) -> Option<[geomag_messages::ComponentDetection; 3]> {
+    if recent.len() < 2 * PARAMETERS {
+        return None;
+    }
+    let v: Vec<[f64; 3]> = recent.iter().map(|r| r.variometer).collect();
+    let i: Vec<[f64; 3]> = recent.iter().map(|r| r.innovation).collect();
+    let w: Vec<[f64; 3]> = recent.iter().map(|r| r.weights).collect();
+    let matrix_se = worst_std_error(recent.iter().map(|r| &r.matrix_std_error));
+    Some(detect_innovations(&v, &i, &w, &matrix_se))
+}
+
+/// `spot − (M·v + o(t))` with a published matrix (its offsets on their drift line).
+fn innovation_against(matrix: &CalibrationMatrix, pair: &SpotPair) -> [f64; 3] {
+    let predicted = apply(
+        &matrix.matrix,
+        &matrix.offset_at(pair.t_ns),
+        &pair.variometer,
+    );
+    [0, 1, 2].map(|c| pair.spot[c] - predicted[c])
+}
+
+fn uncovered_reason(why: Uncovered) -> UncoveredReason {
+    match why {
+        Uncovered::OutsideSpan => UncoveredReason::Outside,
+        Uncovered::Gap { .. } => UncoveredReason::Gap,
+        Uncovered::MissingValue => UncoveredReason::Missing,
+    }
 }
 
 /// The spot against the matrix in use before it, with the innovation's predicted standard
@@ -793,7 +916,26 @@ fn innovation_of(
     level_centre: [f64; 3],
     pair: &SpotPair,
 ) -> Innovation {
-    let predicted = apply(&current.matrix, &current.offset, &pair.variometer);
+    let predicted = apply(
+        &current.matrix,
+        &current.offset_at(pair.t_ns),
+        &pair.variometer,
+    );
+    // The spots' scatter σ from the n − 4 variance of the full fit's residuals (its RMS is
+    // over n). σ is estimated with n − 4 degrees of freedom: widened by the first
+    // Cornish–Fisher term of Student's t at the critical z, 1 + (z² + 1)/(4ν), the tests'
+    // normal thresholds keep their false-alarm rate (12 % at the 48 spots the monitor arms
+    // on, 3 % at 192).
+    let n = f64::from(full.spots_used);
+    let dof = n - PARAMETERS as f64;
+    let student = 1.0 + (settings.z_critical.powi(2) + 1.0) / (4.0 * dof);
+    let scatter = |c: usize| {
+        if dof > 0.0 {
+            full.residual_rms[c] * (n / dof).sqrt() * student
+        } else {
+            f64::INFINITY
+        }
+    };
     let from_level_centre = [0, 1, 2].map(|j| pair.variometer[j] - level_centre[j]);
     let level = baseline::after(&pair.spot, &current.matrix, &from_level_centre);
     // The slopes' errors weigh with the distance from the middle of the fitted range.
@@ -814,7 +956,7 @@ fn innovation_of(
             } else {
                 current.field_uncertainty[c].max(full.field_uncertainty[c])
             };
-            let variance = full.residual_rms[c].powi(2) + offsets.powi(2) + slopes;
+            let variance = scatter(c).powi(2) + offsets.powi(2) + slopes;
             let sigma = variance.sqrt();
             if sigma.is_finite() {
                 sigma.max(settings.min_sigma_nt)
@@ -886,7 +1028,7 @@ fn alert_of(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> Alert 
             confidence(z),
             false,
             format!(
-                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); offsets now follow the most recent spots",
+                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); the offsets now follow a drift line through the most recent spots",
                 COMPONENTS[component],
                 Iso(since_ns),
                 z.abs()
@@ -981,7 +1123,7 @@ pub fn correct(
     matrix: &CalibrationMatrix,
     sample: &VariometerSample,
 ) -> CorrectedSample {
-    let xyz = apply(&matrix.matrix, &matrix.offset, &sample.uvw);
+    let xyz = apply(&matrix.matrix, &matrix.offset_at(sample.t_ns), &sample.uvw);
     let extrapolated = (0..3).any(|j| {
         let [lo, hi] = matrix.variometer_range[j];
         let margin = settings.extrapolation_margin * (hi - lo);

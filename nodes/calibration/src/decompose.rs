@@ -103,9 +103,138 @@ pub fn decompose(a: &[[f64; 3]; 3]) -> Decomposition {
     }
 }
 
+/// 1-σ standard errors of a decomposition's numbers (same units: scale dimensionless, angles
+/// in degrees).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DecompositionStdError {
+    /// Of the scale factors.
+    pub scale: [f64; 3],
+    /// Of α (degrees).
+    pub alpha_deg: f64,
+    /// Of β (degrees).
+    pub beta_deg: f64,
+    /// Of γ (degrees).
+    pub gamma_deg: f64,
+    /// Of the non-orthogonality angles (degrees).
+    pub non_orthogonality_deg: [f64; 3],
+}
+
+/// The decomposition's numbers in a fixed order: scale ×3, α, β, γ, non-orthogonality ×3.
+fn parameters(d: &Decomposition) -> [f64; 9] {
+    let [k1, k2, k3] = d.scale;
+    let [n1, n2, n3] = d.non_orthogonality_deg;
+    [k1, k2, k3, d.alpha_deg, d.beta_deg, d.gamma_deg, n1, n2, n3]
+}
+
+/// Standard errors of [`decompose`]'s numbers by linear propagation of the matrix's
+/// covariance: `var(p) = Σ_rows J_row·C_row·J_rowᵀ`, the rows (components X, Y, Z) being
+/// fitted independently, `C_row` the slope block of `covariance[row]` (over m1, m2, m3, offset)
+/// and J the Jacobian of the decomposition by central differences. NaN where the covariance
+/// is unknown or the matrix singular.
+pub fn std_errors(a: &[[f64; 3]; 3], covariance: &[[[f64; 4]; 4]; 3]) -> DecompositionStdError {
+    // Matrix coefficients are near 1: a step of 1e-6 balances truncation and rounding.
+    const STEP: f64 = 1e-6;
+    let mut variance = [0.0_f64; 9];
+    for row in 0..3 {
+        let mut jacobian = [[0.0_f64; 3]; 9];
+        for col in 0..3 {
+            let (mut up, mut down) = (*a, *a);
+            up[row][col] += STEP;
+            down[row][col] -= STEP;
+            let (pu, pd) = (parameters(&decompose(&up)), parameters(&decompose(&down)));
+            for (i, j) in jacobian.iter_mut().enumerate() {
+                let mut diff = pu[i] - pd[i];
+                // Angles (α, β, γ) may wrap at ±180°.
+                if (3..6).contains(&i) {
+                    diff = (diff + 180.0).rem_euclid(360.0) - 180.0;
+                }
+                j[col] = diff / (2.0 * STEP);
+            }
+        }
+        let c = &covariance[row];
+        for (i, j) in jacobian.iter().enumerate() {
+            for p in 0..3 {
+                for q in 0..3 {
+                    variance[i] += j[p] * c[p][q] * j[q];
+                }
+            }
+        }
+    }
+    let se = variance.map(|v| v.max(0.0).sqrt());
+    DecompositionStdError {
+        scale: [se[0], se[1], se[2]],
+        alpha_deg: se[3],
+        beta_deg: se[4],
+        gamma_deg: se[5],
+        non_orthogonality_deg: [se[6], se[7], se[8]],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Linear propagation agrees with the spread of decompositions of matrices drawn with the
+    /// given covariance (small errors: the linear regime).
+    #[test]
+    fn standard_errors_match_the_spread_of_perturbed_decompositions() {
+        let a = compose(&decomposition(
+            [1.021, 0.987, 1.012],
+            [2.3, -3.1, 15.0],
+            [0.15, -0.08, 0.12],
+        ));
+        // Independent coefficient errors of 1e-3 (rows) with some correlation in row 1.
+        let mut covariance = [[[0.0; 4]; 4]; 3];
+        for (r, c) in covariance.iter_mut().enumerate() {
+            for i in 0..3 {
+                c[i][i] = 1e-6 * (1.0 + r as f64);
+            }
+        }
+        covariance[1][0][1] = 0.5e-6;
+        covariance[1][1][0] = 0.5e-6;
+        let se = std_errors(&a, &covariance);
+        // A deterministic sample: the ± unit directions of each row's covariance factor
+        // reproduce the covariance exactly, so their spread is the linear prediction.
+        let mut sum_sq = [0.0_f64; 9];
+        let mut count = 0.0;
+        for row in 0..3 {
+            let block = Matrix3::from_fn(|i, j| covariance[row][i][j]);
+            let l = block.cholesky().expect("positive definite").l();
+            for k in 0..3 {
+                for sign in [-1.0, 1.0] {
+                    let mut b = a;
+                    for col in 0..3 {
+                        // Scaled by √3 so that the 6 points of a row carry its full variance.
+                        b[row][col] += sign * 3f64.sqrt() * l[(col, k)];
+                    }
+                    let (pb, pa) = (parameters(&decompose(&b)), parameters(&decompose(&a)));
+                    for i in 0..9 {
+                        sum_sq[i] += (pb[i] - pa[i]).powi(2);
+                    }
+                    count += 1.0;
+                }
+            }
+        }
+        // Each row's 6 points hold that row's variance; the rows add.
+        let spread: Vec<f64> = sum_sq.iter().map(|s| (s * 3.0 / count).sqrt()).collect();
+        let predicted = parameters(&Decomposition {
+            scale: se.scale,
+            alpha_deg: se.alpha_deg,
+            beta_deg: se.beta_deg,
+            gamma_deg: se.gamma_deg,
+            non_orthogonality_deg: se.non_orthogonality_deg,
+            reflection: false,
+        });
+        for i in 0..9 {
+            assert!(
+                (spread[i] - predicted[i]).abs() <= 0.02 * predicted[i] + 1e-9,
+                "parameter {i}: spread {} vs predicted {}",
+                spread[i],
+                predicted[i]
+            );
+        }
+        assert!(se.gamma_deg > 0.01 && se.gamma_deg < 0.2, "{se:?}");
+    }
 
     fn decomposition(
         scale: [f64; 3],

@@ -91,3 +91,35 @@ pub fn detect(
         }
     })
 }
+
+/// The detection on innovations (each spot against the matrix in use before it): a slope of
+/// the innovations within the uncertainty of the matrices that predicted them is that
+/// uncertainty, not an error appearing. The regression's standard errors are combined in
+/// quadrature with `matrix_std_error` (per component and variometer axis, the largest of the
+/// matrices concerned) and the verdicts taken on the combined ones, which are published.
+pub fn detect_innovations(
+    variometer: &[[f64; 3]],
+    innovations: &[[f64; 3]],
+    weights: &[[f64; 3]],
+    matrix_std_error: &[[f64; 3]; 3],
+) -> [ComponentDetection; 3] {
+    let mut detections = detect(variometer, innovations, weights);
+    for (c, d) in detections.iter_mut().enumerate() {
+        d.std_errors = [0, 1, 2].map(|j| d.std_errors[j].hypot(matrix_std_error[c][j]));
+        d.verdict = verdict(c, &d.slopes, &d.std_errors);
+    }
+    detections
+}
+
+/// Per element, the largest of some matrices' standard errors.
+pub fn worst_std_error<'a>(errors: impl Iterator<Item = &'a [[f64; 3]; 3]>) -> [[f64; 3]; 3] {
+    let mut worst = [[0.0_f64; 3]; 3];
+    for e in errors {
+        for c in 0..3 {
+            for j in 0..3 {
+                worst[c][j] = worst[c][j].max(e[c][j]);
+            }
+        }
+    }
+    worst
+}

@@ -48,7 +48,8 @@ pub use baseline::{
 };
 pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{
-    fit, fit_offsets, FitError, FitSettings, FittedCalibration, Rejection, SpotPair, IDENTITY,
+    fit, fit_offsets, follow_drift, FitError, FitSettings, FittedCalibration, InUse, Rejection,
+    SpotPair, IDENTITY,
 };
 pub use monitor::MonitorSettings;
 pub use robust::RobustRule;

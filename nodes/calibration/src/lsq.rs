@@ -67,6 +67,71 @@ impl ComponentFit {
         (self.residual_variance / self.weight_sum + (d.transpose() * self.covariance_slopes * d)[0])
             .sqrt()
     }
+
+    /// The covariance of (slope 1, slope 2, slope 3, intercept) in the uncentred parameters:
+    /// the centred intercept is uncorrelated with the slopes, so the uncentred one has
+    /// `cov(slopes, intercept) = −C·ū` and `var(intercept) = σ²/Σw + ūᵀ·C·ū`.
+    pub fn covariance(&self) -> [[f64; 4]; 4] {
+        with_offset(
+            &self.covariance_slopes,
+            self.residual_variance / self.weight_sum,
+            self.mean_regressors,
+        )
+    }
+}
+
+/// The 4×4 covariance of (m1, m2, m3, offset) for slopes of covariance `slopes` and an offset
+/// determined as a mean at regressors `mean`, whose own variance there is `centred_variance`.
+pub fn with_offset(slopes: &Matrix3<f64>, centred_variance: f64, mean: [f64; 3]) -> [[f64; 4]; 4] {
+    let u = Vector3::from(mean);
+    let cross = -(slopes * u);
+    let mut c = [[0.0; 4]; 4];
+    for i in 0..3 {
+        for j in 0..3 {
+            c[i][j] = slopes[(i, j)];
+        }
+        c[i][3] = cross[i];
+        c[3][i] = cross[i];
+    }
+    c[3][3] = centred_variance + (u.transpose() * slopes * u)[0];
+    c
+}
+
+/// The 3×3 covariance of the slopes in a 4×4 covariance of (m1, m2, m3, offset).
+pub fn slope_block(covariance: &[[f64; 4]; 4]) -> Matrix3<f64> {
+    Matrix3::from_fn(|i, j| covariance[i][j])
+}
+
+/// 1-σ uncertainty `sqrt(gᵀ·C·g)` of a component predicted at regressors `x`, `g = (x, 1)`,
+/// from the 4×4 covariance of (m1, m2, m3, offset).
+pub fn prediction_std_error_at(covariance: &[[f64; 4]; 4], x: [f64; 3]) -> f64 {
+    let g = [x[0], x[1], x[2], 1.0];
+    let mut variance = 0.0;
+    for i in 0..4 {
+        for j in 0..4 {
+            variance += g[i] * covariance[i][j] * g[j];
+        }
+    }
+    variance.max(0.0).sqrt()
+}
+
+/// The excursion uncertainty (method.md, "Conditioning (revised)"): the largest 1-σ
+/// uncertainty of the predicted component for an excursion of ±`excursion_nt` from `mean`
+/// along U, V or W.
+pub fn excursion_std_error(covariance: &[[f64; 4]; 4], mean: [f64; 3], excursion_nt: f64) -> f64 {
+    let mut worst = 0.0_f64;
+    for k in 0..3 {
+        for sign in [-1.0, 1.0] {
+            let mut x = mean;
+            x[k] += sign * excursion_nt;
+            let u = prediction_std_error_at(covariance, x);
+            if u.is_nan() {
+                return f64::NAN;
+            }
+            worst = worst.max(u);
+        }
+    }
+    worst
 }
 
 /// The solved regression before its uncertainties: what the robust iterations need.
@@ -269,6 +334,69 @@ pub struct MeanFit {
     pub residual_rms: f64,
 }
 
+/// A weighted straight line `y = intercept + slope·t`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LineFit {
+    /// Value at t = 0.
+    pub intercept: f64,
+    /// Slope per unit of t.
+    pub slope: f64,
+    /// 1-σ standard error of the intercept, from the n − 2 residual variance.
+    pub std_error_intercept: f64,
+    /// 1-σ standard error of the slope.
+    pub std_error_slope: f64,
+    /// Residuals `y − ŷ` per point.
+    pub residuals: Vec<f64>,
+    /// Weighted RMS of the residuals.
+    pub residual_rms: f64,
+}
+
+/// Fits a weighted straight line (centred on the weighted mean of `t`).
+///
+/// # Errors
+/// [`LsqError::TooFewPoints`] below three points of positive weight, [`LsqError::Singular`]
+/// when `t` does not vary, [`LsqError::BadWeights`].
+pub fn fit_line(t: &[f64], y: &[f64], weights: &[f64]) -> Result<LineFit, LsqError> {
+    assert_eq!(t.len(), y.len(), "one time per observation");
+    assert_eq!(t.len(), weights.len(), "one weight per observation");
+    if weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+        return Err(LsqError::BadWeights);
+    }
+    let active = weights.iter().filter(|w| **w > 0.0).count();
+    if active < 3 {
+        return Err(LsqError::TooFewPoints { got: active });
+    }
+    let sw: f64 = weights.iter().sum();
+    let tm = t.iter().zip(weights).map(|(t, w)| t * w).sum::<f64>() / sw;
+    let ym = y.iter().zip(weights).map(|(y, w)| y * w).sum::<f64>() / sw;
+    let stt: f64 = t
+        .iter()
+        .zip(weights)
+        .map(|(t, w)| w * (t - tm).powi(2))
+        .sum();
+    if stt.is_nan() || stt <= 0.0 {
+        return Err(LsqError::Singular);
+    }
+    let sty: f64 = (0..t.len())
+        .map(|k| weights[k] * (t[k] - tm) * (y[k] - ym))
+        .sum();
+    let slope = sty / stt;
+    let intercept = ym - slope * tm;
+    let residuals: Vec<f64> = (0..t.len())
+        .map(|k| y[k] - ym - slope * (t[k] - tm))
+        .collect();
+    let weighted_sq: f64 = residuals.iter().zip(weights).map(|(r, w)| w * r * r).sum();
+    let variance = weighted_sq / (active as f64 - 2.0);
+    Ok(LineFit {
+        intercept,
+        slope,
+        std_error_intercept: (variance * (1.0 / sw + tm * tm / stt)).sqrt(),
+        std_error_slope: (variance / stt).sqrt(),
+        residuals,
+        residual_rms: (weighted_sq / sw).sqrt(),
+    })
+}
+
 /// Fits a weighted mean.
 ///
 /// # Errors
@@ -344,6 +472,49 @@ mod tests {
         assert_eq!(
             fit_component(&x, &[1.0; 10], &[-1.0; 10]),
             Err(LsqError::BadWeights)
+        );
+    }
+
+    #[test]
+    fn the_uncentred_covariance_predicts_as_the_centred_fit_does() {
+        let x: Vec<[f64; 3]> = (0..30)
+            .map(|k| {
+                let k = k as f64;
+                [
+                    20_000.0 + 40.0 * (k * 0.7).sin(),
+                    -300.0 + 25.0 * (k * 1.3).cos(),
+                    44_000.0 + 10.0 * (k * 0.4).sin() + 0.5 * k,
+                ]
+            })
+            .collect();
+        let y: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                0.99 * p[0] + 0.02 * p[1] - 0.01 * p[2] + 5.0 + 0.3 * ((k * 7 % 11) as f64 - 5.0)
+            })
+            .collect();
+        let fit = fit_component(&x, &y, &[1.0; 30]).unwrap();
+        let c = fit.covariance();
+        for probe in [
+            fit.mean_regressors,
+            [20_100.0, -250.0, 44_010.0],
+            [19_900.0, -350.0, 43_990.0],
+        ] {
+            let a = fit.prediction_std_error(probe);
+            let b = prediction_std_error_at(&c, probe);
+            assert!((a - b).abs() <= 1e-6 * a, "{a} vs {b}");
+        }
+        assert!((c[3][3].sqrt() - fit.std_error_intercept).abs() <= 1e-9 * fit.std_error_intercept);
+        // At ±E from the mean the excursion uncertainty is sqrt(σ²/Σw + E²·C_kk), largest k.
+        let e = 100.0;
+        let expected = (0..3)
+            .map(|k| (fit.residual_variance / fit.weight_sum + e * e * c[k][k]).sqrt())
+            .fold(0.0, f64::max);
+        let got = excursion_std_error(&c, fit.mean_regressors, e);
+        assert!(
+            (got - expected).abs() <= 1e-6 * expected,
+            "{got} vs {expected}"
         );
     }
 

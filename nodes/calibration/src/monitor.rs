@@ -4,10 +4,10 @@
 //! The monitor sees every due spot once a full matrix resting on `arm_after_spots` spots has
 //! been determined. For each spot and
 //! component it receives the *innovation* `r = B_spot − (M·v + o)`, the spot against the matrix
-//! in use before the spot entered the fit, and the *level* `ℓ = B_spot − M·(v − c)`: the
+//! in use before the spot entered the fit (its offsets on their drift line, if any), and the *level* `ℓ = B_spot − M·(v − c)`: the
 //! offset the spot implies at a fixed variometer value `c` (set when the monitor arms), which
 //! refitted matrices leave in place even when `v` is a full field of tens of µT. `σ` is the innovation's predicted standard deviation:
-//! the fit's residual RMS, its field uncertainty and the slopes' standard errors times the
+//! the spots' scatter (the full fit's residual variance over n − 4), its field uncertainty and the slopes' standard errors times the
 //! spot's distance from the middle of the window's variometer range, added in quadrature
 //! (floored at [`MonitorSettings::min_sigma_nt`]); these come from the newest full matrix. Under a stable instrument `r/σ` is close to
 //! N(0, 1) and successive innovations are independent.
@@ -23,8 +23,8 @@
 //! - **Drift**: over the last `drift_spots` = D levels, a weighted straight line in time. A
 //!   drift is declared when the slope's z-score exceeds `z_critical`, the rate is at least
 //!   `drift_threshold_nt_per_day`, the line fits (χ² within its 0.999 quantile) and fits better
-//!   than the best two-level step. It ends when the slope over the last D levels falls below
-//!   `z_clear` standard errors.
+//!   than the best two-level step. It ends when the slope over the last 2·D levels falls
+//!   below `z_clear` standard errors.
 //! - **Residuals**: `|r| > residual_tolerance_nt` on `residual_spots` consecutive spots raises,
 //!   the same number within tolerance clears.
 //! - **Scale or orientation appearing**: the detection of paper §2 ([`crate::detection`]) run
@@ -35,12 +35,16 @@
 //! # False alarms
 //! Under the null hypothesis a jump or drift z-score exceeds `z_critical` = 4.5 with
 //! probability 2Φ(−4.5) = 6.8·10⁻⁶ per spot and component; the other conditions only lower
-//! that. At 48 spots a day and three components that bounds the rate at 0.36 false alarms per
+//! that. This holds for an estimated σ because the node widens it by Student's t at the
+//! critical z for the full fit's n − 4 degrees of freedom (12 % at 48 spots). At 48 spots a day and three components that bounds the rate at 0.36 false alarms per
 //! station-year for each test. The nT thresholds lower it much further in components whose
-//! scatter is small against them (X and Z at Dourbes: 2 nT is 7–13 σ).
+//! scatter is small against them (X and Z at Dourbes: 2 nT is 7–13 σ). The detection of
+//! scale and orientation tests nine slopes at 4 SE on one day of spots (P(|t₄₄| > 4) ≈
+//! 2.4·10⁻⁴ each), about 0.4 false alarms per 200 station-days; fifty simulated fault-free
+//! 4-day sessions (`tests/guards.rs`) raise none of jump or drift and at most two of these.
 
 use crate::baseline::apply;
-use crate::detection::{detect, MIN_EFFECT, SIGNIFICANCE_Z};
+use crate::detection::{detect_innovations, worst_std_error, MIN_EFFECT, SIGNIFICANCE_Z};
 use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
@@ -59,7 +63,8 @@ pub struct MonitorSettings {
     pub z_critical: f64,
     /// A drift ends when the slope's z-score falls below this (default 2).
     pub z_clear: f64,
-    /// While a drift lasts, the offsets are refitted on this many recent spots (default 2).
+    /// While a drift lasts, the offsets follow a line in time fitted to this many recent
+    /// spots, extrapolated to each sample's time (default 6; below 3, a mean of them).
     pub drift_refit_spots: usize,
     /// Innovation beyond which a spot is out of tolerance (nT, default 2.5: the INTERMAGNET
     /// 1-second limit).
@@ -88,7 +93,7 @@ impl Default for MonitorSettings {
             drift_threshold_nt_per_day: 10.0,
             z_critical: 4.5,
             z_clear: 2.0,
-            drift_refit_spots: 2,
+            drift_refit_spots: 6,
             residual_tolerance_nt: 2.5,
             residual_spots: 3,
             detection_spots: 48,
@@ -346,9 +351,9 @@ impl Monitor {
         }
     }
 
-    /// The last `drift_spots` spots with their times in days from the first of them.
-    fn drift_window(&self, settings: &MonitorSettings) -> Option<(Vec<&Innovation>, Vec<f64>)> {
-        let d = settings.drift_spots.max(3);
+    /// The last `d` spots with their times in days from the first of them.
+    fn drift_window(&self, d: usize) -> Option<(Vec<&Innovation>, Vec<f64>)> {
+        let d = d.max(3);
         if self.recent.len() < d {
             return None;
         }
@@ -361,9 +366,11 @@ impl Monitor {
         Some((last, t))
     }
 
-    /// Slope of the levels over the last `drift_spots` spots: (nT/day, z, first spot time).
+    /// Slope of the levels over the last `2·drift_spots` spots: (nT/day, z, first spot time).
+    /// Twice the spots that start a drift: a slow drift over `drift_spots` alone is a few σ,
+    /// and one dip of noise below `z_clear` would end it while it goes on.
     fn drift(&self, settings: &MonitorSettings, component: usize) -> Option<(f64, f64, i64)> {
-        let (last, t) = self.drift_window(settings)?;
+        let (last, t) = self.drift_window(2 * settings.drift_spots)?;
         let y: Vec<f64> = last.iter().map(|i| i.level[component]).collect();
         let s: Vec<f64> = last.iter().map(|i| i.sigma[component]).collect();
         let (rate, z, _) = line_fit(&t, &y, &s);
@@ -371,7 +378,7 @@ impl Monitor {
     }
 
     fn drift_started(&mut self, settings: &MonitorSettings) -> Option<Finding> {
-        let (last, t) = self.drift_window(settings)?;
+        let (last, t) = self.drift_window(settings.drift_spots)?;
         let (d, t0) = (last.len(), last[0].t_ns);
         let mut best: Option<(f64, usize, f64)> = None;
         for c in 0..3 {
@@ -473,20 +480,17 @@ impl Monitor {
             .iter()
             .map(|i| i.sigma.map(|s| 1.0 / (s * s)))
             .collect();
-        let detections = detect(&v, &r, &w);
-        let matrix_se = last.last().expect("n ≥ 8").matrix_std_error;
+        let matrix_se = worst_std_error(last.iter().map(|i| &i.matrix_std_error));
+        let detections = detect_innovations(&v, &r, &w, &matrix_se);
         let now = (0..3).find_map(|c| {
             let d = &detections[c];
-            let significant = |j: usize| {
-                let se = d.std_errors[j].hypot(matrix_se[c][j]);
-                d.slopes[j].abs() > SIGNIFICANCE_Z * se && d.slopes[j].abs() >= MIN_EFFECT
+            let verdict = match d.verdict {
+                Verdict::Scale | Verdict::Orientation => d.verdict,
+                _ => return None,
             };
-            let verdict = if (0..3).any(|j| j != c && significant(j)) {
-                Verdict::Orientation
-            } else if significant(c) {
-                Verdict::Scale
-            } else {
-                return None;
+            let significant = |j: usize| {
+                d.slopes[j].abs() > SIGNIFICANCE_Z * d.std_errors[j]
+                    && d.slopes[j].abs() >= MIN_EFFECT
             };
             let slope = (0..3)
                 .filter(|j| significant(*j))
@@ -645,7 +649,7 @@ mod tests {
         );
         assert!(m.drifting());
         let mut ended = Vec::new();
-        for k in 9..14 {
+        for k in 9..18 {
             ended.extend(m.observe(&settings, innovation(k, [3.2, 0.0, 0.0])));
         }
         assert!(ended

@@ -114,21 +114,25 @@ fn robust_scale(z: &[f64], active: &[bool], values: &mut Vec<f64>) -> f64 {
 ///
 /// `prior[k][c]` is the prior weight of spot k in component c. `residuals(weights)` fits the
 /// model with the given weights and returns the residuals of *every* spot per component, or
-/// `None` when the model cannot be fitted (then nothing is rejected). `min_kept` spots are
-/// always kept: a rule never rejects so much that the model becomes undetermined.
+/// `None` when the model cannot be fitted. `min_kept` spots are always kept: a rule never
+/// rejects so much that the model becomes undetermined.
+///
+/// Returns `None` when the model cannot be fitted with the prior weights (nothing can be
+/// judged), else which spots to reject (none when the iterations lose the model).
 pub fn identify_outliers<F>(
     prior: &[[f64; 3]],
     rule: RobustRule,
     min_kept: usize,
     residuals: F,
-) -> Vec<bool>
+) -> Option<Vec<bool>>
 where
     F: Fn(&[[f64; 3]]) -> Option<[Vec<f64>; 3]>,
 {
     let n = prior.len();
     let none = vec![false; n];
+    let first = residuals(prior)?;
     if rule == RobustRule::None || n <= min_kept {
-        return none;
+        return Some(none);
     }
     let sqrt_prior: Vec<[f64; 3]> = prior.iter().map(|p| p.map(f64::sqrt)).collect();
     let standardise = |r: &[Vec<f64>; 3]| -> [Vec<f64>; 3] {
@@ -150,10 +154,7 @@ where
             };
             let mut weights = prior.to_vec();
             let mut next = prior.to_vec();
-            let mut z = match residuals(&weights) {
-                Some(r) => standardise_in_place(r),
-                None => return none,
-            };
+            let mut z = standardise_in_place(first);
             for _ in 0..MAX_ITERATIONS {
                 next.copy_from_slice(prior);
                 for c in 0..3 {
@@ -180,7 +181,7 @@ where
                 std::mem::swap(&mut weights, &mut next);
                 z = match residuals(&weights) {
                     Some(r) => standardise_in_place(r),
-                    None => return vec![false; n],
+                    None => return Some(vec![false; n]),
                 };
                 if change < 1e-9 {
                     break;
@@ -197,11 +198,9 @@ where
         }
         RobustRule::Iqr => {
             let mut rejected = vec![false; n];
+            let mut next = Some(first);
             for _ in 0..MAX_ITERATIONS {
-                let weights: Vec<[f64; 3]> = (0..n)
-                    .map(|k| if rejected[k] { [0.0; 3] } else { prior[k] })
-                    .collect();
-                let Some(r) = residuals(&weights) else { break };
+                let Some(r) = next.take() else { break };
                 let z = standardise(&r);
                 let mut grew = false;
                 for c in 0..3 {
@@ -226,14 +225,18 @@ where
                 if !grew {
                     break;
                 }
+                let weights: Vec<[f64; 3]> = (0..n)
+                    .map(|k| if rejected[k] { [0.0; 3] } else { prior[k] })
+                    .collect();
+                next = residuals(&weights);
             }
             rejected
         }
     };
     if rejected.iter().filter(|r| !**r).count() < min_kept {
-        return vec![false; n];
+        return Some(vec![false; n]);
     }
-    rejected
+    Some(rejected)
 }
 
 #[cfg(test)]
@@ -258,12 +261,13 @@ mod tests {
         y[13] += 11.4;
         let prior = vec![[1.0; 3]; y.len()];
         for rule in [RobustRule::Tukey, RobustRule::Huber, RobustRule::Iqr] {
-            let rejected = identify_outliers(&prior, rule, 5, mean_residuals(&y));
+            let rejected = identify_outliers(&prior, rule, 5, mean_residuals(&y)).unwrap();
             let which: Vec<usize> = (0..y.len()).filter(|k| rejected[*k]).collect();
             assert_eq!(which, vec![13], "{rule:?}");
         }
         assert!(
             identify_outliers(&prior, RobustRule::None, 5, mean_residuals(&y))
+                .unwrap()
                 .iter()
                 .all(|r| !r)
         );
@@ -275,6 +279,7 @@ mod tests {
         let prior = vec![[1.0; 3]; 20];
         assert!(
             identify_outliers(&prior, RobustRule::Tukey, 5, mean_residuals(&y))
+                .unwrap()
                 .iter()
                 .all(|r| !r)
         );

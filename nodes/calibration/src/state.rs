@@ -11,14 +11,20 @@ use serde::{de::DeserializeOwned, Serialize};
 /// First bytes of every state.
 const MAGIC: &[u8] = b"geomag-calibrator-state\n";
 /// Bumped whenever the layout of the state changes.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 
 /// Why a state could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum StateError {
-    /// Not a state, or one of another format version.
-    #[error("not a calibration node state of format version {FORMAT_VERSION}")]
+    /// Not a state.
+    #[error("not a calibration node state")]
     Format,
+    /// A state of another format version (an earlier build's).
+    #[error("the state is of format version {found}, this build reads format version {FORMAT_VERSION}: remove the state file (or give another --state directory) to start fresh")]
+    Version {
+        /// The state's format version.
+        found: u16,
+    },
     /// Written with other settings.
     #[error("the state was written with other settings (digest {found:016x}, these settings give {expected:016x}): restart with the same settings, or remove the state to start fresh")]
     Settings {
@@ -61,8 +67,12 @@ pub(crate) fn decode<T: DeserializeOwned>(
     bytes: &[u8],
 ) -> Result<T, StateError> {
     let rest = bytes.strip_prefix(MAGIC).ok_or(StateError::Format)?;
-    if rest.len() < 10 || u16::from_le_bytes([rest[0], rest[1]]) != FORMAT_VERSION {
+    if rest.len() < 10 {
         return Err(StateError::Format);
+    }
+    let found = u16::from_le_bytes([rest[0], rest[1]]);
+    if found != FORMAT_VERSION {
+        return Err(StateError::Version { found });
     }
     let found = u64::from_le_bytes(rest[2..10].try_into().map_err(|_| StateError::Format)?);
     let expected = settings_digest(settings);
@@ -78,4 +88,24 @@ pub(crate) fn decode<T: DeserializeOwned>(
         )));
     }
     Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_of_another_format_is_refused_saying_how_to_start_fresh() {
+        let settings = CalibratorSettings::default();
+        let mut bytes = encode(&settings, &1u8);
+        assert_eq!(decode::<u8>(&settings, &bytes), Ok(1));
+        bytes[MAGIC.len()..MAGIC.len() + 2].copy_from_slice(&2u16.to_le_bytes());
+        let err = decode::<u8>(&settings, &bytes).unwrap_err();
+        assert_eq!(err, StateError::Version { found: 2 });
+        assert!(err.to_string().contains("start fresh"), "{err}");
+        assert_eq!(
+            decode::<u8>(&settings, b"not a state"),
+            Err(StateError::Format)
+        );
+    }
 }

@@ -96,7 +96,7 @@ fn a_merged_session_publishes_full_matrices_and_a_corrected_field_near_the_truth
             for c in 0..3 {
                 let expected = ((m.matrix[c][0] * v[0] + m.matrix[c][1] * v[1])
                     + m.matrix[c][2] * v[2])
-                    + m.offset[c];
+                    + m.offset_at(s.t_ns)[c];
                 assert_eq!(s.xyz[c].to_bits(), expected.to_bits());
                 sq[c] += (s.xyz[c] - scenario.true_field(s.t_ns)[c]).powi(2);
             }

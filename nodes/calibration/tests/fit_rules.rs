@@ -2,7 +2,7 @@
 
 use geomag_calibration::detection::detect;
 use geomag_calibration::simulate::Scenario;
-use geomag_calibration::{baseline, fit, FitSettings, SpotPair, IDENTITY};
+use geomag_calibration::{baseline, fit, FitSettings, InUse, SpotPair, IDENTITY};
 use geomag_messages::time::NANOS_PER_DAY;
 use geomag_messages::{Model, Refusal, Verdict};
 
@@ -12,7 +12,7 @@ fn a_short_window_is_refused_and_falls_back_to_offsets() {
     let pairs = scenario.spot_pairs();
     let previous = fit(&pairs, None, &FitSettings::new()).unwrap();
     let short = &pairs[..10];
-    let fitted = fit(short, Some(&previous.matrix), &FitSettings::new()).unwrap();
+    let fitted = fit(short, Some(&InUse::of_fit(&previous)), &FitSettings::new()).unwrap();
     assert_eq!(fitted.model, Model::OffsetsOnly);
     assert_eq!(
         fitted.refusal,
@@ -37,7 +37,7 @@ fn a_short_window_is_refused_and_falls_back_to_offsets() {
         .refusal
         .unwrap()
         .to_string()
-        .contains("too few spots: 10 usable, 24 needed"));
+        .contains("too few spots: 10 kept after the robust rule, 24 needed"));
 }
 
 #[test]

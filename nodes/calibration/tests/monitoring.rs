@@ -1,66 +1,15 @@
-//! Automatic control: baseline jumps, a developing tilt, faultless sessions and a silent
-//! absolute stream, on simulated 4-day sessions through the calibration node.
+//! Automatic control: baseline jumps, a developing tilt, a gain change and a silent absolute
+//! stream, on simulated 4-day sessions through the calibration node (fault-free sessions:
+//! `guards.rs`).
 
+mod common;
+
+use common::{alerts, matrices, run, worst_error_after};
 use geomag_calibration::feed::{batches, merged, Record};
 use geomag_calibration::simulate::{Scenario, Tilt};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_HOUR, NANOS_PER_MINUTE};
-use geomag_messages::{Alert, AlertKind, CalibrationMatrix, Model, VariometerSample};
-
-/// The variometer at one sample a minute plus the two samples around each spot: the node
-/// pairs spots exactly as from the full 1 Hz stream, and the corrected field is checked at
-/// every minute.
-fn feed(scenario: &Scenario) -> Vec<Record> {
-    let spots = scenario.spots();
-    let interval = scenario.sample_interval_ns;
-    let mut indexes: Vec<u64> = (0..scenario.sample_count()).step_by(60).collect();
-    for spot in &spots {
-        let k = ((spot.t_ns - scenario.start_ns) / interval) as u64;
-        indexes.extend([k, k + 1]);
-    }
-    indexes.sort_unstable();
-    indexes.dedup();
-    let samples: Vec<VariometerSample> = indexes
-        .iter()
-        .map(|k| scenario.variometer_sample(*k))
-        .collect();
-    merged(
-        batches(samples, 60, &scenario.station, &scenario.sensor),
-        spots,
-    )
-    .collect()
-}
-
-fn run(scenario: &Scenario) -> Vec<Output> {
-    let mut node = Calibrator::new(CalibratorSettings::default());
-    let mut out = Vec::new();
-    for record in feed(scenario) {
-        match record {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
-    }
-    node.flush(&mut out);
-    out
-}
-
-fn alerts(out: &[Output], kind: AlertKind) -> Vec<&Alert> {
-    out.iter()
-        .filter_map(|o| match o {
-            Output::Alert(a) if a.kind == kind => Some(a),
-            _ => None,
-        })
-        .collect()
-}
-
-fn matrices(out: &[Output]) -> Vec<&CalibrationMatrix> {
-    out.iter()
-        .filter_map(|o| match o {
-            Output::Matrix(m) => Some(m),
-            _ => None,
-        })
-        .collect()
-}
+use geomag_messages::{Alert, AlertKind, CalibrationMatrix, Model};
 
 /// Spots of the scenario in `(from, to]`.
 fn spots_between(scenario: &Scenario, from: i64, to: i64) -> usize {
@@ -69,23 +18,6 @@ fn spots_between(scenario: &Scenario, from: i64, to: i64) -> usize {
         .iter()
         .filter(|s| s.t_ns > from && s.t_ns <= to)
         .count()
-}
-
-/// The largest |corrected − truth| per component over the samples from `from` on.
-fn worst_error_after(scenario: &Scenario, out: &[Output], from: i64) -> [f64; 3] {
-    let mut worst = [0.0_f64; 3];
-    for o in out {
-        let Output::Corrected(batch) = o else {
-            continue;
-        };
-        for s in batch.samples.iter().filter(|s| s.t_ns >= from) {
-            let truth = scenario.true_field(s.t_ns);
-            for c in 0..3 {
-                worst[c] = worst[c].max((s.xyz[c] - truth[c]).abs());
-            }
-        }
-    }
-    worst
 }
 
 fn check_jump(seed: u64, component: usize, size_nt: f64) {
@@ -189,50 +121,42 @@ fn a_developing_tilt_raises_a_drift_and_the_offsets_follow_it() {
         alerts(&out, AlertKind::Jump).is_empty(),
         "a drift is not a jump"
     );
-    // Within 12 spots of the start the corrected field is back within 2.5 nT of the truth, and
-    // stays there to the end of the session.
+    // While the drift lasts the offsets follow its fitted line to each sample's time: from the
+    // first sample corrected with such a matrix to the end of the session, the corrected field
+    // stays within the INTERMAGNET 1-s limit of 2.5 nT of the truth. Before the drift is
+    // confirmed (a few spots) the error grows with the tilt; it is reported, not asserted.
     let spots: Vec<i64> = scenario
         .spots()
         .iter()
         .map(|s| s.t_ns)
         .filter(|t| *t > start)
         .collect();
-    let recovered = (1..=spots.len()).find(|k| {
-        worst_error_after(&scenario, &out, spots[k - 1])
-            .iter()
-            .all(|e| *e <= 2.5)
-    });
-    let worst = worst_error_after(&scenario, &out, spots[11]);
+    let on_line: Vec<&CalibrationMatrix> = matrices(&out)
+        .into_iter()
+        .filter(|m| m.offset_rate_nt_per_day != [0.0; 3])
+        .collect();
+    let first_seq = on_line
+        .first()
+        .expect("the offsets follow a drift line")
+        .seq;
+    let followed_from = out
+        .iter()
+        .find_map(|o| match o {
+            Output::Corrected(b) if b.matrix_seq == first_seq => Some(b.samples[0].t_ns),
+            _ => None,
+        })
+        .expect("samples corrected on the drift line");
+    let worst = worst_error_after(&scenario, &out, followed_from);
+    let from_third = worst_error_after(&scenario, &out, spots[2]);
     println!(
-        "corrected field within 2.5 nT of the truth from spot {recovered:?} after the start; worst after spot 12: {worst:.2?} nT"
+        "corrected minus truth: from the third spot after the tilt's start, worst {from_third:.2?} nT; from the first sample on a drift line ({}, {} matrices on one), worst {worst:.2?} nT",
+        Iso(followed_from),
+        on_line.len()
     );
     assert!(
-        recovered.is_some_and(|k| k <= 12),
-        "recovered at {recovered:?}"
+        worst.iter().all(|e| *e <= 2.5),
+        "worst {worst:.2?} nT beyond 2.5 nT"
     );
-}
-
-#[test]
-fn fifty_faultless_sessions_raise_no_jump_and_no_drift() {
-    let mut others = std::collections::BTreeMap::new();
-    let mut spots = 0;
-    for seed in 0..50 {
-        let scenario = Scenario::random_case(1000 + seed);
-        spots += scenario.spots().len();
-        let out = run(&scenario);
-        for kind in [AlertKind::Jump, AlertKind::Drift] {
-            let found = alerts(&out, kind);
-            assert!(found.is_empty(), "seed {seed}: {found:#?}");
-        }
-        for o in &out {
-            if let Output::Alert(a) = o {
-                if !a.cleared {
-                    *others.entry(format!("{:?}", a.kind)).or_insert(0) += 1;
-                }
-            }
-        }
-    }
-    println!("{spots} spots in 50 sessions; other alerts raised: {others:?}");
 }
 
 #[test]

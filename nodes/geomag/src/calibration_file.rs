@@ -3,7 +3,7 @@
 //! round-trip form), so they read back exactly; a value that is not a number is `null`.
 
 use anyhow::{bail, Context, Result};
-use geomag_calibration::decompose::CONVENTION;
+use geomag_calibration::decompose::{std_errors, CONVENTION};
 use geomag_calibration::{AdoptedBaseline, AdoptionModel, BaselinePiece, PiecewiseBaseline};
 use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{CalibrationMatrix, ComponentDetection, Diagnostic};
@@ -48,6 +48,13 @@ pub struct CalibrationFile<'a> {
     pub f_pier_correction_nt: f64,
     /// Comparison with a reference, if one was given.
     pub reference: Option<ReferenceComparison>,
+    /// Sentences an operator must read (also printed as `WARNING:` lines).
+    pub warnings: &'a [String],
+}
+
+/// Per component X, Y, Z as `{x, y, z}`.
+fn xyz<T: serde::Serialize>(v: &[T; 3]) -> Value {
+    json!({"x": v[0], "y": v[1], "z": v[2]})
 }
 
 impl CalibrationFile<'_> {
@@ -55,6 +62,7 @@ impl CalibrationFile<'_> {
     pub fn to_json(&self) -> Value {
         let m = self.matrix;
         let d = &m.decomposition;
+        let se = std_errors(&m.matrix, &m.covariance);
         let mut doc = json!({
             "format": FORMAT,
             "station": m.station,
@@ -77,9 +85,21 @@ impl CalibrationFile<'_> {
                 "angles_deg": {"alpha": d.alpha_deg, "beta": d.beta_deg, "gamma": d.gamma_deg},
                 "non_orthogonality_deg": d.non_orthogonality_deg,
                 "reflection": d.reflection,
+                "std_error": {
+                    "scale": se.scale,
+                    "angles_deg": {"alpha": se.alpha_deg, "beta": se.beta_deg, "gamma": se.gamma_deg},
+                    "non_orthogonality_deg": se.non_orthogonality_deg,
+                },
             },
+            "covariance": xyz(&m.covariance),
+            "excursion": {"nt": m.excursion_nt, "uncertainty": xyz(&m.excursion_uncertainty)},
+            "offset_rate_nt_per_day": m.offset_rate_nt_per_day,
             "detection": match self.diagnostic {
-                Some(diag) => json!({"before": detection(&diag.before), "after": detection(&diag.after)}),
+                Some(diag) => json!({
+                    "before": detection(&diag.before),
+                    "after": detection(&diag.after),
+                    "innovations": diag.innovations.as_ref().map_or(Value::Null, detection),
+                }),
                 None => Value::Null,
             },
             "adopted_baseline": baseline_json(self.adopted.current()),
@@ -89,6 +109,7 @@ impl CalibrationFile<'_> {
                 piece
             }).collect::<Vec<_>>(),
             "f_pier_correction": self.f_pier_correction_nt,
+            "warnings": self.warnings,
         });
         if let Some(refusal) = &m.refusal {
             doc["refusal"] = Value::String(refusal.to_string());

@@ -461,9 +461,17 @@ pub struct FitFlags {
     /// Fewest spots for a full matrix.
     #[arg(long, default_value_t = 24)]
     pub min_spots: usize,
-    /// Largest 1-σ corrected-field uncertainty for a full matrix (nT).
+    /// Largest 1-σ corrected-field uncertainty at the window's own variometer values for a
+    /// full matrix (nT): the scatter guard.
     #[arg(long, default_value_t = 0.5)]
     pub max_field_uncertainty: f64,
+    /// Field excursion from the window's mean at which a matrix's determinacy is judged (nT).
+    #[arg(long, default_value_t = 100.0, value_name = "NT")]
+    pub excursion: f64,
+    /// A new full fit whose 1-σ uncertainty at the excursion exceeds this, and that of the
+    /// full matrix in use, does not replace it (nT).
+    #[arg(long, default_value_t = 1.0, value_name = "NT")]
+    pub max_excursion_uncertainty: f64,
     /// Largest condition number of the centred, scaled design.
     #[arg(long, default_value_t = 1000.0)]
     pub max_condition: f64,
@@ -493,6 +501,8 @@ impl Default for FitFlags {
             robust: RobustRule::Tukey,
             min_spots: 24,
             max_field_uncertainty: 0.5,
+            excursion: 100.0,
+            max_excursion_uncertainty: 1.0,
             max_condition: 1000.0,
             pier_correction: 0.0,
             jump_threshold: 2.0,
@@ -511,6 +521,8 @@ impl FitFlags {
             .with_min_spots(self.min_spots)?
             .with_max_field_uncertainty_nt(self.max_field_uncertainty)?
             .with_max_condition(self.max_condition)?
+            .with_excursion_nt(self.excursion)?
+            .with_max_excursion_uncertainty_nt(self.max_excursion_uncertainty)?
             .with_robust(self.robust);
         if !self.pier_correction.is_finite() {
             bail!("--pier-correction must be a finite number of nT");

@@ -20,7 +20,7 @@ use geomag_messages::keys::CalibrationStream;
 use geomag_messages::time::format_iso;
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    Diagnostic, Topic, VariometerSample,
+    Diagnostic, Model, Topic, VariometerSample,
 };
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -112,8 +112,14 @@ pub struct RunOutcome {
     pub diagnostic: Option<Diagnostic>,
     /// Every matrix published, in order.
     pub matrices: Vec<CalibrationMatrix>,
-    /// Baselines of every spot with the final matrix.
+    /// Baselines of every spot with the final matrix, with the status the node published.
     pub baselines: Vec<BaselinePoint>,
+    /// The final fit's view of each spot of `baselines`, in the same order.
+    pub final_status: Vec<FinalStatus>,
+    /// Sentences an operator must read (calibration.json `warnings`, `WARNING:` lines).
+    pub warnings: Vec<String>,
+    /// The excursion uncertainty limit the run used (nT).
+    pub excursion_limit_nt: f64,
     /// The adopted baseline, one piece per interval between baseline jumps.
     pub adopted: PiecewiseBaseline,
     /// Alerts the calibration node raised.
@@ -319,11 +325,58 @@ fn quality_csv(days: &[DailyQuality]) -> String {
     out
 }
 
+/// What the final fit of a run makes of a spot (baselines.csv `final_status`; calibration.json's
+/// lists agree with it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FinalStatus {
+    /// In the final window and used by the final fit.
+    Used,
+    /// Rejected by the final fit's robust rule.
+    Rejected,
+    /// Not in the final fit's window (before a window restart, or dropped by a sliding
+    /// window).
+    Outside,
+    /// Among the final window's spots without variometer coverage.
+    Uncovered,
+    /// Arrived after it was due; never fitted.
+    Late,
+}
+
+impl FinalStatus {
+    /// The name in baselines.csv: `used`, `rejected`, `outside`, `uncovered`, `late`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FinalStatus::Used => "used",
+            FinalStatus::Rejected => "rejected",
+            FinalStatus::Outside => "outside",
+            FinalStatus::Uncovered => "uncovered",
+            FinalStatus::Late => "late",
+        }
+    }
+
+    /// The final matrix's view of a spot the node published as `b`.
+    pub fn of(b: &BaselinePoint, last: &CalibrationMatrix) -> FinalStatus {
+        let in_window = last.window_ns[0] <= b.t_ns && b.t_ns <= last.window_ns[1];
+        match b.status {
+            BaselineStatus::Late => FinalStatus::Late,
+            _ if last.spots_rejected_ns.contains(&b.t_ns) => FinalStatus::Rejected,
+            _ if last.spots_uncovered_ns.contains(&b.t_ns) => FinalStatus::Uncovered,
+            BaselineStatus::Used | BaselineStatus::Rejected if in_window => FinalStatus::Used,
+            _ => FinalStatus::Outside,
+        }
+    }
+}
+
 /// `baselines.csv`: the spec's columns, then the variometer value paired with each spot
-/// (`var_u,var_v,var_w` = spot − before, nT) so that the file alone can be plotted.
-fn baselines_csv(rows: &[BaselinePoint], spots: &HashMap<i64, &AbsoluteSpot>) -> String {
+/// (`var_u,var_v,var_w` = spot − before, nT) so that the file alone can be plotted, then the
+/// second stage's `reason` (why uncovered), the out-of-sample `innovation_x,y,z` and the final
+/// fit's `final_status`.
+fn baselines_csv(
+    rows: &[(BaselinePoint, FinalStatus)],
+    spots: &HashMap<i64, &AbsoluteSpot>,
+) -> String {
     let mut out = String::from(
-        "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w\n",
+        "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status\n",
     );
     let v = |x: f64| {
         if x.is_finite() {
@@ -332,13 +385,13 @@ fn baselines_csv(rows: &[BaselinePoint], spots: &HashMap<i64, &AbsoluteSpot>) ->
             String::new()
         }
     };
-    for b in rows {
+    for (b, final_status) in rows {
         let var = spots
             .get(&b.t_ns)
             .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             format_iso(b.t_ns),
             b.status.as_str(),
             v(b.before[0]),
@@ -349,10 +402,65 @@ fn baselines_csv(rows: &[BaselinePoint], spots: &HashMap<i64, &AbsoluteSpot>) ->
             v(b.after[2]),
             v(var[0]),
             v(var[1]),
-            v(var[2])
+            v(var[2]),
+            b.uncovered_reason.map_or("", |r| r.as_str()),
+            v(b.innovation[0]),
+            v(b.innovation[1]),
+            v(b.innovation[2]),
+            final_status.as_str()
         );
     }
     out
+}
+
+/// What an operator must not miss in a run's result: no full matrix, a final offsets-only
+/// model, full matrices published over the excursion limit, most spots uncovered.
+fn run_warnings(
+    matrices: &[CalibrationMatrix],
+    baselines: &[BaselinePoint],
+    fit: &geomag_calibration::FitSettings,
+    spots: usize,
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if !matrices.iter().any(|m| m.model == Model::Full) {
+        warnings.push(
+            "no full matrix was determined: the corrected field uses offsets only on the identity matrix".to_string(),
+        );
+    } else if let Some(last) = matrices.last().filter(|m| m.model == Model::OffsetsOnly) {
+        let why = last
+            .refusal
+            .as_ref()
+            .map_or(String::new(), |r| format!(" ({r})"));
+        warnings.push(format!(
+            "the final matrix (seq {}) is offsets-only on an earlier full matrix{why}",
+            last.seq
+        ));
+    }
+    let limit = fit.max_excursion_uncertainty_nt();
+    let over: Vec<&CalibrationMatrix> = matrices
+        .iter()
+        .filter(|m| m.model == Model::Full && m.worst_excursion_uncertainty() > limit)
+        .collect();
+    if let (Some(first), Some(last)) = (over.first(), over.last()) {
+        warnings.push(format!(
+            "{} full matrices (seq {} to {}) were published with an excursion uncertainty over the limit of {limit} nT at ±{} nT (the last: {:.2} nT): the window's field varied too little to determine them well; each was the best available",
+            over.len(),
+            first.seq,
+            last.seq,
+            fit.excursion_nt(),
+            last.worst_excursion_uncertainty()
+        ));
+    }
+    let uncovered = baselines
+        .iter()
+        .filter(|b| b.status == BaselineStatus::Uncovered)
+        .count();
+    if spots > 0 && 2 * uncovered > spots {
+        warnings.push(format!(
+            "{uncovered} of {spots} spots had no variometer value at their instant (uncovered): check the variometer record's gaps and time span"
+        ));
+    }
+    warnings
 }
 
 /// Runs the pipeline on a variometer series and its spots and writes `calibration.json`,
@@ -411,14 +519,19 @@ pub async fn run(
         .cloned();
 
     let breaks = baseline_breaks(series, spots, &matrix, &alerts);
-    // Baselines of every spot with the final matrix; status from the final fit. The adopted
-    // baseline has one piece per interval between jumps: the final window's spots for the
-    // last piece, every spot used for the earlier ones.
+    // Baselines of every spot with the final matrix. `status` stays what the node published
+    // at the spot's own fit; `final_status` is the final fit's view. The adopted baseline has
+    // one piece per interval between jumps: the final fit's spots for the last piece, the
+    // spots the node used at their own fits for the earlier ones.
     let last_piece_from = breaks.last().copied().unwrap_or(i64::MIN);
     let spots_by_time: HashMap<i64, &AbsoluteSpot> = spots.iter().map(|s| (s.t_ns, s)).collect();
     let mut baselines = node_baselines;
+    let final_statuses: Vec<FinalStatus> = baselines
+        .iter()
+        .map(|b| FinalStatus::of(b, &matrix))
+        .collect();
     let (mut times_used, mut values_used, mut weights_used) = (Vec::new(), Vec::new(), Vec::new());
-    for b in &mut baselines {
+    for (b, final_status) in baselines.iter_mut().zip(&final_statuses) {
         b.matrix_seq = matrix.seq;
         let Some(spot) = spots_by_time.get(&b.t_ns) else {
             continue;
@@ -429,15 +542,10 @@ pub async fn run(
         // before = spot − v gives back the variometer value the node paired.
         let v = [0, 1, 2].map(|c| spot.xyz[c] - b.before[c]);
         b.after = baseline::after(&spot.xyz, &matrix.matrix, &v);
-        if b.status != BaselineStatus::Late {
-            b.status = if matrix.spots_rejected_ns.contains(&b.t_ns) {
-                BaselineStatus::Rejected
-            } else {
-                BaselineStatus::Used
-            };
-        }
-        let in_final_window = matrix.window_ns[0] <= b.t_ns && b.t_ns <= matrix.window_ns[1];
-        if b.status == BaselineStatus::Used && (in_final_window || b.t_ns < last_piece_from) {
+        let earlier_piece = b.t_ns < last_piece_from
+            && b.status == BaselineStatus::Used
+            && *final_status != FinalStatus::Rejected;
+        if *final_status == FinalStatus::Used || earlier_piece {
             times_used.push(b.t_ns);
             values_used.push(b.after);
             weights_used.push(spot.sigma.map_or([1.0; 3], |s| s.map(|s| 1.0 / (s * s))));
@@ -483,6 +591,7 @@ pub async fn run(
     });
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
 
+    let warnings = run_warnings(&matrices, &baselines, &settings.calibrator.fit, spots.len());
     let staging = Staging::new(out)?;
     let file = CalibrationFile {
         matrix: &matrix,
@@ -490,12 +599,20 @@ pub async fn run(
         adopted: &adopted,
         f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
         reference,
+        warnings: &warnings,
     };
     let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
     std::fs::write(staging.path("calibration.json"), json)?;
     std::fs::write(
         staging.path("baselines.csv"),
-        baselines_csv(&baselines, &spots_by_time),
+        baselines_csv(
+            &baselines
+                .iter()
+                .cloned()
+                .zip(final_statuses.iter().copied())
+                .collect::<Vec<_>>(),
+            &spots_by_time,
+        ),
     )?;
     std::fs::write(staging.path("quality.csv"), quality_csv(&quality))?;
     let corrected = corrected::write_daily(
@@ -519,6 +636,7 @@ pub async fn run(
                     before: b.before,
                     after: b.after,
                     variometer,
+                    innovation: b.innovation,
                 }
             })
             .collect(),
@@ -553,6 +671,9 @@ pub async fn run(
         diagnostic,
         matrices,
         baselines,
+        final_status: final_statuses,
+        warnings,
+        excursion_limit_nt: settings.calibrator.fit.max_excursion_uncertainty_nt(),
         adopted,
         alerts,
         quality,

@@ -30,13 +30,15 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             .map(drop),
         Command::Router => geomag::router::run(&cli.bus, shutdown::signal()).await,
         Command::Demo(args) => {
-            let (_, report) = cli::demo(args).await?;
+            let (outcome, report) = cli::demo(args).await?;
             print!("{report}");
+            print_warnings(&outcome.warnings);
             Ok(())
         }
         Command::Run(args) => {
             let outcome = cli::run(args).await?;
             print!("{}", geomag::report::render(&outcome, None));
+            print_warnings(&outcome.warnings);
             Ok(())
         }
         Command::Record(args) => {
@@ -106,5 +108,12 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The warnings a job ends with, on stderr, where they cannot be missed.
+fn print_warnings(warnings: &[String]) {
+    for warning in warnings {
+        eprintln!("WARNING: {warning}");
     }
 }

@@ -38,6 +38,9 @@ pub struct SpotPoint {
     pub after: [f64; 3],
     /// The variometer value paired with it, v (nT; NaN when uncovered).
     pub variometer: [f64; 3],
+    /// Its innovation: spot − (M·v + o) with the matrix in use before it (nT; NaN before the
+    /// first matrix).
+    pub innovation: [f64; 3],
 }
 
 /// Everything drawn for one station and sensor.
@@ -69,6 +72,7 @@ impl SpotPoint {
             before: b.before,
             after: geomag_calibration::baseline::after(spot_xyz, matrix, &variometer),
             variometer,
+            innovation: b.innovation,
         }
     }
 }
@@ -275,6 +279,7 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
         );
     };
     let var_cols = cols(["var_u", "var_v", "var_w"]);
+    let innovation_cols = cols(["innovation_x", "innovation_y", "innovation_z"]);
     let mut spots = Vec::new();
     for (i, line) in lines {
         if line.trim().is_empty() || line.starts_with('#') {
@@ -318,6 +323,10 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
             after: three(after_cols, ["after_x", "after_y", "after_z"])?,
             variometer: match var_cols {
                 Some(c) => three(c, ["var_u", "var_v", "var_w"])?,
+                None => [f64::NAN; 3],
+            },
+            innovation: match innovation_cols {
+                Some(c) => three(c, ["innovation_x", "innovation_y", "innovation_z"])?,
                 None => [f64::NAN; 3],
             },
         });
@@ -763,7 +772,8 @@ impl PlotData {
         format!("{} {} — {what}", self.station, self.sensor)
     }
 
-    /// Paper Fig. 4: baselines before and after, per component.
+    /// Paper Fig. 4: baselines before and after, per component, and beside them the
+    /// innovations (the out-of-sample check the in-sample "after" cannot be).
     fn draw_baselines<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
     where
         DB::ErrorType: 'static,
@@ -773,21 +783,25 @@ impl PlotData {
             .map_or(String::new(), |s| format!(", seq {s}"));
         let root = root.titled(
             &self.title(&format!(
-                "baselines before (spot − v) and after (spot − M·v, final matrix{seq}) calibration"
+                "baselines before (spot − v), after (spot − M·v, final matrix{seq}: in-sample), innovations (spot − prediction of the matrix in use before it: out-of-sample)"
             )),
             (FONT, 20),
         )?;
-        let panels = root.split_evenly((3, 2));
+        let panels = root.split_evenly((3, 3));
         let t0 = self.t0();
         let x_range = self.time_range(self.spots.iter().map(|s| s.t_ns));
         let markers = self.markers();
+        let columns = ["before", "after (in-sample)", "innovation (out-of-sample)"];
         for c in 0..3 {
-            for (col, after) in [(0usize, false), (1, true)] {
+            for (col, title) in columns.iter().enumerate() {
                 let mut used = Series::new("used", BLUE_, Mark::Dot);
                 let mut rejected = Series::new("rejected", RED_, Mark::Cross);
                 let mut late = Series::new("late", GREY_, Mark::Dot);
                 for s in &self.spots {
-                    let y = if after { s.after[c] } else { s.before[c] };
+                    let y = [s.before[c], s.after[c], s.innovation[c]][col];
+                    if !y.is_finite() {
+                        continue;
+                    }
                     let p = (days(t0, s.t_ns), y);
                     match s.status {
                         BaselineStatus::Used => used.points.push(p),
@@ -801,14 +815,14 @@ impl PlotData {
                     .filter(|s| !s.points.is_empty())
                     .collect();
                 panel(
-                    &panels[2 * c + col],
-                    &format!(
-                        "{} baseline {}",
-                        XYZ[c],
-                        if after { "after" } else { "before" }
-                    ),
+                    &panels[3 * c + col],
+                    &format!("{} {title}", XYZ[c]),
                     &XAxis::Time { t0 },
-                    &format!("{} baseline (nT)", XYZ[c]),
+                    &format!(
+                        "{} {} (nT)",
+                        XYZ[c],
+                        if col == 2 { "innovation" } else { "baseline" }
+                    ),
                     x_range.clone(),
                     &series,
                     &markers,
@@ -1055,7 +1069,7 @@ fn line_fit(x: &[f64], y: &[f64]) -> Option<LineFit> {
 }
 
 /// Pixel sizes of the figures.
-const BASELINES_SIZE: (u32, u32) = (1500, 1100);
+const BASELINES_SIZE: (u32, u32) = (2000, 1100);
 const REGRESSION_SIZE: (u32, u32) = (1500, 1100);
 const DIFFERENCE_SIZE: (u32, u32) = (1500, 1000);
 const COEFFICIENTS_SIZE: (u32, u32) = (1700, 1300);
@@ -1218,6 +1232,7 @@ mod alert_tests {
                     before: [20100.0 - 0.25 * v[1], 650.0 + 0.27 * v[0], 44377.0],
                     after: [20102.0 + 0.01 * (k % 5) as f64, 655.0, 44378.0],
                     variometer: v,
+                    innovation: [0.1 * (k % 3) as f64, -0.2, 0.05 * (k % 4) as f64],
                 }
             })
             .collect();
@@ -1254,8 +1269,8 @@ mod alert_tests {
             Canvas::Svg(a) => data.draw_baselines(a),
         })
         .unwrap();
-        // One marker per panel (three components, before and after).
-        assert_eq!(svg.matches("jump").count(), 6);
+        // One marker per panel (three components; before, after and innovations).
+        assert_eq!(svg.matches("jump").count(), 9);
         let png = render_png(BASELINES_SIZE, |c| match c {
             Canvas::Bitmap(a) => data.draw_baselines(a),
             Canvas::Svg(a) => data.draw_baselines(a),

@@ -1,7 +1,8 @@
 //! The short report `demo` and `run` print: every number with its unit.
 
-use crate::jobs::RunOutcome;
-use geomag_messages::{BaselineStatus, Decomposition};
+use crate::jobs::{FinalStatus, RunOutcome};
+use geomag_calibration::decompose::std_errors;
+use geomag_messages::Decomposition;
 use std::fmt::Write as _;
 
 fn range(values: impl Iterator<Item = f64>) -> f64 {
@@ -21,17 +22,27 @@ fn range(values: impl Iterator<Item = f64>) -> f64 {
 pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
     let mut s = String::new();
     let m = &outcome.matrix;
+    let count = |status: FinalStatus| {
+        outcome
+            .final_status
+            .iter()
+            .filter(|f| **f == status)
+            .count()
+    };
     let used: Vec<_> = outcome
         .baselines
         .iter()
-        .filter(|b| b.status == BaselineStatus::Used)
+        .zip(&outcome.final_status)
+        .filter(|(_, f)| **f == FinalStatus::Used)
+        .map(|(b, _)| b)
         .collect();
     let names = ["X", "Y", "Z"];
     let _ = writeln!(
         s,
-        "Spots: {} used, {} rejected, {} uncovered, {} late",
+        "Spots in the final fit: {} used (kept after the robust rule), {} rejected, {} outside its window, {} uncovered, {} late",
         used.len(),
-        m.spots_rejected_ns.len(),
+        count(FinalStatus::Rejected),
+        count(FinalStatus::Outside),
         outcome.report.stats.spots_uncovered,
         outcome.report.stats.spots_late
     );
@@ -73,9 +84,26 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
     }
     let _ = writeln!(
         s,
-        "Residual RMS (nT): X {:.3} Y {:.3} Z {:.3}; field uncertainty (nT, 1 sigma): X {:.3} Y {:.3} Z {:.3}; condition number {:.1}",
+        "Residual RMS (nT): X {:.3} Y {:.3} Z {:.3}; in-window field uncertainty (nT, 1 sigma at the window's own variometer values, the scatter guard): X {:.3} Y {:.3} Z {:.3}; condition number {:.1}",
         m.residual_rms[0], m.residual_rms[1], m.residual_rms[2], m.field_uncertainty[0], m.field_uncertainty[1], m.field_uncertainty[2],
         m.condition_number.iter().copied().fold(0.0, f64::max)
+    );
+    let over = m.worst_excursion_uncertainty() > outcome.excursion_limit_nt;
+    let _ = writeln!(
+        s,
+        "Excursion uncertainty (nT, 1 sigma of the corrected field {:.0} nT from the window's mean variometer value, worst of U, V, W): X {:.3} Y {:.3} Z {:.3}{}",
+        m.excursion_nt,
+        m.excursion_uncertainty[0],
+        m.excursion_uncertainty[1],
+        m.excursion_uncertainty[2],
+        if over {
+            format!(
+                " — over the {} nT limit: the window's field varied too little to determine this matrix well",
+                outcome.excursion_limit_nt
+            )
+        } else {
+            String::new()
+        }
     );
     let d = &m.decomposition;
     let _ = writeln!(
@@ -87,40 +115,48 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
             ""
         }
     );
-    let pair = |fitted: f64, truth: Option<f64>, digits: usize| match truth {
-        Some(t) => format!("{fitted:.digits$} (truth {t:.digits$})"),
-        None => format!("{fitted:.digits$}"),
+    let se = std_errors(&m.matrix, &m.covariance);
+    // fitted ± its standard error (and the truth with its distance in SEs).
+    let pair = |fitted: f64, se: f64, truth: Option<f64>, digits: usize| match truth {
+        Some(t) => format!(
+            "{fitted:.digits$} +- {se:.digits$} (truth {t:.digits$}, {:+.1} SE)",
+            (fitted - t) / se
+        ),
+        None => format!("{fitted:.digits$} +- {se:.digits$}"),
     };
     for c in 0..3 {
         let _ = writeln!(
             s,
             "  scale {}: {}",
             ["U", "V", "W"][c],
-            pair(d.scale[c], truth.map(|t| t.scale[c]), 5)
+            pair(d.scale[c], se.scale[c], truth.map(|t| t.scale[c]), 5)
         );
     }
     let _ = writeln!(
         s,
         "  alpha {} deg, beta {} deg, gamma {} deg",
-        pair(d.alpha_deg, truth.map(|t| t.alpha_deg), 3),
-        pair(d.beta_deg, truth.map(|t| t.beta_deg), 3),
-        pair(d.gamma_deg, truth.map(|t| t.gamma_deg), 3)
+        pair(d.alpha_deg, se.alpha_deg, truth.map(|t| t.alpha_deg), 3),
+        pair(d.beta_deg, se.beta_deg, truth.map(|t| t.beta_deg), 3),
+        pair(d.gamma_deg, se.gamma_deg, truth.map(|t| t.gamma_deg), 3)
     );
     let _ = writeln!(
         s,
         "  non-orthogonality {} / {} / {} deg{}",
         pair(
             d.non_orthogonality_deg[0],
+            se.non_orthogonality_deg[0],
             truth.map(|t| t.non_orthogonality_deg[0]),
             3
         ),
         pair(
             d.non_orthogonality_deg[1],
+            se.non_orthogonality_deg[1],
             truth.map(|t| t.non_orthogonality_deg[1]),
             3
         ),
         pair(
             d.non_orthogonality_deg[2],
+            se.non_orthogonality_deg[2],
             truth.map(|t| t.non_orthogonality_deg[2]),
             3
         ),
@@ -140,9 +176,16 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
         };
         let _ = writeln!(
             s,
-            "Detection before calibration: {}; after: {}",
+            "Detection before calibration: {}; after (in-sample: the matrix was fitted on these spots, flat by construction): {}",
             verdicts(&diag.before),
             verdicts(&diag.after)
+        );
+        let _ = writeln!(
+            s,
+            "Detection on innovations (out-of-sample: each recent spot against the matrix in use before it): {}",
+            diag.innovations
+                .as_ref()
+                .map_or("too few spots yet".to_string(), verdicts)
         );
     }
     if let Some(r) = &outcome.reference {

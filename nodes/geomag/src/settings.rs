@@ -35,6 +35,8 @@ struct Calibrate {
     robust: Option<String>,
     min_spots: Option<u64>,
     max_field_uncertainty: Option<f64>,
+    excursion: Option<f64>,
+    max_excursion_uncertainty: Option<f64>,
     max_condition: Option<f64>,
     pier_correction: Option<f64>,
     overflow: Option<String>,
@@ -61,6 +63,8 @@ struct Run {
     robust: Option<String>,
     min_spots: Option<u64>,
     max_field_uncertainty: Option<f64>,
+    excursion: Option<f64>,
+    max_excursion_uncertainty: Option<f64>,
     max_condition: Option<f64>,
     pier_correction: Option<f64>,
 }

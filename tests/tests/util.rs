@@ -79,6 +79,11 @@ where
     F: FnOnce(zenoh::Session) -> Fut,
     Fut: Future<Output = ()>,
 {
+    // One node at a time: these tests compare exact outputs with a pure run, and two nodes
+    // fed at full speed on two cores starve each other's transports until spots arrive past
+    // their lateness (seen as a spot missing, or a last sample never corrected).
+    static ONE_NODE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    let _turn = ONE_NODE_AT_A_TIME.lock().await;
     let port = free_port();
     let node_session = listening(port).await;
     let probe = probe(

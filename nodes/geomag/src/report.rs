@@ -2,7 +2,7 @@
 
 use crate::jobs::{FinalStatus, RunOutcome};
 use geomag_calibration::decompose::std_errors;
-use geomag_messages::Decomposition;
+use geomag_messages::{Decomposition, Model};
 use std::fmt::Write as _;
 
 fn range(values: impl Iterator<Item = f64>) -> f64 {
@@ -61,20 +61,29 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
         .refusal
         .as_ref()
         .map_or(String::new(), |r| format!(" (full model refused: {r})"));
+    // An offsets-only matrix does not fit its coefficients (their `std_error_matrix` is 0);
+    // the ones it keeps have the standard errors its covariance carries.
+    let kept = m.model == Model::OffsetsOnly;
     let _ = writeln!(
         s,
-        "Matrix seq {}, model {}{refusal}; x = M.v + offset, 1-sigma standard errors:",
+        "Matrix seq {}, model {}{refusal}; x = M.v + offset, 1-sigma standard errors{}:",
         m.seq,
-        m.model.as_str()
+        m.model.as_str(),
+        if kept {
+            " (coefficients kept from the full matrix in use, with its standard errors)"
+        } else {
+            ""
+        }
     );
     for i in 0..3 {
         let _ = write!(s, "  {}:", names[i]);
         for j in 0..3 {
-            let _ = write!(
-                s,
-                " {:10.6} +- {:8.6}",
-                m.matrix[i][j], m.std_error_matrix[i][j]
-            );
+            let se = if kept {
+                m.covariance[i][j][j].sqrt()
+            } else {
+                m.std_error_matrix[i][j]
+            };
+            let _ = write!(s, " {:10.6} +- {:8.6}", m.matrix[i][j], se);
         }
         let _ = writeln!(
             s,

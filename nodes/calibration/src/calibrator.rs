@@ -135,6 +135,9 @@ pub struct Stats {
     pub repeated: u64,
 }
 
+/// Steps of the record over which its nominal interval is taken (their median).
+const RECENT_STEPS: usize = 63;
+
 /// Spots are ordered by time, then by their values, so that two different spots at one instant
 /// are processed in an order that does not depend on arrival.
 type SpotKey = (i64, [u64; 3]);
@@ -146,7 +149,9 @@ fn spot_key(spot: &AbsoluteSpot) -> SpotKey {
 #[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct SensorState {
     samples: VecDeque<VariometerSample>,
-    nominal_interval_ns: Option<i64>,
+    /// The most recent sample steps (ns), whose median is the record's nominal interval: one
+    /// duplicated or resynchronised sample must not shrink the gap tolerance for good.
+    recent_steps: VecDeque<i64>,
     event_time_ns: Option<i64>,
     pending: BTreeMap<SpotKey, AbsoluteSpot>,
     pairs: VecDeque<SpotPair>,
@@ -500,8 +505,10 @@ impl Calibrator {
             }
             if let Some(last) = sensor.samples.back() {
                 let step = sample.t_ns - last.t_ns;
-                sensor.nominal_interval_ns =
-                    Some(sensor.nominal_interval_ns.map_or(step, |n| n.min(step)));
+                sensor.recent_steps.push_back(step);
+                if sensor.recent_steps.len() > RECENT_STEPS {
+                    sensor.recent_steps.pop_front();
+                }
             }
             // Spots due before this sample are processed first, with the samples so far.
             while let Some((key, _)) = sensor.pending.first_key_value() {
@@ -612,7 +619,13 @@ impl Calibrator {
 }
 
 fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
-    let interval = sensor.nominal_interval_ns.unwrap_or(0);
+    let mut steps: Vec<i64> = sensor.recent_steps.iter().copied().collect();
+    let interval = if steps.is_empty() {
+        0
+    } else {
+        let middle = steps.len() / 2;
+        *steps.select_nth_unstable(middle).1
+    };
     (interval as f64 * settings.gap_tolerance_samples).round() as i64
 }
 

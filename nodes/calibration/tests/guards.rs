@@ -425,3 +425,53 @@ fn innovations_see_a_gain_change_the_in_sample_baselines_cannot() {
     assert_eq!(innovations[2].verdict, Verdict::Scale);
     assert_eq!(last.after[2].verdict, Verdict::Ok);
 }
+
+/// A logger glitch (one extra sample 1 ms after another) carries no information: the gap
+/// tolerance comes from the median step, so the session's spots stay covered and its matrices
+/// are those of the clean record.
+#[test]
+fn one_extra_sample_1_ms_after_another_changes_nothing() {
+    use geomag_calibration::feed::{batches, merged, Record};
+    use geomag_calibration::{Calibrator, CalibratorSettings};
+    let mut scenario = Scenario::paper_case(81);
+    scenario.duration_ns = 2 * NANOS_PER_DAY;
+    let spots = scenario.spots();
+    let clean: Vec<_> = scenario.variometer_samples().collect();
+    let mut glitched = clean.clone();
+    let mut extra = glitched[3600];
+    extra.t_ns += 1_000_000;
+    glitched.insert(3601, extra);
+    let outputs = |samples: Vec<geomag_messages::VariometerSample>| {
+        let mut node = Calibrator::new(CalibratorSettings::default());
+        let mut out = Vec::new();
+        for record in merged(
+            batches(samples, 60, &scenario.station, &scenario.sensor),
+            spots.clone(),
+        ) {
+            match record {
+                Record::Variometer(b) => node.on_variometer(b, &mut out),
+                Record::Spot(s) => node.on_spot(s, &mut out),
+            }
+        }
+        node.flush(&mut out);
+        (
+            matrices(&out).into_iter().cloned().collect::<Vec<_>>(),
+            node.stats().spots_uncovered,
+        )
+    };
+    let (clean_matrices, clean_uncovered) = outputs(clean);
+    let (glitched_matrices, glitched_uncovered) = outputs(glitched);
+    assert_eq!((clean_uncovered, glitched_uncovered), (0, 0));
+    assert_eq!(clean_matrices.len(), glitched_matrices.len());
+    let last = |m: &[CalibrationMatrix]| m.last().unwrap().clone();
+    let (a, b) = (last(&clean_matrices), last(&glitched_matrices));
+    assert_eq!(a.spots_used, b.spots_used);
+    for c in 0..3 {
+        for j in 0..3 {
+            assert!(
+                (a.matrix[c][j] - b.matrix[c][j]).abs() <= 0.1 * a.std_error_matrix[c][j],
+                "matrix[{c}][{j}]"
+            );
+        }
+    }
+}

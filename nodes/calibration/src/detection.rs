@@ -37,14 +37,17 @@ fn weighted_correlation(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
     sab / (saa * sbb).sqrt()
 }
 
+/// A slope beyond `SIGNIFICANCE_Z` standard errors and at least `MIN_EFFECT`.
+pub fn significant(slope: f64, std_error: f64) -> bool {
+    slope.abs() > SIGNIFICANCE_Z * std_error && slope.abs() >= MIN_EFFECT
+}
+
 /// The verdict on one component from its slopes and their standard errors.
 pub fn verdict(component: usize, slopes: &[f64; 3], std_errors: &[f64; 3]) -> Verdict {
     if slopes.iter().chain(std_errors).any(|x| !x.is_finite()) {
         return Verdict::Undetermined;
     }
-    let significant = |j: usize| {
-        slopes[j].abs() > SIGNIFICANCE_Z * std_errors[j] && slopes[j].abs() >= MIN_EFFECT
-    };
+    let significant = |j: usize| significant(slopes[j], std_errors[j]);
     if (0..3).any(|j| j != component && significant(j)) {
         Verdict::Orientation
     } else if significant(component) {

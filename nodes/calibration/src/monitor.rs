@@ -44,7 +44,7 @@
 //! 4-day sessions (`tests/guards.rs`) raise none of jump or drift and at most two of these.
 
 use crate::baseline::apply;
-use crate::detection::{detect_innovations, worst_std_error, MIN_EFFECT, SIGNIFICANCE_Z};
+use crate::detection::{detect_innovations, significant, worst_std_error};
 use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
@@ -488,12 +488,8 @@ impl Monitor {
                 Verdict::Scale | Verdict::Orientation => d.verdict,
                 _ => return None,
             };
-            let significant = |j: usize| {
-                d.slopes[j].abs() > SIGNIFICANCE_Z * d.std_errors[j]
-                    && d.slopes[j].abs() >= MIN_EFFECT
-            };
             let slope = (0..3)
-                .filter(|j| significant(*j))
+                .filter(|j| significant(d.slopes[*j], d.std_errors[*j]))
                 .map(|j| d.slopes[j])
                 .fold(0.0_f64, |a, s| if s.abs() > a.abs() { s } else { a });
             Some((verdict, c, slope))

@@ -31,6 +31,18 @@ pub enum TimeParseError {
         /// The text that was read.
         text: String,
     },
+    /// A leap second (`23:59:60` on 30 June or 31 December): it has no instant on POSIX time.
+    #[error("{0:?} is a leap second, which has no instant on POSIX time")]
+    LeapSecond(String),
+}
+
+/// What an ISO-8601 text names: an instant, or a leap second (which POSIX time skips).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reading {
+    /// Nanoseconds since the epoch.
+    Instant(i64),
+    /// `23:59:60` (any fraction) on 30 June or 31 December.
+    LeapSecond,
 }
 
 /// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's `days_from_civil`).
@@ -153,12 +165,25 @@ fn digits(bytes: &[u8], field: &'static str, text: &str) -> Result<u32, TimePars
 }
 
 /// Parses an ISO-8601 UTC instant: `YYYY-MM-DD`, then `T` or a space, `hh:mm`, optional `:ss`
-/// and fraction (up to nanoseconds), optional `Z` or `+00:00`. Second 60 (a leap second) is
-/// read as the first instant of the next minute, as MagPy does.
+/// and fraction (up to nanoseconds), optional `Z` or `+00:00`.
 ///
 /// # Errors
-/// [`TimeParseError`] for any other shape or an out-of-range field.
+/// [`TimeParseError`] for any other shape, an out-of-range field, or a leap second (see
+/// [`parse_reading`] to read those).
 pub fn parse_iso(text: &str) -> Result<i64, TimeParseError> {
+    match parse_reading(text)? {
+        Reading::Instant(t_ns) => Ok(t_ns),
+        Reading::LeapSecond => Err(TimeParseError::LeapSecond(text.trim().to_string())),
+    }
+}
+
+/// Parses an ISO-8601 UTC text as [`parse_iso`] does, telling a leap second apart: second 60
+/// is a leap second at `23:59:60` on 30 June and 31 December (the days IERS inserts them, any
+/// year) and out of range anywhere else.
+///
+/// # Errors
+/// [`TimeParseError`] for another shape or an out-of-range field.
+pub fn parse_reading(text: &str) -> Result<Reading, TimeParseError> {
     let shape = || TimeParseError::Shape(text.to_string());
     let s = text.trim();
     let s = s
@@ -226,12 +251,19 @@ pub fn parse_iso(text: &str) -> Result<i64, TimeParseError> {
     if minute > 59 {
         return Err(range("minute"));
     }
+    if second == 60 {
+        let end_of_half_year = (month, day) == (6, 30) || (month, day) == (12, 31);
+        if end_of_half_year && hour == 23 && minute == 59 {
+            return Ok(Reading::LeapSecond);
+        }
+        return Err(range("second"));
+    }
     if second > 60 {
         return Err(range("second"));
     }
     let days = days_from_civil(year, month, day);
     let secs = days * 86_400 + i64::from(hour) * 3600 + i64::from(minute) * 60 + i64::from(second);
-    Ok(secs * NANOS_PER_SECOND + i64::from(nanos))
+    Ok(Reading::Instant(secs * NANOS_PER_SECOND + i64::from(nanos)))
 }
 
 /// Why a duration string could not be read.
@@ -289,10 +321,37 @@ mod tests {
             parse_iso("1969-12-31T23:59:59.5Z").unwrap(),
             -NANOS_PER_SECOND / 2
         );
-        assert_eq!(
-            parse_iso("2016-12-31T23:59:60Z").unwrap(),
-            parse_iso("2017-01-01T00:00:00Z").unwrap()
-        );
+    }
+
+    #[test]
+    fn tells_leap_seconds_apart() {
+        for leap in [
+            "2016-12-31T23:59:60Z",
+            "2005-12-31 23:59:60.000",
+            "2015-06-30T23:59:60.5Z",
+        ] {
+            assert_eq!(parse_reading(leap), Ok(Reading::LeapSecond), "{leap}");
+            assert!(matches!(
+                parse_iso(leap),
+                Err(TimeParseError::LeapSecond(_))
+            ));
+        }
+        for not_leap in [
+            "2016-12-30T23:59:60Z",
+            "2016-12-31T22:59:60Z",
+            "2016-12-31T23:58:60Z",
+        ] {
+            assert!(
+                matches!(
+                    parse_reading(not_leap),
+                    Err(TimeParseError::Range {
+                        field: "second",
+                        ..
+                    })
+                ),
+                "{not_leap}"
+            );
+        }
     }
 
     #[test]

@@ -105,7 +105,44 @@ impl AbsoluteSpot {
             variometer: None,
         }
     }
+
+    /// Why the spot cannot be a geomagnetic field measurement, if it cannot: |F| (of X, Y, Z,
+    /// and F when given) outside [`PLAUSIBLE_F_NT`], D outside −180..360°, I outside ±90°.
+    pub fn implausibility(&self) -> Option<String> {
+        let magnitude = self.xyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+        let range = PLAUSIBLE_F_NT;
+        let outside = |f: f64| f.is_finite() && !range.contains(&f);
+        if outside(magnitude) {
+            return Some(format!(
+                "|F| of x, y, z is {magnitude:.1} nT, outside {}–{} nT (values in nT?)",
+                range.start(),
+                range.end()
+            ));
+        }
+        if outside(self.f) {
+            return Some(format!(
+                "f is {:.1} nT, outside {}–{} nT (values in nT?)",
+                self.f,
+                range.start(),
+                range.end()
+            ));
+        }
+        if self.d_deg.is_finite() && !(-180.0..=360.0).contains(&self.d_deg) {
+            return Some(format!(
+                "d is {}°, outside −180–360° (degrees?)",
+                self.d_deg
+            ));
+        }
+        if self.i_deg.is_finite() && !(-90.0..=90.0).contains(&self.i_deg) {
+            return Some(format!("i is {}°, outside ±90° (degrees?)", self.i_deg));
+        }
+        None
+    }
 }
+
+/// The total field a spot may have (nT): the geomagnetic field at the surface lies in about
+/// 22 000–67 000 nT.
+pub const PLAUSIBLE_F_NT: std::ops::RangeInclusive<f64> = 20_000.0..=70_000.0;
 
 /// Which model a published matrix is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -14,6 +14,9 @@ mod sites;
 // The jobs observatory staff run: run, correct, demo.
 mod jobs;
 
+// Real records: the messy-records corpus (daily files, logger glitches, spreadsheets).
+mod records;
+
 // Record and replay: the determinism contract.
 mod replay;
 

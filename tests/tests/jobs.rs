@@ -29,8 +29,8 @@ fn no_station() -> StationFlags {
 
 fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
     RunArgs {
-        variometer: variometer.to_path_buf(),
-        absolutes: absolutes.to_path_buf(),
+        variometer: vec![variometer.to_path_buf()],
+        absolutes: vec![absolutes.to_path_buf()],
         reference: None,
         out: out.to_path_buf(),
         window: "all".to_string(),
@@ -40,6 +40,7 @@ fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
         fit: FitFlags::default(),
         record: None,
         station_flags: no_station(),
+        strict: false,
     }
 }
 
@@ -177,11 +178,12 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
         let again = dir.path().join("again");
         let _ = std::fs::remove_dir_all(&again);
         cli::correct(CorrectArgs {
-            variometer: variometer.to_path_buf(),
+            variometer: vec![variometer.to_path_buf()],
             calibration: out.join("calibration.json"),
             out: again.clone(),
             station: None,
             station_flags: no_station(),
+            strict: false,
         })
         .unwrap();
         assert_eq!(
@@ -273,11 +275,12 @@ fn correct_file(input: &Path, calibration: &str) -> (tempfile::TempDir, Vec<(Str
     std::fs::write(&cal, calibration).unwrap();
     let out = dir.path().join("out");
     cli::correct(CorrectArgs {
-        variometer: input.to_path_buf(),
+        variometer: vec![input.to_path_buf()],
         calibration: cal,
         out: out.clone(),
         station: None,
         station_flags: no_station(),
+        strict: false,
     })
     .unwrap();
     let files = corrected_files(&out);
@@ -426,7 +429,12 @@ fn bad_input_gives_a_clear_error_and_leaves_nothing_behind() {
             format!("{}:2", d("bad-header.sec").display()),
         ),
         (
-            run(&d("non-increasing.csv"), &good_spots),
+            // Tolerated with a warning; `--strict` refuses it at its line.
+            [
+                run(&d("non-increasing.csv"), &good_spots),
+                vec!["--strict".into()],
+            ]
+            .concat(),
             format!("{}:6: field time", d("non-increasing.csv").display()),
         ),
         (

@@ -400,8 +400,8 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let geomag::cli::Command::Correct(correct) = cli.command else {
                 bail!("not a correct command");
             };
-            let written = geomag::cli::correct(correct)?;
-            say(&format!("done files={}", written.len()));
+            let outcome = geomag::cli::correct(correct)?;
+            say(&format!("done files={}", outcome.written.len()));
         }
         other => bail!("unknown bench role {other:?}"),
     }

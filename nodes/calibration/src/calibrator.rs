@@ -34,7 +34,7 @@ use crate::detection::{detect, detect_innovations, worst_std_error};
 use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
 use crate::lsq::PARAMETERS;
 use crate::monitor::{confidence, Finding, Innovation, Monitor, MonitorSettings};
-use crate::pairing::{interpolate, Uncovered};
+use crate::pairing::{interpolate, spike_deviation, Uncovered, SPIKE_HALF_WINDOW_NS};
 use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
@@ -64,6 +64,9 @@ pub struct CalibratorSettings {
     /// A spot is covered when its bracketing samples are at most this many nominal sample
     /// intervals apart (default 2).
     pub gap_tolerance_samples: f64,
+    /// A hole in the variometer record longer than this — samples absent (a gap, a forward
+    /// clock jump) or incomplete (fill values) — raises a `gap` alert (default 60 s).
+    pub gap_alert_ns: i64,
     /// A matrix older than this (event time minus its spot time) marks corrected batches
     /// stale (default 1 day).
     pub stale_after_ns: i64,
@@ -83,6 +86,7 @@ impl Default for CalibratorSettings {
             lateness_ns: 15 * NANOS_PER_MINUTE,
             fit: FitSettings::default(),
             gap_tolerance_samples: 2.0,
+            gap_alert_ns: 60 * NANOS_PER_SECOND,
             stale_after_ns: NANOS_PER_DAY,
             extrapolation_margin: 0.5,
             f_pier_correction_nt: 0.0,
@@ -152,6 +156,8 @@ struct SensorState {
     /// The most recent sample steps (ns), whose median is the record's nominal interval: one
     /// duplicated or resynchronised sample must not shrink the gap tolerance for good.
     recent_steps: VecDeque<i64>,
+    /// The newest sample with U, V and W all present: where a hole in the record begins.
+    last_complete_ns: Option<i64>,
     event_time_ns: Option<i64>,
     pending: BTreeMap<SpotKey, AbsoluteSpot>,
     pairs: VecDeque<SpotPair>,
@@ -498,6 +504,7 @@ impl Calibrator {
         }
         let mut corrected: Vec<CorrectedSample> = Vec::new();
         let mut corrected_with = sensor.current.as_ref().map(|m| (m.seq, m.t_ns));
+        let stream = batch.topic().key();
         for sample in batch.samples {
             if sensor.event_time_ns.is_some_and(|last| sample.t_ns <= last) {
                 self.stats.samples_out_of_order += 1;
@@ -510,7 +517,26 @@ impl Calibrator {
                     sensor.recent_steps.pop_front();
                 }
             }
-            // Spots due before this sample are processed first, with the samples so far.
+            if sample.uvw.iter().all(|x| x.is_finite()) {
+                if let Some(since) = sensor.last_complete_ns {
+                    if sample.t_ns - since > settings.gap_alert_ns {
+                        self.stats.alerts += 1;
+                        out.push(Output::Alert(gap_alert(
+                            &batch.station,
+                            &batch.sensor,
+                            &stream,
+                            since,
+                            sample.t_ns,
+                            nominal_interval_ns(sensor),
+                        )));
+                    }
+                }
+                sensor.last_complete_ns = Some(sample.t_ns);
+            }
+            // Spots due before this sample are processed first, before it is corrected. The
+            // sample already brackets them: a spot in a hole it closes is in a gap, not
+            // outside the record.
+            sensor.samples.push_back(sample);
             while let Some((key, _)) = sensor.pending.first_key_value() {
                 if key.0 + settings.lateness_ns >= sample.t_ns {
                     break;
@@ -573,7 +599,6 @@ impl Calibrator {
                     }));
                 }
             }
-            sensor.samples.push_back(sample);
             self.stats.samples += 1;
             if let Some(matrix) = &sensor.current {
                 corrected.push(correct(settings, matrix, &sample));
@@ -588,9 +613,12 @@ impl Calibrator {
             &mut corrected,
             out,
         );
-        // Keep what pairing a not-yet-due spot can still need.
+        // Keep what pairing a not-yet-due spot can still need: its neighbours and the spike
+        // guard's window.
         if let Some(now) = sensor.event_time_ns {
-            let keep_after = now - settings.lateness_ns - 2 * tolerance_ns(settings, sensor);
+            let tolerance = tolerance_ns(settings, sensor);
+            let reach = (2 * tolerance).max(SPIKE_HALF_WINDOW_NS + tolerance);
+            let keep_after = now - settings.lateness_ns - reach;
             while sensor.samples.len() > 2 && sensor.samples[1].t_ns < keep_after {
                 sensor.samples.pop_front();
             }
@@ -618,19 +646,59 @@ impl Calibrator {
     }
 }
 
-fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
+/// The record's nominal sampling interval: the median of its recent steps (0 before two
+/// samples).
+fn nominal_interval_ns(sensor: &SensorState) -> i64 {
     let mut steps: Vec<i64> = sensor.recent_steps.iter().copied().collect();
-    let interval = if steps.is_empty() {
-        0
+    if steps.is_empty() {
+        return 0;
+    }
+    let middle = steps.len() / 2;
+    *steps.select_nth_unstable(middle).1
+}
+
+fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
+    (nominal_interval_ns(sensor) as f64 * settings.gap_tolerance_samples).round() as i64
+}
+
+/// The `gap` alert of a hole in a record from its last complete sample `since` to the next,
+/// at `until`.
+fn gap_alert(
+    station: &str,
+    sensor: &str,
+    stream: &str,
+    since: i64,
+    until: i64,
+    interval_ns: i64,
+) -> Alert {
+    let missing = if interval_ns > 0 {
+        ((until - since) as f64 / interval_ns as f64).round() - 1.0
     } else {
-        let middle = steps.len() / 2;
-        *steps.select_nth_unstable(middle).1
+        f64::NAN
     };
-    (interval as f64 * settings.gap_tolerance_samples).round() as i64
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream.to_string()),
+        t_ns: until,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: missing,
+        span_ns: Some([since, until]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "the variometer record has no complete sample from {} to {} ({} s, {missing} samples): spots there are uncovered",
+            Iso(since),
+            Iso(until),
+            (until - since) as f64 / NANOS_PER_SECOND as f64
+        ),
+    }
 }
 
 /// The variometer at the spot's instant: the values the spot was reduced with when it
-/// carries them, else interpolated in the record.
+/// carries them, else interpolated in the record and checked by the spike guard.
 fn pair_spot(
     settings: &CalibratorSettings,
     sensor: &SensorState,
@@ -647,7 +715,11 @@ fn pair_spot(
         samples = sensor.samples.iter().copied().collect();
         &samples
     };
-    interpolate(slice, spot.t_ns, tolerance_ns(settings, sensor))
+    let value = interpolate(slice, spot.t_ns, tolerance_ns(settings, sensor))?;
+    match spike_deviation(slice, spot.t_ns, &value) {
+        Some(deviation_nt) => Err(Uncovered::Spike { deviation_nt }),
+        None => Ok(value),
+    }
 }
 
 fn late_outputs(
@@ -915,6 +987,7 @@ fn uncovered_reason(why: Uncovered) -> UncoveredReason {
         Uncovered::OutsideSpan => UncoveredReason::Outside,
         Uncovered::Gap { .. } => UncoveredReason::Gap,
         Uncovered::MissingValue => UncoveredReason::Missing,
+        Uncovered::Spike { .. } => UncoveredReason::Spike,
     }
 }
 

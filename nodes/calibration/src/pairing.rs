@@ -1,9 +1,12 @@
-//! Pairing a spot with the variometer: linear interpolation at the spot's instant.
+//! Pairing a spot with the variometer: linear interpolation at the spot's instant, bridging a
+//! missing value by the nearest complete samples within the tolerance, and a guard against a
+//! variometer spike at the spot (a logger hit has high leverage in the fit).
 
+use geomag_messages::time::NANOS_PER_SECOND;
 use geomag_messages::VariometerSample;
 
 /// Why a spot has no variometer value.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum Uncovered {
     /// The spot lies before the first or after the last sample.
@@ -15,15 +18,28 @@ pub enum Uncovered {
         /// Distance between the bracketing samples.
         gap_ns: i64,
     },
-    /// A bracketing sample has a missing component.
-    #[error("a neighbouring variometer sample has a missing component")]
+    /// No complete samples within the tolerance on both sides: values are missing there.
+    #[error("the variometer samples at the spot have missing components")]
     MissingValue,
+    /// The variometer value at the spot departs from the local level by more than the spike
+    /// threshold ([`spike_deviation`]).
+    #[error("the variometer value departs by {deviation_nt:.1} nT from the local level (a spike)")]
+    Spike {
+        /// The largest departure over U, V, W (nT).
+        deviation_nt: f64,
+    },
 }
 
-/// Interpolates U, V, W linearly at `t_ns` between the two samples that bracket it.
+fn complete(s: &VariometerSample) -> bool {
+    s.uvw.iter().all(|x| x.is_finite())
+}
+
+/// Interpolates U, V, W linearly at `t_ns` between the nearest complete samples on each side.
 ///
 /// `samples` must be in increasing time. The spot is covered when it coincides with a complete
-/// sample, or when the bracketing samples are complete and at most `max_interval_ns` apart.
+/// sample, or when the nearest complete samples before and after it are at most
+/// `max_interval_ns` apart: a missing value beside the spot is bridged as if its line were
+/// absent.
 ///
 /// # Errors
 /// [`Uncovered`] saying why there is no value.
@@ -33,27 +49,92 @@ pub fn interpolate(
     max_interval_ns: i64,
 ) -> Result<[f64; 3], Uncovered> {
     let after = samples.partition_point(|s| s.t_ns < t_ns);
-    let complete = |s: &VariometerSample| s.uvw.iter().all(|x| x.is_finite());
-    if let Some(s) = samples.get(after).filter(|s| s.t_ns == t_ns) {
-        return if complete(s) {
-            Ok(s.uvw)
+    let coincides = samples.get(after).filter(|s| s.t_ns == t_ns);
+    if let Some(s) = coincides.filter(|s| complete(s)) {
+        return Ok(s.uvw);
+    }
+    let next = after + usize::from(coincides.is_some());
+    if after == 0 || next >= samples.len() {
+        return Err(if coincides.is_some() {
+            Uncovered::MissingValue
         } else {
-            Err(Uncovered::MissingValue)
-        };
+            Uncovered::OutsideSpan
+        });
     }
-    if after == 0 || after == samples.len() {
-        return Err(Uncovered::OutsideSpan);
+    let (left, right) = (&samples[after - 1], &samples[next]);
+    if coincides.is_none() && right.t_ns - left.t_ns > max_interval_ns {
+        return Err(Uncovered::Gap {
+            gap_ns: right.t_ns - left.t_ns,
+        });
     }
-    let (a, b) = (&samples[after - 1], &samples[after]);
-    let gap_ns = b.t_ns - a.t_ns;
-    if gap_ns > max_interval_ns {
-        return Err(Uncovered::Gap { gap_ns });
-    }
-    if !complete(a) || !complete(b) {
+    // The nearest complete samples, looked for no further than the tolerance allows.
+    let reach = |s: &VariometerSample| (s.t_ns - t_ns).abs() <= max_interval_ns;
+    let a = samples[..after]
+        .iter()
+        .rev()
+        .take_while(|s| reach(s))
+        .find(|s| complete(s));
+    let b = samples[next..]
+        .iter()
+        .take_while(|s| reach(s))
+        .find(|s| complete(s));
+    let (Some(a), Some(b)) = (a, b) else {
+        return Err(Uncovered::MissingValue);
+    };
+    let span_ns = b.t_ns - a.t_ns;
+    if span_ns > max_interval_ns {
         return Err(Uncovered::MissingValue);
     }
-    let fraction = (t_ns - a.t_ns) as f64 / gap_ns as f64;
+    let fraction = (t_ns - a.t_ns) as f64 / span_ns as f64;
     Ok([0, 1, 2].map(|j| a.uvw[j] + (b.uvw[j] - a.uvw[j]) * fraction))
+}
+
+/// Half the window of the spike guard's local level.
+pub const SPIKE_HALF_WINDOW_NS: i64 = 30 * NANOS_PER_SECOND;
+/// A value departing from the local level by more than this many robust standard deviations
+/// (1.4826 · MAD) of the window's samples is a spike...
+pub const SPIKE_MAD_FACTOR: f64 = 6.0;
+/// ...provided it departs by more than this too (nT): quiet records have a MAD of a few
+/// tenths of a nT, and the field's own minute-scale wander must not count.
+pub const SPIKE_FLOOR_NT: f64 = 20.0;
+/// Fewest complete samples in the window for the guard to judge.
+const SPIKE_MIN_SAMPLES: usize = 10;
+
+/// The spike guard: how far `value` (the variometer at `t_ns`) departs from the local level,
+/// the median of the complete samples within ±[`SPIKE_HALF_WINDOW_NS`], when it departs
+/// beyond max([`SPIKE_MAD_FACTOR`] · 1.4826 · MAD, [`SPIKE_FLOOR_NT`]) in some component;
+/// `None` when it does not, or when the window holds too few samples to judge.
+pub fn spike_deviation(samples: &[VariometerSample], t_ns: i64, value: &[f64; 3]) -> Option<f64> {
+    let from = samples.partition_point(|s| s.t_ns < t_ns - SPIKE_HALF_WINDOW_NS);
+    let to = samples.partition_point(|s| s.t_ns <= t_ns + SPIKE_HALF_WINDOW_NS);
+    let window: Vec<&VariometerSample> = samples[from..to].iter().filter(|s| complete(s)).collect();
+    if window.len() < SPIKE_MIN_SAMPLES {
+        return None;
+    }
+    let mut worst: Option<f64> = None;
+    for k in 0..3 {
+        let mut values: Vec<f64> = window.iter().map(|s| s.uvw[k]).collect();
+        let level = median(&mut values);
+        let mut spread: Vec<f64> = values.iter().map(|v| (v - level).abs()).collect();
+        let mad = median(&mut spread);
+        let deviation = (value[k] - level).abs();
+        let threshold = (SPIKE_MAD_FACTOR * 1.4826 * mad).max(SPIKE_FLOOR_NT);
+        if deviation > threshold {
+            worst = Some(worst.map_or(deviation, |w: f64| w.max(deviation)));
+        }
+    }
+    worst
+}
+
+/// The median of finite values (reordering them).
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    }
 }
 
 /// The median spacing of a sample series (its nominal interval), or `None` for fewer than two
@@ -120,6 +201,54 @@ mod tests {
             Err(Uncovered::MissingValue)
         );
         assert_eq!(interpolate(&[], 0, 1), Err(Uncovered::OutsideSpan));
+    }
+
+    #[test]
+    fn a_missing_value_beside_the_spot_is_bridged_as_if_its_line_were_absent() {
+        let mut s: Vec<VariometerSample> = (0..10).map(|t| sample(t, t as f64)).collect();
+        s[5].uvw[1] = f64::NAN;
+        let without: Vec<VariometerSample> = s
+            .iter()
+            .copied()
+            .filter(|x| x.t_ns != 5_000_000_000)
+            .collect();
+        for t_ns in [4_500_000_000, 5_000_000_000, 5_250_000_000] {
+            let bridged = interpolate(&s, t_ns, 2_000_000_000);
+            assert_eq!(bridged, interpolate(&without, t_ns, 2_000_000_000));
+            assert_eq!(bridged.unwrap()[0], t_ns as f64 / 1e9);
+        }
+        // Two missing in a row span 3 s: beyond the tolerance of 2 s.
+        s[6].uvw[0] = f64::NAN;
+        assert_eq!(
+            interpolate(&s, 5_500_000_000, 2_000_000_000),
+            Err(Uncovered::MissingValue)
+        );
+    }
+
+    #[test]
+    fn the_spike_guard_catches_a_50_nt_spike_and_passes_a_storm() {
+        let quiet: Vec<VariometerSample> = (0..121)
+            .map(|t| sample(t, 20_000.0 + 0.3 * ((t * 7919) % 13) as f64 / 13.0))
+            .collect();
+        let at = 60 * 1_000_000_000;
+        let mut value = quiet[60].uvw;
+        assert_eq!(spike_deviation(&quiet, at, &value), None);
+        value[0] += 50.0;
+        assert!(spike_deviation(&quiet, at, &value).is_some_and(|d| d > 49.0));
+        // A storm: 5 nT/s and more, with curvature.
+        let storm: Vec<VariometerSample> = (0..121)
+            .map(|t| {
+                let x = t as f64;
+                sample(t, 20_000.0 + 5.0 * x + 300.0 * (x / 20.0).sin())
+            })
+            .collect();
+        for t in [30, 45, 60, 75, 90] {
+            assert_eq!(
+                spike_deviation(&storm, t * 1_000_000_000, &storm[t as usize].uvw),
+                None,
+                "{t}"
+            );
+        }
     }
 
     #[test]

@@ -1,47 +1,115 @@
-//! The two CSV inputs (architecture.md, "Input files"). Fields are separated by commas and not
-//! quoted; `#` starts a comment line anywhere; the first other line is the header.
+//! The two CSV inputs (architecture.md, "Input files"), read and written with the `csv` crate.
 //!
-//! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature`; empty, `NaN` or 99999 =
-//!   missing.
+//! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature`; empty, `NaN`, 99999 or
+//!   88888 = missing.
 //! - **Spot CSV**: `time`, then `x,y,z` (nT) or `d,i,f` (degrees, nT); optional `f`,
 //!   `sigma_x`, `sigma_y`, `sigma_z` (nT), `instrument`, `pier`. When both x,y,z and d,i,f are
 //!   present, x,y,z are used and d,i,f checked against them.
 //!
-//! Times are ISO-8601 UTC and must increase strictly.
+//! As spreadsheets and observers write them: a line whose first non-blank character is `#` is
+//! a comment; the first other line is the header, whose names are matched in any case; the
+//! delimiter is `,`, or `;` or a tab when the header uses that; fields may be quoted and
+//! padded with spaces; a number may have a decimal comma (`21027,5`, quoted in a
+//! comma-separated file). Times are ISO-8601 UTC. Rows whose time repeats or goes back, and
+//! leap seconds, are dropped and listed ([`crate::rows`]); so are spots with a fill value
+//! (99999, 88888) in a column they need, and spots that cannot be a field measurement
+//! ([`AbsoluteSpot::implausibility`]).
 
 use crate::error::FormatError;
-use geomag_messages::time;
+use crate::rows::{SkipReason, SkippedRow, TimeOrder};
+use geomag_messages::time::{self, Reading};
 use geomag_messages::{AbsoluteSpot, VariometerSample};
 
 /// Spots whose x,y,z and d,i,f disagree by more than this (nT) are reported.
 pub const DIF_TOLERANCE_NT: f64 = 0.1;
 
-struct Table<'a> {
-    header: Vec<&'a str>,
+/// A file's rows as text, with the line each starts on.
+struct Table {
+    header: Vec<String>,
     header_line: usize,
-    rows: Vec<(usize, Vec<&'a str>)>,
+    rows: Vec<(usize, Vec<String>)>,
+    /// The line of a last row cut short (no line end, fields missing), which is not in `rows`.
+    truncated: Option<usize>,
 }
 
-fn split(text: &str) -> Result<Table<'_>, FormatError> {
-    let mut header = None;
+/// The delimiter of a header line: `;` or a tab when the line uses it and no comma.
+fn delimiter(header_line: &str) -> u8 {
+    if header_line.contains(',') {
+        b','
+    } else if header_line.contains(';') {
+        b';'
+    } else if header_line.contains('\t') {
+        b'\t'
+    } else {
+        b','
+    }
+}
+
+fn split(text: &str) -> Result<Table, FormatError> {
+    // Comment lines become empty lines, which the CSV reader skips: line numbers stay those of
+    // the file.
+    let is_comment = |line: &str| line.trim_start().starts_with('#');
+    let uncommented: String = text
+        .split_inclusive('\n')
+        .map(|line| if is_comment(line) { "\n" } else { line })
+        .collect();
+    let header_text = uncommented
+        .lines()
+        .find(|line| !line.trim().is_empty())
+        .ok_or_else(|| FormatError::at(0, None, "empty file: no header line"))?;
+    let mut reader = ::csv::ReaderBuilder::new()
+        .delimiter(delimiter(header_text))
+        .has_headers(false)
+        .flexible(true)
+        .trim(::csv::Trim::All)
+        .from_reader(uncommented.as_bytes());
+    // The line a record starts on, counted here: the reader places a record after blank lines
+    // at the first of them.
+    let bytes = uncommented.as_bytes();
+    let line_starts: Vec<usize> = std::iter::once(0)
+        .chain(uncommented.match_indices('\n').map(|(i, _)| i + 1))
+        .collect();
+    let line_of = |position: Option<&::csv::Position>| {
+        position.map_or(0, |p| {
+            let mut at = p.byte() as usize;
+            while bytes.get(at).is_some_and(|b| *b == b'\n' || *b == b'\r') {
+                at += 1;
+            }
+            line_starts.partition_point(|start| *start <= at)
+        })
+    };
+    let last_line = (!text.ends_with('\n')).then_some(line_starts.len());
+    let mut header: Option<(usize, Vec<String>)> = None;
     let mut rows = Vec::new();
-    for (index, raw) in text.split('\n').enumerate() {
-        let line = raw.strip_suffix('\r').unwrap_or(raw);
-        if line.trim().is_empty() || line.trim_start().starts_with('#') {
+    let mut truncated = None;
+    for record in reader.records() {
+        let record = record
+            .map_err(|e| FormatError::at(line_of(e.position()), None, format!("not CSV: {e}")))?;
+        let line = line_of(record.position());
+        let fields: Vec<String> = record.iter().map(str::to_string).collect();
+        // A line of spaces only is a record of one empty field.
+        if fields.iter().all(String::is_empty) {
             continue;
         }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        match header {
-            None => header = Some((index + 1, fields)),
-            Some((_, ref h)) => {
-                if fields.len() != h.len() {
+        match &header {
+            None => header = Some((line, fields)),
+            Some((_, names)) => {
+                if fields.len() < names.len() && Some(line) == last_line {
+                    truncated = Some(line);
+                    continue;
+                }
+                if fields.len() != names.len() {
                     return Err(FormatError::at(
-                        index + 1,
+                        line,
                         None,
-                        format!("{} fields where the header has {}", fields.len(), h.len()),
+                        format!(
+                            "{} fields where the header has {}",
+                            fields.len(),
+                            names.len()
+                        ),
                     ));
                 }
-                rows.push((index + 1, fields));
+                rows.push((line, fields));
             }
         }
     }
@@ -51,10 +119,11 @@ fn split(text: &str) -> Result<Table<'_>, FormatError> {
         header,
         header_line,
         rows,
+        truncated,
     })
 }
 
-impl Table<'_> {
+impl Table {
     fn column(&self, name: &str) -> Option<usize> {
         self.header
             .iter()
@@ -76,45 +145,51 @@ impl Table<'_> {
         self.header
             .iter()
             .filter(|h| !known.iter().any(|k| k.eq_ignore_ascii_case(h)))
-            .map(|h| h.to_string())
+            .cloned()
             .collect()
     }
 }
 
-fn parse_time(line: usize, text: &str, previous: Option<i64>) -> Result<i64, FormatError> {
-    let t =
-        time::parse_iso(text).map_err(|e| FormatError::at(line, Some("time"), e.to_string()))?;
-    if let Some(p) = previous {
-        if t <= p {
-            return Err(FormatError::at(
-                line,
-                Some("time"),
-                format!("time {text} does not increase (previous {})", time::Iso(p)),
-            ));
-        }
-    }
-    Ok(t)
+fn parse_time(line: usize, text: &str) -> Result<Reading, FormatError> {
+    time::parse_reading(text).map_err(|e| FormatError::at(line, Some("time"), e.to_string()))
 }
 
-/// A value that may be missing: empty, NaN or 99999 (and above) read as NaN.
+/// A number as a spreadsheet may write it: a decimal comma is read as a point when the text
+/// has one comma and no point.
+fn parse_number(line: usize, name: &str, text: &str) -> Result<f64, FormatError> {
+    let pointed;
+    let text_read = if text.matches(',').count() == 1 && !text.contains('.') {
+        pointed = text.replace(',', ".");
+        pointed.as_str()
+    } else {
+        text
+    };
+    text_read
+        .parse()
+        .map_err(|_| FormatError::at(line, Some(name), format!("not a number: {text:?}")))
+}
+
+/// Whether a value is an IAGA fill: 99999 (missing) or 88888 (not recorded).
+fn is_fill(v: f64) -> bool {
+    v >= 99999.0 - 0.005 || v == 88888.0
+}
+
+/// A value that may be missing: empty, NaN or a fill read as NaN.
 fn parse_optional(line: usize, name: &str, text: &str) -> Result<f64, FormatError> {
     if text.is_empty() || text.eq_ignore_ascii_case("nan") {
         return Ok(f64::NAN);
     }
-    let v: f64 = text
-        .parse()
-        .map_err(|_| FormatError::at(line, Some(name), format!("not a number: {text:?}")))?;
-    Ok(if v >= 99999.0 || !v.is_finite() {
+    let v = parse_number(line, name, text)?;
+    Ok(if is_fill(v) || !v.is_finite() {
         f64::NAN
     } else {
         v
     })
 }
 
-fn parse_required(line: usize, name: &str, text: &str) -> Result<f64, FormatError> {
-    let v: f64 = text
-        .parse()
-        .map_err(|_| FormatError::at(line, Some(name), format!("not a number: {text:?}")))?;
+/// A value a spot needs; `Ok(None)` for a fill value (the spot was not measured).
+fn parse_required(line: usize, name: &str, text: &str) -> Result<Option<f64>, FormatError> {
+    let v = parse_number(line, name, text)?;
     if !v.is_finite() {
         return Err(FormatError::at(
             line,
@@ -122,7 +197,7 @@ fn parse_required(line: usize, name: &str, text: &str) -> Result<f64, FormatErro
             format!("not a finite number: {text:?}"),
         ));
     }
-    Ok(v)
+    Ok((!is_fill(v)).then_some(v))
 }
 
 /// A parsed file and what the reader noticed along the way (for the log).
@@ -132,13 +207,14 @@ pub struct Parsed<T> {
     pub records: Vec<T>,
     /// Remarks: ignored columns, inconsistent d,i,f.
     pub notes: Vec<String>,
+    /// Rows read and not kept, in file order.
+    pub skipped: Vec<SkippedRow>,
 }
 
 /// Reads a variometer CSV.
 ///
 /// # Errors
-/// [`FormatError`] for a missing column, an unparsable value or time, or a time that does not
-/// increase.
+/// [`FormatError`] for a missing column, an unparsable value or time.
 pub fn read_variometer(text: &str) -> Result<Parsed<VariometerSample>, FormatError> {
     let table = split(text)?;
     let [t, u, v, w] = ["time", "u", "v", "w"].map(|c| table.require(c));
@@ -151,37 +227,141 @@ pub fn read_variometer(text: &str) -> Result<Parsed<VariometerSample>, FormatErr
         notes.push(format!("ignored columns: {}", unknown.join(", ")));
     }
     let mut records = Vec::with_capacity(table.rows.len());
-    let mut previous = None;
+    let mut order = TimeOrder::default();
     for (line, fields) in &table.rows {
-        let t_ns = parse_time(*line, fields[t], previous)?;
-        previous = Some(t_ns);
+        let line = *line;
+        let t_ns = match parse_time(line, &fields[t])? {
+            Reading::Instant(t_ns) => t_ns,
+            Reading::LeapSecond => {
+                order.leap_second(line, leap_second_end(&fields[t]));
+                continue;
+            }
+        };
         let uvw = [
-            parse_optional(*line, "u", fields[u])?,
-            parse_optional(*line, "v", fields[v])?,
-            parse_optional(*line, "w", fields[w])?,
+            parse_optional(line, "u", &fields[u])?,
+            parse_optional(line, "v", &fields[v])?,
+            parse_optional(line, "w", &fields[w])?,
         ];
         let f = f
-            .map(|c| parse_optional(*line, "f", fields[c]))
+            .map(|c| parse_optional(line, "f", &fields[c]))
             .transpose()?
             .unwrap_or(f64::NAN);
         let temperature_c = temperature
-            .map(|c| parse_optional(*line, "temperature", fields[c]))
+            .map(|c| parse_optional(line, "temperature", &fields[c]))
             .transpose()?
             .unwrap_or(f64::NAN);
-        records.push(VariometerSample {
-            t_ns,
-            uvw,
-            f,
-            temperature_c,
-        });
+        if order.admit(line, t_ns) {
+            records.push(VariometerSample {
+                t_ns,
+                uvw,
+                f,
+                temperature_c,
+            });
+        }
     }
-    Ok(Parsed { records, notes })
+    order.truncated(table.truncated, &records, |r| r.t_ns);
+    Ok(Parsed {
+        records,
+        notes,
+        skipped: order.skipped,
+    })
+}
+
+/// The instant after a leap second `YYYY-MM-DD?23:59:60…`: the next day's start.
+fn leap_second_end(text: &str) -> i64 {
+    let day = text
+        .trim()
+        .get(..10)
+        .and_then(|d| time::parse_iso(&format!("{d} 00:00")).ok());
+    day.map_or(0, |d| d + time::NANOS_PER_DAY)
 }
 
 /// X, Y, Z from D, I (degrees) and F (nT).
 pub fn xyz_from_dif(d_deg: f64, i_deg: f64, f: f64) -> [f64; 3] {
     let (d, i) = (d_deg.to_radians(), i_deg.to_radians());
     [f * i.cos() * d.cos(), f * i.cos() * d.sin(), f * i.sin()]
+}
+
+/// The columns of a spot CSV.
+struct SpotColumns {
+    time: usize,
+    xyz: Option<[usize; 3]>,
+    dif: Option<[usize; 3]>,
+    f: Option<usize>,
+    sigma: Option<[usize; 3]>,
+    instrument: Option<usize>,
+    pier: Option<usize>,
+}
+
+const SPOT_COLUMNS: [&str; 12] = [
+    "time",
+    "x",
+    "y",
+    "z",
+    "d",
+    "i",
+    "f",
+    "sigma_x",
+    "sigma_y",
+    "sigma_z",
+    "instrument",
+    "pier",
+];
+
+impl SpotColumns {
+    fn of(table: &Table) -> Result<SpotColumns, FormatError> {
+        let three = |names: [&str; 3]| match names.map(|n| table.column(n)) {
+            [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+            _ => None,
+        };
+        let columns = SpotColumns {
+            time: table.require("time")?,
+            xyz: three(["x", "y", "z"]),
+            dif: three(["d", "i", "f"]),
+            f: table.column("f"),
+            sigma: three(["sigma_x", "sigma_y", "sigma_z"]),
+            instrument: table.column("instrument"),
+            pier: table.column("pier"),
+        };
+        if columns.xyz.is_none() && columns.dif.is_none() {
+            return Err(FormatError::at(
+                table.header_line,
+                Some("x,y,z"),
+                format!(
+                    "need columns x,y,z or d,i,f (header: {})",
+                    table.header.join(",")
+                ),
+            ));
+        }
+        let any_sigma = ["sigma_x", "sigma_y", "sigma_z"]
+            .iter()
+            .any(|n| table.column(n).is_some());
+        if any_sigma && columns.sigma.is_none() {
+            return Err(FormatError::at(
+                table.header_line,
+                Some("sigma_x,sigma_y,sigma_z"),
+                "give all three sigma columns or none",
+            ));
+        }
+        Ok(columns)
+    }
+}
+
+/// Three required values, or the name of the first that holds a fill value.
+fn required_three(
+    line: usize,
+    fields: &[String],
+    columns: [usize; 3],
+    names: [&'static str; 3],
+) -> Result<Result<[f64; 3], &'static str>, FormatError> {
+    let mut values = [0.0; 3];
+    for k in 0..3 {
+        match parse_required(line, names[k], &fields[columns[k]])? {
+            Some(v) => values[k] = v,
+            None => return Ok(Err(names[k])),
+        }
+    }
+    Ok(Ok(values))
 }
 
 /// Reads a spot CSV; `station` and `instrument` name the spots unless an `instrument` column
@@ -195,82 +375,48 @@ pub fn read_spots(
     instrument: &str,
 ) -> Result<Parsed<AbsoluteSpot>, FormatError> {
     let table = split(text)?;
-    let t = table.require("time")?;
-    let xyz = match (table.column("x"), table.column("y"), table.column("z")) {
-        (Some(x), Some(y), Some(z)) => Some([x, y, z]),
-        _ => None,
-    };
-    let dif = match (table.column("d"), table.column("i"), table.column("f")) {
-        (Some(d), Some(i), Some(f)) => Some([d, i, f]),
-        _ => None,
-    };
-    if xyz.is_none() && dif.is_none() {
-        return Err(FormatError::at(
-            table.header_line,
-            Some("x,y,z"),
-            format!(
-                "need columns x,y,z or d,i,f (header: {})",
-                table.header.join(",")
-            ),
-        ));
-    }
-    let sigma = match (
-        table.column("sigma_x"),
-        table.column("sigma_y"),
-        table.column("sigma_z"),
-    ) {
-        (Some(a), Some(b), Some(c)) => Some([a, b, c]),
-        (None, None, None) => None,
-        _ => {
-            return Err(FormatError::at(
-                table.header_line,
-                Some("sigma_x,sigma_y,sigma_z"),
-                "give all three sigma columns or none",
-            ))
-        }
-    };
-    let f_column = table.column("f");
-    let instrument_column = table.column("instrument");
-    let pier_column = table.column("pier");
+    let columns = SpotColumns::of(&table)?;
     let mut notes = Vec::new();
-    let unknown = table.unknown(&[
-        "time",
-        "x",
-        "y",
-        "z",
-        "d",
-        "i",
-        "f",
-        "sigma_x",
-        "sigma_y",
-        "sigma_z",
-        "instrument",
-        "pier",
-    ]);
+    let unknown = table.unknown(&SPOT_COLUMNS);
     if !unknown.is_empty() {
         notes.push(format!("ignored columns: {}", unknown.join(", ")));
     }
     let mut records = Vec::with_capacity(table.rows.len());
-    let mut previous = None;
+    let mut order = TimeOrder::default();
+    let mut radian_like = 0;
     for (line, fields) in &table.rows {
         let line = *line;
-        let t_ns = parse_time(line, fields[t], previous)?;
-        previous = Some(t_ns);
-        let dif_values = dif.map(|[d, i, f]| -> Result<[f64; 3], FormatError> {
-            Ok([
-                parse_required(line, "d", fields[d])?,
-                parse_required(line, "i", fields[i])?,
-                parse_required(line, "f", fields[f])?,
-            ])
-        });
-        let dif_values = dif_values.transpose()?;
-        let xyz_values = match xyz {
-            Some([x, y, z]) => {
-                let values = [
-                    parse_required(line, "x", fields[x])?,
-                    parse_required(line, "y", fields[y])?,
-                    parse_required(line, "z", fields[z])?,
-                ];
+        let t_ns = match parse_time(line, &fields[columns.time])? {
+            Reading::Instant(t_ns) => t_ns,
+            Reading::LeapSecond => {
+                order.leap_second(line, leap_second_end(&fields[columns.time]));
+                continue;
+            }
+        };
+        let dif_values = columns
+            .dif
+            .map(|c| required_three(line, fields, c, ["d", "i", "f"]))
+            .transpose()?;
+        let xyz_values = columns
+            .xyz
+            .map(|c| required_three(line, fields, c, ["x", "y", "z"]))
+            .transpose()?;
+        let fill = [&xyz_values, &dif_values]
+            .into_iter()
+            .flatten()
+            .find_map(|v| v.err());
+        // A fill in d,i,f does not matter when x,y,z are there and complete.
+        let fill = match (&xyz_values, fill) {
+            (Some(Ok(_)), Some(name)) if !["x", "y", "z"].contains(&name) => None,
+            (_, fill) => fill,
+        };
+        if let Some(column) = fill {
+            order.skip(line, t_ns, SkipReason::Fill { column });
+            continue;
+        }
+        let dif_values = dif_values.and_then(Result::ok);
+        let xyz = match xyz_values.and_then(Result::ok) {
+            Some(values) => {
                 if let Some([d, i, f]) = dif_values {
                     let from_dif = xyz_from_dif(d, i, f);
                     let worst = (0..3)
@@ -285,102 +431,195 @@ pub fn read_spots(
                 values
             }
             None => {
-                let [d, i, f] = dif_values.expect("d,i,f present when x,y,z are not");
+                let [d, i, f] = dif_values.expect("d,i,f present and complete");
                 xyz_from_dif(d, i, f)
             }
         };
         let mut spot = AbsoluteSpot::new(
             station,
-            instrument_column.map_or(instrument, |c| fields[c]),
+            columns.instrument.map_or(instrument, |c| &fields[c]),
             t_ns,
-            xyz_values,
+            xyz,
         );
-        if let Some(c) = pier_column {
-            spot.pier = fields[c].to_string();
+        if let Some(c) = columns.pier {
+            spot.pier = fields[c].clone();
         }
-        if let Some(c) = f_column {
-            spot.f = parse_optional(line, "f", fields[c])?;
+        if let Some(c) = columns.f {
+            spot.f = parse_optional(line, "f", &fields[c])?;
         }
         if let Some([d, i, _]) = dif_values {
             spot.d_deg = d;
             spot.i_deg = i;
+            if d.abs() <= std::f64::consts::PI && i.abs() <= std::f64::consts::FRAC_PI_2 {
+                radian_like += 1;
+            }
         }
-        if let Some(columns) = sigma {
+        if let Some(sigma) = columns.sigma {
             let names = ["sigma_x", "sigma_y", "sigma_z"];
             let mut s = [0.0; 3];
             for k in 0..3 {
-                s[k] = parse_required(line, names[k], fields[columns[k]])?;
-                if s[k] <= 0.0 {
+                s[k] = parse_optional(line, names[k], &fields[sigma[k]])?;
+                if s[k].is_nan() || s[k] <= 0.0 {
                     return Err(FormatError::at(
                         line,
                         Some(names[k]),
-                        format!("sigma must be positive, got {}", s[k]),
+                        format!(
+                            "sigma must be a positive number, got {:?}",
+                            fields[sigma[k]]
+                        ),
                     ));
                 }
             }
             spot.sigma = Some(s);
         }
-        records.push(spot);
+        if let Some(why) = spot.implausibility() {
+            order.skip(line, t_ns, SkipReason::Implausible(why));
+            continue;
+        }
+        if order.admit(line, t_ns) {
+            records.push(spot);
+        }
     }
-    Ok(Parsed { records, notes })
+    order.truncated(table.truncated, &records, |r| r.t_ns);
+    if radian_like > 0 && radian_like == records.len() {
+        notes.push(
+            "every d and i lies within ±π and ±π/2: if they are in radians, give them in degrees"
+                .to_string(),
+        );
+    }
+    Ok(Parsed {
+        records,
+        notes,
+        skipped: order.skipped,
+    })
+}
+
+/// A value as the writers put it: the shortest text that reads back the same, empty for NaN.
+fn value_text(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v}")
+    } else {
+        String::new()
+    }
+}
+
+/// Writes rows with the `csv` crate (which quotes a field only when it needs it).
+fn write_rows(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
+    let mut writer = ::csv::WriterBuilder::new().from_writer(Vec::new());
+    let written: Result<(), ::csv::Error> = (|| {
+        writer.write_record(header)?;
+        for row in rows {
+            writer.write_record(&row)?;
+        }
+        writer.flush()?;
+        Ok(())
+    })();
+    written.expect("writing CSV into memory does not fail");
+    let bytes = writer.into_inner().expect("flushed above");
+    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
 }
 
 /// Writes a variometer CSV (the inverse of [`read_variometer`]): `time,u,v,w,f`, missing as empty.
 pub fn write_variometer(samples: &[VariometerSample]) -> String {
-    use std::fmt::Write as _;
-    let mut out = String::with_capacity(64 * samples.len() + 32);
-    out.push_str("time,u,v,w,f\n");
-    let value = |v: f64| {
-        if v.is_finite() {
-            format!("{v}")
-        } else {
-            String::new()
-        }
-    };
-    for s in samples {
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{}",
-            time::Iso(s.t_ns),
-            value(s.uvw[0]),
-            value(s.uvw[1]),
-            value(s.uvw[2]),
-            value(s.f)
-        );
-    }
-    out
+    write_rows(
+        &["time", "u", "v", "w", "f"],
+        samples.iter().map(|s| {
+            vec![
+                time::format_iso(s.t_ns),
+                value_text(s.uvw[0]),
+                value_text(s.uvw[1]),
+                value_text(s.uvw[2]),
+                value_text(s.f),
+            ]
+        }),
+    )
 }
 
 /// Writes a spot CSV (the inverse of [`read_spots`]): `time,x,y,z,f,pier` and sigmas if any.
 pub fn write_spots(spots: &[AbsoluteSpot]) -> String {
-    use std::fmt::Write as _;
     let with_sigma = spots.iter().any(|s| s.sigma.is_some());
-    let mut out = String::from(if with_sigma {
-        "time,x,y,z,f,pier,sigma_x,sigma_y,sigma_z\n"
-    } else {
-        "time,x,y,z,f,pier\n"
-    });
-    for s in spots {
-        let f = if s.f.is_finite() {
-            format!("{}", s.f)
-        } else {
-            String::new()
-        };
-        let _ = write!(
-            out,
-            "{},{},{},{},{},{}",
-            time::Iso(s.t_ns),
-            s.xyz[0],
-            s.xyz[1],
-            s.xyz[2],
-            f,
-            s.pier
-        );
-        if with_sigma {
-            let sigma = s.sigma.unwrap_or([1.0; 3]);
-            let _ = write!(out, ",{},{},{}", sigma[0], sigma[1], sigma[2]);
-        }
-        out.push('\n');
+    let mut header = vec!["time", "x", "y", "z", "f", "pier"];
+    if with_sigma {
+        header.extend(["sigma_x", "sigma_y", "sigma_z"]);
     }
-    out
+    write_rows(
+        &header,
+        spots.iter().map(|s| {
+            let mut row = vec![
+                time::format_iso(s.t_ns),
+                format!("{}", s.xyz[0]),
+                format!("{}", s.xyz[1]),
+                format!("{}", s.xyz[2]),
+                value_text(s.f),
+                s.pier.clone(),
+            ];
+            if with_sigma {
+                let sigma = s.sigma.unwrap_or([1.0; 3]);
+                row.extend(sigma.map(|v| format!("{v}")));
+            }
+            row
+        }),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_what_spreadsheets_write() {
+        let plain = "time,x,y,z\n2020-08-01T00:00:00Z,20000.5,100.25,44000\n";
+        let semicolon = "# export\ntime;x;y;z\n2020-08-01T00:00:00Z;20000,5;100,25;44000\n";
+        let quoted =
+            "\"time\",\"X\",\"Y\",\"Z\"\n\"2020-08-01 00:00:00\",\"20000,5\",\"100.25\",44000   \n";
+        for text in [plain, semicolon, quoted] {
+            let spots = read_spots(text, "DOU", "a").unwrap().records;
+            assert_eq!(spots.len(), 1, "{text}");
+            assert_eq!(spots[0].xyz, [20000.5, 100.25, 44000.0], "{text}");
+        }
+    }
+
+    #[test]
+    fn comment_lines_keep_the_line_numbers() {
+        let text = "# one\ntime,u,v,w\n  # two\n2020-08-01T00:00:00Z,1,2,x\n";
+        let e = read_variometer(text).unwrap_err();
+        assert_eq!((e.line, e.field.as_deref()), (4, Some("w")));
+    }
+
+    #[test]
+    fn spots_with_fills_or_implausible_values_are_dropped_with_the_reason() {
+        let text = "time,x,y,z,f\n\
+            2020-08-01T00:00:00Z,20000,100,44000,\n\
+            2020-08-01T00:30:00Z,99999,100,44000,\n\
+            2020-08-01T01:00:00Z,20000,88888.00,44000,\n\
+            2020-08-01T01:30:00Z,20.000,0.1,44.0,\n\
+            2020-08-01T02:00:00Z,20000,100,44000,99999\n";
+        let parsed = read_spots(text, "DOU", "a").unwrap();
+        assert_eq!(parsed.records.len(), 2);
+        assert!(parsed.records[1].f.is_nan());
+        let reasons: Vec<_> = parsed
+            .skipped
+            .iter()
+            .map(|s| (s.line, s.reason.clone()))
+            .collect();
+        assert_eq!(reasons[0], (3, SkipReason::Fill { column: "x" }));
+        assert_eq!(reasons[1], (4, SkipReason::Fill { column: "y" }));
+        assert!(matches!(&reasons[2], (5, SkipReason::Implausible(why)) if why.contains("|F|")));
+    }
+
+    #[test]
+    fn writes_what_it_reads() {
+        let mut spot = AbsoluteSpot::new(
+            "DOU",
+            "a",
+            1_596_240_000_000_000_000,
+            [20000.5, 1.0, 44000.0],
+        );
+        spot.pier = "A, north".to_string();
+        let text = write_spots(std::slice::from_ref(&spot));
+        assert!(text.contains("\"A, north\""), "{text}");
+        let back = read_spots(&text, "DOU", "a").unwrap().records;
+        assert_eq!(back[0].pier, "A, north");
+        assert_eq!(back[0].xyz, spot.xyz);
+    }
 }

@@ -3,11 +3,15 @@
 //! column header starts `DATE`; data lines are `YYYY-MM-DD hh:mm:ss.sss DDD` and four values.
 //! 99999.00 marks a missing value and 88888.00 one not recorded; both read as NaN.
 //!
-//! The reader accepts LF and CRLF, `IAGA Code` spelt in any case, free-text `Digital Sampling`,
-//! any `Data Type`, and a leap second `23:59:60` (read as the next minute's first instant).
+//! The reader accepts LF and CRLF, keys and the column header in any case, free-text
+//! `Digital Sampling`, any `Data Type`, trailing spaces, and records as loggers write them: a
+//! duplicated time keeps its first row, a row back in time is dropped, and a leap second
+//! (`23:59:60` on 30 June or 31 December, with that day's DOY) is dropped, and so is a last
+//! line cut short, each listed in [`IagaFile::skipped`]. The fourth element is read by its letter ([`ScalarColumn`]).
 
 use crate::error::FormatError;
-use geomag_messages::time::{self, Civil, NANOS_PER_DAY, NANOS_PER_SECOND};
+use crate::rows::{SkipReason, SkippedRow, TimeOrder};
+use geomag_messages::time::{self, Civil, Reading, NANOS_PER_DAY, NANOS_PER_SECOND};
 use geomag_messages::VariometerSample;
 use std::fmt::Write as _;
 
@@ -47,6 +51,25 @@ pub struct IagaFile {
     pub times_ns: Vec<i64>,
     /// The four columns per row; NaN for 99999 and 88888.
     pub values: Vec<[f64; 4]>,
+    /// Rows read and not kept (duplicated times, steps back, leap seconds), in file order.
+    pub skipped: Vec<SkippedRow>,
+}
+
+/// Whether a text is an IAGA-2002 file: its first non-blank line is the `Format` header (in
+/// any case, a byte-order mark already dropped).
+pub fn looks_like(text: &str) -> bool {
+    text.lines()
+        .map(str::trim)
+        .find(|line| !line.is_empty())
+        .and_then(|line| line.get(..6))
+        .is_some_and(|word| word.eq_ignore_ascii_case("format"))
+}
+
+/// A data line: a sample, or a leap second the record carries.
+enum DataLine {
+    Sample(i64, [f64; 4]),
+    /// The instant after the leap second.
+    LeapSecond(i64),
 }
 
 fn is_fill(v: f64) -> bool {
@@ -72,6 +95,9 @@ impl IagaFile {
         let mut columns: Option<(String, [String; 4])> = None;
         let mut times_ns = Vec::with_capacity(text.len() / 71);
         let mut values = Vec::with_capacity(text.len() / 71);
+        let mut order = TimeOrder::default();
+        // A last line without a line end that does not parse was cut short by the writer.
+        let unterminated_line = (!text.ends_with('\n')).then(|| text.split('\n').count());
         for (index, raw) in text.split('\n').enumerate() {
             let number = index + 1;
             let line = raw.strip_suffix('\r').unwrap_or(raw);
@@ -84,7 +110,10 @@ impl IagaFile {
                     // comment's own indentation survives a round trip.
                     let rest = rest.strip_prefix(' ').unwrap_or(rest);
                     comments.push(rest.trim_end_matches('|').trim_end().to_string());
-                } else if line.starts_with("DATE") {
+                } else if line
+                    .get(..4)
+                    .is_some_and(|w| w.eq_ignore_ascii_case("DATE"))
+                {
                     columns = Some(parse_column_header(line, number)?);
                 } else if line.starts_with(' ') {
                     let body = line.trim_end().trim_end_matches('|');
@@ -104,22 +133,23 @@ impl IagaFile {
                 }
                 continue;
             }
-            let (t_ns, row) = parse_data_line(line, number)?;
-            if let Some(&last) = times_ns.last() {
-                if t_ns <= last {
-                    return Err(FormatError::at(
-                        number,
-                        Some("TIME"),
-                        format!(
-                            "time {} does not increase (previous {})",
-                            time::Iso(t_ns),
-                            time::Iso(last)
-                        ),
-                    ));
+            let parsed = match parse_data_line(line, number) {
+                Err(_) if unterminated_line == Some(number) => {
+                    let newest = times_ns.last().copied().unwrap_or(0);
+                    order.skip(number, newest, SkipReason::Truncated);
+                    continue;
                 }
+                parsed => parsed?,
+            };
+            match parsed {
+                DataLine::Sample(t_ns, row) => {
+                    if order.admit(number, t_ns) {
+                        times_ns.push(t_ns);
+                        values.push(row);
+                    }
+                }
+                DataLine::LeapSecond(next_ns) => order.leap_second(number, next_ns),
             }
-            times_ns.push(t_ns);
-            values.push(row);
         }
         let Some((station, elements)) = columns else {
             return Err(FormatError::at(
@@ -135,6 +165,7 @@ impl IagaFile {
             elements,
             times_ns,
             values,
+            skipped: order.skipped,
         };
         if file
             .header_value("Format")
@@ -159,9 +190,15 @@ impl IagaFile {
         Some(*steps.select_nth_unstable(middle).1)
     }
 
-    /// Converts the rows to variometer samples (see [`VectorFrame`]).
+    /// What the fourth column holds.
+    pub fn scalar(&self) -> ScalarColumn {
+        ScalarColumn::from_element(&self.elements[3])
+    }
+
+    /// Converts the rows to variometer samples (see [`VectorFrame`] and [`ScalarColumn`]).
     pub fn to_variometer_samples(&self) -> (Vec<VariometerSample>, VectorFrame) {
         let frame = VectorFrame::from_elements(&self.elements);
+        let scalar = self.scalar();
         let samples = self
             .times_ns
             .iter()
@@ -169,7 +206,7 @@ impl IagaFile {
             .map(|(t_ns, row)| VariometerSample {
                 t_ns: *t_ns,
                 uvw: frame.uvw(row),
-                f: frame.f(row),
+                f: scalar.f(row),
                 temperature_c: f64::NAN,
             })
             .collect();
@@ -183,14 +220,17 @@ fn parse_column_header(line: &str, number: usize) -> Result<(String, [String; 4]
         .trim_end_matches('|')
         .split_whitespace()
         .collect();
+    let is = |label: &str, word: &str| label.eq_ignore_ascii_case(word);
     match labels.as_slice() {
-        ["DATE", "TIME", "DOY", a, b, c, d] => {
-            let station: String = a.chars().take(3).collect();
+        [date, time, doy, a, b, c, d] if is(date, "DATE") && is(time, "TIME") && is(doy, "DOY") => {
+            let station: String = a.chars().take(3).collect::<String>().to_ascii_uppercase();
             let element = |label: &str| -> Result<String, FormatError> {
                 label
-                    .strip_prefix(station.as_str())
-                    .filter(|e| !e.is_empty())
-                    .map(str::to_string)
+                    .get(station.len()..)
+                    .filter(|e| {
+                        !e.is_empty() && label[..station.len()].eq_ignore_ascii_case(&station)
+                    })
+                    .map(str::to_ascii_uppercase)
                     .ok_or_else(|| {
                         FormatError::at(
                             number,
@@ -214,7 +254,7 @@ fn parse_column_header(line: &str, number: usize) -> Result<(String, [String; 4]
     }
 }
 
-fn parse_data_line(line: &str, number: usize) -> Result<(i64, [f64; 4]), FormatError> {
+fn parse_data_line(line: &str, number: usize) -> Result<DataLine, FormatError> {
     if line.len() < 27 || !line.is_char_boundary(23) {
         return Err(FormatError::at(
             number,
@@ -222,19 +262,22 @@ fn parse_data_line(line: &str, number: usize) -> Result<(i64, [f64; 4]), FormatE
             format!("data line too short: {line:?}"),
         ));
     }
-    let t_ns = time::parse_iso(&line[..23])
-        .map_err(|e| FormatError::at(number, Some("DATE/TIME"), e.to_string()))?;
+    let stamp = &line[..23];
+    let at = |e: time::TimeParseError| FormatError::at(number, Some("DATE/TIME"), e.to_string());
+    let reading = time::parse_reading(stamp).map_err(at)?;
+    // The day the line names: for a leap second, the day it ends (its DOY is that day's).
+    let day_ns = match reading {
+        Reading::Instant(t_ns) => t_ns.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY,
+        Reading::LeapSecond => time::parse_iso(&format!("{} 00:00", &stamp[..10])).map_err(at)?,
+    };
     let mut fields = line[23..].split_whitespace();
     let doy = fields
         .next()
         .ok_or_else(|| FormatError::at(number, Some("DOY"), "missing day of year"))?;
-    let c = Civil::from_nanos(t_ns);
+    let c = Civil::from_nanos(day_ns);
     let expected_doy = time::day_of_year(c.year, c.month, c.day);
     match doy.parse::<u32>() {
-        Ok(d)
-            if d == expected_doy
-                || (line[11..19] == *"23:59:60" && d + 1 == expected_doy)
-                || (d == 366 && expected_doy == 1) => {}
+        Ok(d) if d == expected_doy => {}
         _ => {
             return Err(FormatError::at(
                 number,
@@ -272,7 +315,10 @@ fn parse_data_line(line: &str, number: usize) -> Result<(i64, [f64; 4]), FormatE
             format!("unexpected text after four values: {extra:?}"),
         ));
     }
-    Ok((t_ns, row))
+    Ok(match reading {
+        Reading::Instant(t_ns) => DataLine::Sample(t_ns, row),
+        Reading::LeapSecond => DataLine::LeapSecond(day_ns + NANOS_PER_DAY),
+    })
 }
 
 /// How the vector columns of a file become U, V, W (north, east, down order).
@@ -321,10 +367,58 @@ impl VectorFrame {
             }
         }
     }
+}
 
-    /// F of a row (NaN unless the fourth column is F).
-    pub fn f(self, row: &[f64; 4]) -> f64 {
-        row[3]
+/// What the fourth column of a file holds, by its element letter.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ScalarColumn {
+    /// `F`: the total field of a scalar magnetometer.
+    F,
+    /// `S`: an independent scalar measurement; used as F.
+    S,
+    /// `G`: ΔF (vector minus scalar total field), not a field value: no F then.
+    G,
+    /// Another letter (`NUL`, a temperature, …): ignored.
+    Other(String),
+}
+
+impl ScalarColumn {
+    /// The meaning of a fourth element name.
+    pub fn from_element(element: &str) -> ScalarColumn {
+        match element {
+            "F" => ScalarColumn::F,
+            "S" => ScalarColumn::S,
+            "G" => ScalarColumn::G,
+            other => ScalarColumn::Other(other.to_string()),
+        }
+    }
+
+    /// Whether the column gives the total field F.
+    pub fn is_total_field(&self) -> bool {
+        matches!(self, ScalarColumn::F | ScalarColumn::S)
+    }
+
+    /// F of a row: the fourth value when it is F or S, else NaN.
+    pub fn f(&self, row: &[f64; 4]) -> f64 {
+        if self.is_total_field() {
+            row[3]
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// A sentence for the log, naming what was done with the column.
+    pub fn describe(&self) -> String {
+        match self {
+            ScalarColumn::F => "fourth column F: total field".to_string(),
+            ScalarColumn::S => "fourth column S: an independent scalar, used as F".to_string(),
+            ScalarColumn::G => {
+                "fourth column G (ΔF, vector minus scalar): not a field value, no F".to_string()
+            }
+            ScalarColumn::Other(letter) => {
+                format!("fourth column {letter:?} is not a field element: ignored, no F")
+            }
+        }
     }
 }
 

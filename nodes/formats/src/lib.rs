@@ -3,12 +3,16 @@
 //! # Layout
 //! - [`iaga2002`]: the IAGA-2002 exchange format, reader tolerant of files in the wild and a
 //!   writer other tools accept; the element mapping to variometer U, V, W.
-//! - [`csv`]: variometer CSV and spot-value CSV.
+//! - [`csv`]: variometer CSV and spot-value CSV, as spreadsheets write them too.
+//! - [`rows`]: rows whose times do not increase (duplicates, steps back, leap seconds).
+//! - [`text`]: a file's bytes as text (byte-order mark, Latin-1).
 //! - [`error`]: [`FormatError`], naming file, line and field.
 #![deny(missing_docs)]
 
 pub mod csv;
 pub mod error;
 pub mod iaga2002;
+pub mod rows;
+pub mod text;
 
 pub use error::FormatError;

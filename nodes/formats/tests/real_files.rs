@@ -127,12 +127,17 @@ fn malformed_iaga_files_name_line_and_field() {
         l[index] = replacement.to_string();
         l.join("\n")
     };
+    // A row back in time is dropped and listed; a strict reading refuses it at its line.
+    let stepped_back = IagaFile::parse(&mutate(data_start + 3, lines[data_start + 1])).unwrap();
+    let skipped = &stepped_back.skipped;
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    let err = skipped[0].to_error("TIME");
+    assert_eq!(
+        (err.line, err.field.as_deref()),
+        (data_start + 4, Some("TIME"))
+    );
+    assert!(err.message.contains("does not increase"), "{err}");
     let cases = [
-        (
-            mutate(data_start + 3, lines[data_start + 1]),
-            data_start + 4,
-            "TIME",
-        ),
         (
             mutate(
                 data_start + 2,
@@ -219,12 +224,14 @@ fn csv_writers_round_trip_through_the_readers() {
 fn bad_csv_input_names_line_and_field() {
     let err = read_spots("# c\ntime,x,y\n2020-01-01T00:00:00Z,1,2\n", "S", "i").unwrap_err();
     assert_eq!((err.line, err.field.as_deref()), (2, Some("x,y,z")));
-    let err = read_spots(
-        "time,x,y,z\n2020-01-01T00:00:00Z,1,2,3\n2020-01-01T00:00:00Z,1,2,3\n",
+    let repeated = read_spots(
+        "time,x,y,z\n2020-01-01T00:00:00Z,20000,2,44000\n2020-01-01T00:00:00Z,20000,2,44000\n",
         "S",
         "i",
     )
-    .unwrap_err();
+    .unwrap();
+    assert_eq!(repeated.records.len(), 1);
+    let err = repeated.skipped[0].to_error("time");
     assert_eq!((err.line, err.field.as_deref()), (3, Some("time")));
     let err = read_spots("time,x,y,z\n2020-01-01T00:00:00Z,1,2,abc\n", "S", "i").unwrap_err();
     assert_eq!((err.line, err.field.as_deref()), (2, Some("z")));

@@ -318,7 +318,10 @@ pub struct PlotArgs {
 /// Runs `geomag plot`: returns the files written.
 pub fn plot(args: PlotArgs) -> Result<Vec<PathBuf>> {
     let reference = match &args.reference {
-        Some(path) => Some(sources::load_variometer_file(path, None, "reference")?.samples),
+        Some(path) => Some(
+            sources::load_variometer_file(path, None, "reference", sources::Strictness::Tolerant)?
+                .samples,
+        ),
         None => None,
     };
     let data = if args.input.is_dir() {
@@ -389,12 +392,13 @@ impl StationFlags {
 /// Flags of `geomag run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Variometer file: IAGA-2002 or variometer CSV.
-    #[arg(long)]
-    pub variometer: PathBuf,
-    /// Spot-value CSV.
-    #[arg(long)]
-    pub absolutes: PathBuf,
+    /// Variometer record: IAGA-2002 or variometer CSV files, a directory of them (.sec, .min,
+    /// .csv) or a quoted glob; repeatable. The files are joined by time into one record.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub variometer: Vec<PathBuf>,
+    /// Spot-value CSV files, a directory of them or a quoted glob; repeatable.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub absolutes: Vec<PathBuf>,
     /// Reference: definitive X, Y, Z of a correctly installed variometer (IAGA-2002 or CSV).
     #[arg(long)]
     pub reference: Option<PathBuf>,
@@ -422,14 +426,19 @@ pub struct RunArgs {
     /// Station metadata.
     #[command(flatten)]
     pub station_flags: StationFlags,
+    /// Warnings are errors: a record's dropped rows, overlapping files, no full matrix, most
+    /// spots uncovered end the run with exit status 1 and nothing written.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// Flags of `geomag correct`.
 #[derive(Debug, Args)]
 pub struct CorrectArgs {
-    /// Variometer file: IAGA-2002 or variometer CSV.
-    #[arg(long)]
-    pub variometer: PathBuf,
+    /// Variometer record: IAGA-2002 or variometer CSV files, a directory of them (.sec, .min,
+    /// .csv) or a quoted glob; repeatable.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub variometer: Vec<PathBuf>,
     /// calibration.json (needs at least `matrix` and `offset`).
     #[arg(long)]
     pub calibration: PathBuf,
@@ -442,6 +451,18 @@ pub struct CorrectArgs {
     /// Station metadata.
     #[command(flatten)]
     pub station_flags: StationFlags,
+    /// Warnings are errors: exit status 1, nothing written.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// The strictness a `--strict` flag asks for.
+fn strictness(strict: bool) -> sources::Strictness {
+    if strict {
+        sources::Strictness::Strict
+    } else {
+        sources::Strictness::Tolerant
+    }
 }
 
 /// Parses `--window`.
@@ -493,6 +514,10 @@ pub struct FitFlags {
     /// The absolute stream is silent when the variometer runs this far past the newest spot.
     #[arg(long, default_value = "3h", value_name = "DURATION")]
     pub absolute_silent_after: String,
+    /// A hole in the variometer record longer than this (missing samples, fill values or a
+    /// forward clock jump) raises a `gap` alert.
+    #[arg(long, default_value = "60s", value_name = "DURATION")]
+    pub gap_alert: String,
 }
 
 impl Default for FitFlags {
@@ -510,6 +535,7 @@ impl Default for FitFlags {
             drift_threshold: 10.0,
             residual_tolerance: 2.5,
             absolute_silent_after: "3h".to_string(),
+            gap_alert: "60s".to_string(),
         }
     }
 }
@@ -548,11 +574,16 @@ impl FitFlags {
                 .context("--absolute-silent-after")?,
             ..MonitorSettings::default()
         };
+        let gap_alert_ns = parse_duration(&self.gap_alert).context("--gap-alert")?;
+        if gap_alert_ns <= 0 {
+            bail!("--gap-alert must be a positive duration");
+        }
         Ok(CalibratorSettings {
             window: parse_window(window)?,
             fit,
             f_pier_correction_nt: self.pier_correction,
             monitor,
+            gap_alert_ns,
             ..CalibratorSettings::default()
         })
     }
@@ -681,8 +712,12 @@ pub async fn variometer(
                 (Box::new(samples), station, args.sensor.clone())
             }
             VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
-                let series =
-                    sources::load_variometer_file(path, args.station.as_deref(), &args.sensor)?;
+                let series = sources::load_variometer_file(
+                    path,
+                    args.station.as_deref(),
+                    &args.sensor,
+                    sources::Strictness::Tolerant,
+                )?;
                 tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
                 (
                     Box::new(series.samples.into_iter()),
@@ -730,7 +765,13 @@ pub async fn absolute(
                 .collect()
         }
         AbsoluteSource::Csv(path) => {
-            sources::load_spot_file(path, &args.station, &args.instrument)?
+            sources::load_spot_file(
+                path,
+                &args.station,
+                &args.instrument,
+                sources::Strictness::Tolerant,
+            )?
+            .spots
         }
     };
     let status = PublisherStatus::start(
@@ -785,14 +826,19 @@ pub async fn calibrate(
 /// Runs `geomag run`.
 pub async fn run(args: RunArgs) -> Result<jobs::RunOutcome> {
     let calibrator = args.fit.settings(&args.window)?;
-    let series =
-        sources::load_variometer_file(&args.variometer, args.station.as_deref(), &args.sensor)?;
-    tracing::info!(file = %args.variometer.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
-    let spots = sources::load_spot_file(&args.absolutes, &series.station, "absolute")?;
+    let strictness = strictness(args.strict);
+    let series = sources::load_variometer(
+        &args.variometer,
+        args.station.as_deref(),
+        &args.sensor,
+        strictness,
+    )?;
+    let spots = sources::load_spots(&args.absolutes, &series.station, "absolute", strictness)?;
     let reference = match &args.reference {
-        Some(path) => {
-            Some(sources::load_variometer_file(path, Some(&series.station), "reference")?.samples)
-        }
+        Some(path) => Some(
+            sources::load_variometer_file(path, Some(&series.station), "reference", strictness)?
+                .samples,
+        ),
         None => None,
     };
     let settings = RunSettings {
@@ -800,17 +846,28 @@ pub async fn run(args: RunArgs) -> Result<jobs::RunOutcome> {
         adopt: args.adopt,
         station_info: args.station_flags.info(),
         record: args.record.clone(),
+        strictness,
     };
     jobs::run(&series, &spots, reference.as_deref(), &settings, &args.out).await
 }
 
 /// Runs `geomag correct`.
-pub fn correct(args: CorrectArgs) -> Result<Vec<PathBuf>> {
+pub fn correct(args: CorrectArgs) -> Result<jobs::CorrectOutcome> {
     let calibration = jobs::read_calibration(&args.calibration)?;
-    let series =
-        sources::load_variometer_file(&args.variometer, args.station.as_deref(), "variometer")?;
-    tracing::info!(file = %args.variometer.display(), samples = series.samples.len(), "{}", series.description);
-    jobs::correct(&series, &calibration, &args.station_flags.info(), &args.out)
+    let strictness = strictness(args.strict);
+    let series = sources::load_variometer(
+        &args.variometer,
+        args.station.as_deref(),
+        "variometer",
+        strictness,
+    )?;
+    jobs::correct(
+        &series,
+        &calibration,
+        &args.station_flags.info(),
+        &args.out,
+        strictness,
+    )
 }
 
 /// Runs `geomag demo`: returns the outcome and the report text.
@@ -826,6 +883,7 @@ pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
         samples: scenario.variometer_samples().collect(),
         iaga: None,
         description: "simulated LEMI-025-like variometer".to_string(),
+        warnings: Vec::new(),
     };
     let reference: Vec<_> = (0..scenario.sample_count())
         .map(|k| scenario.reference_sample(k))
@@ -847,15 +905,13 @@ pub async fn demo(args: DemoArgs) -> Result<(jobs::RunOutcome, String)> {
                 .clone()
                 .unwrap_or_else(|| args.out.join("session.mcap")),
         ),
+        strictness: sources::Strictness::Tolerant,
     };
-    let outcome = jobs::run(
-        &series,
-        &scenario.spots(),
-        Some(&reference),
-        &settings,
-        &args.out,
-    )
-    .await?;
+    let spots = sources::SpotSeries {
+        spots: scenario.spots(),
+        warnings: Vec::new(),
+    };
+    let outcome = jobs::run(&series, &spots, Some(&reference), &settings, &args.out).await?;
     let truth = geomag_calibration::decompose::decompose(&scenario.variometer.matrix);
     let mut text = format!(
         "geomag demo: {} days of {} Hz samples from a misoriented LEMI-025-like variometer at {}, AutoDIF spots every 30 min, a reference variometer beside it; all nodes on the embedded bus\n",

@@ -8,7 +8,7 @@ use crate::corrected::{self, StationInfo};
 use crate::feeder::{self, Pace};
 use crate::plot;
 use crate::recording::{self, RecordConfig};
-use crate::sources::VariometerSeries;
+use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
 use geomag_calibration::feed::{batches, merged};
@@ -102,6 +102,20 @@ pub struct RunSettings {
     pub station_info: StationInfo,
     /// Record every topic to this MCAP file.
     pub record: Option<PathBuf>,
+    /// Whether warnings are errors (`--strict`).
+    pub strictness: Strictness,
+}
+
+/// Refuses to write anything when warnings are errors.
+fn check_strict(strictness: Strictness, warnings: &[String]) -> Result<()> {
+    if strictness == Strictness::Strict && !warnings.is_empty() {
+        bail!(
+            "--strict: {} warning(s), nothing written:\n  {}",
+            warnings.len(),
+            warnings.join("\n  ")
+        );
+    }
+    Ok(())
 }
 
 /// What a run produced.
@@ -464,17 +478,25 @@ fn run_warnings(
 }
 
 /// Runs the pipeline on a variometer series and its spots and writes `calibration.json`,
-/// `baselines.csv` and `corrected/` into `out` — all of them, or none.
+/// `baselines.csv` and `corrected/` into `out` — all of them, or none. The warnings of
+/// loading (the series' and the spots') come first in the run's.
 ///
 /// # Errors
-/// No spot could be paired, or an output could not be written.
+/// No spot could be paired, an output could not be written, or warnings with `--strict`.
 pub async fn run(
     series: &VariometerSeries,
-    spots: &[AbsoluteSpot],
+    spots: &SpotSeries,
     reference: Option<&[VariometerSample]>,
     settings: &RunSettings,
     out: &Path,
 ) -> Result<RunOutcome> {
+    let input_warnings: Vec<String> = series
+        .warnings
+        .iter()
+        .chain(&spots.warnings)
+        .cloned()
+        .collect();
+    let spots = spots.spots.as_slice();
     if series.samples.is_empty() {
         bail!("the variometer input holds no sample");
     }
@@ -591,7 +613,14 @@ pub async fn run(
     });
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
 
-    let warnings = run_warnings(&matrices, &baselines, &settings.calibrator.fit, spots.len());
+    let mut warnings = input_warnings.to_vec();
+    warnings.extend(run_warnings(
+        &matrices,
+        &baselines,
+        &settings.calibrator.fit,
+        spots.len(),
+    ));
+    check_strict(settings.strictness, &warnings)?;
     let staging = Staging::new(out)?;
     let file = CalibrationFile {
         matrix: &matrix,
@@ -683,16 +712,27 @@ pub async fn run(
     })
 }
 
+/// What `correct` wrote, and the warnings of loading its input.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CorrectOutcome {
+    /// The files written.
+    pub written: Vec<PathBuf>,
+    /// The warnings the command ends with.
+    pub warnings: Vec<String>,
+}
+
 /// Applies a known calibration to a variometer series, writing `corrected/` into `out`.
 ///
 /// # Errors
-/// An output could not be written.
+/// An output could not be written, or the input's warnings with `--strict`.
 pub fn correct(
     series: &VariometerSeries,
     calibration: &AppliedCalibration,
     info: &StationInfo,
     out: &Path,
-) -> Result<Vec<PathBuf>> {
+    strictness: Strictness,
+) -> Result<CorrectOutcome> {
+    check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
     let written = corrected::write_daily(&staging.path("corrected"), series, calibration, info)?;
     let written = written
@@ -703,7 +743,10 @@ pub fn correct(
         })
         .collect();
     staging.commit()?;
-    Ok(written)
+    Ok(CorrectOutcome {
+        written,
+        warnings: series.warnings.clone(),
+    })
 }
 
 /// Reads `calibration.json` (or another tool's file holding at least `matrix` and `offset`).

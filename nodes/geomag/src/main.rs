@@ -71,9 +71,11 @@ async fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Correct(args) => {
-            for path in cli::correct(args)? {
+            let outcome = cli::correct(args)?;
+            for path in &outcome.written {
                 println!("Wrote {}", path.display());
             }
+            print_warnings(&outcome.warnings);
             Ok(())
         }
     }

@@ -39,7 +39,17 @@ struct Calibrate {
     max_excursion_uncertainty: Option<f64>,
     max_condition: Option<f64>,
     pier_correction: Option<f64>,
+    gap_alert: Option<String>,
     overflow: Option<String>,
+}
+
+/// A key that takes one value or a list (a repeatable flag).
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+#[allow(dead_code)]
+enum OneOrMany {
+    One(String),
+    Many(Vec<String>),
 }
 
 /// Keys of `[run]`.
@@ -47,8 +57,8 @@ struct Calibrate {
 #[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 struct Run {
-    variometer: Option<String>,
-    absolutes: Option<String>,
+    variometer: Option<OneOrMany>,
+    absolutes: Option<OneOrMany>,
     reference: Option<String>,
     out: Option<String>,
     window: Option<String>,
@@ -67,6 +77,8 @@ struct Run {
     max_excursion_uncertainty: Option<f64>,
     max_condition: Option<f64>,
     pier_correction: Option<f64>,
+    gap_alert: Option<String>,
+    strict: Option<bool>,
 }
 
 /// Keys of `[record]`.
@@ -155,7 +167,7 @@ pub const COMMANDS: [&str; 7] = [
 ];
 
 /// Flags that may be repeated: the command line's occurrences replace the file's list.
-const REPEATABLE: [&str; 2] = ["keys", "remap"];
+const REPEATABLE: [&str; 4] = ["keys", "remap", "variometer", "absolutes"];
 
 /// The flags a settings file gives `command`, in key order: `--key value` pairs (`--key`
 /// alone for a `true` switch; a list repeats its flag).

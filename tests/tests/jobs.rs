@@ -287,6 +287,58 @@ fn correct_file(input: &Path, calibration: &str) -> (tempfile::TempDir, Vec<(Str
     (dir, files)
 }
 
+/// Checks a corrected file value by value: X, Y, Z = M·(u, v, w) + offset, with u, v, w from
+/// the input's columns by their letters (HEZ and XYZ as they are, EHZ swapped, HDZ as
+/// H·cos D, H·sin D with D in minutes of arc), F as read; to the two decimals written.
+fn assert_corrected_by_formula(input: &Path, corrected: &iaga2002::IagaFile, calibration: &str) {
+    let json: Value = serde_json::from_str(calibration).unwrap();
+    let m = |i: usize, j: usize| json["matrix"][i][j].as_f64().unwrap();
+    let o = |i: usize| json["offset"][i].as_f64().unwrap();
+    let source = iaga2002::IagaFile::parse(&std::fs::read_to_string(input).unwrap()).unwrap();
+    let letters: String = source.elements[..3].concat();
+    assert_eq!(source.times_ns, corrected.times_ns, "{}", input.display());
+    let mut checked = 0;
+    for (row, written) in source.values.iter().zip(&corrected.values) {
+        let uvw = match letters.as_str() {
+            // HENUL: unknown letters are kept in file order (the NUL column is missing).
+            "HEZ" | "XYZ" | "HENUL" => [row[0], row[1], row[2]],
+            "EHZ" => [row[1], row[0], row[2]],
+            "HDZ" => {
+                let d = (row[1] / 60.0).to_radians();
+                [row[0] * d.cos(), row[0] * d.sin(), row[2]]
+            }
+            other => panic!("{other}: no formula in this test"),
+        };
+        for i in 0..3 {
+            let expected = m(i, 0) * uvw[0] + m(i, 1) * uvw[1] + m(i, 2) * uvw[2] + o(i);
+            if expected.is_finite() {
+                assert!(
+                    (written[i] - expected).abs() <= 0.005 + 1e-6,
+                    "{}: component {i}: {} written, {expected} expected",
+                    input.display(),
+                    written[i]
+                );
+                checked += 1;
+            } else {
+                assert!(
+                    written[i].is_nan(),
+                    "{}: a missing input stays missing",
+                    input.display()
+                );
+            }
+        }
+        if source.elements[3] == "F" && row[3].is_finite() {
+            assert!(
+                (written[3] - row[3]).abs() <= 0.005 + 1e-6,
+                "{}: F",
+                input.display()
+            );
+        }
+    }
+    // With W missing on every row (HENUL) every corrected component is missing.
+    assert!(checked > 0 || letters == "HENUL", "{}", input.display());
+}
+
 #[test]
 fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
     let calibration = r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#;
@@ -306,6 +358,7 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
             "{name}"
         );
         assert_eq!(parsed.header_value("Data Type"), Some("provisional"));
+        assert_corrected_by_formula(&shared(name), &parsed, calibration);
         if name.contains("BOU202005") {
             // H and E only: a missing input component gives missing outputs.
             assert!(text.lines().last().unwrap().contains("99999.00"), "{name}");
@@ -347,6 +400,11 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
     std::fs::write(&input, fixture).unwrap();
     let (_d, files) = correct_file(&input, calibration);
     let text = String::from_utf8(files[0].1.clone()).unwrap();
+    assert_corrected_by_formula(
+        &input,
+        &geomag_formats::iaga2002::IagaFile::parse(&text).unwrap(),
+        calibration,
+    );
     let row = text
         .lines()
         .find(|l| l.starts_with("2020-01-01 00:00:07"))

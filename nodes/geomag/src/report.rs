@@ -2,7 +2,7 @@
 
 use crate::jobs::{FinalStatus, RunOutcome};
 use geomag_calibration::decompose::std_errors;
-use geomag_messages::{Decomposition, Model};
+use geomag_messages::{BaselineStatus, Decomposition, Model};
 use std::fmt::Write as _;
 
 fn range(values: impl Iterator<Item = f64>) -> f64 {
@@ -37,9 +37,28 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
         .map(|(b, _)| b)
         .collect();
     let names = ["X", "Y", "Z"];
+    // Why spots were uncovered, as baselines.csv's `reason` names it.
+    let mut reasons: Vec<(&str, usize)> = Vec::new();
+    for b in &outcome.baselines {
+        if let Some(reason) = b
+            .uncovered_reason
+            .filter(|_| b.status == BaselineStatus::Uncovered)
+        {
+            match reasons.iter_mut().find(|(r, _)| *r == reason.as_str()) {
+                Some((_, n)) => *n += 1,
+                None => reasons.push((reason.as_str(), 1)),
+            }
+        }
+    }
+    let reasons = if reasons.is_empty() {
+        String::new()
+    } else {
+        let list: Vec<String> = reasons.iter().map(|(r, n)| format!("{n} {r}")).collect();
+        format!(" ({})", list.join(", "))
+    };
     let _ = writeln!(
         s,
-        "Spots in the final fit: {} used (kept after the robust rule), {} rejected, {} outside its window, {} uncovered, {} late",
+        "Spots in the final fit: {} used (kept after the robust rule), {} rejected, {} outside its window, {} uncovered{reasons}, {} late",
         used.len(),
         count(FinalStatus::Rejected),
         count(FinalStatus::Outside),

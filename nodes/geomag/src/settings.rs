@@ -5,7 +5,7 @@
 //! `--min-spots`); its value is checked by the same parser as the flag. A key
 //! the command does not know, or a value of the wrong type, is an error naming the file, line
 //! and column. The file's values are placed before the command line's own flags, so a flag
-//! given on the command line wins; a repeatable flag (`--keys`, `--remap`) given on the command
+//! given on the command line wins; a repeatable flag (`--keys`, `--remap`, `--variometer`, `--absolutes`) given on the command
 //! line replaces the file's list.
 //!
 //! ```toml

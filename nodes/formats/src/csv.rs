@@ -23,13 +23,28 @@ use geomag_messages::{AbsoluteSpot, VariometerSample};
 /// Spots whose x,y,z and d,i,f disagree by more than this (nT) are reported.
 pub const DIF_TOLERANCE_NT: f64 = 0.1;
 
-/// A file's rows as text, with the line each starts on.
-struct Table {
-    header: Vec<String>,
-    header_line: usize,
-    rows: Vec<(usize, Vec<String>)>,
+/// A CSV file's rows as text fields, with the line each starts on, read by the rules of this
+/// module (delimiter, quotes, comments, padding); every row has the header's number of fields.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Table {
+    /// The header's names.
+    pub header: Vec<String>,
+    /// The header's line (1-based).
+    pub header_line: usize,
+    /// `(line, fields)` per row.
+    pub rows: Vec<(usize, Vec<String>)>,
     /// The line of a last row cut short (no line end, fields missing), which is not in `rows`.
-    truncated: Option<usize>,
+    pub truncated: Option<usize>,
+}
+
+/// Reads a CSV file into a [`Table`] (for the program's own output files that other commands
+/// read back, such as `baselines.csv`).
+///
+/// # Errors
+/// [`FormatError`] for an empty file, malformed CSV or a row whose field count differs from
+/// the header's.
+pub fn read_table(text: &str) -> Result<Table, FormatError> {
+    split(text)
 }
 
 /// The delimiter of a header line: `;` or a tab when the line uses it and no comma.
@@ -124,7 +139,8 @@ fn split(text: &str) -> Result<Table, FormatError> {
 }
 
 impl Table {
-    fn column(&self, name: &str) -> Option<usize> {
+    /// The index of a column, its name matched in any case.
+    pub fn column(&self, name: &str) -> Option<usize> {
         self.header
             .iter()
             .position(|h| h.eq_ignore_ascii_case(name))

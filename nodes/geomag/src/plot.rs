@@ -255,16 +255,14 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
     let sensor = text("sensor")?;
 
     let csv = crate::sources::read_text(&csv_path)?;
-    let mut lines = csv.lines().enumerate();
-    let header: Vec<&str> = lines
-        .next()
-        .map(|(_, l)| l.split(',').collect())
-        .unwrap_or_default();
-    let column = |name: &str| header.iter().position(|h| h.trim() == name);
+    let table =
+        geomag_formats::csv::read_table(&csv).map_err(|e| anyhow::anyhow!(e.in_file(&csv_path)))?;
+    let column = |name: &str| table.column(name);
     let (Some(t_col), Some(s_col)) = (column("time"), column("status")) else {
         bail!(
-            "{}:1: field time,status: missing columns",
-            csv_path.display()
+            "{}:{}: field time,status: missing columns",
+            csv_path.display(),
+            table.header_line
         );
     };
     let cols = |names: [&str; 3]| -> Option<[usize; 3]> {
@@ -274,39 +272,31 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
     let after_cols = cols(["after_x", "after_y", "after_z"]);
     let (Some(before_cols), Some(after_cols)) = (before_cols, after_cols) else {
         bail!(
-            "{}:1: field before_x..after_z: missing columns",
-            csv_path.display()
+            "{}:{}: field before_x..after_z: missing columns",
+            csv_path.display(),
+            table.header_line
         );
     };
     let var_cols = cols(["var_u", "var_v", "var_w"]);
     let innovation_cols = cols(["innovation_x", "innovation_y", "innovation_z"]);
     let mut spots = Vec::new();
-    for (i, line) in lines {
-        if line.trim().is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let at = |col: usize, name: &str| -> Result<&str> {
-            fields
-                .get(col)
-                .copied()
-                .with_context(|| format!("{}:{}: field {name}: missing", csv_path.display(), i + 1))
-        };
+    for (line, fields) in &table.rows {
+        let line = *line;
+        // Every row has the header's fields (the table reader checks).
         let number = |col: usize, name: &str| -> Result<f64> {
-            csv_number(at(col, name)?)
-                .map_err(|e| anyhow::anyhow!("{}:{}: field {name}: {e}", csv_path.display(), i + 1))
+            csv_number(&fields[col])
+                .map_err(|e| anyhow::anyhow!("{}:{line}: field {name}: {e}", csv_path.display()))
         };
-        let t_ns = geomag_messages::time::parse_iso(at(t_col, "time")?)
-            .map_err(|e| anyhow::anyhow!("{}:{}: field time: {e}", csv_path.display(), i + 1))?;
-        let status = match at(s_col, "status")? {
+        let t_ns = geomag_messages::time::parse_iso(&fields[t_col])
+            .map_err(|e| anyhow::anyhow!("{}:{line}: field time: {e}", csv_path.display()))?;
+        let status = match fields[s_col].as_str() {
             "used" => BaselineStatus::Used,
             "rejected" => BaselineStatus::Rejected,
             "uncovered" => BaselineStatus::Uncovered,
             "late" => BaselineStatus::Late,
             other => bail!(
-                "{}:{}: field status: unknown status {other:?} (used, rejected, uncovered, late)",
-                csv_path.display(),
-                i + 1
+                "{}:{line}: field status: unknown status {other:?} (used, rejected, uncovered, late)",
+                csv_path.display()
             ),
         };
         let three = |cols: [usize; 3], names: [&str; 3]| -> Result<[f64; 3]> {

@@ -12,6 +12,10 @@ use std::time::Duration;
 /// Every wait in these tests is bounded by this.
 pub const TIMEOUT: Duration = Duration::from_secs(120);
 
+/// The wait for a bus-fed calibration node to correct its input's last sample: sessions of
+/// days, slower when the machine is loaded (seen over 60 s for a test that takes 5 s alone).
+const NODE_TIMEOUT: Duration = Duration::from_secs(300);
+
 /// A free TCP port on loopback.
 pub fn free_port() -> u16 {
     TcpListener::bind("127.0.0.1:0")
@@ -106,11 +110,17 @@ where
     let mut seen = Vec::new();
     let mut reached: HashMap<String, bool> =
         last_sample.keys().map(|s| (s.clone(), false)).collect();
-    bounded("the corrected field of the last sample", async {
+    // The newest corrected instant per station: on a timeout it tells a slow node (behind)
+    // from a lost message (stuck).
+    let mut newest: HashMap<String, i64> = HashMap::new();
+    let waited = tokio::time::timeout(NODE_TIMEOUT, async {
         while reached.values().any(|r| !r) {
             let received = probe.recv().await.unwrap();
             if received.key.contains("/corrected/") {
                 let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                if let Some(last) = batch.samples.last() {
+                    newest.insert(batch.station.clone(), last.t_ns);
+                }
                 if batch.samples.last().map(|s| s.t_ns) == last_sample.get(&batch.station).copied()
                 {
                     reached.insert(batch.station.clone(), true);
@@ -120,6 +130,25 @@ where
         }
     })
     .await;
+    if waited.is_err() {
+        let progress: Vec<String> = last_sample
+            .iter()
+            .map(|(station, last)| {
+                let at = newest.get(station).map_or("none".to_string(), |t| {
+                    geomag_messages::time::format_iso(*t)
+                });
+                format!(
+                    "{station}: corrected up to {at} of {}",
+                    geomag_messages::time::format_iso(*last)
+                )
+            })
+            .collect();
+        panic!(
+            "timed out after {NODE_TIMEOUT:?}: the corrected field of the last sample ({} messages seen; {})",
+            seen.len(),
+            progress.join("; ")
+        );
+    }
     let report = bounded("calibration node stop", node.stop()).await.unwrap();
     // The probe shares the node's session: everything published is already queued.
     while let Some(received) = probe.try_recv() {

@@ -324,6 +324,9 @@ pub fn load_variometer(
     strictness: Strictness,
 ) -> Result<VariometerSeries> {
     let paths = expand_inputs(inputs, &VARIOMETER_EXTENSIONS)?;
+    if paths.is_empty() {
+        bail!("no variometer input given");
+    }
     let mut loaded = Vec::with_capacity(paths.len());
     for path in paths {
         let series = load_variometer_file(&path, station, sensor, strictness)?;

@@ -168,6 +168,9 @@ fn account_for_skipped(
             counts.spots_refused
         ));
     }
+    if counts.truncated > 0 {
+        parts.push("the last line cut short".to_string());
+    }
     let first = skipped.iter().find(|s| s.is_fault()).expect("a fault");
     Ok(Some(format!(
         "{}: {} {what} dropped: {} (first at line {}: {})",

@@ -1,6 +1,6 @@
 //! The jobs: `run`, `correct` and `demo` on simulated and real files; bad input.
 
-use crate::util::geomag_binary;
+use crate::util::{corrected_files, geomag_binary};
 use geomag::cli::{self, CorrectArgs, DemoArgs, FitFlags, RunArgs, StationFlags};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::AdoptionModel;
@@ -99,21 +99,6 @@ fn assert_second_stage_fields(json: &Value) {
     );
     assert!(json["detection"]["innovations"]["x"]["verdict"].is_string());
     assert!(json["warnings"].is_array());
-}
-
-fn corrected_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("corrected"))
-        .unwrap()
-        .map(|e| {
-            let e = e.unwrap();
-            (
-                e.file_name().to_string_lossy().into_owned(),
-                std::fs::read(e.path()).unwrap(),
-            )
-        })
-        .collect();
-    files.sort();
-    files
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

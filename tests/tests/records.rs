@@ -3,6 +3,7 @@
 //! records"). The glitches at the calibration node itself are in
 //! `nodes/calibration/tests/records.rs`.
 
+use crate::util::corrected_files;
 use geomag::cli::{self, CorrectArgs, FitFlags, RunArgs, StationFlags};
 use geomag::sources::{self, Strictness};
 use geomag_calibration::simulate::Scenario;
@@ -131,6 +132,17 @@ fn times_and_values(series: &sources::VariometerSeries) -> Vec<(i64, [u64; 3])> 
         .collect()
 }
 
+/// `DIR/cal.json`: the identity matrix with `offset` (nT), a calibration `correct` reads.
+fn identity_calibration(dir: &Path, offset: [f64; 3]) -> PathBuf {
+    let path = dir.join("cal.json");
+    let json = serde_json::json!({
+        "matrix": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        "offset": offset,
+    });
+    std::fs::write(&path, json.to_string()).unwrap();
+    path
+}
+
 fn read_json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -219,18 +231,7 @@ fn correct_on_four_daily_files_writes_four_daily_files() {
     let corrected = |inputs: Vec<PathBuf>, name: &str| {
         let out = dir.path().join(name);
         cli::correct(correct_args(inputs, &calibration, &out)).unwrap();
-        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(out.join("corrected"))
-            .unwrap()
-            .map(|e| {
-                let e = e.unwrap();
-                (
-                    e.file_name().to_string_lossy().into_owned(),
-                    std::fs::read(e.path()).unwrap(),
-                )
-            })
-            .collect();
-        files.sort();
-        files
+        corrected_files(&out)
     };
     let from_days = corrected(days.clone(), "from-days");
     let names: Vec<&str> = from_days.iter().map(|(n, _)| n.as_str()).collect();
@@ -409,12 +410,7 @@ fn logger_glitches_in_a_real_file_are_dropped_counted_or_refused_with_strict() {
 
     // `correct --strict` refuses the duplicated time and writes nothing; without it, the same
     // corrected file as the clean record's, and the warning.
-    let calibration = dir.path().join("cal.json");
-    std::fs::write(
-        &calibration,
-        r#"{"matrix": [[1,0,0],[0,1,0],[0,0,1]], "offset": [1,2,3]}"#,
-    )
-    .unwrap();
+    let calibration = identity_calibration(dir.path(), [1.0, 2.0, 3.0]);
     let duplicated = fixture.write(
         dir.path(),
         "dup.sec",
@@ -462,12 +458,7 @@ fn leap_second_day(date: &str, doy: u32) -> String {
 #[test]
 fn leap_seconds_are_read_dropped_and_no_next_day_file_is_written() {
     let dir = tempfile::tempdir().unwrap();
-    let calibration = dir.path().join("cal.json");
-    std::fs::write(
-        &calibration,
-        r#"{"matrix": [[1,0,0],[0,1,0],[0,0,1]], "offset": [0,0,0]}"#,
-    )
-    .unwrap();
+    let calibration = identity_calibration(dir.path(), [0.0; 3]);
     for (date, doy, name) in [
         ("2016-12-31", 366, "bou20161231psec.sec"),
         ("2005-12-31", 365, "bou20051231psec.sec"),
@@ -511,12 +502,7 @@ fn leap_seconds_are_read_dropped_and_no_next_day_file_is_written() {
 fn the_fourth_element_is_read_by_its_letter() {
     let fixture = Fixture::of("usgs/BOU20200101vsec.sec");
     let dir = tempfile::tempdir().unwrap();
-    let calibration = dir.path().join("cal.json");
-    std::fs::write(
-        &calibration,
-        r#"{"matrix": [[1,0,0],[0,1,0],[0,0,1]], "offset": [0,0,0]}"#,
-    )
-    .unwrap();
+    let calibration = identity_calibration(dir.path(), [0.0; 3]);
     let source = IagaFile::parse(&fixture.text()).unwrap();
     for (letter, f_kept) in [("G", false), ("S", true), ("T", false)] {
         let text = fixture

@@ -6,7 +6,7 @@ use geomag_messages::{codec, CorrectedBatch};
 use std::collections::HashMap;
 use std::future::Future;
 use std::net::TcpListener;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// Every wait in these tests is bounded by this.
@@ -157,4 +157,20 @@ where
     let _ = source.close().await;
     let _ = node_session.close().await;
     (seen, report)
+}
+
+/// The files of `DIR/corrected/`, sorted by name: `(name, bytes)`.
+pub fn corrected_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("corrected"))
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
 }

@@ -95,6 +95,15 @@ fn read_decoded(path: &Path) -> Result<Decoded> {
     Ok(text::decode(&bytes))
 }
 
+/// The decoder's note (a Latin-1 reading) as a warning naming the file.
+fn decoding_warnings(path: &Path, decoded: &Decoded) -> Vec<String> {
+    decoded
+        .note
+        .iter()
+        .map(|n| format!("{}: {n}", path.display()))
+        .collect()
+}
+
 fn in_file(path: &Path) -> impl FnOnce(FormatError) -> anyhow::Error + '_ {
     move |e| anyhow!(e.in_file(path))
 }
@@ -193,11 +202,7 @@ pub fn load_variometer_file(
     strictness: Strictness,
 ) -> Result<VariometerSeries> {
     let decoded = read_decoded(path)?;
-    let mut warnings: Vec<String> = decoded
-        .note
-        .iter()
-        .map(|n| format!("{}: {n}", path.display()))
-        .collect();
+    let mut warnings = decoding_warnings(path, &decoded);
     let text = decoded.text;
     validate_id("sensor", sensor)?;
     if iaga2002::looks_like(&text) {
@@ -404,11 +409,7 @@ pub fn load_spot_file(
     validate_id("station", station)?;
     validate_id("instrument", instrument)?;
     let decoded = read_decoded(path)?;
-    let mut warnings: Vec<String> = decoded
-        .note
-        .iter()
-        .map(|n| format!("{}: {n}", path.display()))
-        .collect();
+    let mut warnings = decoding_warnings(path, &decoded);
     let parsed = read_spots(&decoded.text, station, instrument).map_err(in_file(path))?;
     for note in &parsed.notes {
         tracing::warn!(file = %path.display(), "{note}");

@@ -6,8 +6,10 @@
 //!
 //! # Layout
 //! - [`types`]: the message types (`VariometerBatch`, `AbsoluteSpot`, `CalibrationMatrix`,
-//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`) and the [`Message`] trait that
-//!   names each type's schema and version.
+//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`), each implementing the
+//!   [`Message`] trait that names its schema and version.
+//! - the registry: the one list of message types, from which [`AnyMessage`] (decoding by
+//!   schema name, log times, serialisation) and [`schemas`] derive.
 //! - [`codec`]: the one wire format (version first, then bincode 2 `standard()`), with a decode
 //!   size limit and typed errors; payloads of earlier versions decode into the current types
 //!   (their layouts are kept in a private module).
@@ -27,11 +29,16 @@
 #![deny(missing_docs)]
 
 pub mod codec;
+mod error;
 pub mod keys;
+mod message;
+mod registry;
 pub mod time;
 pub mod types;
 mod v1;
 
 pub use codec::{CodecError, MAX_PAYLOAD_BYTES};
 pub use keys::{KeyError, Topic};
+pub use message::Message;
+pub use registry::{schemas, AnyMessage};
 pub use types::*;

@@ -164,6 +164,18 @@ fn digits(bytes: &[u8], field: &'static str, text: &str) -> Result<u32, TimePars
     Ok(value)
 }
 
+/// The nominal interval of a record from its steps (successive differences of its instants):
+/// their median, the upper middle one for an even count, or `None` without steps. The median,
+/// not the minimum: one duplicated or resynchronised sample does not shrink it. Reorders
+/// `steps`.
+pub fn median_step_ns(steps: &mut [i64]) -> Option<i64> {
+    if steps.is_empty() {
+        return None;
+    }
+    let middle = steps.len() / 2;
+    Some(*steps.select_nth_unstable(middle).1)
+}
+
 /// Parses an ISO-8601 UTC instant: `YYYY-MM-DD`, then `T` or a space, `hh:mm`, optional `:ss`
 /// and fraction (up to nanoseconds), optional `Z` or `+00:00`.
 ///

@@ -3,31 +3,8 @@
 //! A missing value is NaN (file fill values 99999 and 88888 become NaN at the readers).
 
 use crate::keys::{CalibrationStream, Topic};
+use crate::message::Message;
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
-
-/// A type that travels on the bus: it names its schema and version and derives its topic.
-pub trait Message: Serialize + DeserializeOwned {
-    /// Type name, the middle part of the schema name.
-    const TYPE: &'static str;
-    /// Version of the payload layout, written first in every payload.
-    const VERSION: u16;
-    /// Schema name `geomag/<Type>/<version>`, used as zenoh encoding schema and MCAP schema.
-    fn schema() -> String {
-        format!("geomag/{}/{}", Self::TYPE, Self::VERSION)
-    }
-    /// A short text description of the fields (MCAP schema data).
-    const FIELDS: &'static str;
-    /// The topic this message is published on, derived from its ids.
-    fn topic(&self) -> Topic;
-    /// The instant the message describes (MCAP `log_time`).
-    fn log_time_ns(&self) -> i64;
-    /// Decodes the body of an earlier version's payload (the codec asks for every version
-    /// but [`Message::VERSION`]); `None` when this build does not read that version.
-    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        let _ = (version, body);
-        None
-    }
-}
 
 /// Decodes an earlier version's body as layout `Old` and converts it.
 fn upgrade<Old, New>(body: &[u8]) -> Result<New, crate::CodecError>
@@ -522,7 +499,7 @@ pub enum AlertKind {
 }
 
 impl AlertKind {
-    /// The name of architecture.md: `gap`, `jump`, `drift`, `scale`, `orientation`,
+    /// The name alerts are known by (README, "Automatic control"): `gap`, `jump`, `drift`, `scale`, `orientation`,
     /// `residuals`, `silent`, `late`.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -702,96 +679,5 @@ impl Message for Alert {
     }
     fn log_time_ns(&self) -> i64 {
         self.t_ns
-    }
-}
-
-/// Any message, decoded by its schema name.
-// A matrix (with its covariance) is the largest variant; values are decoded one at a time and
-// handed on, so the size costs nothing that a box per message would not cost more.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq)]
-pub enum AnyMessage {
-    /// A `VariometerBatch`.
-    VariometerBatch(VariometerBatch),
-    /// An `AbsoluteSpot`.
-    AbsoluteSpot(AbsoluteSpot),
-    /// A `CalibrationMatrix`.
-    CalibrationMatrix(CalibrationMatrix),
-    /// A `BaselinePoint`.
-    BaselinePoint(BaselinePoint),
-    /// A `Diagnostic`.
-    Diagnostic(Diagnostic),
-    /// A `CorrectedBatch`.
-    CorrectedBatch(CorrectedBatch),
-    /// An `Alert`.
-    Alert(Alert),
-}
-
-/// Schema names this build reads, with their field descriptions.
-pub fn schemas() -> Vec<(String, &'static str)> {
-    vec![
-        (VariometerBatch::schema(), VariometerBatch::FIELDS),
-        (AbsoluteSpot::schema(), AbsoluteSpot::FIELDS),
-        (CalibrationMatrix::schema(), CalibrationMatrix::FIELDS),
-        (BaselinePoint::schema(), BaselinePoint::FIELDS),
-        (Diagnostic::schema(), Diagnostic::FIELDS),
-        (CorrectedBatch::schema(), CorrectedBatch::FIELDS),
-        (Alert::schema(), Alert::FIELDS),
-    ]
-}
-
-impl AnyMessage {
-    /// Decodes a payload of the named schema (`geomag/<Type>/<version>`).
-    ///
-    /// # Errors
-    /// [`crate::CodecError::UnknownSchema`] for a schema this build does not read, or the
-    /// decoding error.
-    pub fn decode(schema: &str, payload: &[u8]) -> Result<AnyMessage, crate::CodecError> {
-        use crate::codec::decode;
-        let any = match schema
-            .rsplit_once('/')
-            .map(|(name, _)| name)
-            .unwrap_or(schema)
-        {
-            "geomag/VariometerBatch" => AnyMessage::VariometerBatch(decode(payload)?),
-            "geomag/AbsoluteSpot" => AnyMessage::AbsoluteSpot(decode(payload)?),
-            "geomag/CalibrationMatrix" => AnyMessage::CalibrationMatrix(decode(payload)?),
-            "geomag/BaselinePoint" => AnyMessage::BaselinePoint(decode(payload)?),
-            "geomag/Diagnostic" => AnyMessage::Diagnostic(decode(payload)?),
-            "geomag/CorrectedBatch" => AnyMessage::CorrectedBatch(decode(payload)?),
-            "geomag/Alert" => AnyMessage::Alert(decode(payload)?),
-            _ => return Err(crate::CodecError::UnknownSchema(schema.to_string())),
-        };
-        Ok(any)
-    }
-
-    /// The instant a payload of the named schema describes, with the payload checked as
-    /// [`AnyMessage::decode`] checks it; the batch types are read in place, without building
-    /// the message (the recorder's hot path).
-    ///
-    /// # Errors
-    /// As [`AnyMessage::decode`].
-    pub fn log_time_of(schema: &str, payload: &[u8]) -> Result<i64, crate::CodecError> {
-        let type_name = schema
-            .strip_prefix("geomag/")
-            .and_then(|rest| rest.rsplit_once('/'))
-            .map(|(name, _)| name);
-        if let Some(result) = type_name.and_then(|t| crate::codec::batch_log_time_ns(t, payload)) {
-            return result;
-        }
-        AnyMessage::decode(schema, payload).map(|m| m.log_time_ns())
-    }
-
-    /// The instant the message describes.
-    pub fn log_time_ns(&self) -> i64 {
-        match self {
-            AnyMessage::VariometerBatch(m) => m.log_time_ns(),
-            AnyMessage::AbsoluteSpot(m) => m.log_time_ns(),
-            AnyMessage::CalibrationMatrix(m) => m.log_time_ns(),
-            AnyMessage::BaselinePoint(m) => m.log_time_ns(),
-            AnyMessage::Diagnostic(m) => m.log_time_ns(),
-            AnyMessage::CorrectedBatch(m) => m.log_time_ns(),
-            AnyMessage::Alert(m) => m.log_time_ns(),
-        }
     }
 }

@@ -1,5 +1,5 @@
-//! Property tests of the wire contract: every message round-trips, and no byte string makes a
-//! decoder panic.
+//! Property tests of the wire contract: every registered message type round-trips, its field
+//! description names its fields, and no byte string makes a decoder panic.
 
 use geomag_messages::codec::{self, CodecError};
 use geomag_messages::*;
@@ -366,48 +366,99 @@ fn alert() -> impl Strategy<Value = Alert> {
         )
 }
 
+/// One strategy per registered message type, in registry order (checked by
+/// `every_registered_type_has_a_strategy`).
+fn strategies() -> Vec<BoxedStrategy<AnyMessage>> {
+    vec![
+        batch().prop_map(AnyMessage::VariometerBatch).boxed(),
+        spot().prop_map(AnyMessage::AbsoluteSpot).boxed(),
+        matrix().prop_map(AnyMessage::CalibrationMatrix).boxed(),
+        baseline().prop_map(AnyMessage::BaselinePoint).boxed(),
+        diagnostic().prop_map(AnyMessage::Diagnostic).boxed(),
+        corrected().prop_map(AnyMessage::CorrectedBatch).boxed(),
+        alert().prop_map(AnyMessage::Alert).boxed(),
+    ]
+}
+
+/// One generated value of each registered type.
+fn one_of_each() -> Vec<AnyMessage> {
+    let mut runner = proptest::test_runner::TestRunner::deterministic();
+    strategies()
+        .iter()
+        .map(|s| s.new_tree(&mut runner).unwrap().current())
+        .collect()
+}
+
+#[test]
+fn every_registered_type_has_a_strategy() {
+    let generated: Vec<String> = one_of_each().iter().map(AnyMessage::schema).collect();
+    let registered: Vec<String> = schemas().into_iter().map(|(name, _)| name).collect();
+    assert_eq!(generated, registered);
+}
+
+/// The field names a `FIELDS` description lists at its top level (`a, b: T` names a and b).
+fn described_fields(fields: &str) -> std::collections::BTreeSet<String> {
+    let mut names = std::collections::BTreeSet::new();
+    let (mut depth, mut item) = (0, String::new());
+    for c in fields.chars().chain([',']) {
+        match c {
+            '{' | '[' | '(' | '<' => depth += 1,
+            '}' | ']' | ')' | '>' => depth -= 1,
+            ',' if depth == 0 => {
+                let name = item
+                    .split(':')
+                    .next()
+                    .unwrap_or_default()
+                    .trim()
+                    .to_string();
+                names.insert(name);
+                item.clear();
+                continue;
+            }
+            _ => {}
+        }
+        item.push(c);
+    }
+    names
+}
+
+#[test]
+fn each_field_description_names_the_fields_of_its_type() {
+    let descriptions: std::collections::HashMap<String, &str> = schemas().into_iter().collect();
+    for message in one_of_each() {
+        let json = serde_json::to_value(&message).unwrap();
+        let fields: std::collections::BTreeSet<String> =
+            json.as_object().unwrap().keys().cloned().collect();
+        let schema = message.schema();
+        assert_eq!(described_fields(descriptions[&schema]), fields, "{schema}");
+    }
+}
+
 /// Round trip compared on bytes, so that NaN payloads count as equal.
-fn round_trips<M: Message + std::fmt::Debug>(message: &M) -> Result<(), TestCaseError> {
-    let bytes = codec::encode(message).unwrap();
-    prop_assert_eq!(codec::version(&bytes).unwrap(), M::VERSION);
-    let back: M = codec::decode(&bytes).unwrap();
-    prop_assert_eq!(codec::encode(&back).unwrap(), bytes);
+fn round_trips(message: &AnyMessage) -> Result<(), TestCaseError> {
+    let bytes = message.encode().unwrap();
+    let schema = message.schema();
+    let version: u16 = schema.rsplit('/').next().unwrap().parse().unwrap();
+    prop_assert_eq!(codec::version(&bytes).unwrap(), version);
+    let back = AnyMessage::decode(&schema, &bytes).unwrap();
+    prop_assert_eq!(back.encode().unwrap(), bytes);
     Ok(())
 }
 
-/// Decoding as every type; returns how many attempts succeeded (must never panic).
+/// Decoding as every registered type; returns how many attempts succeeded (must never panic).
 fn decode_all(bytes: &[u8]) -> usize {
-    [
-        codec::decode::<VariometerBatch>(bytes).is_ok(),
-        codec::decode::<AbsoluteSpot>(bytes).is_ok(),
-        codec::decode::<CalibrationMatrix>(bytes).is_ok(),
-        codec::decode::<BaselinePoint>(bytes).is_ok(),
-        codec::decode::<Diagnostic>(bytes).is_ok(),
-        codec::decode::<CorrectedBatch>(bytes).is_ok(),
-        codec::decode::<Alert>(bytes).is_ok(),
-    ]
-    .iter()
-    .filter(|ok| **ok)
-    .count()
+    schemas()
+        .iter()
+        .filter(|(schema, _)| AnyMessage::decode(schema, bytes).is_ok())
+        .count()
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    // 256 cases per type.
+    #![proptest_config(ProptestConfig::with_cases(256 * 7))]
 
     #[test]
-    fn variometer_batches_round_trip(m in batch()) { round_trips(&m)?; }
-    #[test]
-    fn spots_round_trip(m in spot()) { round_trips(&m)?; }
-    #[test]
-    fn matrices_round_trip(m in matrix()) { round_trips(&m)?; }
-    #[test]
-    fn baselines_round_trip(m in baseline()) { round_trips(&m)?; }
-    #[test]
-    fn diagnostics_round_trip(m in diagnostic()) { round_trips(&m)?; }
-    #[test]
-    fn corrected_batches_round_trip(m in corrected()) { round_trips(&m)?; }
-    #[test]
-    fn alerts_round_trip(m in alert()) { round_trips(&m)?; }
+    fn every_message_round_trips(m in prop::strategy::Union::new(strategies())) { round_trips(&m)?; }
 }
 
 proptest! {

@@ -1,7 +1,8 @@
 //! The jobs: `run`, `correct` and `demo` on simulated and real files; bad input.
 
+use crate::util::flags;
 use crate::util::{corrected_files, geomag_binary};
-use geomag::cli::{self, CorrectArgs, DemoArgs, FitFlags, RunArgs, StationFlags};
+use geomag::jobs::{self, CorrectFlags, DemoFlags, RunFlags};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::AdoptionModel;
 use geomag_formats::csv::{write_spots, write_variometer};
@@ -18,30 +19,26 @@ fn shared(path: &str) -> PathBuf {
     ))
 }
 
-fn no_station() -> StationFlags {
-    StationFlags {
-        station_name: None,
-        latitude: None,
-        longitude: None,
-        elevation: None,
-    }
+fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunFlags {
+    flags([
+        "--variometer".as_ref(),
+        variometer.as_os_str(),
+        "--absolutes".as_ref(),
+        absolutes.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ])
 }
 
-fn run_args(variometer: &Path, absolutes: &Path, out: &Path) -> RunArgs {
-    RunArgs {
-        variometer: vec![variometer.to_path_buf()],
-        absolutes: vec![absolutes.to_path_buf()],
-        reference: None,
-        out: out.to_path_buf(),
-        window: "all".to_string(),
-        adopt: AdoptionModel::Constant,
-        station: None,
-        sensor: "variometer".to_string(),
-        fit: FitFlags::default(),
-        record: None,
-        station_flags: no_station(),
-        strict: false,
-    }
+fn correct_args(variometer: &Path, calibration: &Path, out: &Path) -> CorrectFlags {
+    flags([
+        "--variometer".as_ref(),
+        variometer.as_os_str(),
+        "--calibration".as_ref(),
+        calibration.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ])
 }
 
 fn two_days() -> Scenario {
@@ -68,7 +65,7 @@ fn assert_matches_truth(json: &Value, scenario: &Scenario) {
     }
 }
 
-/// calibration.json's determinacy fields (architecture.md, "Second stage"), consistent with
+/// calibration.json's determinacy fields (README, "Output files of `run`"), consistent with
 /// each other: the covariance's diagonal gives the published standard errors.
 fn assert_second_stage_fields(json: &Value) {
     for (c, name) in ["x", "y", "z"].iter().enumerate() {
@@ -150,7 +147,9 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
             "out-{}",
             variometer.extension().unwrap().to_string_lossy()
         ));
-        let outcome = cli::run(run_args(variometer, &spots, &out)).await.unwrap();
+        let outcome = jobs::run_files(run_args(variometer, &spots, &out))
+            .await
+            .unwrap();
         assert_eq!(outcome.report.stats.spots_late, 0, "no spot reported late");
         assert_eq!(outcome.report.stats.spots, scenario.spots().len() as u64);
         let json = read_json(&out.join("calibration.json"));
@@ -162,14 +161,11 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
 
         let again = dir.path().join("again");
         let _ = std::fs::remove_dir_all(&again);
-        cli::correct(CorrectArgs {
-            variometer: vec![variometer.to_path_buf()],
-            calibration: out.join("calibration.json"),
-            out: again.clone(),
-            station: None,
-            station_flags: no_station(),
-            strict: false,
-        })
+        jobs::correct_files(correct_args(
+            variometer,
+            &out.join("calibration.json"),
+            &again,
+        ))
         .unwrap();
         assert_eq!(
             corrected_files(&again),
@@ -189,7 +185,7 @@ async fn run_on_the_real_dourbes_pair_rejects_the_1941_set() {
         dir.path(),
     );
     args.station = Some("DOU".to_string());
-    let outcome = cli::run(args).await.unwrap();
+    let outcome = jobs::run_files(args).await.unwrap();
     let json = read_json(&dir.path().join("calibration.json"));
     let rejected: Vec<&str> = json["spots_rejected"]
         .as_array()
@@ -220,7 +216,7 @@ async fn run_on_the_real_dourbes_pair_rejects_the_1941_set() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference() {
     let dir = tempfile::tempdir().unwrap();
-    let (outcome, report) = cli::demo(DemoArgs {
+    let (outcome, report) = jobs::demo(DemoFlags {
         out: dir.path().to_path_buf(),
         seed: 1,
         days: 4,
@@ -259,15 +255,7 @@ fn correct_file(input: &Path, calibration: &str) -> (tempfile::TempDir, Vec<(Str
     let cal = dir.path().join("cal.json");
     std::fs::write(&cal, calibration).unwrap();
     let out = dir.path().join("out");
-    cli::correct(CorrectArgs {
-        variometer: vec![input.to_path_buf()],
-        calibration: cal,
-        out: out.clone(),
-        station: None,
-        station_flags: no_station(),
-        strict: false,
-    })
-    .unwrap();
+    jobs::correct_files(correct_args(input, &cal, &out)).unwrap();
     let files = corrected_files(&out);
     (dir, files)
 }
@@ -402,7 +390,10 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
         .lines()
         .find(|l| l.starts_with("2020-01-01 00:00:06"))
         .unwrap();
-    assert!(row.ends_with("51815.05") || !row.contains("99999"), "{row}");
+    assert!(
+        row.ends_with("51815.06"),
+        "the row beside keeps its F as read: {row}"
+    );
 }
 
 /// Runs the binary and expects a clean failure naming `needle`, leaving no outputs behind.
@@ -556,7 +547,7 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
     let out = dir.path().join("out");
     let mut args = run_args(&csv, &spots, &out);
     args.adopt = AdoptionModel::Polynomial(1);
-    let outcome = cli::run(args).await.unwrap();
+    let outcome = jobs::run_files(args).await.unwrap();
     if blunder {
         let csv = std::fs::read_to_string(out.join("baselines.csv")).unwrap();
         let mut lines = csv.lines();

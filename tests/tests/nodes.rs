@@ -2,10 +2,10 @@
 //! beside the calibration node collecting what it publishes.
 
 use crate::util::calibration_node;
-use geomag::calibrate::Report;
-use geomag::feeder::{self, Pace};
+use geomag::node::calibrate::Report;
+use geomag::node::feeder::{self, Pace};
 use geomag_bus::Retention;
-use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::feed::{interleaved, spots_delayed, spots_first, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::keys::CalibrationStream;
@@ -116,10 +116,7 @@ fn pure(records: &[Record]) -> Vec<Vec<u8>> {
     let mut node = Calibrator::new(CalibratorSettings::default());
     let mut out = Vec::new();
     for r in records.iter().cloned() {
-        match r {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
+        node.on_record(r, &mut out);
     }
     node.flush(&mut out);
     out.iter()
@@ -133,19 +130,6 @@ fn pure(records: &[Record]) -> Vec<Vec<u8>> {
         .collect()
 }
 
-fn feed(scenario: &Scenario) -> Vec<Record> {
-    merged(
-        batches(
-            scenario.variometer_samples(),
-            60,
-            &scenario.station,
-            &scenario.sensor,
-        ),
-        scenario.spots(),
-    )
-    .collect()
-}
-
 fn days(seed: u64, n: i64) -> Scenario {
     let mut s = Scenario::paper_case(seed);
     s.duration_ns = n * NANOS_PER_DAY;
@@ -155,7 +139,7 @@ fn days(seed: u64, n: i64) -> Scenario {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_four_day_session_calibrates_through_the_bus() {
     let scenario = Scenario::paper_case(1);
-    let records = feed(&scenario);
+    let records = scenario.records(60);
     let (seen, report) = through_the_bus(records.clone(), Vec::new()).await;
     assert_eq!(report.bad_payloads, 0);
     assert_eq!(report.stats.spots_late, 0);
@@ -231,16 +215,12 @@ async fn three_stations_through_one_node_keep_separate_states() {
             s
         })
         .collect();
-    let mut all: Vec<(i64, usize, Record)> = Vec::new();
-    for (k, s) in scenarios.iter().enumerate() {
-        all.extend(feed(s).into_iter().map(|r| (r.t_ns(), k, r)));
-    }
-    all.sort_by_key(|(t, k, _)| (*t, *k));
-    let (seen, _) = through_the_bus(all.into_iter().map(|(_, _, r)| r).collect(), Vec::new()).await;
+    let all = interleaved(scenarios.iter().map(|s| s.records(60)));
+    let (seen, _) = through_the_bus(all, Vec::new()).await;
     for s in &scenarios {
         assert_eq!(
             seen.matrices_of(&s.station),
-            pure(&feed(s)),
+            pure(&s.records(60)),
             "{}: not the state of a station alone",
             s.station
         );
@@ -264,45 +244,26 @@ async fn three_stations_through_one_node_keep_separate_states() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn early_late_and_shuffled_spots_give_the_in_order_matrices() {
     let scenario = days(40, 2);
-    let in_order = feed(&scenario);
+    let in_order = scenario.records(60);
     let reference = pure(&in_order);
     assert!(reference.len() >= 10);
 
     // Early: every spot before any sample.
-    let spots: Vec<Record> = scenario.spots().into_iter().map(Record::Spot).collect();
-    let vario: Vec<Record> = batches(
-        scenario.variometer_samples(),
-        60,
-        &scenario.station,
-        &scenario.sensor,
-    )
-    .map(Record::Variometer)
-    .collect();
-    let early: Vec<Record> = spots.iter().cloned().chain(vario.iter().cloned()).collect();
     assert_eq!(
-        through_the_bus(early, Vec::new()).await.0.matrix_bytes,
+        through_the_bus(spots_first(&in_order), Vec::new())
+            .await
+            .0
+            .matrix_bytes,
         reference,
         "spots early"
     );
 
-    // Late within the lateness, and shuffled: each spot delayed by 0–12 min of data.
-    let mut delayed: Vec<(i64, usize, Record)> = in_order
-        .iter()
-        .cloned()
-        .enumerate()
-        .map(|(i, r)| {
-            let delay = if let Record::Spot(_) = r {
-                ((i * 7919) % 720) as i64 * 1_000_000_000
-            } else {
-                0
-            };
-            (r.t_ns() + delay, i, r)
-        })
-        .collect();
-    delayed.sort_by_key(|(t, i, _)| (*t, *i));
-    let late: Vec<Record> = delayed.into_iter().map(|(_, _, r)| r).collect();
+    // Late within the lateness: each spot delayed by 0–12 min of data.
     assert_eq!(
-        through_the_bus(late, Vec::new()).await.0.matrix_bytes,
+        through_the_bus(spots_delayed(&in_order, 720), Vec::new())
+            .await
+            .0
+            .matrix_bytes,
         reference,
         "spots late within the lateness"
     );
@@ -385,7 +346,7 @@ fn lcg(state: &mut u64) -> u64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn garbage_and_truncated_payloads_are_counted_and_change_nothing() {
     let scenario = days(50, 2);
-    let records = feed(&scenario);
+    let records = scenario.records(60);
     let reference = pure(&records);
     let variometer_key = format!("geomag/{}/variometer/{}", scenario.station, scenario.sensor);
     let absolute_key = format!(
@@ -423,14 +384,14 @@ async fn garbage_and_truncated_payloads_are_counted_and_change_nothing() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_return() {
     use crate::util::{bounded, connected, listening, probe};
-    use geomag::calibrate::CalibrateConfig;
+    use geomag::node::calibrate::CalibrateConfig;
     use geomag_bus::{Overflow, TypedPublisher};
     use geomag_messages::{Alert, AlertKind, Message, VariometerBatch};
     let scenario = Scenario::paper_case(5);
     let port = crate::util::free_port();
     let node_session = listening(port).await;
     let alerts = probe(&node_session, &["geomag/*/calibration/*/alert"]).await;
-    let node = geomag::calibrate::start_embedded(
+    let node = geomag::node::calibrate::start_embedded(
         &node_session,
         CalibrateConfig {
             overflow: Overflow::Block,

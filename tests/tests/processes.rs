@@ -1,50 +1,27 @@
 //! The real binary: separate processes talking over TCP loopback.
 
-use crate::util::{bounded, connected, endpoint, free_port, geomag_binary, probe, wait_listening};
+use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
 use geomag_messages::{codec, CalibrationMatrix, CorrectedBatch, Model};
-use std::process::{Child, Command, Stdio};
 
-fn spawn(args: &[&str]) -> Child {
-    Command::new(geomag_binary())
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap()
-}
-
-fn terminate(child: &Child) {
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-}
-
-async fn wait(mut child: Child, what: &str) -> std::process::ExitStatus {
-    bounded(what, async {
-        loop {
-            if let Some(status) = child.try_wait().unwrap() {
-                return status;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-        }
-    })
-    .await
-}
+/// The log level of the processes.
+const LOG: &str = "warn";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
     let port = free_port();
     let listen = endpoint(port);
-    let calibrate = spawn(&[
-        "calibrate",
-        "--overflow",
-        "block",
-        "-l",
-        &listen,
-        "--no-multicast-scouting",
-    ]);
+    let calibrate = Process::geomag(
+        "calibrate process",
+        LOG,
+        &[
+            "calibrate",
+            "--overflow",
+            "block",
+            "-l",
+            &listen,
+            "--no-multicast-scouting",
+        ],
+    );
 
     wait_listening(port).await;
     // A probe connected to the calibration process collects what it publishes.
@@ -56,30 +33,38 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
     .await;
 
     // Spots first (early, as allowed), then the variometer at full speed.
-    let absolute = spawn(&[
-        "absolute",
-        "--source",
-        "sim",
-        "--pace",
-        "max",
-        "-e",
-        &listen,
-        "--no-multicast-scouting",
-    ]);
-    assert!(wait(absolute, "absolute process").await.success());
-    let variometer = spawn(&[
-        "variometer",
-        "--source",
-        "sim",
-        "--pace",
-        "max",
-        "--sensor",
-        "LEMI025",
-        "-e",
-        &listen,
-        "--no-multicast-scouting",
-    ]);
-    assert!(wait(variometer, "variometer process").await.success());
+    let mut absolute = Process::geomag(
+        "absolute process",
+        LOG,
+        &[
+            "absolute",
+            "--source",
+            "sim",
+            "--pace",
+            "max",
+            "-e",
+            &listen,
+            "--no-multicast-scouting",
+        ],
+    );
+    assert!(absolute.wait().await.success());
+    let mut variometer = Process::geomag(
+        "variometer process",
+        LOG,
+        &[
+            "variometer",
+            "--source",
+            "sim",
+            "--pace",
+            "max",
+            "--sensor",
+            "LEMI025",
+            "-e",
+            &listen,
+            "--no-multicast-scouting",
+        ],
+    );
+    assert!(variometer.wait().await.success());
 
     let scenario = geomag::sources::scenario(1, "SIM", "LEMI025", "autodif");
     let last_t = scenario.sample_time(scenario.sample_count() - 1);
@@ -98,11 +83,7 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
         }
     })
     .await;
-    terminate(&calibrate);
-    assert!(
-        wait(calibrate, "calibrate process").await.success(),
-        "calibrate exits cleanly on SIGTERM"
-    );
+    calibrate.stop().await;
     let full = matrices.iter().filter(|m| m.model == Model::Full).count();
     assert!(full >= 10, "{full} full matrices over TCP");
     let last = matrices.last().unwrap();
@@ -119,7 +100,11 @@ async fn the_router_carries_samples_between_clients() {
     use geomag_bus::{BusArgs, TypedPublisher};
     use geomag_messages::AbsoluteSpot;
     let port = free_port();
-    let router = spawn(&["router", "-l", &endpoint(port), "--no-multicast-scouting"]);
+    let router = Process::geomag(
+        "router",
+        LOG,
+        &["router", "-l", &endpoint(port), "--no-multicast-scouting"],
+    );
     wait_listening(port).await;
     let client = |_: ()| BusArgs {
         mode: Some("client".into()),
@@ -161,9 +146,5 @@ async fn the_router_carries_samples_between_clients() {
     drop(publisher);
     let _ = publisher_session.close().await;
     let _ = subscriber.close().await;
-    terminate(&router);
-    assert!(
-        wait(router, "router").await.success(),
-        "the router exits cleanly on SIGTERM"
-    );
+    router.stop().await;
 }

@@ -4,10 +4,10 @@
 //! `nodes/calibration/tests/records.rs`.
 
 use crate::util::corrected_files;
-use geomag::cli::{self, CorrectArgs, FitFlags, RunArgs, StationFlags};
+use crate::util::flags;
+use geomag::jobs::{self, CorrectFlags, RunFlags};
 use geomag::sources::{self, Strictness};
 use geomag_calibration::simulate::Scenario;
-use geomag_calibration::AdoptionModel;
 use geomag_formats::csv::write_spots;
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
@@ -26,41 +26,28 @@ fn shared_text(path: &str) -> String {
     std::fs::read_to_string(shared(path)).unwrap()
 }
 
-fn no_station() -> StationFlags {
-    StationFlags {
-        station_name: None,
-        latitude: None,
-        longitude: None,
-        elevation: None,
+fn run_args(variometer: Vec<PathBuf>, absolutes: Vec<PathBuf>, out: &Path) -> RunFlags {
+    let mut args: Vec<std::ffi::OsString> = vec!["--out".into(), out.into()];
+    for v in variometer {
+        args.extend(["--variometer".into(), v.into()]);
     }
+    for a in absolutes {
+        args.extend(["--absolutes".into(), a.into()]);
+    }
+    flags(args)
 }
 
-fn run_args(variometer: Vec<PathBuf>, absolutes: Vec<PathBuf>, out: &Path) -> RunArgs {
-    RunArgs {
-        variometer,
-        absolutes,
-        reference: None,
-        out: out.to_path_buf(),
-        window: "all".to_string(),
-        adopt: AdoptionModel::Constant,
-        station: None,
-        sensor: "variometer".to_string(),
-        fit: FitFlags::default(),
-        record: None,
-        station_flags: no_station(),
-        strict: false,
+fn correct_args(variometer: Vec<PathBuf>, calibration: &Path, out: &Path) -> CorrectFlags {
+    let mut args: Vec<std::ffi::OsString> = vec![
+        "--calibration".into(),
+        calibration.into(),
+        "--out".into(),
+        out.into(),
+    ];
+    for v in variometer {
+        args.extend(["--variometer".into(), v.into()]);
     }
-}
-
-fn correct_args(variometer: Vec<PathBuf>, calibration: &Path, out: &Path) -> CorrectArgs {
-    CorrectArgs {
-        variometer,
-        calibration: calibration.to_path_buf(),
-        out: out.to_path_buf(),
-        station: None,
-        station_flags: no_station(),
-        strict: false,
-    }
+    flags(args)
 }
 
 /// A simulated record as an IAGA-2002 text (XYZF, station SIM).
@@ -191,10 +178,10 @@ async fn daily_files_given_separately_as_a_directory_or_a_glob_are_one_record() 
     std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
     let out_joined = dir.path().join("out-joined");
     let out_dir = dir.path().join("out-dir");
-    cli::run(run_args(vec![joined], vec![spots.clone()], &out_joined))
+    jobs::run_files(run_args(vec![joined], vec![spots.clone()], &out_joined))
         .await
         .unwrap();
-    let outcome = cli::run(run_args(
+    let outcome = jobs::run_files(run_args(
         vec![days[0].parent().unwrap().to_path_buf()],
         vec![dir.path().to_path_buf()],
         &out_dir,
@@ -230,7 +217,7 @@ fn correct_on_four_daily_files_writes_four_daily_files() {
     .unwrap();
     let corrected = |inputs: Vec<PathBuf>, name: &str| {
         let out = dir.path().join(name);
-        cli::correct(correct_args(inputs, &calibration, &out)).unwrap();
+        jobs::correct_files(correct_args(inputs, &calibration, &out)).unwrap();
         corrected_files(&out)
     };
     let from_days = corrected(days.clone(), "from-days");
@@ -419,16 +406,16 @@ fn logger_glitches_in_a_real_file_are_dropped_counted_or_refused_with_strict() {
     let strict_out = dir.path().join("strict-out");
     let mut args = correct_args(vec![duplicated.clone()], &calibration, &strict_out);
     args.strict = true;
-    assert!(cli::correct(args).is_err());
+    assert!(jobs::correct_files(args).is_err());
     assert!(!strict_out.exists(), "nothing written");
-    let outcome = cli::correct(correct_args(
+    let outcome = jobs::correct_files(correct_args(
         vec![duplicated],
         &calibration,
         &dir.path().join("a"),
     ))
     .unwrap();
     assert_eq!(outcome.warnings.len(), 1);
-    cli::correct(correct_args(
+    jobs::correct_files(correct_args(
         vec![clean_path],
         &calibration,
         &dir.path().join("b"),
@@ -472,7 +459,7 @@ fn leap_seconds_are_read_dropped_and_no_next_day_file_is_written() {
             "{date}: a leap second is no fault"
         );
         let out = dir.path().join(format!("out-{date}"));
-        cli::correct(correct_args(vec![input], &calibration, &out)).unwrap();
+        jobs::correct_files(correct_args(vec![input], &calibration, &out)).unwrap();
         let files: Vec<String> = std::fs::read_dir(out.join("corrected"))
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -525,7 +512,7 @@ fn the_fourth_element_is_read_by_its_letter() {
         let series = load_file(&input, Strictness::Strict).unwrap();
         assert_eq!(series.samples[0].f.is_finite(), f_kept, "{letter}");
         let out = dir.path().join(format!("out-{letter}"));
-        cli::correct(correct_args(vec![input], &calibration, &out)).unwrap();
+        jobs::correct_files(correct_args(vec![input], &calibration, &out)).unwrap();
         let written = std::fs::read_to_string(out.join("corrected/bou20200101psec.sec")).unwrap();
         let corrected = IagaFile::parse(&written).unwrap();
         assert_eq!(corrected.header_value("Reported"), Some("XYZF"), "{letter}");
@@ -676,7 +663,7 @@ async fn d_and_i_in_radians_drive_the_fit_into_a_refusal_with_a_hint() {
     let spots = dir.path().join("radians.csv");
     std::fs::write(&spots, &rows).unwrap();
     let out = dir.path().join("out");
-    let outcome = cli::run(run_args(
+    let outcome = jobs::run_files(run_args(
         vec![variometer.clone()],
         vec![spots.clone()],
         &out,
@@ -742,7 +729,7 @@ async fn d_and_i_in_radians_drive_the_fit_into_a_refusal_with_a_hint() {
     let strict_out = dir.path().join("strict");
     let mut args = run_args(vec![variometer], vec![spots], &strict_out);
     args.strict = true;
-    let err = cli::run(args).await.err().unwrap().to_string();
+    let err = jobs::run_files(args).await.err().unwrap().to_string();
     assert!(err.contains("--strict"), "{err}");
     assert!(!strict_out.exists());
 }
@@ -764,7 +751,7 @@ async fn a_spike_and_a_clock_jump_reach_baselines_csv_and_the_report() {
     let spot_file = dir.path().join("spots.csv");
     std::fs::write(&spot_file, write_spots(&spots)).unwrap();
     let out = dir.path().join("out");
-    let outcome = cli::run(run_args(vec![variometer], vec![spot_file], &out))
+    let outcome = jobs::run_files(run_args(vec![variometer], vec![spot_file], &out))
         .await
         .unwrap();
     let baselines = std::fs::read_to_string(out.join("baselines.csv")).unwrap();

@@ -1,9 +1,9 @@
 //! Replaying committed recordings: the determinism contract.
 
 use crate::util::calibration_node;
-use geomag::feeder::Pace;
+use geomag::node::feeder::Pace;
+use geomag::node::replay::{self, ReplayConfig};
 use geomag::recording::{self, Recorded};
-use geomag::replay::{self, ReplayConfig};
 use geomag_bus::{Received, Retention};
 use geomag_messages::{codec, CalibrationMatrix, Model, VariometerBatch};
 use std::collections::{BTreeMap, HashMap};
@@ -39,7 +39,7 @@ async fn replay_inputs() -> Vec<Received> {
         remap: vec![],
     };
     let (published, _) = calibration_node(last_sample, |source| async move {
-        replay::run(&source, &config, std::future::pending())
+        replay::run(&source, config, None, std::future::pending())
             .await
             .unwrap();
     })
@@ -157,7 +157,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let err = recording::read(&cut).unwrap_err().to_string();
     assert!(err.contains("truncated"), "{err}");
-    let report = replay::inspect(&cut).unwrap();
+    let report = geomag::inspect::inspect(&cut).unwrap();
     assert!(
         report.contains("file incomplete") && report.contains("file ends early"),
         "{report}"
@@ -171,11 +171,8 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
         .to_string()
         .contains("not an MCAP file"));
 
-    let full = replay::inspect(&recording_path()).unwrap();
-    assert!(
-        full.contains("6 channels") || full.contains("channels"),
-        "{full}"
-    );
+    let full = geomag::inspect::inspect(&recording_path()).unwrap();
+    assert!(full.contains("3093 messages on 6 channels"), "{full}");
     assert!(
         full.contains("[geomag/CalibrationMatrix/2]  48 messages"),
         "{full}"
@@ -185,7 +182,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     use crate::util::bounded;
-    use geomag::recording::RecordConfig;
+    use geomag::node::record::RecordConfig;
     use geomag_bus::Overflow;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("again.mcap");
@@ -206,7 +203,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     };
     let recorder = bounded(
         "recorder ready",
-        recording::start_embedded(&session, config),
+        geomag::node::record::start_embedded(&session, config),
     )
     .await
     .unwrap();
@@ -228,7 +225,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     assert!(expected.len() > 300);
     let published = bounded(
         "replay",
-        replay::run(&source, &config, std::future::pending()),
+        replay::run(&source, config, None, std::future::pending()),
     )
     .await
     .unwrap();

@@ -5,7 +5,7 @@
 //! directory `/etc/geomag/tls/` becomes the test's directory and, where a test uses another
 //! station, `DOU`/`dou` become that station's name. Endpoints are given with `-l`/`-e`.
 
-use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening};
+use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening, Process};
 use geomag_bus::BusArgs;
 use geomag_messages::{codec, AbsoluteSpot, VariometerBatch};
 use rcgen::{
@@ -15,7 +15,7 @@ use rcgen::{
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -26,6 +26,9 @@ use zenoh_ext::{
 
 /// Where the committed configurations expect their certificates.
 const TEMPLATE_CERT_DIR: &str = "/etc/geomag/tls/";
+
+/// The log level of the processes: the recorder's status lines are read from its stderr.
+const SECURITY_LOG: &str = "info,zenoh=warn,zenoh_ext=warn";
 
 /// The station of the committed templates.
 const TEMPLATE_STATION: &str = "DOU";
@@ -145,61 +148,6 @@ impl Authority {
     }
 }
 
-/// A child process killed when dropped, so a failing test leaves nothing running.
-struct Process {
-    child: Child,
-    what: String,
-}
-
-impl Process {
-    fn spawn(what: &str, args: &[&str]) -> Process {
-        Process::spawn_with(what, args, Stdio::inherit())
-    }
-
-    fn spawn_with(what: &str, args: &[&str], stderr: Stdio) -> Process {
-        let child = Command::new(geomag_binary())
-            .args(args)
-            .env("RUST_LOG", "info,zenoh=warn,zenoh_ext=warn")
-            .stdout(Stdio::null())
-            .stderr(stderr)
-            .spawn()
-            .unwrap();
-        Process {
-            child,
-            what: what.to_string(),
-        }
-    }
-
-    /// Asks the process to finish (SIGTERM), as an operator would.
-    fn terminate(&self) {
-        let status = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(status.success());
-    }
-
-    async fn wait(&mut self) -> std::process::ExitStatus {
-        let what = format!("{} to exit", self.what);
-        bounded(&what, async {
-            loop {
-                if let Some(status) = self.child.try_wait().unwrap() {
-                    return status;
-                }
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        })
-        .await
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 /// `geomag router -c <config> -l tls/…:<port> [-e tls/…:<upstream>]`, once it listens.
 async fn router(config: &Path, port: u16, upstream: Option<u16>) -> Process {
     let config = config.to_str().unwrap().to_string();
@@ -209,7 +157,7 @@ async fn router(config: &Path, port: u16, upstream: Option<u16>) -> Process {
     if let Some(connect) = &connect {
         args.extend(["-e", connect.as_str()]);
     }
-    let process = Process::spawn(&format!("router on {port}"), &args);
+    let process = Process::geomag(format!("router on {port}"), SECURITY_LOG, &args);
     wait_listening(port).await;
     process
 }
@@ -525,8 +473,10 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
     let out = sites.pki.path("recorded.mcap");
     let central = tls(sites.central_port);
     let recorder_config = sites.pki.config("recorder-node.json5");
-    let mut recorder = Process::spawn_with(
+    let mut recorder = Process::start(
         "recorder",
+        &geomag_binary(),
+        SECURITY_LOG,
         &[
             "record",
             "--out",
@@ -544,7 +494,7 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
         ],
         Stdio::piped(),
     );
-    let written = follow_written(recorder.child.stderr.take().unwrap());
+    let written = follow_written(recorder.take_stderr());
 
     // The recorder's subscription has crossed both routers when a site publisher sees it.
     let site_config = sites.pki.config("site-node.json5");
@@ -558,8 +508,9 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
     let _ = site.close().await;
 
     let site = tls(sites.site_port);
-    let mut replay = Process::spawn(
+    let mut replay = Process::geomag(
         "replay",
+        SECURITY_LOG,
         &[
             "replay",
             recording.to_str().unwrap(),

@@ -2,8 +2,12 @@
 //! with their line.
 
 use crate::util::geomag_binary;
+use clap::parser::ValueSource;
+use clap::{ArgAction, CommandFactory};
 use geomag::cli::{self, Cli, Command, ParseFailure};
-use geomag_calibration::{RobustRule, Window};
+use geomag::flag::{Period, Span};
+use geomag::node::calibrate::{CalibrateConfig, FitFlags};
+use geomag_calibration::{CalibratorSettings, RobustRule, Window};
 use std::ffi::OsString;
 use std::path::PathBuf;
 
@@ -32,13 +36,17 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
         panic!("not calibrate")
     };
     assert_eq!(calibrate.stations, "DOU");
-    assert_eq!(calibrate.status_every, "60s");
-    let settings = calibrate.settings().unwrap();
+    assert_eq!(
+        calibrate.status_every,
+        Period(Some(std::time::Duration::from_secs(60)))
+    );
+    let settings = CalibrateConfig::try_from(&calibrate).unwrap().calibrator;
     assert_eq!(settings.window, Window::Span(4 * 86_400_000_000_000));
     assert_eq!(settings.lateness_ns, 15 * 60_000_000_000);
     assert_eq!(settings.fit.robust(), RobustRule::Tukey);
     assert_eq!(settings.fit.excursion_nt(), 100.0);
     assert_eq!(settings.fit.max_excursion_uncertainty_nt(), 1.5);
+    assert_eq!(settings.monitor.jump_threshold_nt, 3.0);
 
     let Command::Calibrate(calibrate) = parse(&[
         "calibrate",
@@ -52,7 +60,7 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
     else {
         panic!("not calibrate")
     };
-    assert_eq!(calibrate.window, "2d");
+    assert_eq!(calibrate.window, Window::Span(2 * 86_400_000_000_000));
     assert_eq!(calibrate.fit.robust, RobustRule::Huber);
     assert_eq!(calibrate.fit.min_spots, 30);
     assert_eq!(
@@ -64,7 +72,10 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
         panic!("not record")
     };
     assert_eq!(record.keys, ["geomag/DOU/**"]);
-    assert_eq!(record.split_duration.as_deref(), Some("1d"));
+    assert_eq!(
+        record.split_duration.map(Span::ns),
+        Some(86_400_000_000_000)
+    );
     let Command::Record(record) = parse(&[
         "record", "--out", "x.mcap", "--keys", "a/**", "--keys", "b/**",
     ])
@@ -109,7 +120,7 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
     let Command::Replay(replay) = parse(&["replay", "s.mcap"]).command else {
         panic!("not replay")
     };
-    assert_eq!(replay.rate, geomag::feeder::Pace::Max);
+    assert_eq!(replay.rate, geomag::node::feeder::Pace::Max);
 }
 
 #[test]
@@ -120,11 +131,21 @@ fn a_bad_settings_file_is_refused_with_its_line() {
             "[calibrate]\nwindow = \"4d\"\nmin_spot = 3\n",
             "line 3, column 1: unknown field `min_spot`",
         ),
-        ("[calibrate]\nmin_spots = \"many\"\n", "line 2"),
-        ("[calibrat]\nwindow = \"4d\"\n", "line 1"),
+        (
+            "[calibrate]\nmin_spots = \"many\"\n",
+            "line 2, column 13: [calibrate] min_spots: invalid value 'many' for '--min-spots",
+        ),
+        (
+            "[calibrat]\nwindow = \"4d\"\n",
+            "line 1, column 2: unknown table `[calibrat]`",
+        ),
         (
             "[calibrate]\nrobust = \"tukee\"\n",
-            "[calibrate]: invalid value 'tukee' for '--robust <ROBUST>'",
+            "line 2, column 10: [calibrate] robust: invalid value 'tukee' for '--robust <ROBUST>'",
+        ),
+        (
+            "[calibrate]\nlateness = \"15 minutes\"\n",
+            "[calibrate] lateness: invalid value '15 minutes' for '--lateness <DURATION>'",
         ),
     ];
     for (text, needle) in cases {
@@ -142,4 +163,225 @@ fn a_bad_settings_file_is_refused_with_its_line() {
             "{text}: {stderr}"
         );
     }
+}
+
+/// A value the flag's own parser accepts and that differs from its default.
+fn sample_value(arg: &clap::Arg) -> String {
+    const CANDIDATES: [&str; 12] = [
+        "7",
+        "2.5",
+        "7s",
+        "sim:3",
+        "huber",
+        "poly:2",
+        "block",
+        "csv",
+        "2026-01-01T00:00:00Z",
+        "a=b",
+        "512MiB",
+        "x",
+    ];
+    let long = arg.get_long().unwrap();
+    let default: Vec<String> = arg
+        .get_default_values()
+        .iter()
+        .map(|v| v.to_string_lossy().into_owned())
+        .collect();
+    CANDIDATES
+        .iter()
+        .find(|value| {
+            !default.iter().any(|d| d == *value)
+                && clap::Command::new("probe")
+                    .no_binary_name(true)
+                    .arg(arg.clone().required(false))
+                    .try_get_matches_from([format!("--{long}={value}")])
+                    .is_ok()
+        })
+        .unwrap_or_else(|| panic!("no sample value for --{long}"))
+        .to_string()
+}
+
+#[test]
+fn every_long_flag_of_every_command_is_a_settings_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cli = Cli::command();
+    cli.build();
+    let mut keys_set = 0;
+    for command in cli.get_subcommands().filter(|c| c.get_name() != "help") {
+        let name = command.get_name();
+        let mut toml = format!("[{name}]\n");
+        let mut expected = Vec::new();
+        let mut positionals: Vec<OsString> = Vec::new();
+        for arg in command.get_arguments() {
+            let Some(long) = arg.get_long() else {
+                if arg.is_positional() {
+                    positionals.push("x.mcap".into());
+                }
+                continue;
+            };
+            if ["settings", "help", "version"].contains(&long) {
+                continue;
+            }
+            let key = long.replace('-', "_");
+            match arg.get_action() {
+                ArgAction::SetTrue => {
+                    toml.push_str(&format!("{key} = true\n"));
+                    expected.push((arg.get_id().to_string(), vec!["true".to_string()]));
+                }
+                ArgAction::Append => {
+                    let value = sample_value(arg);
+                    toml.push_str(&format!("{key} = [{value:?}]\n"));
+                    expected.push((arg.get_id().to_string(), vec![value]));
+                }
+                _ => {
+                    let value = sample_value(arg);
+                    toml.push_str(&format!("{key} = {value:?}\n"));
+                    expected.push((arg.get_id().to_string(), vec![value]));
+                }
+            }
+            keys_set += 1;
+        }
+        let path = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&path, &toml).unwrap();
+        let mut argv: Vec<OsString> = vec!["geomag".into(), name.into()];
+        argv.extend(positionals);
+        argv.extend(["--settings".into(), path.clone().into()]);
+        // The typed parse takes the whole file (a value refused would fail here)...
+        if let Err(e) = cli::parse(argv.clone()) {
+            match e {
+                ParseFailure::Clap(e) => panic!("[{name}]\n{toml}: {e}"),
+                ParseFailure::Settings(e) => panic!("[{name}]\n{toml}: {e:#}"),
+            }
+        }
+        // ...and every key reached its flag.
+        let expanded = geomag::settings::expand(argv).unwrap_or_else(|_| panic!("{name}"));
+        let matches = Cli::command().try_get_matches_from(expanded).unwrap();
+        let (_, matches) = matches.subcommand().unwrap();
+        for (id, values) in expected {
+            assert_eq!(
+                matches.value_source(&id),
+                Some(ValueSource::CommandLine),
+                "[{name}] {id} was not set from the file"
+            );
+            let got: Vec<String> = matches
+                .get_raw(&id)
+                .unwrap()
+                .map(|v| v.to_string_lossy().into_owned())
+                .collect();
+            assert_eq!(got, values, "[{name}] {id}");
+        }
+    }
+    assert!(keys_set > 100, "only {keys_set} flags walked");
+}
+
+#[test]
+fn bus_flags_belong_to_the_commands_that_open_a_bus() {
+    let cli = Cli::command();
+    let bus = [
+        "config",
+        "mode",
+        "connect",
+        "listen",
+        "no-multicast-scouting",
+        "cfg",
+        "cache",
+        "heartbeat",
+    ];
+    for command in cli.get_subcommands() {
+        let longs: Vec<&str> = command
+            .get_arguments()
+            .filter_map(|a| a.get_long())
+            .collect();
+        let opens_a_bus = [
+            "variometer",
+            "absolute",
+            "calibrate",
+            "record",
+            "replay",
+            "router",
+        ]
+        .contains(&command.get_name());
+        for flag in bus {
+            assert_eq!(
+                longs.contains(&flag),
+                opens_a_bus,
+                "{} --{flag}",
+                command.get_name()
+            );
+        }
+    }
+    let output = std::process::Command::new(geomag_binary())
+        .args(["export", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&output.stdout);
+    assert!(help.contains("--format"), "{help}");
+    for flag in [
+        "--cache",
+        "--heartbeat",
+        "--listen",
+        "--connect",
+        "-l,",
+        "-e,",
+    ] {
+        assert!(!help.contains(flag), "export --help lists {flag}:\n{help}");
+    }
+}
+
+#[test]
+fn bad_durations_and_sizes_are_refused_by_clap_with_the_flag() {
+    for (args, flag) in [
+        (
+            vec!["record", "--out", "x", "--split-size", "12XB"],
+            "--split-size <SIZE>",
+        ),
+        (
+            vec!["record", "--out", "x", "--split-duration", "1 day"],
+            "--split-duration <DURATION>",
+        ),
+        (
+            vec!["calibrate", "--lateness", "15"],
+            "--lateness <DURATION>",
+        ),
+        (
+            vec!["calibrate", "--window", "forever"],
+            "--window <DURATION|all>",
+        ),
+        (
+            vec!["replay", "s.mcap", "--start", "yesterday"],
+            "--start <ISO-8601>",
+        ),
+        (
+            vec!["variometer", "--heartbeat", "soon"],
+            "--heartbeat <DURATION|off>",
+        ),
+    ] {
+        let mut argv = vec!["geomag"];
+        argv.extend(&args);
+        let err = match cli::parse(argv.iter().map(OsString::from).collect()) {
+            Err(ParseFailure::Clap(e)) => e,
+            Err(ParseFailure::Settings(e)) => panic!("{args:?}: {e:#}"),
+            Ok(_) => panic!("{args:?} accepted"),
+        };
+        assert_eq!(
+            err.kind(),
+            clap::error::ErrorKind::ValueValidation,
+            "{args:?}"
+        );
+        assert!(err.to_string().contains(flag), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn the_command_lines_defaults_are_the_cores() {
+    let settings = CalibratorSettings::try_from(&FitFlags::default()).unwrap();
+    assert_eq!(settings, CalibratorSettings::default());
+    let Command::Calibrate(calibrate) = cli::parse(vec!["geomag".into(), "calibrate".into()])
+        .unwrap_or_else(|_| panic!("calibrate"))
+        .command
+    else {
+        panic!("not calibrate")
+    };
+    let config = CalibrateConfig::try_from(&calibrate).unwrap();
+    assert_eq!(config.calibrator, CalibratorSettings::default());
 }

@@ -4,7 +4,7 @@
 //! faults: site A's router restarted, a cut longer than the publishers' cache, the calibration
 //! node killed and restarted from its state.
 
-use crate::util::{bounded, endpoint, free_port, geomag_binary, probe, wait_listening};
+use crate::util::{bounded, endpoint, free_port, probe, wait_listening, Process};
 use geomag::recording::{self, Recorded};
 use geomag_messages::time::parse_iso;
 use geomag_messages::{
@@ -12,7 +12,7 @@ use geomag_messages::{
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
 /// The replayed span of the committed recording (from its start): 24 spots, 720 batches.
@@ -33,82 +33,6 @@ fn repo(path: &str) -> String {
 
 fn end_ns() -> i64 {
     parse_iso(END).unwrap()
-}
-
-/// A child process, killed if the test ends before it does.
-struct Process {
-    what: &'static str,
-    child: Option<Child>,
-    /// Whether SIGTERM must give exit status 0 (the stock `zenohd` has its own convention).
-    clean_exit: bool,
-}
-
-impl Process {
-    /// Starts `geomag` with `args`.
-    fn start(what: &'static str, args: &[String]) -> Process {
-        Process::start_program(what, &geomag_binary(), args)
-    }
-
-    fn start_program(what: &'static str, program: &Path, args: &[String]) -> Process {
-        let child = Command::new(program)
-            .args(args)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
-        Process {
-            what,
-            child: Some(child),
-            clean_exit: true,
-        }
-    }
-
-    fn signal(&self, signal: &str) {
-        let pid = self.child.as_ref().expect("running").id().to_string();
-        let status = Command::new("kill").args([signal, &pid]).status().unwrap();
-        assert!(status.success(), "kill {signal} {}", self.what);
-    }
-
-    /// Waits for the process to end by itself (or after a signal); its exit status.
-    async fn wait(mut self) -> std::process::ExitStatus {
-        let mut child = self.child.take().expect("running");
-        bounded(self.what, async move {
-            loop {
-                if let Some(status) = child.try_wait().unwrap() {
-                    return status;
-                }
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        })
-        .await
-    }
-
-    /// SIGTERM, then waits for a clean exit.
-    async fn stop(self) {
-        self.signal("-TERM");
-        let (what, clean_exit) = (self.what, self.clean_exit);
-        let status = self.wait().await;
-        assert!(
-            status.success() || !clean_exit,
-            "{what} exits cleanly on SIGTERM"
-        );
-    }
-
-    /// SIGKILL: no goodbye.
-    async fn kill(self) {
-        self.signal("-KILL");
-        self.wait().await;
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        if let Some(child) = self.child.as_mut() {
-            let _ = child.kill();
-            let _ = child.wait();
-        }
-    }
 }
 
 /// Arguments of a node at a site: the committed node configuration, its site's router.
@@ -132,11 +56,9 @@ fn router(what: &'static str, config: &str, listen: u16, connect: Option<u16>) -
     }
     match std::env::var_os("GEOMAG_ZENOHD") {
         Some(zenohd) => {
-            let mut process = Process::start_program(what, Path::new(&zenohd), &args);
-            process.clean_exit = false;
-            process
+            Process::start(what, Path::new(&zenohd), "warn", &args, Stdio::inherit()).lenient_exit()
         }
-        None => Process::start(what, &[vec!["router".into()], args].concat()),
+        None => Process::geomag(what, "warn", &[vec!["router".into()], args].concat()),
     }
 }
 
@@ -164,13 +86,14 @@ fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
     if let Some(state) = &state {
         args.extend(["--state", state]);
     }
-    Process::start("calibrate at B", &at_site(port_b, &args))
+    Process::geomag("calibrate at B", "warn", &at_site(port_b, &args))
 }
 
 fn record(port_b: u16, out: &Path) -> Process {
     let out = out.display().to_string();
-    Process::start(
+    Process::geomag(
         "record at B",
+        "warn",
         &at_site(
             port_b,
             &[
@@ -195,7 +118,7 @@ fn replay(port_a: u16, cache: Option<&str>) -> Process {
     if let Some(cache) = cache {
         args.extend(["--cache", cache]);
     }
-    Process::start("replay at A", &at_site(port_a, &args))
+    Process::geomag("replay at A", "warn", &at_site(port_a, &args))
 }
 
 /// A client session of a site's router, for the test's own probes.
@@ -437,7 +360,7 @@ async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
 /// with no gap.
 async fn replay_and_check_nothing_lost(outage: Option<(Duration, Duration)>) {
     let mut sites = Sites::start(false).await;
-    let replay = replay(sites.port_a, None);
+    let mut replay = replay(sites.port_a, None);
     if let Some((after, down)) = outage {
         restart_router_a(&mut sites, after, down).await;
     }
@@ -466,7 +389,7 @@ async fn a_router_restart_within_the_cache_loses_nothing() {
 async fn a_cut_longer_than_the_cache_is_reported_as_exactly_its_gap() {
     let mut sites = Sites::start(false).await;
     // 20 batches (20 min of data) per key, against a cut of about 5 s (over an hour of data).
-    let replay = replay(sites.port_a, Some("20"));
+    let mut replay = replay(sites.port_a, Some("20"));
     restart_router_a(&mut sites, Duration::from_secs(15), Duration::from_secs(5)).await;
     sites.until_last_sample_corrected(&mut Vec::new()).await;
     assert!(replay.wait().await.success(), "replay ends by itself");
@@ -510,7 +433,7 @@ async fn a_cut_longer_than_the_cache_is_reported_as_exactly_its_gap() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_killed_calibration_node_restarts_from_its_state_and_continues_the_sequence() {
     let mut sites = Sites::start(true).await;
-    let replay = replay(sites.port_a, None);
+    let mut replay = replay(sites.port_a, None);
     let reference = reference_matrices();
     // Kill the node once it has published a few matrices.
     let mut before = Vec::new();
@@ -525,7 +448,7 @@ async fn a_killed_calibration_node_restarts_from_its_state_and_continues_the_seq
     .await;
     sites.calibrate.take().unwrap().kill().await;
     let state = sites.state_dir();
-    assert!(state.join(geomag::calibrate::STATE_FILE).exists());
+    assert!(state.join(geomag::node::calibrate::STATE_FILE).exists());
     sites.calibrate = Some(calibrate(sites.port_b, Some(&state)));
 
     let mut after = Vec::new();

@@ -1,12 +1,14 @@
 //! Helpers: loopback sessions, a probe that collects outputs, the real binary.
 
-use geomag::calibrate::{self, CalibrateConfig, Report};
+use geomag::node::calibrate::{self, CalibrateConfig, Report};
 use geomag_bus::{BusArgs, Inbox, Overflow, Received};
 use geomag_messages::{codec, CorrectedBatch};
 use std::collections::HashMap;
+use std::ffi::OsStr;
 use std::future::Future;
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::Duration;
 
 /// Every wait in these tests is bounded by this.
@@ -15,6 +17,18 @@ pub const TIMEOUT: Duration = Duration::from_secs(120);
 /// The wait for a bus-fed calibration node to correct its input's last sample: sessions of
 /// days, slower when the machine is loaded (seen over 60 s for a test that takes 5 s alone).
 const NODE_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// A command's flags parsed from `args`, as they follow the command's name on a command line
+/// (the declared defaults for the rest).
+pub fn flags<T: clap::Args + clap::FromArgMatches>(
+    args: impl IntoIterator<Item = impl Into<std::ffi::OsString> + Clone>,
+) -> T {
+    let command = T::augment_args(clap::Command::new("test").no_binary_name(true));
+    let matches = command
+        .try_get_matches_from(args)
+        .unwrap_or_else(|e| panic!("{e}"));
+    T::from_arg_matches(&matches).unwrap_or_else(|e| panic!("{e}"))
+}
 
 /// A free TCP port on loopback.
 pub fn free_port() -> u16 {
@@ -60,6 +74,110 @@ pub async fn bounded<F: std::future::Future>(what: &str, f: F) -> F::Output {
 /// The `geomag` command under test: its main.rs built by cargo as a binary of this package.
 pub fn geomag_binary() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_geomag-under-test"))
+}
+
+/// A child process of a test, killed and reaped when dropped: a failed assertion leaves no
+/// process behind.
+pub struct Process {
+    what: String,
+    child: Child,
+    /// Whether SIGTERM must give exit status 0 (the stock `zenohd` has its own convention).
+    clean_exit: bool,
+}
+
+impl Process {
+    /// Starts the binary under test with `args`: stdout discarded, stderr shown, the log level
+    /// `log`.
+    pub fn geomag(what: impl Into<String>, log: &str, args: &[impl AsRef<OsStr>]) -> Process {
+        Process::start(what, &geomag_binary(), log, args, Stdio::inherit())
+    }
+
+    /// Starts `program` with `args` and the log level `log`, stderr going to `stderr`.
+    pub fn start(
+        what: impl Into<String>,
+        program: &Path,
+        log: &str,
+        args: &[impl AsRef<OsStr>],
+        stderr: Stdio,
+    ) -> Process {
+        let what = what.into();
+        let child = Command::new(program)
+            .args(args)
+            .env("RUST_LOG", log)
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+        Process {
+            what,
+            child,
+            clean_exit: true,
+        }
+    }
+
+    /// A process whose exit status on SIGTERM is its own affair (a stock router).
+    pub fn lenient_exit(mut self) -> Process {
+        self.clean_exit = false;
+        self
+    }
+
+    /// The standard error, when started with `Stdio::piped()`.
+    pub fn take_stderr(&mut self) -> std::process::ChildStderr {
+        self.child.stderr.take().expect("stderr piped, taken once")
+    }
+
+    /// Sends `signal` (`-TERM`, `-KILL`, …) with kill(1).
+    pub fn signal(&self, signal: &str) {
+        let pid = self.child.id().to_string();
+        let status = Command::new("kill").args([signal, &pid]).status().unwrap();
+        assert!(status.success(), "kill {signal} {}", self.what);
+    }
+
+    /// Asks the process to finish (SIGTERM), as an operator would.
+    pub fn terminate(&self) {
+        self.signal("-TERM");
+    }
+
+    /// Waits (bounded) for the process to end; its exit status.
+    pub async fn wait(&mut self) -> ExitStatus {
+        let what = format!("{} to exit", self.what);
+        let child = &mut self.child;
+        bounded(&what, async {
+            loop {
+                if let Some(status) = child.try_wait().unwrap() {
+                    return status;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await
+    }
+
+    /// SIGTERM, then waits for a clean exit.
+    pub async fn stop(mut self) {
+        self.terminate();
+        let status = self.wait().await;
+        assert!(
+            status.success() || !self.clean_exit,
+            "{} exits cleanly on SIGTERM ({status})",
+            self.what
+        );
+    }
+
+    /// SIGKILL: no goodbye.
+    pub async fn kill(mut self) {
+        self.signal("-KILL");
+        self.wait().await;
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
 }
 
 /// Waits until something listens on a loopback port (a process starting up).

@@ -17,8 +17,8 @@
 
 use crate::stats::proc_status_kb;
 use anyhow::{bail, Context, Result};
-use geomag::calibrate::{self, CalibrateConfig};
-use geomag::recording::{self, RecordConfig};
+use geomag::node::calibrate::{self, CalibrateConfig};
+use geomag::node::record::{self, RecordConfig};
 use geomag_bus::{BusArgs, Overflow, Retention};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
@@ -246,7 +246,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
                 no_multicast_scouting: true,
                 ..BusArgs::default()
             };
-            let session = geomag_bus::open(geomag::router::config(&bus)?).await?;
+            let session = geomag_bus::open(geomag::node::router::config(&bus)?).await?;
             say("ready");
             stdin_closed().await;
             session
@@ -275,12 +275,12 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
                 config.calibrator.window =
                     geomag_calibration::Window::Span(days * geomag_messages::time::NANOS_PER_DAY);
             }
-            let node = tokio::spawn(calibrate::run(
-                session.clone(),
-                config,
-                Some(ready_tx),
-                stop,
-            ));
+            let node = {
+                let session = session.clone();
+                tokio::spawn(
+                    async move { calibrate::run(&session, config, Some(ready_tx), stop).await },
+                )
+            };
             if ready_rx.await.is_err() {
                 node.await??;
                 bail!("the calibration node did not start");
@@ -317,7 +317,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let task = {
                 let session = session.clone();
                 tokio::spawn(
-                    async move { recording::run(&session, config, Some(ready_tx), stop).await },
+                    async move { record::run(&session, config, Some(ready_tx), stop).await },
                 )
             };
             if ready_rx.await.is_err() {
@@ -400,7 +400,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let geomag::cli::Command::Correct(correct) = cli.command else {
                 bail!("not a correct command");
             };
-            let outcome = geomag::cli::correct(correct)?;
+            let outcome = geomag::jobs::correct_files(correct)?;
             say(&format!("done files={}", outcome.written.len()));
         }
         other => bail!("unknown bench role {other:?}"),

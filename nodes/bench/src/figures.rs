@@ -5,9 +5,10 @@ use crate::child::{self, field, free_endpoint, Process, FENCE};
 use crate::session::{self, SessionCounts, SparseStation};
 use crate::stats::{median, quantile};
 use anyhow::{bail, Context, Result};
-use geomag::calibrate::{self, CalibrateConfig};
-use geomag::recording::{self, McapFile, RecordConfig, Recorded};
-use geomag::replay::{self, ReplayConfig};
+use geomag::node::calibrate::{self, CalibrateConfig};
+use geomag::node::record::{self, RecordConfig};
+use geomag::node::replay::{self, ReplayConfig};
+use geomag::recording::{McapFile, Recorded};
 use geomag_bus::{Overflow, Publishers, RawPublishers, Retention};
 use geomag_calibration::feed::Record;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
@@ -189,7 +190,7 @@ pub fn replayable(dir: &Path, name: &str, days: f64, batch: usize) -> Result<Rep
     let t0 = Instant::now();
     let selection = replay::selection(&ReplayConfig {
         files: vec![path],
-        pace: geomag::feeder::Pace::Max,
+        pace: geomag::node::feeder::Pace::Max,
         start_ns: None,
         end_ns: None,
         keys: Vec::new(),
@@ -246,34 +247,31 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
     // same worker (tokio's LIFO slot is not stolen by other workers) would never drain it.
     let recorder = {
         let session = session.clone();
-        std::thread::spawn(move || -> Result<recording::RecordReport> {
+        std::thread::spawn(move || -> Result<record::RecordReport> {
             let runtime = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()?;
-            runtime.block_on(recording::run(
-                &session,
-                config,
-                Some(rec_ready_tx),
-                async {
-                    let _ = rec_stop_rx.await;
-                },
-            ))
+            runtime.block_on(record::run(&session, config, Some(rec_ready_tx), async {
+                let _ = rec_stop_rx.await;
+            }))
         })
     };
     rec_ready_rx.await.context("the recorder did not start")?;
     let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let node = tokio::spawn(calibrate::run(
-        session.clone(),
-        CalibrateConfig {
+    let node = {
+        let session = session.clone();
+        let config = CalibrateConfig {
             overflow: Overflow::Block,
             ..CalibrateConfig::default()
-        },
-        Some(ready_tx),
-        async {
-            let _ = stop_rx.await;
-        },
-    ));
+        };
+        tokio::spawn(async move {
+            calibrate::run(&session, config, Some(ready_tx), async {
+                let _ = stop_rx.await;
+            })
+            .await
+        })
+    };
     ready_rx
         .await
         .context("the calibration node did not start")?;
@@ -588,35 +586,15 @@ pub fn pipeline_latency(
         }
         let t0 = tokio::time::Instant::now() + tick;
         for k in 1..=ticks {
-            let due = t0 + tick * (k as u32 - 1);
             for (i, site) in sites.iter().enumerate() {
-                let at = if staggered {
-                    due + tick.mul_f64(i as f64 / stations as f64)
-                } else {
-                    due
-                };
-                if at > tokio::time::Instant::now() {
-                    tokio::time::sleep_until(at).await;
-                }
+                await_turn(t0, tick, k - 1, i, stations, staggered).await;
                 let batch = site.batch(&[live_start[i] + k as i64 * NANOS_PER_SECOND]);
                 sent[i * (ticks + 1) + k]
                     .store(base.elapsed().as_nanos() as u64, Ordering::Relaxed);
                 batches.put(&batch).await?;
             }
         }
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-        while latencies.lock().expect("not poisoned").len() < stations * ticks {
-            if tokio::time::timeout_at(deadline, all_in.notified())
-                .await
-                .is_err()
-            {
-                bail!(
-                    "{} of {} corrected samples arrived",
-                    latencies.lock().expect("not poisoned").len(),
-                    stations * ticks
-                );
-            }
-        }
+        await_latencies(&latencies, stations * ticks, &all_in, "corrected samples").await?;
         let fence = session
             .declare_publisher(FENCE)
             .await
@@ -629,11 +607,64 @@ pub fn pipeline_latency(
     });
     result?;
     node.done()?;
+    collected(runtime, session, &latencies)
+}
+
+/// Closes the bench's session and hands over the latencies its subscriber collected.
+fn collected(
+    runtime: &tokio::runtime::Runtime,
+    session: zenoh::Session,
+    latencies: &Mutex<Vec<f64>>,
+) -> Result<Vec<f64>> {
     runtime
         .block_on(async { session.close().await })
         .map_err(zerr("closing"))?;
     let l = latencies.lock().expect("not poisoned").clone();
     Ok(l)
+}
+
+/// Sleeps until sender `i`'s turn in tick `k` of the latency figures' schedule (ticks from
+/// `t0`): every sender at the tick's start, or, `staggered`, spread evenly over the tick.
+async fn await_turn(
+    t0: tokio::time::Instant,
+    tick: Duration,
+    k: usize,
+    i: usize,
+    senders: usize,
+    staggered: bool,
+) {
+    let due = t0 + tick * k as u32;
+    let at = if staggered {
+        due + tick.mul_f64(i as f64 / senders as f64)
+    } else {
+        due
+    };
+    if at > tokio::time::Instant::now() {
+        tokio::time::sleep_until(at).await;
+    }
+}
+
+/// Waits until `expected` latencies are in, 30 s at most: else an error saying how many of
+/// the `what` arrived.
+async fn await_latencies(
+    latencies: &Mutex<Vec<f64>>,
+    expected: usize,
+    all_in: &tokio::sync::Notify,
+    what: &str,
+) -> Result<()> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    while latencies.lock().expect("not poisoned").len() < expected {
+        if tokio::time::timeout_at(deadline, all_in.notified())
+            .await
+            .is_err()
+        {
+            bail!(
+                "{} of {expected} {what} arrived",
+                latencies.lock().expect("not poisoned").len()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Declares the keys of `topics` to `session`, as a node's inbox declares the keys it receives:
@@ -715,44 +746,20 @@ pub fn raw_one_way(
         let mut payload = vec![0u8; size.max(8)];
         let t0 = tokio::time::Instant::now() + tick;
         for k in 0..ticks {
-            let due = t0 + tick * k as u32;
             for i in 0..senders {
-                let at = if staggered {
-                    due + tick.mul_f64(i as f64 / senders as f64)
-                } else {
-                    due
-                };
-                if at > tokio::time::Instant::now() {
-                    tokio::time::sleep_until(at).await;
-                }
+                await_turn(t0, tick, k, i, senders, staggered).await;
                 let id = k * senders + i;
                 payload[..8].copy_from_slice(&(id as u64).to_le_bytes());
                 sent[id].store(base.elapsed().as_nanos() as u64, Ordering::Relaxed);
                 ping.put(payload.clone()).await.map_err(zerr("ping"))?;
             }
         }
-        let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
-        while latencies.lock().expect("not poisoned").len() < senders * ticks {
-            if tokio::time::timeout_at(deadline, all_in.notified())
-                .await
-                .is_err()
-            {
-                bail!(
-                    "{} of {} pongs arrived",
-                    latencies.lock().expect("not poisoned").len(),
-                    senders * ticks
-                );
-            }
-        }
+        await_latencies(&latencies, senders * ticks, &all_in, "pongs").await?;
         anyhow::Ok(())
     });
     result?;
     echo.stop()?;
-    runtime
-        .block_on(async { session.close().await })
-        .map_err(zerr("closing"))?;
-    let l = latencies.lock().expect("not poisoned").clone();
-    Ok(l)
+    collected(runtime, session, &latencies)
 }
 
 /// Peak and base resident memory (kB) of a calibration node process with a window of
@@ -1165,7 +1172,7 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
             ),
             format!("{:.3} s", whole),
             format!(
-                "MagPy 2.0.2 {MAGPY_S} s (quoted from facts.md): {:.0}×",
+                "MagPy 2.0.2 {MAGPY_S} s (quoted: measured on a 2-core machine of this kind, not in this run): {:.0}×",
                 MAGPY_S / whole
             ),
             "≥ 20× MagPy",
@@ -1182,7 +1189,8 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
             None => report.add(
                 "geomag correct vs the minimal numpy script (whole process)",
                 format!("{:.1}×", 0.73 / whole),
-                "numpy not installed: 0.73 s quoted from facts.md".to_string(),
+                "numpy not installed: 0.73 s quoted (measured on a 2-core machine of this kind)"
+                    .to_string(),
                 "≥ 5×",
                 Some(0.73 / whole >= 5.0),
             ),

@@ -261,10 +261,7 @@ mod tests {
         let mut node = Calibrator::new(CalibratorSettings::default());
         let mut out = Vec::new();
         for record in station.fill(FULL_WINDOW_SPOTS) {
-            match record {
-                Record::Spot(s) => node.on_spot(s, &mut out),
-                Record::Variometer(b) => node.on_variometer(b, &mut out),
-            }
+            node.on_record(record, &mut out);
         }
         let stats = node.stats();
         assert_eq!(stats.spots, FULL_WINDOW_SPOTS);

@@ -1,87 +1,62 @@
 //! Session configuration from the command line.
 
+use crate::error::BusError;
 use crate::publish::Retention;
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Why the bus could not be set up.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum BusError {
-    /// A zenoh configuration could not be read or a setting was refused.
-    #[error("zenoh configuration: {0}")]
-    Config(String),
-    /// The session could not be opened.
-    #[error("cannot open the zenoh session: {0}")]
-    Open(String),
-    /// A declaration or a put failed.
-    #[error("zenoh {what} on {key}: {reason}")]
-    Zenoh {
-        /// What was attempted.
-        what: &'static str,
-        /// The key expression.
-        key: String,
-        /// zenoh's reason.
-        reason: String,
-    },
-    /// A message could not be encoded.
-    #[error(transparent)]
-    Codec(#[from] geomag_messages::CodecError),
-}
-
-/// The bus flags, accepted after every subcommand. With none of them, the embedded bus: one
-/// session with no network listener and no scouting, talking to itself only.
+/// The bus flags of the commands that open a zenoh session (flattened into their flags). With
+/// none of them, the embedded bus: one session with no network listener and no scouting,
+/// talking to itself only.
 #[derive(Debug, Clone, Default, Args)]
 pub struct BusArgs {
     /// zenoh configuration file (JSON5).
-    #[arg(short = 'c', long = "config", value_name = "FILE.json5", global = true)]
+    #[arg(short = 'c', long = "config", value_name = "FILE.json5")]
     pub config: Option<PathBuf>,
     /// zenoh mode.
-    #[arg(
-        short = 'm',
-        long = "mode",
-        value_name = "peer|client|router",
-        global = true
-    )]
+    #[arg(short = 'm', long = "mode", value_name = "peer|client|router")]
     pub mode: Option<String>,
     /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
-    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT", global = true)]
+    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
-    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT", global = true)]
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// Disable multicast scouting.
-    #[arg(long = "no-multicast-scouting", global = true)]
+    #[arg(long = "no-multicast-scouting")]
     pub no_multicast_scouting: bool,
     /// Any zenoh setting as KEY:JSON5 (repeatable), e.g. --cfg 'scouting/gossip/enabled:false'.
-    #[arg(long = "cfg", value_name = "KEY:JSON5", global = true)]
+    #[arg(long = "cfg", value_name = "KEY:JSON5")]
     pub cfg: Vec<String>,
     /// Samples each publisher keeps per key, for subscribers that join late or recover after a
     /// cut link or a router restart (0: none) [default: 3600].
-    #[arg(long = "cache", value_name = "SAMPLES", global = true)]
+    #[arg(long = "cache", value_name = "SAMPLES")]
     pub cache: Option<usize>,
     /// Period of each publisher's heartbeat, which lets subscribers notice a loss when nothing
     /// new is published (`off`: none) [default: 1s].
-    #[arg(long = "heartbeat", value_name = "DURATION|off", global = true, value_parser = parse_heartbeat)]
-    pub heartbeat: Option<Heartbeat>,
+    #[arg(long = "heartbeat", value_name = "DURATION|off")]
+    pub heartbeat: Option<Period>,
 }
 
-/// The `--heartbeat` flag: a period, or none.
+/// A period given as a duration (`1s`, `5m`), or `off` (also `0`) for none: the value of
+/// `--heartbeat`, `--status-every` and the other flags that switch a periodic action off.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Heartbeat(pub Option<Duration>);
+pub struct Period(pub Option<Duration>);
 
-fn parse_heartbeat(text: &str) -> Result<Heartbeat, String> {
-    if text == "off" {
-        return Ok(Heartbeat(None));
+impl std::str::FromStr for Period {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if text == "off" || text == "0" {
+            return Ok(Period(None));
+        }
+        match geomag_messages::time::parse_duration(text) {
+            Ok(ns) if ns > 0 => Ok(Period(Some(Duration::from_nanos(ns as u64)))),
+            _ => Err(format!(
+                "expected a positive duration (90s, 5m, 1h) or off, got {text:?}"
+            )),
+        }
     }
-    let ns = geomag_messages::time::parse_duration(text).map_err(|e| e.to_string())?;
-    if ns <= 0 {
-        return Err(format!(
-            "heartbeat {text:?}: expected a positive duration or off"
-        ));
-    }
-    Ok(Heartbeat(Some(Duration::from_nanos(ns as u64))))
 }
 
 fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), BusError> {

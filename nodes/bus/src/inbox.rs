@@ -7,7 +7,7 @@
 //! number jumps or a heartbeat announces samples it never saw. What no cache holds any more is
 //! reported on the next sample from that publisher as [`Received::lost_before`].
 
-use crate::args::BusError;
+use crate::error::BusError;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};

@@ -3,16 +3,19 @@
 //! # Layout
 //! - [`args`]: the bus flags zenoh users know (`-c`, `-m`, `-e`, `-l`,
 //!   `--no-multicast-scouting`, `--cfg`) and the embedded default.
+//! - [`error`]: why a bus operation failed.
 //! - [`publish`]: typed publishers over the messages codec, the schema named in the encoding.
 //! - [`inbox`]: bounded subscriber queues with an explicit overflow policy.
 //! - [`shutdown`]: SIGINT/SIGTERM as a future.
 
 pub mod args;
+pub mod error;
 pub mod inbox;
 pub mod publish;
 pub mod shutdown;
 
-pub use args::{BusArgs, BusError};
+pub use args::{BusArgs, Period};
+pub use error::BusError;
 pub use inbox::{Inbox, Overflow, Received};
 pub use publish::{wait_until, Publishers, RawPublishers, Retention, TypedPublisher};
 

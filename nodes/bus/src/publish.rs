@@ -5,7 +5,7 @@
 //! sends a heartbeat with its newest sequence number, so that a subscriber notices a loss even
 //! when nothing new is published.
 
-use crate::args::BusError;
+use crate::error::BusError;
 use geomag_messages::{codec, Message};
 use std::collections::HashMap;
 use std::marker::PhantomData;

@@ -2,7 +2,7 @@
 //!
 //! One [`Calibrator`] serves any number of stations and sensors. Feed it variometer batches and
 //! absolute spots in any interleaving; it returns the messages to publish. Its semantics
-//! (architecture.md):
+//! (docs/contracts.md, "Determinism"):
 //! - the *event time* of a sensor is the time of its newest variometer sample;
 //! - a spot is *due* for a sensor when a sample later than `t_spot + lateness` arrives; due
 //!   spots are processed in spot-time order, one at a time: paired with the variometer
@@ -29,22 +29,25 @@
 //! Memory per sensor: the samples of the last `lateness` (plus the gap tolerance), the spot
 //! pairs of the window and the monitor's recent spots.
 
+use crate::alerts;
 use crate::baseline::{self, apply};
 use crate::detection::{detect, detect_innovations, worst_std_error};
+use crate::feed::Record;
 use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
+use crate::kept::{spot_key, KeptSpots, SpotKey};
 use crate::lsq::PARAMETERS;
-use crate::monitor::{confidence, Finding, Innovation, Monitor, MonitorSettings};
+use crate::monitor::{Finding, Innovation, Monitor, MonitorSettings};
 use crate::pairing::{interpolate, spike_deviation, Uncovered, SPIKE_HALF_WINDOW_NS};
-use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
-    AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, CorrectedSample, Diagnostic, Message, Model, Severity, UncoveredReason,
-    VariometerBatch, VariometerSample, Verdict,
+    AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
+    CorrectedSample, Diagnostic, Message, Model, UncoveredReason, VariometerBatch,
+    VariometerSample,
 };
 use std::collections::{BTreeMap, VecDeque};
 
 /// How far back the fit looks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum Window {
     /// Spots in `(t_spot − duration, t_spot]`.
     Span(i64),
@@ -52,8 +55,24 @@ pub enum Window {
     All,
 }
 
+impl std::str::FromStr for Window {
+    type Err = String;
+    /// `all`, or a duration (`4d`, `36h`).
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if text == "all" {
+            return Ok(Window::All);
+        }
+        match geomag_messages::time::parse_duration(text) {
+            Ok(ns) if ns > 0 => Ok(Window::Span(ns)),
+            _ => Err(format!(
+                "expected a positive duration (4d, 36h) or all, got {text:?}"
+            )),
+        }
+    }
+}
+
 /// Settings of the calibration node.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct CalibratorSettings {
     /// The fit window (default 4 days).
     pub window: Window,
@@ -142,14 +161,6 @@ pub struct Stats {
 /// Steps of the record over which its nominal interval is taken (their median).
 const RECENT_STEPS: usize = 63;
 
-/// Spots are ordered by time, then by their values, so that two different spots at one instant
-/// are processed in an order that does not depend on arrival.
-type SpotKey = (i64, [u64; 3]);
-
-fn spot_key(spot: &AbsoluteSpot) -> SpotKey {
-    (spot.t_ns, spot.xyz.map(f64::to_bits))
-}
-
 #[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 struct SensorState {
     samples: VecDeque<VariometerSample>,
@@ -194,112 +205,6 @@ struct RecentInnovation {
     weights: [f64; 3],
     /// Standard errors of the coefficients of the matrix that predicted it.
     matrix_std_error: [[f64; 3]; 3],
-}
-
-/// A spot as its station keeps it: the message without the ids the station already holds.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct KeptSpot {
-    t_ns: i64,
-    xyz: [f64; 3],
-    f: f64,
-    d_deg: f64,
-    i_deg: f64,
-    sigma: Option<[f64; 3]>,
-    variometer: Option<[f64; 3]>,
-    /// Index of the spot's (instrument, pier) in [`KeptSpots::sources`].
-    source: usize,
-}
-
-/// The spots a station keeps for sensors that appear later (the last window's worth), in
-/// [`SpotKey`] order. Compact: a full 4-day window is a few hundred spots per station, and a
-/// node serves many stations.
-#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
-struct KeptSpots {
-    spots: VecDeque<KeptSpot>,
-    /// The distinct (instrument, pier) of the kept spots.
-    sources: Vec<(String, String)>,
-}
-
-impl KeptSpots {
-    fn key(spot: &KeptSpot) -> SpotKey {
-        (spot.t_ns, spot.xyz.map(f64::to_bits))
-    }
-
-    /// Where `key` is, or would be inserted.
-    fn position(&self, key: &SpotKey) -> Result<usize, usize> {
-        self.spots.binary_search_by(|s| KeptSpots::key(s).cmp(key))
-    }
-
-    fn contains(&self, key: &SpotKey) -> bool {
-        self.position(key).is_ok()
-    }
-
-    fn insert(&mut self, spot: &AbsoluteSpot) {
-        let key = spot_key(spot);
-        let Err(at) = self.position(&key) else {
-            return;
-        };
-        let source = (spot.instrument.as_str(), spot.pier.as_str());
-        let source = match self
-            .sources
-            .iter()
-            .position(|(i, p)| (i.as_str(), p.as_str()) == source)
-        {
-            Some(k) => k,
-            None => {
-                self.sources
-                    .push((spot.instrument.clone(), spot.pier.clone()));
-                self.sources.len() - 1
-            }
-        };
-        self.spots.insert(
-            at,
-            KeptSpot {
-                t_ns: spot.t_ns,
-                xyz: spot.xyz,
-                f: spot.f,
-                d_deg: spot.d_deg,
-                i_deg: spot.i_deg,
-                sigma: spot.sigma,
-                variometer: spot.variometer,
-                source,
-            },
-        );
-    }
-
-    /// Drops the spots at or before `horizon`.
-    fn drop_until(&mut self, horizon: i64) {
-        while self.spots.front().is_some_and(|s| s.t_ns <= horizon) {
-            self.spots.pop_front();
-        }
-    }
-
-    fn newest_ns(&self) -> Option<i64> {
-        self.spots.back().map(|s| s.t_ns)
-    }
-
-    /// The kept spots as messages of `station`, by key.
-    fn to_messages(&self, station: &str) -> BTreeMap<SpotKey, AbsoluteSpot> {
-        self.spots
-            .iter()
-            .map(|s| {
-                let (instrument, pier) = &self.sources[s.source];
-                let spot = AbsoluteSpot {
-                    station: station.to_string(),
-                    instrument: instrument.clone(),
-                    pier: pier.clone(),
-                    t_ns: s.t_ns,
-                    xyz: s.xyz,
-                    f: s.f,
-                    d_deg: s.d_deg,
-                    i_deg: s.i_deg,
-                    sigma: s.sigma,
-                    variometer: s.variometer,
-                };
-                (KeptSpots::key(s), spot)
-            })
-            .collect()
-    }
 }
 
 #[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
@@ -392,6 +297,14 @@ impl Calibrator {
             .collect()
     }
 
+    /// Takes one input record: a variometer batch or a spot.
+    pub fn on_record(&mut self, record: Record, out: &mut Vec<Output>) {
+        match record {
+            Record::Variometer(batch) => self.on_variometer(batch, out),
+            Record::Spot(spot) => self.on_spot(spot, out),
+        }
+    }
+
     /// Takes an absolute spot.
     pub fn on_spot(&mut self, spot: AbsoluteSpot, out: &mut Vec<Output>) {
         if !spot.xyz.iter().all(|x| x.is_finite())
@@ -434,24 +347,13 @@ impl Calibrator {
         }
         for (sensor_id, sensor) in &mut station.sensors {
             if let Some(since) = sensor.absolute_silent_since_ns.take() {
-                out.push(Output::Alert(Alert {
-                    station: spot.station.clone(),
-                    sensor: Some(sensor_id.clone()),
-                    node: None,
-                    stream: Some(spot.topic().key()),
-                    t_ns: spot.t_ns,
-                    kind: AlertKind::Silent,
-                    severity: Severity::Info,
-                    size: (spot.t_ns - since) as f64 / NANOS_PER_SECOND as f64,
-                    span_ns: Some([since, spot.t_ns]),
-                    confidence: 1.0,
-                    cleared: true,
-                    text: format!(
-                        "absolute spots are back at {} after a silence from {}",
-                        Iso(spot.t_ns),
-                        Iso(since)
-                    ),
-                }));
+                out.push(Output::Alert(alerts::absolute_back(
+                    &spot.station,
+                    sensor_id,
+                    spot.topic().key(),
+                    since,
+                    spot.t_ns,
+                )));
             }
             let late = sensor
                 .event_time_ns
@@ -521,7 +423,7 @@ impl Calibrator {
                 if let Some(since) = sensor.last_complete_ns {
                     if sample.t_ns - since > settings.gap_alert_ns {
                         self.stats.alerts += 1;
-                        out.push(Output::Alert(gap_alert(
+                        out.push(Output::Alert(alerts::record_gap(
                             &batch.station,
                             &batch.sensor,
                             &stream,
@@ -579,24 +481,13 @@ impl Calibrator {
                 if sample.t_ns - since > silent.silent_after_ns + settings.lateness_ns {
                     sensor.absolute_silent_since_ns = Some(since);
                     self.stats.alerts += 1;
-                    out.push(Output::Alert(Alert {
-                        station: batch.station.clone(),
-                        sensor: Some(batch.sensor.clone()),
-                        node: None,
+                    out.push(Output::Alert(alerts::absolute_silent(
+                        &batch.station,
+                        &batch.sensor,
                         stream,
-                        t_ns: since + silent.silent_after_ns,
-                        kind: AlertKind::Silent,
-                        severity: Severity::Warning,
-                        size: silent.silent_after_ns as f64 / NANOS_PER_SECOND as f64,
-                        span_ns: Some([since, since + silent.silent_after_ns]),
-                        confidence: 1.0,
-                        cleared: false,
-                        text: format!(
-                            "no absolute spot since {}: the absolute stream has been silent for {} s of variometer time",
-                            Iso(since),
-                            silent.silent_after_ns / NANOS_PER_SECOND
-                        ),
-                    }));
+                        since,
+                        silent.silent_after_ns,
+                    )));
                 }
             }
             self.stats.samples += 1;
@@ -650,51 +541,11 @@ impl Calibrator {
 /// samples).
 fn nominal_interval_ns(sensor: &SensorState) -> i64 {
     let mut steps: Vec<i64> = sensor.recent_steps.iter().copied().collect();
-    if steps.is_empty() {
-        return 0;
-    }
-    let middle = steps.len() / 2;
-    *steps.select_nth_unstable(middle).1
+    geomag_messages::time::median_step_ns(&mut steps).unwrap_or(0)
 }
 
 fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
     (nominal_interval_ns(sensor) as f64 * settings.gap_tolerance_samples).round() as i64
-}
-
-/// The `gap` alert of a hole in a record from its last complete sample `since` to the next,
-/// at `until`.
-fn gap_alert(
-    station: &str,
-    sensor: &str,
-    stream: &str,
-    since: i64,
-    until: i64,
-    interval_ns: i64,
-) -> Alert {
-    let missing = if interval_ns > 0 {
-        ((until - since) as f64 / interval_ns as f64).round() - 1.0
-    } else {
-        f64::NAN
-    };
-    Alert {
-        station: station.to_string(),
-        sensor: Some(sensor.to_string()),
-        node: None,
-        stream: Some(stream.to_string()),
-        t_ns: until,
-        kind: AlertKind::Gap,
-        severity: Severity::Warning,
-        size: missing,
-        span_ns: Some([since, until]),
-        confidence: 1.0,
-        cleared: false,
-        text: format!(
-            "the variometer record has no complete sample from {} to {} ({} s, {missing} samples): spots there are uncovered",
-            Iso(since),
-            Iso(until),
-            (until - since) as f64 / NANOS_PER_SECOND as f64
-        ),
-    }
 }
 
 /// The variometer at the spot's instant: the values the spot was reduced with when it
@@ -757,25 +608,14 @@ fn late_outputs(
         uncovered_reason: v.err().map(uncovered_reason),
     };
     let now = sensor.event_time_ns.unwrap_or(spot.t_ns);
-    let alert = Alert {
-        station: spot.station.clone(),
-        sensor: Some(sensor_id.to_string()),
-        node: None,
-        stream: Some(spot.topic().key()),
-        t_ns: now,
-        kind: AlertKind::Late,
-        severity: Severity::Warning,
-        size: (now - spot.t_ns) as f64 / 1e9,
-        span_ns: Some([spot.t_ns, now]),
-        confidence: 1.0,
-        cleared: false,
-        text: format!(
-            "spot {} arrived when the variometer was at {}, past the lateness of {} s: not used",
-            Iso(spot.t_ns),
-            Iso(now),
-            settings.lateness_ns / 1_000_000_000
-        ),
-    };
+    let alert = alerts::late_spot(
+        &spot.station,
+        sensor_id,
+        spot.topic().key(),
+        spot.t_ns,
+        now,
+        settings.lateness_ns,
+    );
     vec![Output::Baseline(baseline), Output::Alert(alert)]
 }
 
@@ -853,7 +693,7 @@ fn process_due_spot(
                     Finding::Appearing { .. } => sensor.protection_lifted = true,
                     _ => {}
                 }
-                let alert = alert_of(station, sensor_id, spot.t_ns, &finding);
+                let alert = alerts::of_finding(station, sensor_id, spot.t_ns, &finding);
                 if !alert.cleared {
                     stats.alerts += 1;
                 }
@@ -1055,154 +895,6 @@ fn innovation_of(
     }
 }
 
-const COMPONENTS: [&str; 3] = ["X", "Y", "Z"];
-
-/// The alert that tells an operator about a finding of the monitor.
-fn alert_of(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> Alert {
-    let alert = |kind, severity, size, span_ns, confidence, cleared, text| Alert {
-        station: station.to_string(),
-        sensor: Some(sensor.to_string()),
-        node: None,
-        stream: None,
-        t_ns,
-        kind,
-        severity,
-        size,
-        span_ns,
-        confidence,
-        cleared,
-        text,
-    };
-    match *finding {
-        Finding::Jump {
-            component,
-            size_nt,
-            z,
-            last_before_ns,
-            first_after_ns,
-        } => {
-            let from = last_before_ns.unwrap_or(first_after_ns);
-            alert(
-                AlertKind::Jump,
-                if size_nt.abs() >= 5.0 { Severity::Critical } else { Severity::Warning },
-                size_nt,
-                Some([from, t_ns]),
-                confidence(z),
-                false,
-                format!(
-                    "baseline jump of {size_nt:+.2} nT in {} between {} and {} ({:.1} σ); the window restarts at {}; corrected data from {} to {} are stale",
-                    COMPONENTS[component],
-                    Iso(from),
-                    Iso(first_after_ns),
-                    z.abs(),
-                    Iso(first_after_ns),
-                    Iso(from),
-                    Iso(t_ns)
-                ),
-            )
-        }
-        Finding::DriftStarted {
-            component,
-            rate_nt_per_day,
-            z,
-            since_ns,
-        } => alert(
-            AlertKind::Drift,
-            Severity::Warning,
-            rate_nt_per_day,
-            Some([since_ns, t_ns]),
-            confidence(z),
-            false,
-            format!(
-                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); the offsets now follow a drift line through the most recent spots",
-                COMPONENTS[component],
-                Iso(since_ns),
-                z.abs()
-            ),
-        ),
-        Finding::DriftEnded {
-            component,
-            rate_nt_per_day,
-            stable_since_ns,
-        } => alert(
-            AlertKind::Drift,
-            Severity::Info,
-            rate_nt_per_day,
-            Some([stable_since_ns, t_ns]),
-            1.0,
-            true,
-            format!(
-                "the baseline drift in {} stopped ({rate_nt_per_day:+.1} nT/day since {}); the window restarts there",
-                COMPONENTS[component],
-                Iso(stable_since_ns)
-            ),
-        ),
-        Finding::ResidualsOut {
-            component,
-            worst_nt,
-            since_ns,
-        } => alert(
-            AlertKind::Residuals,
-            Severity::Warning,
-            worst_nt,
-            Some([since_ns, t_ns]),
-            1.0,
-            false,
-            format!(
-                "spots disagree with the calibration in {} by up to {worst_nt:.2} nT since {}",
-                COMPONENTS[component],
-                Iso(since_ns)
-            ),
-        ),
-        Finding::ResidualsBack {
-            component,
-            since_ns,
-        } => alert(
-            AlertKind::Residuals,
-            Severity::Info,
-            0.0,
-            Some([since_ns, t_ns]),
-            1.0,
-            true,
-            format!(
-                "spots agree with the calibration in {} again since {}",
-                COMPONENTS[component],
-                Iso(since_ns)
-            ),
-        ),
-        Finding::Appearing {
-            verdict,
-            component,
-            slope,
-        } => alert(
-            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
-            Severity::Warning,
-            slope,
-            None,
-            1.0,
-            false,
-            format!(
-                "the recent spots' residuals in {} follow the variometer (slope {slope:+.4}): {} error appearing",
-                COMPONENTS[component],
-                verdict.as_str()
-            ),
-        ),
-        Finding::Disappeared { verdict, component } => alert(
-            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
-            Severity::Info,
-            0.0,
-            None,
-            1.0,
-            true,
-            format!(
-                "the {} error in {} is no longer seen in the recent spots",
-                verdict.as_str(),
-                COMPONENTS[component]
-            ),
-        ),
-    }
-}
-
 /// Corrects one sample with a published matrix (the formula of [`apply`]).
 pub fn correct(
     settings: &CalibratorSettings,
@@ -1244,50 +936,4 @@ fn flush_corrected(
         stale: last.t_ns - matrix_t_ns > settings.stale_after_ns,
         samples: std::mem::take(samples),
     }));
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn spot(t_s: i64, instrument: &str, pier: &str, x: f64) -> AbsoluteSpot {
-        let mut spot = AbsoluteSpot::new("DOU", instrument, t_s * NANOS_PER_SECOND, [x, 1.0, 2.0]);
-        spot.pier = pier.to_string();
-        // Finite throughout, so that the messages compare equal.
-        (spot.f, spot.d_deg, spot.i_deg) = (3.0, -1.5, 65.0);
-        spot.sigma = Some([0.1, 0.2, 0.3]);
-        spot
-    }
-
-    #[test]
-    fn kept_spots_give_back_the_messages_in_key_order_once_each() {
-        let spots = [
-            spot(30, "autodif", "A", 1.0),
-            spot(10, "diflux", "B", 2.0),
-            spot(20, "autodif", "A", 3.0),
-            spot(20, "autodif", "A", 0.5),
-            spot(40, "diflux", "", 4.0),
-        ];
-        let mut kept = KeptSpots::default();
-        for s in &spots {
-            kept.insert(s);
-        }
-        kept.insert(&spots[0]);
-        assert!(kept.contains(&spot_key(&spots[1])));
-        assert_eq!(kept.sources.len(), 3, "(instrument, pier) kept once each");
-        let mut expected: Vec<AbsoluteSpot> = spots.to_vec();
-        expected.sort_by_key(spot_key);
-        let back: Vec<AbsoluteSpot> = kept.to_messages("DOU").into_values().collect();
-        assert_eq!(back, expected);
-
-        kept.drop_until(20 * NANOS_PER_SECOND);
-        let times: Vec<i64> = kept
-            .spots
-            .iter()
-            .map(|s| s.t_ns / NANOS_PER_SECOND)
-            .collect();
-        assert_eq!(times, [30, 40]);
-        assert_eq!(kept.newest_ns(), Some(40 * NANOS_PER_SECOND));
-        assert!(!kept.contains(&spot_key(&spots[1])));
-    }
 }

@@ -1,6 +1,9 @@
 //! Input streams merged in data-time order, as `demo`, `run` and `replay` publish them, so that
-//! a fast variometer source can never race ahead of the spots and make them late.
+//! a fast variometer source can never race ahead of the spots and make them late; and the other
+//! arrival orders the lateness absorbs ([`spots_first`], [`spots_delayed`]), which the
+//! determinism checks feed and expect the in-order matrices from.
 
+use geomag_messages::time::NANOS_PER_SECOND;
 use geomag_messages::{AbsoluteSpot, VariometerBatch, VariometerSample};
 use std::iter::Peekable;
 
@@ -82,4 +85,47 @@ where
         batches: batches.into_iter().peekable(),
         spots: spots.into_iter().peekable(),
     }
+}
+
+/// Every spot first, then every batch, each stream in its own order: the spots early, as when
+/// the absolute node starts before the variometer's backlog arrives.
+pub fn spots_first(records: &[Record]) -> Vec<Record> {
+    let (spots, batches): (Vec<Record>, Vec<Record>) = records
+        .iter()
+        .cloned()
+        .partition(|r| matches!(r, Record::Spot(_)));
+    spots.into_iter().chain(batches).collect()
+}
+
+/// Each spot delayed by up to `max_delay_s` seconds of data (a fixed scatter over the spots),
+/// the batches in order: late spots within the lateness, some overtaking others.
+pub fn spots_delayed(records: &[Record], max_delay_s: usize) -> Vec<Record> {
+    let mut delayed: Vec<(i64, usize, Record)> = records
+        .iter()
+        .cloned()
+        .enumerate()
+        .map(|(i, r)| {
+            let delay_s = match r {
+                // 7919 is prime: the delays cover 0..max_delay_s without a pattern.
+                Record::Spot(_) => ((i * 7919) % max_delay_s.max(1)) as i64,
+                Record::Variometer(_) => 0,
+            };
+            (r.t_ns() + delay_s * NANOS_PER_SECOND, i, r)
+        })
+        .collect();
+    delayed.sort_by_key(|(t, i, _)| (*t, *i));
+    delayed.into_iter().map(|(_, _, r)| r).collect()
+}
+
+/// Several stations' records interleaved in data time (ties in the order of `feeds`), as one
+/// bus carries them.
+pub fn interleaved(feeds: impl IntoIterator<Item = Vec<Record>>) -> Vec<Record> {
+    let mut all: Vec<(i64, usize, Record)> = feeds
+        .into_iter()
+        .enumerate()
+        .flat_map(|(k, feed)| feed.into_iter().map(move |r| (r.t_ns(), k, r)))
+        .collect();
+    // A stable sort: each station's own order is kept among equal times.
+    all.sort_by_key(|(t, k, _)| (*t, *k));
+    all.into_iter().map(|(_, _, r)| r).collect()
 }

@@ -1,5 +1,5 @@
 //! The calibration fit: robust per-component least squares of paper Eq. 12, the refusal rule,
-//! and the offsets-only fallback (method.md).
+//! and the offsets-only fallback (README, "Concepts": "Refusal and fallback").
 
 use crate::baseline;
 use crate::decompose::decompose;
@@ -34,8 +34,8 @@ impl SpotPair {
     }
 }
 
-/// Settings of the fit, with the defaults of method.md.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Settings of the fit, with the defaults README's "Concepts" states.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct FitSettings {
     min_spots: usize,
     max_condition: f64,
@@ -423,8 +423,8 @@ fn weighted_means(pairs: &[&SpotPair]) -> [[f64; 3]; 3] {
     })
 }
 
-/// Fits the calibration to the spot pairs of a window (method.md, "Conditioning (revised)"
-/// and "Robust rule before counting").
+/// Fits the calibration to the spot pairs of a window (README, "Concepts": "Refusal and
+/// fallback" and "Robust rule, before counting").
 ///
 /// The robust rule runs first, on the full model wherever it can be fitted, and the kept
 /// spots are counted. The full model is published when at least `min_spots` are kept, the
@@ -701,7 +701,7 @@ fn offsets_on(
     })
 }
 
-/// While a baseline drift lasts (method.md, the monitor): an offsets-only fit's offsets
+/// While a baseline drift lasts (README, "Automatic control"): an offsets-only fit's offsets
 /// become, per component, a weighted line in time through the baselines `spot − M·v` of
 /// `pairs` (the few most recent spots), evaluated at `epoch_ns` and carrying its rate, so that
 /// the corrected field follows the drift between spots instead of lagging behind a mean. A

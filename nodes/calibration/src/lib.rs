@@ -12,7 +12,9 @@
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
 //! - [`feed`]: input streams merged in data-time order.
 //! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
-//! - [`calibrator`]: the calibration node's state machine (event time, lateness, window).
+//! - [`calibrator`]: the calibration node's state machine (event time, lateness, window);
+//!   `kept`: the spots a station keeps for sensors that appear later.
+//! - [`alerts`]: every alert's wording, from findings, silence, lateness, gaps and losses.
 //! - [`state`]: the node's persisted state (`--state DIR`): bytes in, bytes out, no I/O.
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
 //!
@@ -29,12 +31,14 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod alerts;
 pub mod baseline;
 pub mod calibrator;
 pub mod decompose;
 pub mod detection;
 pub mod feed;
 pub mod fit;
+mod kept;
 pub mod lsq;
 pub mod monitor;
 pub mod pairing;

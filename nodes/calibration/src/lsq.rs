@@ -115,7 +115,8 @@ pub fn prediction_std_error_at(covariance: &[[f64; 4]; 4], x: [f64; 3]) -> f64 {
     variance.max(0.0).sqrt()
 }
 
-/// The excursion uncertainty (method.md, "Conditioning (revised)"): the largest 1-σ
+/// The excursion uncertainty (README, "Concepts": "Two uncertainties of
+/// the corrected field"): the largest 1-σ
 /// uncertainty of the predicted component for an excursion of ±`excursion_nt` from `mean`
 /// along U, V or W.
 pub fn excursion_std_error(covariance: &[[f64; 4]; 4], mean: [f64; 3], excursion_nt: f64) -> f64 {

@@ -49,7 +49,7 @@ use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
 /// Thresholds of the monitor (see the module documentation).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MonitorSettings {
     /// Spots of the jump test; a jump is confirmed this many spots after it (default 3).
     pub jump_spots: usize,

@@ -2,6 +2,7 @@
 //! missing value by the nearest complete samples within the tolerance, and a guard against a
 //! variometer spike at the spot (a logger hit has high leverage in the fit).
 
+use crate::robust::median;
 use geomag_messages::time::NANOS_PER_SECOND;
 use geomag_messages::VariometerSample;
 
@@ -126,26 +127,11 @@ pub fn spike_deviation(samples: &[VariometerSample], t_ns: i64, value: &[f64; 3]
     worst
 }
 
-/// The median of finite values (reordering them).
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    }
-}
-
 /// The median spacing of a sample series (its nominal interval), or `None` for fewer than two
 /// samples.
 pub fn nominal_interval_ns(samples: &[VariometerSample]) -> Option<i64> {
     let mut steps: Vec<i64> = samples.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
-    if steps.is_empty() {
-        return None;
-    }
-    let middle = steps.len() / 2;
-    Some(*steps.select_nth_unstable(middle).1)
+    geomag_messages::time::median_step_ns(&mut steps)
 }
 
 #[cfg(test)]

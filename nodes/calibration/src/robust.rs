@@ -30,7 +30,7 @@ const MAD_TO_SIGMA: f64 = 1.4826;
 const MAX_ITERATIONS: usize = 50;
 
 /// Which robust rule the fit uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub enum RobustRule {
     /// Every spot is used.
     None,
@@ -72,7 +72,7 @@ impl FromStr for RobustRule {
 
 /// The median, by selection: the same value a full sort would give (the middle element, or
 /// the mean of the two middle ones), in linear time. Reorders `values`.
-fn median(values: &mut [f64]) -> f64 {
+pub(crate) fn median(values: &mut [f64]) -> f64 {
     let n = values.len();
     let (lower, middle, _) = values.select_nth_unstable_by(n / 2, f64::total_cmp);
     let middle = *middle;

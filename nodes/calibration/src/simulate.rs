@@ -8,6 +8,7 @@
 //! produced on its own and every run of a scenario gives the same bits.
 
 use crate::decompose::{compose, rx, ry, rz};
+use crate::feed::{batches, merged, Record};
 use crate::fit::SpotPair;
 use crate::pairing::interpolate;
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_HOUR, NANOS_PER_MINUTE, NANOS_PER_SECOND};
@@ -441,6 +442,21 @@ impl Scenario {
             f: f64::NAN,
             temperature_c: f64::NAN,
         }
+    }
+
+    /// The session as the source nodes publish it: batches of `batch` samples and the spots,
+    /// merged in data time.
+    pub fn records(&self, batch: usize) -> Vec<Record> {
+        merged(
+            batches(
+                self.variometer_samples(),
+                batch,
+                &self.station,
+                &self.sensor,
+            ),
+            self.spots(),
+        )
+        .collect()
     }
 
     /// The absolute spot values, in time order.

@@ -1,31 +1,15 @@
 //! The calibration node's state machine: event-time semantics, determinism, many stations.
 
-use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::feed::{batches, interleaved, merged, spots_delayed, spots_first, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::{codec, BaselineStatus, CalibrationMatrix, Model};
-
-fn feed(scenario: &Scenario, batch: usize) -> Vec<Record> {
-    merged(
-        batches(
-            scenario.variometer_samples(),
-            batch,
-            &scenario.station,
-            &scenario.sensor,
-        ),
-        scenario.spots(),
-    )
-    .collect()
-}
 
 fn run(records: impl IntoIterator<Item = Record>) -> (Calibrator, Vec<Output>) {
     let mut node = Calibrator::new(CalibratorSettings::default());
     let mut out = Vec::new();
     for record in records {
-        match record {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
+        node.on_record(record, &mut out);
     }
     node.flush(&mut out);
     (node, out)
@@ -60,7 +44,7 @@ fn two_days(seed: u64) -> Scenario {
 #[test]
 fn a_merged_session_publishes_full_matrices_and_a_corrected_field_near_the_truth() {
     let scenario = Scenario::paper_case(1);
-    let (node, out) = run(feed(&scenario, 60));
+    let (node, out) = run(scenario.records(60));
     let all = matrices(&out);
     let full: Vec<_> = all.iter().filter(|m| m.model == Model::Full).collect();
     assert!(full.len() >= 10, "{} full matrices", full.len());
@@ -116,44 +100,23 @@ fn a_merged_session_publishes_full_matrices_and_a_corrected_field_near_the_truth
 #[test]
 fn early_late_and_shuffled_spots_give_the_same_matrices() {
     let scenario = two_days(2);
-    let reference = matrix_bytes(&run(feed(&scenario, 60)).1);
+    let reference = matrix_bytes(&run(scenario.records(60)).1);
     assert!(reference.len() >= 10);
 
-    // Every spot first (early).
-    let spots: Vec<Record> = scenario.spots().into_iter().map(Record::Spot).collect();
-    let vario: Vec<Record> = batches(
-        scenario.variometer_samples(),
-        60,
-        &scenario.station,
-        &scenario.sensor,
-    )
-    .map(Record::Variometer)
-    .collect();
+    let in_order = scenario.records(60);
     assert_eq!(
-        matrix_bytes(&run(spots.iter().cloned().chain(vario.iter().cloned())).1),
+        matrix_bytes(&run(spots_first(&in_order)).1),
         reference,
         "spots early"
     );
-
-    // Each spot delayed by up to 10 min of data, and pairs of neighbours swapped.
-    let mut delayed: Vec<(i64, usize, Record)> = Vec::new();
-    for (i, r) in feed(&scenario, 60).into_iter().enumerate() {
-        let delay = if let Record::Spot(_) = r {
-            ((i * 7919) % 600) as i64 * 1_000_000_000
-        } else {
-            0
-        };
-        delayed.push((r.t_ns() + delay, i, r));
-    }
-    delayed.sort_by_key(|(t, i, _)| (*t, *i));
-    let late_within: Vec<Record> = delayed.into_iter().map(|(_, _, r)| r).collect();
+    // Each spot delayed by up to 10 min of data: some overtake others.
     assert_eq!(
-        matrix_bytes(&run(late_within).1),
+        matrix_bytes(&run(spots_delayed(&in_order, 600)).1),
         reference,
         "spots late within the lateness"
     );
 
-    let mut batch_sizes = feed(&scenario, 17);
+    let mut batch_sizes = scenario.records(17);
     batch_sizes.swap(3, 4);
     assert_eq!(
         matrix_bytes(&run(batch_sizes).1),
@@ -165,7 +128,7 @@ fn early_late_and_shuffled_spots_give_the_same_matrices() {
 #[test]
 fn a_spot_beyond_the_lateness_is_reported_and_skipped() {
     let scenario = two_days(3);
-    let mut records = feed(&scenario, 60);
+    let mut records = scenario.records(60);
     let index = records
         .iter()
         .position(|r| matches!(r, Record::Spot(_)))
@@ -203,15 +166,9 @@ fn three_stations_keep_separate_states() {
             s
         })
         .collect();
-    // Interleave the three feeds by data time.
-    let mut all: Vec<(i64, usize, Record)> = Vec::new();
-    for (k, s) in scenarios.iter().enumerate() {
-        all.extend(feed(s, 60).into_iter().map(|r| (r.t_ns(), k, r)));
-    }
-    all.sort_by_key(|(t, k, _)| (*t, *k));
-    let (node, out) = run(all.into_iter().map(|(_, _, r)| r));
+    let (node, out) = run(interleaved(scenarios.iter().map(|s| s.records(60))));
     for s in &scenarios {
-        let alone = matrix_bytes(&run(feed(s, 60)).1);
+        let alone = matrix_bytes(&run(s.records(60)).1);
         let together: Vec<Vec<u8>> = matrices(&out)
             .into_iter()
             .filter(|m| m.station == s.station)
@@ -227,9 +184,9 @@ fn three_stations_keep_separate_states() {
 #[test]
 fn garbage_samples_and_spots_are_counted_and_change_nothing() {
     let scenario = two_days(4);
-    let reference = matrix_bytes(&run(feed(&scenario, 60)).1);
+    let reference = matrix_bytes(&run(scenario.records(60)).1);
     let mut records = Vec::new();
-    for r in feed(&scenario, 60) {
+    for r in scenario.records(60) {
         if let Record::Variometer(b) = &r {
             // A duplicate of the batch (out of order) and a spot without values.
             records.push(r.clone());
@@ -271,7 +228,7 @@ fn spots_after_the_last_sample_are_uncovered_at_the_end() {
 #[test]
 fn nothing_is_corrected_before_the_first_matrix() {
     let scenario = two_days(6);
-    let (_, out) = run(feed(&scenario, 60));
+    let (_, out) = run(scenario.records(60));
     let first_matrix_t = matrices(&out)[0].t_ns;
     let first_corrected = out
         .iter()
@@ -287,16 +244,9 @@ fn nothing_is_corrected_before_the_first_matrix() {
     assert!(first_corrected.samples[0].t_ns > first_matrix_t);
 }
 
-fn give(node: &mut Calibrator, record: Record, out: &mut Vec<Output>) {
-    match record {
-        Record::Variometer(b) => node.on_variometer(b, out),
-        Record::Spot(s) => node.on_spot(s, out),
-    }
-}
-
 #[test]
 fn a_restored_node_continues_as_if_it_had_never_stopped() {
-    let records = feed(&two_days(7), 60);
+    let records = two_days(7).records(60);
     let (_, uninterrupted) = run(records.clone());
 
     // Stop a third of the way through; restart from the saved state, and deliver again the
@@ -305,13 +255,13 @@ fn a_restored_node_continues_as_if_it_had_never_stopped() {
     let mut node = Calibrator::new(CalibratorSettings::default());
     let mut out = Vec::new();
     for record in records[..stop].iter().cloned() {
-        give(&mut node, record, &mut out);
+        node.on_record(record, &mut out);
     }
     let saved = node.save_state();
     let mut restored = Calibrator::restore(CalibratorSettings::default(), &saved).unwrap();
     assert_eq!(restored.stats(), node.stats());
     for record in records[stop - 200..].iter().cloned() {
-        give(&mut restored, record, &mut out);
+        restored.on_record(record, &mut out);
     }
     restored.flush(&mut out);
     // Debug text, not `==`: the outputs hold NaN (no value), which is never equal to itself.
@@ -329,7 +279,7 @@ fn a_restored_node_continues_as_if_it_had_never_stopped() {
 
 #[test]
 fn a_state_is_refused_with_other_settings_or_damaged() {
-    let (node, _) = run(feed(&two_days(7), 60).into_iter().take(500));
+    let (node, _) = run(two_days(7).records(60).into_iter().take(500));
     let saved = node.save_state();
     let other = CalibratorSettings {
         lateness_ns: 2 * CalibratorSettings::default().lateness_ns,

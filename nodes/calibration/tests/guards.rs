@@ -1,5 +1,5 @@
-//! The science guards (method.md, "Conditioning (revised)", "Robust rule before counting",
-//! "Out-of-sample checks"), through the calibration node's own path: batches, pairing, the
+//! The science guards (README, "Concepts": "Refusal and fallback", "Robust rule, before
+//! counting", "Out-of-sample checks"), through the calibration node's own path: batches, pairing, the
 //! window, the robust rule, the determinacy rule.
 
 mod common;
@@ -431,7 +431,7 @@ fn innovations_see_a_gain_change_the_in_sample_baselines_cannot() {
 /// are those of the clean record.
 #[test]
 fn one_extra_sample_1_ms_after_another_changes_nothing() {
-    use geomag_calibration::feed::{batches, merged, Record};
+    use geomag_calibration::feed::{batches, merged};
     use geomag_calibration::{Calibrator, CalibratorSettings};
     let mut scenario = Scenario::paper_case(81);
     scenario.duration_ns = 2 * NANOS_PER_DAY;
@@ -448,10 +448,7 @@ fn one_extra_sample_1_ms_after_another_changes_nothing() {
             batches(samples, 60, &scenario.station, &scenario.sensor),
             spots.clone(),
         ) {
-            match record {
-                Record::Variometer(b) => node.on_variometer(b, &mut out),
-                Record::Spot(s) => node.on_spot(s, &mut out),
-            }
+            node.on_record(record, &mut out);
         }
         node.flush(&mut out);
         (

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{alerts, matrices, run, worst_error_after};
-use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::simulate::{Scenario, Tilt};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::time::{Iso, NANOS_PER_DAY, NANOS_PER_HOUR, NANOS_PER_MINUTE};
@@ -179,10 +179,7 @@ fn a_silent_absolute_stream_is_alerted_in_event_time_and_clears() {
         batches(samples, 60, &scenario.station, &scenario.sensor),
         spots,
     ) {
-        match record {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
+        node.on_record(record, &mut out);
     }
     let silent = alerts(&out, AlertKind::Silent);
     assert_eq!(silent.len(), 2, "raised and cleared: {silent:#?}");

@@ -1,4 +1,4 @@
-//! Real records at the calibration node (method.md, "Pairing on real records"): the glitches a
+//! Real records at the calibration node (README, "Concepts": "Pairing"): the glitches a
 //! logger makes, fed at 1 Hz through the node as the bus delivers them.
 //!
 //! Glitches that carry no information (a duplicated time, one sample 1 ms after another, a
@@ -10,7 +10,7 @@
 mod common;
 
 use common::{alerts, matrices};
-use geomag_calibration::feed::{batches, merged, Record};
+use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
@@ -38,10 +38,7 @@ fn run(scenario: &Scenario, samples: Vec<VariometerSample>) -> Outcome {
         batches(samples, 60, &scenario.station, &scenario.sensor),
         scenario.spots(),
     ) {
-        match record {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
+        node.on_record(record, &mut out);
     }
     node.flush(&mut out);
     Outcome {

@@ -1,4 +1,4 @@
-//! The two CSV inputs (architecture.md, "Input files"), read and written with the `csv` crate.
+//! The two CSV inputs (README, "Input files"), read and written with the `csv` crate.
 //!
 //! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature`; empty, `NaN`, 99999 or
 //!   88888 = missing.

@@ -183,11 +183,7 @@ impl IagaFile {
     /// The sampling interval: the median step between rows, or `None` for one row.
     pub fn interval_ns(&self) -> Option<i64> {
         let mut steps: Vec<i64> = self.times_ns.windows(2).map(|w| w[1] - w[0]).collect();
-        if steps.is_empty() {
-            return None;
-        }
-        let middle = steps.len() / 2;
-        Some(*steps.select_nth_unstable(middle).1)
+        geomag_messages::time::median_step_ns(&mut steps)
     }
 
     /// What the fourth column holds.

@@ -12,6 +12,19 @@ use std::fmt::Write as _;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+/// Flags of `geomag export`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExportFlags {
+    /// The recording.
+    pub file: PathBuf,
+    /// json-mcap, csv or iaga2002.
+    #[arg(long)]
+    pub format: Format,
+    /// Output file (json-mcap) or directory (csv, iaga2002).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
 /// Export formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
@@ -35,18 +48,6 @@ impl std::str::FromStr for Format {
             )),
         }
     }
-}
-
-fn to_json(message: &AnyMessage) -> Result<Value> {
-    Ok(match message {
-        AnyMessage::VariometerBatch(m) => serde_json::to_value(m)?,
-        AnyMessage::AbsoluteSpot(m) => serde_json::to_value(m)?,
-        AnyMessage::CalibrationMatrix(m) => serde_json::to_value(m)?,
-        AnyMessage::BaselinePoint(m) => serde_json::to_value(m)?,
-        AnyMessage::Diagnostic(m) => serde_json::to_value(m)?,
-        AnyMessage::CorrectedBatch(m) => serde_json::to_value(m)?,
-        AnyMessage::Alert(m) => serde_json::to_value(m)?,
-    })
 }
 
 /// A JSON Schema describing the shape of a value (numbers may be null: NaN in the source).
@@ -79,7 +80,7 @@ fn write_json_mcap(messages: &[Recorded], out: &Path, bar: &indicatif::ProgressB
     for (sequence, m) in messages.iter().enumerate() {
         let message = AnyMessage::decode(&m.schema, &m.payload)
             .with_context(|| format!("{} at {}", m.key, Iso(m.log_time_ns)))?;
-        let value = to_json(&message)?;
+        let value = serde_json::to_value(&message)?;
         let channel = match channels.get(&m.key) {
             Some(id) => *id,
             None => {

@@ -2,7 +2,6 @@
 //! line. Bars are drawn only when stderr is a terminal; otherwise they are hidden, so logs and
 //! CI output stay clean.
 
-use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::Duration;
@@ -21,21 +20,6 @@ pub fn bar(len: u64, what: &str, unit: &str) -> ProgressBar {
     }
     bar.set_prefix(what.to_string());
     bar
-}
-
-/// Default interval of the nodes' status line.
-pub const STATUS_EVERY: &str = "60s";
-
-/// Parses `--status-every`: a duration (`30s`, `5m`), or `0`/`off` for no status line.
-///
-/// # Errors
-/// Not a duration.
-pub fn parse_status_every(text: &str) -> Result<Option<Duration>> {
-    if text == "0" || text == "off" {
-        return Ok(None);
-    }
-    let ns = geomag_messages::time::parse_duration(text).context("--status-every")?;
-    Ok((ns > 0).then(|| Duration::from_nanos(ns as u64)))
 }
 
 /// An interval ticking every `every` from one period from now (never when `None`).

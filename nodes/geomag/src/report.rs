@@ -1,6 +1,7 @@
 //! The short report `demo` and `run` print: every number with its unit.
 
-use crate::jobs::{FinalStatus, RunOutcome};
+use crate::jobs::RunOutcome;
+use crate::outputs::baselines_csv::FinalStatus;
 use geomag_calibration::decompose::std_errors;
 use geomag_messages::{BaselineStatus, Decomposition, Model};
 use std::fmt::Write as _;

@@ -1,294 +1,283 @@
-//! `--settings FILE.toml`: node settings from a file, one table per command, overridden by
-//! flags.
+//! `--settings FILE.toml`: a command's flags from a file, one table per command, overridden by
+//! the command line.
 //!
-//! Each key of a table is the long flag of that command with `_` for `-` (`min_spots` for
-//! `--min-spots`); its value is checked by the same parser as the flag. A key
-//! the command does not know, or a value of the wrong type, is an error naming the file, line
-//! and column. The file's values are placed before the command line's own flags, so a flag
-//! given on the command line wins; a repeatable flag (`--keys`, `--remap`, `--variometer`, `--absolutes`) given on the command
-//! line replaces the file's list.
+//! The keys are derived from the commands' own flag declarations: each key of `[command]` is
+//! one of that command's long flags with `_` for `-` (`min_spots` for `--min-spots`), the bus
+//! flags included on the commands that open a bus. A value is checked by the flag's own parser.
+//! An unknown table or key, or a refused value, is an error naming the file, line and column.
+//! The file's flags are placed before the command line's, so a flag given on the command line
+//! wins; a repeatable flag (`--keys`, `--variometer`, …) given on the command line replaces
+//! the file's list.
 //!
 //! ```toml
 //! [calibrate]
 //! stations = "DOU"
 //! window = "4d"
-//! lateness = "15m"
-//! robust = "tukey"
 //! min_spots = 24
 //! max_field_uncertainty = 0.5   # nT
 //! ```
 
-use anyhow::{bail, Context, Result};
-use serde::Deserialize;
+use crate::cli::{Cli, ParseFailure};
+use anyhow::{anyhow, Context, Result};
+use clap::parser::ValueSource;
+use clap::{ArgAction, ArgMatches, CommandFactory, Parser};
 use std::ffi::OsString;
-use std::path::Path;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::de::{DeTable, DeValue};
 
-/// Keys of `[calibrate]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)] // Read for validation; the values reach the flags through `to_flags`.
-struct Calibrate {
-    stations: Option<String>,
-    window: Option<String>,
-    lateness: Option<String>,
-    stale_after: Option<String>,
-    robust: Option<String>,
-    min_spots: Option<u64>,
-    max_field_uncertainty: Option<f64>,
-    excursion: Option<f64>,
-    max_excursion_uncertainty: Option<f64>,
-    max_condition: Option<f64>,
-    pier_correction: Option<f64>,
-    gap_alert: Option<String>,
-    overflow: Option<String>,
-}
+/// Flags no settings file sets: the file itself, and clap's own.
+const NOT_KEYS: [&str; 3] = ["settings", "help", "version"];
 
-/// A key that takes one value or a list (a repeatable flag).
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-#[allow(dead_code)]
-enum OneOrMany {
-    One(String),
-    Many(Vec<String>),
-}
-
-/// Keys of `[run]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Run {
-    variometer: Option<OneOrMany>,
-    absolutes: Option<OneOrMany>,
-    reference: Option<String>,
-    out: Option<String>,
-    window: Option<String>,
-    adopt: Option<String>,
-    station: Option<String>,
-    sensor: Option<String>,
-    record: Option<String>,
-    station_name: Option<String>,
-    latitude: Option<String>,
-    longitude: Option<String>,
-    elevation: Option<String>,
-    robust: Option<String>,
-    min_spots: Option<u64>,
-    max_field_uncertainty: Option<f64>,
-    excursion: Option<f64>,
-    max_excursion_uncertainty: Option<f64>,
-    max_condition: Option<f64>,
-    pier_correction: Option<f64>,
-    gap_alert: Option<String>,
-    strict: Option<bool>,
-}
-
-/// Keys of `[record]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Record {
-    out: Option<String>,
-    keys: Option<Vec<String>>,
-    split_size: Option<String>,
-    split_duration: Option<String>,
-    overflow: Option<String>,
-}
-
-/// Keys of `[variometer]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Variometer {
-    source: Option<String>,
-    station: Option<String>,
-    sensor: Option<String>,
-    pace: Option<String>,
-    batch: Option<u64>,
-}
-
-/// Keys of `[absolute]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Absolute {
-    source: Option<String>,
-    station: Option<String>,
-    instrument: Option<String>,
-    pace: Option<String>,
-}
-
-/// Keys of `[replay]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Replay {
-    rate: Option<String>,
-    start: Option<String>,
-    end: Option<String>,
-    keys: Option<Vec<String>>,
-    #[serde(rename = "loop")]
-    looped: Option<bool>,
-    remap: Option<Vec<String>>,
-}
-
-/// Keys of `[demo]`.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct Demo {
-    out: Option<String>,
-    seed: Option<u64>,
-    days: Option<i64>,
-    record: Option<String>,
-}
-
-/// The whole file: one optional table per command.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct SettingsFile {
-    calibrate: Option<Calibrate>,
-    run: Option<Run>,
-    record: Option<Record>,
-    variometer: Option<Variometer>,
-    absolute: Option<Absolute>,
-    replay: Option<Replay>,
-    demo: Option<Demo>,
-}
-
-/// Commands a settings file has a table for.
-pub const COMMANDS: [&str; 7] = [
-    "calibrate",
-    "run",
-    "record",
-    "variometer",
-    "absolute",
-    "replay",
-    "demo",
-];
-
-/// Flags that may be repeated: the command line's occurrences replace the file's list.
-const REPEATABLE: [&str; 4] = ["keys", "remap", "variometer", "absolutes"];
-
-/// The flags a settings file gives `command`, in key order: `--key value` pairs (`--key`
-/// alone for a `true` switch; a list repeats its flag).
+/// The command line with the settings file's flags inserted right after the subcommand, when
+/// it names a `--settings FILE`; unchanged otherwise.
 ///
 /// # Errors
-/// TOML syntax, an unknown table or key, or a value of the wrong type: the message names the
-/// file, line and column.
-pub fn flags_for(path: &Path, text: &str, command: &str) -> Result<Vec<(String, Vec<String>)>> {
-    let checked: Result<SettingsFile, _> = toml::from_str(text);
-    if let Err(e) = checked {
-        bail!("{}: {}", path.display(), locate(text, &e));
+/// [`ParseFailure::Clap`] for a command line clap refuses; [`ParseFailure::Settings`] when the
+/// file cannot be read or one of its keys or values is refused.
+pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ParseFailure> {
+    // Required flags may come from the file: find the file and the command with them relaxed.
+    let matches = match relaxed(Cli::command()).try_get_matches_from(&args) {
+        Ok(matches) => matches,
+        Err(_) => {
+            return Err(ParseFailure::Clap(
+                Cli::try_parse_from(&args).err().unwrap_or_else(|| {
+                    clap::Error::raw(clap::error::ErrorKind::InvalidValue, "unparsable")
+                }),
+            ))
+        }
+    };
+    let Some((name, given)) = matches.subcommand() else {
+        return Ok(args);
+    };
+    let Some(path) = given.get_one::<PathBuf>("settings").cloned() else {
+        return Ok(args);
+    };
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))
+        .map_err(ParseFailure::Settings)?;
+    let flags = flags_for(&path, &text, name, given).map_err(ParseFailure::Settings)?;
+    let position = args
+        .iter()
+        .skip(1)
+        .position(|a| a == name)
+        .map_or(args.len(), |i| i + 2);
+    let mut out = args;
+    out.splice(position..position, flags);
+    Ok(out)
+}
+
+/// Every command's arguments made optional, so that a command line leaving a required flag to
+/// the settings file still parses far enough to find the file.
+fn relaxed(command: clap::Command) -> clap::Command {
+    let names: Vec<String> = command
+        .get_subcommands()
+        .map(|s| s.get_name().to_string())
+        .collect();
+    let mut command = command.mut_args(|a| a.required(false));
+    for name in names {
+        command = command.mut_subcommand(name, relaxed);
     }
-    let table: toml::Table = toml::from_str(text).with_context(|| format!("{}", path.display()))?;
-    let Some(section) = table.get(command) else {
-        return Ok(Vec::new());
+    command
+}
+
+/// The flags the settings file gives command `name`, as `--flag=value` words in key order.
+/// `given` holds what the command line set (its repeatable flags replace the file's lists).
+///
+/// # Errors
+/// TOML syntax, an unknown table or key, or a refused value: the message names the file, line
+/// and column.
+pub fn flags_for(path: &Path, text: &str, name: &str, given: &ArgMatches) -> Result<Vec<OsString>> {
+    let at = |span: Range<usize>, message: String| {
+        anyhow!(
+            "{}: {}: {message}",
+            path.display(),
+            locate(text, span.start)
+        )
     };
-    let Some(section) = section.as_table() else {
-        bail!("{}: [{command}] must be a table", path.display());
-    };
+    let document = DeTable::parse(text).map_err(|e| {
+        at(
+            e.span().unwrap_or(0..0),
+            e.message().trim().trim_end_matches('.').to_string(),
+        )
+    })?;
+    let mut cli = Cli::command();
+    cli.build();
+    let commands: Vec<&str> = cli.get_subcommands().map(|c| c.get_name()).collect();
     let mut flags = Vec::new();
-    for (key, value) in section {
-        let flag = key.replace('_', "-");
-        let values = match value {
-            toml::Value::String(s) => vec![s.clone()],
-            toml::Value::Integer(i) => vec![i.to_string()],
-            toml::Value::Float(f) => vec![f.to_string()],
-            toml::Value::Boolean(true) => Vec::new(),
-            toml::Value::Boolean(false) => continue,
-            toml::Value::Array(items) => items
-                .iter()
-                .map(|v| v.as_str().map_or_else(|| v.to_string(), str::to_string))
-                .collect(),
-            other => bail!(
-                "{}: [{command}] {key}: unsupported value {other}",
-                path.display()
-            ),
+    // Every table is checked, so that a mistake shows on any command's first start.
+    for (table, section) in document.get_ref() {
+        let table_name = table.get_ref().as_ref();
+        let Some(command) = cli.find_subcommand(table_name) else {
+            return Err(at(
+                table.span(),
+                format!(
+                    "unknown table `[{table_name}]`, expected one of {}",
+                    commands.join(", ")
+                ),
+            ));
         };
-        flags.push((flag, values));
+        let DeValue::Table(section) = section.get_ref() else {
+            return Err(at(
+                section.span(),
+                format!("[{table_name}] must be a table"),
+            ));
+        };
+        let own = table_name == name;
+        let section_flags = command_flags(command, section, own.then_some(given), &at)?;
+        if own {
+            flags = section_flags;
+        }
     }
     Ok(flags)
 }
 
-/// A TOML error with its line and column (1-based), from its span.
-fn locate(text: &str, e: &toml::de::Error) -> String {
-    let message = e.message().trim().to_string();
-    match e.span() {
-        Some(span) => {
-            let before = &text[..span.start.min(text.len())];
-            let line = before.matches('\n').count() + 1;
-            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-            format!("line {line}, column {column}: {message}")
+/// The flags of one command's table; `given` (for the command being run) holds what the
+/// command line set.
+fn command_flags(
+    command: &clap::Command,
+    section: &DeTable,
+    given: Option<&ArgMatches>,
+    at: &dyn Fn(Range<usize>, String) -> anyhow::Error,
+) -> Result<Vec<OsString>> {
+    let name = command.get_name();
+    let keys: Vec<&clap::Arg> = command
+        .get_arguments()
+        .filter(|a| a.get_long().is_some_and(|l| !NOT_KEYS.contains(&l)))
+        .collect();
+    let mut flags = Vec::new();
+    for (key, value) in section {
+        let long = key.get_ref().replace('_', "-");
+        let Some(arg) = keys.iter().find(|a| a.get_long() == Some(long.as_str())) else {
+            let expected: Vec<String> = keys
+                .iter()
+                .filter_map(|a| a.get_long())
+                .map(|l| l.replace('-', "_"))
+                .collect();
+            return Err(at(
+                key.span(),
+                format!(
+                    "unknown field `{}` for [{name}], expected one of {}",
+                    key.get_ref(),
+                    expected.join(", ")
+                ),
+            ));
+        };
+        let refuse = |span: Range<usize>, why: String| {
+            at(span, format!("[{name}] {}: {why}", key.get_ref()))
+        };
+        match arg.get_action() {
+            ArgAction::SetTrue => match value.get_ref() {
+                DeValue::Boolean(true) => flags.push(OsString::from(format!("--{long}"))),
+                DeValue::Boolean(false) => {}
+                other => {
+                    return Err(refuse(
+                        value.span(),
+                        format!("expected true or false, got a {}", other.type_str()),
+                    ))
+                }
+            },
+            action => {
+                let repeatable = matches!(action, ArgAction::Append);
+                let on_command_line = given.is_some_and(|g| {
+                    g.value_source(arg.get_id().as_str()) == Some(ValueSource::CommandLine)
+                });
+                let items: Vec<&toml::Spanned<DeValue>> = match value.get_ref() {
+                    DeValue::Array(items) if repeatable => items.iter().collect(),
+                    DeValue::Array(_) => {
+                        return Err(refuse(
+                            value.span(),
+                            format!("--{long} takes one value, not a list"),
+                        ))
+                    }
+                    _ => vec![value],
+                };
+                for item in items {
+                    let text = scalar(item.get_ref()).map_err(|e| refuse(item.span(), e))?;
+                    check_value(arg, &long, &text).map_err(|e| refuse(item.span(), e))?;
+                    if !(repeatable && on_command_line) {
+                        flags.push(OsString::from(format!("--{long}={text}")));
+                    }
+                }
+            }
         }
-        None => message,
+    }
+    Ok(flags)
+}
+
+/// Whether the flag's own parser takes `text`: the flag alone in a command of its own.
+fn check_value(arg: &clap::Arg, long: &str, text: &str) -> Result<(), String> {
+    clap::Command::new("settings")
+        .no_binary_name(true)
+        .arg(arg.clone().required(false))
+        .try_get_matches_from([format!("--{long}={text}")])
+        .map(drop)
+        .map_err(|e| clap_message(&e))
+}
+
+/// A TOML scalar as the text a flag would be given.
+fn scalar(value: &DeValue) -> Result<String, String> {
+    match value {
+        DeValue::String(s) => Ok(s.to_string()),
+        DeValue::Integer(i) => i64::from_str_radix(&i.as_str().replace('_', ""), i.radix())
+            .map(|i| i.to_string())
+            .map_err(|e| format!("integer {i}: {e}")),
+        DeValue::Float(f) => Ok(f.as_str().replace('_', "")),
+        other => Err(format!(
+            "expected a string or a number, got a {}",
+            other.type_str()
+        )),
     }
 }
 
-/// The command line with the settings file's flags inserted right after the subcommand, when
-/// the command line names a `--settings FILE`; unchanged otherwise.
-///
-/// # Errors
-/// The file cannot be read, or [`flags_for`] refuses it.
-pub fn expand(args: Vec<OsString>, command: &str, file: Option<&Path>) -> Result<Vec<OsString>> {
-    let Some(path) = file else {
-        return Ok(args);
-    };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("--settings: cannot read {}", path.display()))?;
-    let flags = flags_for(path, &text, command)?;
-    let Some(position) = args.iter().position(|a| a == command) else {
-        return Ok(args);
-    };
-    let given = |flag: &str| {
-        let long = format!("--{flag}");
-        args.iter().any(|a| {
-            a.to_str()
-                .is_some_and(|a| a == long || a.starts_with(&format!("{long}=")))
-        })
-    };
-    let mut inserted = Vec::new();
-    for (flag, values) in flags {
-        if REPEATABLE.contains(&flag.as_str()) && given(&flag) {
-            continue;
-        }
-        if values.is_empty() {
-            inserted.push(OsString::from(format!("--{flag}")));
-        }
-        for value in values {
-            inserted.push(OsString::from(format!("--{flag}={value}")));
-        }
-    }
-    let mut out = args;
-    out.splice(position + 1..position + 1, inserted);
-    Ok(out)
+/// The first paragraph of a clap error, without its `error: ` prefix.
+fn clap_message(e: &clap::Error) -> String {
+    let text = e.to_string();
+    let text = text.trim().trim_start_matches("error: ");
+    text.split("\n\n").next().unwrap_or(text).trim().to_string()
+}
+
+/// `line L, column C` (1-based) of a byte offset.
+fn locate(text: &str, offset: usize) -> String {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = before[line_start..].chars().count() + 1;
+    format!("line {line}, column {column}")
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn args(list: &[&str]) -> Vec<OsString> {
+    fn os(list: &[&str]) -> Vec<OsString> {
         list.iter().map(OsString::from).collect()
+    }
+
+    fn expand_with(text: &str, args: &[&str]) -> Result<Vec<OsString>, String> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, text).unwrap();
+        let mut argv = os(args);
+        argv.extend(os(&["--settings", path.to_str().unwrap()]));
+        expand(argv)
+            .map(|mut a| {
+                a.truncate(a.len() - 2);
+                a
+            })
+            .map_err(|e| match e {
+                ParseFailure::Clap(e) => e.to_string(),
+                ParseFailure::Settings(e) => format!("{e:#}"),
+            })
     }
 
     #[test]
     fn file_flags_go_before_the_command_lines_own() {
-        let dir = tempdir();
-        let path = dir.join("s.toml");
-        std::fs::write(
-            &path,
-            "[calibrate]\nwindow = \"2d\"\nmin_spots = 12\nmax_condition = 500.5\n\n[record]\nkeys = [\"a/**\", \"b/**\"]\n",
-        )
-        .unwrap();
-        let out = expand(
-            args(&["geomag", "calibrate", "--window", "1d"]),
-            "calibrate",
-            Some(&path),
-        )
-        .unwrap();
+        let text = "[calibrate]\nwindow = \"2d\"\nmin_spots = 12\nmax_condition = 500.5\n\n[record]\nkeys = [\"a/**\", \"b/**\"]\n";
+        let out = expand_with(text, &["geomag", "calibrate", "--window", "1d"]).unwrap();
         assert_eq!(
             out,
-            args(&[
+            os(&[
                 "geomag",
                 "calibrate",
                 "--max-condition=500.5",
@@ -298,54 +287,70 @@ mod tests {
                 "1d"
             ])
         );
-        let out = expand(args(&["geomag", "record"]), "record", Some(&path)).unwrap();
+        let out = expand_with(text, &["geomag", "record", "--out", "x.mcap"]).unwrap();
         assert_eq!(
             out,
-            args(&["geomag", "record", "--keys=a/**", "--keys=b/**"])
+            os(&[
+                "geomag",
+                "record",
+                "--keys=a/**",
+                "--keys=b/**",
+                "--out",
+                "x.mcap"
+            ])
         );
-        let out = expand(
-            args(&["geomag", "record", "--keys", "c/**"]),
-            "record",
-            Some(&path),
-        )
-        .unwrap();
-        assert_eq!(out, args(&["geomag", "record", "--keys", "c/**"]));
-        std::fs::remove_dir_all(dir).unwrap();
+        let out = expand_with(text, &["geomag", "record", "--out", "x", "--keys", "c/**"]).unwrap();
+        assert_eq!(
+            out,
+            os(&["geomag", "record", "--out", "x", "--keys", "c/**"])
+        );
     }
 
     #[test]
-    fn unknown_keys_and_wrong_types_name_line_and_column() {
-        let path = Path::new("site.toml");
-        let err = flags_for(
-            path,
-            "[calibrate]\nwindow = \"4d\"\nwindwo = \"1d\"\n",
-            "calibrate",
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(err.starts_with("site.toml: line 3, column 1:"), "{err}");
-        assert!(err.contains("windwo"), "{err}");
-        let err = flags_for(path, "[calibrate]\nmin_spots = \"many\"\n", "calibrate")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("line 2"), "{err}");
-        let err = flags_for(path, "[calibrat]\n", "calibrate")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("line 1") && err.contains("calibrat"), "{err}");
-        let err = flags_for(path, "[calibrate\n", "calibrate")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("line 1"), "{err}");
+    fn a_required_flag_may_come_from_the_file() {
+        let out = expand_with("[record]\nout = \"x.mcap\"\n", &["geomag", "record"]).unwrap();
+        assert_eq!(out, os(&["geomag", "record", "--out=x.mcap"]));
     }
 
-    fn tempdir() -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!(
-            "geomag-settings-{}-{:?}",
-            std::process::id(),
-            std::thread::current().id()
-        ));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
+    #[test]
+    fn unknown_keys_and_refused_values_name_line_and_column() {
+        let err = expand_with(
+            "[calibrate]\nwindow = \"4d\"\nwindwo = \"1d\"\n",
+            &["geomag", "calibrate"],
+        )
+        .unwrap_err();
+        assert!(
+            err.contains("s.toml: line 3, column 1: unknown field `windwo`"),
+            "{err}"
+        );
+        let err = expand_with(
+            "[calibrate]\nmin_spots = \"many\"\n",
+            &["geomag", "calibrate"],
+        )
+        .unwrap_err();
+        assert!(
+            err.contains(
+                "line 2, column 13: [calibrate] min_spots: invalid value 'many' for '--min-spots"
+            ),
+            "{err}"
+        );
+        let err =
+            expand_with("[calibrate]\nstrict = true\n", &["geomag", "calibrate"]).unwrap_err();
+        assert!(err.contains("unknown field `strict`"), "{err}");
+        let err = expand_with("[run]\nstrict = \"yes\"\n", &["geomag", "calibrate"]).unwrap_err();
+        assert!(
+            err.contains("line 2, column 10: [run] strict: expected true or false"),
+            "every table is checked, not only the command's: {err}"
+        );
+        let err =
+            expand_with("[calibrate]\nwindow = [\"4d\"]\n", &["geomag", "calibrate"]).unwrap_err();
+        assert!(err.contains("takes one value"), "{err}");
+        let err = expand_with("[calibrat]\n", &["geomag", "calibrate"]).unwrap_err();
+        assert!(
+            err.contains("line 1, column 2: unknown table `[calibrat]`"),
+            "{err}"
+        );
+        let err = expand_with("[calibrate\n", &["geomag", "calibrate"]).unwrap_err();
+        assert!(err.contains("line 1"), "{err}");
     }
 }

@@ -13,7 +13,7 @@ use geomag_messages::{AbsoluteSpot, VariometerSample};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-/// The station id of a file that names none (architecture.md: "else XXX").
+/// The station id of a file that names none (README, "Input files").
 pub const UNKNOWN_STATION: &str = "XXX";
 
 /// Where variometer samples come from.
@@ -481,28 +481,4 @@ pub fn scenario(seed: u64, station: &str, sensor: &str, instrument: &str) -> Sce
     s.sensor = sensor.to_string();
     s.instrument = instrument.to_string();
     s
-}
-
-/// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, X, Y,
-/// Z)` in time order.
-///
-/// # Errors
-/// The directory cannot be read, holds no `.sec`/`.min` file, or a file is malformed.
-pub fn load_corrected_dir(dir: &Path) -> Result<Vec<(i64, [f64; 3])>> {
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot read {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "sec" || x == "min"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("{}: no IAGA-2002 file (.sec, .min)", dir.display());
-    }
-    let mut rows = Vec::new();
-    for path in files {
-        let series = load_variometer_file(&path, None, "corrected", Strictness::Strict)?;
-        rows.extend(series.samples.iter().map(|s| (s.t_ns, s.uvw)));
-    }
-    rows.sort_by_key(|r| r.0);
-    Ok(rows)
 }

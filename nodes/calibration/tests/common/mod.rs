@@ -35,10 +35,7 @@ pub fn run_with(scenario: &Scenario, settings: CalibratorSettings) -> Vec<Output
     let mut node = Calibrator::new(settings);
     let mut out = Vec::new();
     for record in feed(scenario) {
-        match record {
-            Record::Variometer(b) => node.on_variometer(b, &mut out),
-            Record::Spot(s) => node.on_spot(s, &mut out),
-        }
+        node.on_record(record, &mut out);
     }
     node.flush(&mut out);
     out

@@ -2,12 +2,21 @@
 //! case study, simulated) and `correct` (apply a known calibration). All nodes run in one
 //! process on the embedded bus.
 
-use crate::calibrate::{self, CalibrateConfig, Report};
-use crate::calibration_file::{self, AppliedCalibration, CalibrationFile, ReferenceComparison};
-use crate::corrected::{self, StationInfo};
-use crate::feeder::{self, Pace};
+mod commands;
+
+pub use commands::{
+    correct_files, demo, run_files, CorrectFlags, DemoFlags, RunFlags, StationFlags,
+};
+
+use crate::node::calibrate::{self, CalibrateConfig, Report};
+use crate::node::feeder::{self, Pace};
+use crate::node::record::{self, RecordConfig};
+use crate::outputs::baselines_csv::{self, BaselineRow, FinalStatus};
+use crate::outputs::calibration_json::{AppliedCalibration, CalibrationFile, ReferenceComparison};
+use crate::outputs::corrected::{self, StationInfo};
+use crate::outputs::{quality_csv, Staging};
+use crate::outputs::{BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, PLOTS_DIR, QUALITY_CSV};
 use crate::plot;
-use crate::recording::{self, RecordConfig};
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
@@ -17,79 +26,15 @@ use geomag_calibration::{
     PiecewiseBaseline,
 };
 use geomag_messages::keys::CalibrationStream;
-use geomag_messages::time::format_iso;
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
     Diagnostic, Model, Topic, VariometerSample,
 };
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Samples per published batch in the jobs (well under the lateness at 1 Hz).
 pub const JOB_BATCH: usize = 60;
-
-/// A staging directory inside the output directory: outputs appear in place only when the
-/// whole job succeeded.
-pub struct Staging {
-    out: PathBuf,
-    dir: PathBuf,
-    committed: bool,
-}
-
-impl Staging {
-    /// Creates `out` if needed and a fresh staging directory inside it.
-    ///
-    /// # Errors
-    /// I/O errors, naming the directory.
-    pub fn new(out: &Path) -> Result<Staging> {
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-        let dir = out.join(format!(".geomag-partial-{}", std::process::id()));
-        if dir.exists() {
-            std::fs::remove_dir_all(&dir)
-                .with_context(|| format!("cannot clear {}", dir.display()))?;
-        }
-        std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        Ok(Staging {
-            out: out.to_path_buf(),
-            dir,
-            committed: false,
-        })
-    }
-
-    /// Where to write a staged output.
-    pub fn path(&self, name: &str) -> PathBuf {
-        self.dir.join(name)
-    }
-
-    /// Moves every staged output into place (replacing older ones of the same name).
-    ///
-    /// # Errors
-    /// I/O errors, naming the file.
-    pub fn commit(mut self) -> Result<()> {
-        for entry in std::fs::read_dir(&self.dir)? {
-            let entry = entry?;
-            let target = self.out.join(entry.file_name());
-            if target.is_dir() {
-                std::fs::remove_dir_all(&target)
-                    .with_context(|| format!("cannot replace {}", target.display()))?;
-            }
-            std::fs::rename(entry.path(), &target)
-                .with_context(|| format!("cannot move {} into place", target.display()))?;
-        }
-        std::fs::remove_dir(&self.dir)?;
-        self.committed = true;
-        Ok(())
-    }
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        if !self.committed {
-            let _ = std::fs::remove_dir_all(&self.dir);
-        }
-    }
-}
 
 /// Settings of a run.
 #[derive(Debug, Clone)]
@@ -181,7 +126,7 @@ async fn calibrate_on_embedded_bus(
                 status_every: None,
                 retention: Retention::default(),
             };
-            Some(recording::start_embedded(&session, config).await?)
+            Some(record::start_embedded(&session, config).await?)
         }
         None => None,
     };
@@ -317,114 +262,6 @@ fn baseline_breaks(
     breaks.sort_unstable();
     breaks.dedup();
     breaks
-}
-
-/// `quality.csv`: the INTERMAGNET checks of each UTC day.
-fn quality_csv(days: &[DailyQuality]) -> String {
-    let mut out = String::from(
-        "date,spots,scatter_x_nt,scatter_y_nt,scatter_z_nt,max_dev_x_nt,max_dev_y_nt,max_dev_z_nt,within_2.5nt_1s,within_5nt_1min\n",
-    );
-    for d in days {
-        let [sx, sy, sz] = d.scatter_nt;
-        let [mx, my, mz] = d.max_deviation_nt;
-        let pass = |ok: bool| if ok { "pass" } else { "fail" };
-        out.push_str(&format!(
-            "{},{},{sx:.3},{sy:.3},{sz:.3},{mx:.3},{my:.3},{mz:.3},{},{}\n",
-            &format_iso(d.day_ns)[..10],
-            d.spots,
-            pass(d.within(baseline::ONE_SECOND_LIMIT_NT)),
-            pass(d.within(baseline::ONE_MINUTE_LIMIT_NT))
-        ));
-    }
-    out
-}
-
-/// What the final fit of a run makes of a spot (baselines.csv `final_status`; calibration.json's
-/// lists agree with it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FinalStatus {
-    /// In the final window and used by the final fit.
-    Used,
-    /// Rejected by the final fit's robust rule.
-    Rejected,
-    /// Not in the final fit's window (before a window restart, or dropped by a sliding
-    /// window).
-    Outside,
-    /// Among the final window's spots without variometer coverage.
-    Uncovered,
-    /// Arrived after it was due; never fitted.
-    Late,
-}
-
-impl FinalStatus {
-    /// The name in baselines.csv: `used`, `rejected`, `outside`, `uncovered`, `late`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FinalStatus::Used => "used",
-            FinalStatus::Rejected => "rejected",
-            FinalStatus::Outside => "outside",
-            FinalStatus::Uncovered => "uncovered",
-            FinalStatus::Late => "late",
-        }
-    }
-
-    /// The final matrix's view of a spot the node published as `b`.
-    pub fn of(b: &BaselinePoint, last: &CalibrationMatrix) -> FinalStatus {
-        let in_window = last.window_ns[0] <= b.t_ns && b.t_ns <= last.window_ns[1];
-        match b.status {
-            BaselineStatus::Late => FinalStatus::Late,
-            _ if last.spots_rejected_ns.contains(&b.t_ns) => FinalStatus::Rejected,
-            _ if last.spots_uncovered_ns.contains(&b.t_ns) => FinalStatus::Uncovered,
-            BaselineStatus::Used | BaselineStatus::Rejected if in_window => FinalStatus::Used,
-            _ => FinalStatus::Outside,
-        }
-    }
-}
-
-/// `baselines.csv`: the spec's columns, then the variometer value paired with each spot
-/// (`var_u,var_v,var_w` = spot − before, nT) so that the file alone can be plotted, then the
-/// second stage's `reason` (why uncovered), the out-of-sample `innovation_x,y,z` and the final
-/// fit's `final_status`.
-fn baselines_csv(
-    rows: &[(BaselinePoint, FinalStatus)],
-    spots: &HashMap<i64, &AbsoluteSpot>,
-) -> String {
-    let mut out = String::from(
-        "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status\n",
-    );
-    let v = |x: f64| {
-        if x.is_finite() {
-            format!("{x}")
-        } else {
-            String::new()
-        }
-    };
-    for (b, final_status) in rows {
-        let var = spots
-            .get(&b.t_ns)
-            .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            format_iso(b.t_ns),
-            b.status.as_str(),
-            v(b.before[0]),
-            v(b.before[1]),
-            v(b.before[2]),
-            v(b.after[0]),
-            v(b.after[1]),
-            v(b.after[2]),
-            v(var[0]),
-            v(var[1]),
-            v(var[2]),
-            b.uncovered_reason.map_or("", |r| r.as_str()),
-            v(b.innovation[0]),
-            v(b.innovation[1]),
-            v(b.innovation[2]),
-            final_status.as_str()
-        );
-    }
-    out
 }
 
 /// What an operator must not miss in a run's result: no full matrix, a final offsets-only
@@ -595,6 +432,8 @@ pub async fn run(
         adopted: Some(adopted.clone()),
         f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
         seq: Some(matrix.seq),
+        station: Some(series.station.clone()),
+        sensor: Some(series.sensor.clone()),
     };
     let difference = reference.map(|r| {
         plot::difference_series(
@@ -630,22 +469,19 @@ pub async fn run(
         reference,
         warnings: &warnings,
     };
-    let json = serde_json::to_string_pretty(&file.to_json())? + "\n";
-    std::fs::write(staging.path("calibration.json"), json)?;
-    std::fs::write(
-        staging.path("baselines.csv"),
-        baselines_csv(
-            &baselines
-                .iter()
-                .cloned()
-                .zip(final_statuses.iter().copied())
-                .collect::<Vec<_>>(),
-            &spots_by_time,
-        ),
+    staging.write(
+        CALIBRATION_JSON,
+        &(serde_json::to_string_pretty(&file.to_json())? + "\n"),
     )?;
-    std::fs::write(staging.path("quality.csv"), quality_csv(&quality))?;
+    let rows: Vec<BaselineRow> = baselines
+        .iter()
+        .zip(&final_statuses)
+        .map(|(b, f)| BaselineRow::new(b, spots_by_time.get(&b.t_ns).map(|s| &s.xyz), Some(*f)))
+        .collect();
+    staging.write(BASELINES_CSV, &baselines_csv::to_csv(&rows))?;
+    staging.write(QUALITY_CSV, &quality_csv::to_csv(&quality))?;
     let corrected = corrected::write_daily(
-        &staging.path("corrected"),
+        &staging.path(CORRECTED_DIR),
         series,
         &applied,
         &settings.station_info,
@@ -653,39 +489,21 @@ pub async fn run(
     let plot_data = plot::PlotData {
         station: series.station.clone(),
         sensor: series.sensor.clone(),
-        spots: baselines
-            .iter()
-            .map(|b| {
-                let variometer = spots_by_time
-                    .get(&b.t_ns)
-                    .map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s.xyz[c] - b.before[c]));
-                plot::SpotPoint {
-                    t_ns: b.t_ns,
-                    status: b.status,
-                    before: b.before,
-                    after: b.after,
-                    variometer,
-                    innovation: b.innovation,
-                }
-            })
-            .collect(),
+        spots: rows,
         final_seq: Some(matrix.seq),
         matrices: matrices.clone(),
         alerts: alerts.clone(),
         difference: difference.unwrap_or_default(),
     };
-    let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path("plots"))?;
-    let written: Vec<PathBuf> = ["calibration.json", "baselines.csv", "quality.csv"]
+    let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path(PLOTS_DIR))?;
+    let written: Vec<PathBuf> = [CALIBRATION_JSON, BASELINES_CSV, QUALITY_CSV]
         .iter()
         .map(|n| out.join(n))
-        .chain(corrected.iter().map(|p| {
-            out.join("corrected")
-                .join(p.file_name().expect("a file name"))
-        }))
         .chain(
-            plots
+            corrected
                 .iter()
-                .map(|p| out.join("plots").join(p.file_name().expect("a file name"))),
+                .chain(&plots)
+                .map(|p| staging.final_path(p)),
         )
         .collect();
     staging.commit()?;
@@ -734,26 +552,11 @@ pub fn correct(
 ) -> Result<CorrectOutcome> {
     check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
-    let written = corrected::write_daily(&staging.path("corrected"), series, calibration, info)?;
-    let written = written
-        .iter()
-        .map(|p| {
-            out.join("corrected")
-                .join(p.file_name().expect("a file name"))
-        })
-        .collect();
+    let written = corrected::write_daily(&staging.path(CORRECTED_DIR), series, calibration, info)?;
+    let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
     Ok(CorrectOutcome {
         written,
         warnings: series.warnings.clone(),
     })
-}
-
-/// Reads `calibration.json` (or another tool's file holding at least `matrix` and `offset`).
-///
-/// # Errors
-/// The file cannot be read or is malformed; the error names it.
-pub fn read_calibration(path: &Path) -> Result<AppliedCalibration> {
-    let text = crate::sources::read_text(path)?;
-    calibration_file::read(&text).with_context(|| format!("{}", path.display()))
 }

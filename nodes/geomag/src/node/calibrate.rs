@@ -4,11 +4,17 @@
 //! it stops) and starts from it: a restarted node continues its window, its monitor and its
 //! matrix `seq`, and skips what the publishers' caches deliver again.
 
-use crate::gaps::GapTracker;
-use crate::watch::SilenceWatch;
-use anyhow::{Context, Result};
-use geomag_bus::{Inbox, Overflow, Publishers, Received, Retention};
-use geomag_calibration::{Calibrator, CalibratorSettings, Output, Stats};
+mod watch;
+
+use super::gaps::GapTracker;
+use super::{log_refused, signal, Ready, STATUS_EVERY};
+use crate::flag::{Period, Span};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use geomag_bus::{BusArgs, Inbox, Overflow, Publishers, Received, Retention};
+use geomag_calibration::{
+    Calibrator, CalibratorSettings, FitSettings, MonitorSettings, Output, RobustRule, Stats, Window,
+};
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
@@ -17,6 +23,168 @@ use geomag_messages::{
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
+use watch::SilenceWatch;
+
+/// Flags of `geomag calibrate`.
+#[derive(Debug, Clone, Args)]
+pub struct CalibrateFlags {
+    /// Stations served: a key chunk pattern (`*`, `DOU`).
+    #[arg(long, default_value = "*")]
+    pub stations: String,
+    /// Fit window: a duration (4d, 36h) or `all`.
+    #[arg(long, default_value = "4d", value_name = "DURATION|all")]
+    pub window: Window,
+    /// How late a spot may arrive, in variometer time.
+    #[arg(long, default_value = "15m", value_name = "DURATION")]
+    pub lateness: Span,
+    /// Matrices older than this mark the corrected field stale.
+    #[arg(long, default_value = "1d", value_name = "DURATION")]
+    pub stale_after: Span,
+    /// The fit's rules.
+    #[command(flatten)]
+    pub fit: FitFlags,
+    /// What a full input queue does: block (back-pressure) or drop (counted).
+    #[arg(long, default_value = "drop")]
+    pub overflow: Overflow,
+    /// A variometer stream without data this long on the wall clock raises a `silent` alert
+    /// (`off` disables the watch).
+    #[arg(long, default_value = "2m", value_name = "DURATION|off")]
+    pub variometer_silent_after: Period,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = STATUS_EVERY, value_name = "DURATION|off")]
+    pub status_every: Period,
+    /// Persist the node's state in DIR and start from it: a restarted node continues its
+    /// window, monitor and matrix `seq` (default: a fresh node, nothing persisted).
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
+    /// The bus.
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// The fit's rules, shared by `calibrate` and `run`.
+#[derive(Debug, Clone, Args)]
+pub struct FitFlags {
+    /// Robust rule: none, huber, tukey or iqr.
+    #[arg(long, default_value = "tukey")]
+    pub robust: RobustRule,
+    /// Fewest spots for a full matrix.
+    #[arg(long, default_value_t = 24)]
+    pub min_spots: usize,
+    /// Largest 1-σ corrected-field uncertainty at the window's own variometer values for a
+    /// full matrix (nT): the scatter guard.
+    #[arg(long, default_value_t = 0.5, value_name = "NT")]
+    pub max_field_uncertainty: f64,
+    /// Field excursion from the window's mean at which a matrix's determinacy is judged (nT).
+    #[arg(long, default_value_t = 100.0, value_name = "NT")]
+    pub excursion: f64,
+    /// A new full fit whose 1-σ uncertainty at the excursion exceeds this, and that of the
+    /// full matrix in use, does not replace it (nT).
+    #[arg(long, default_value_t = 1.0, value_name = "NT")]
+    pub max_excursion_uncertainty: f64,
+    /// Largest condition number of the centred, scaled design.
+    #[arg(long, default_value_t = 1000.0)]
+    pub max_condition: f64,
+    /// Added to F in the corrected field (nT).
+    #[arg(long, default_value_t = 0.0, value_name = "NT")]
+    pub pier_correction: f64,
+    /// Smallest baseline step alerted as a jump (nT).
+    #[arg(long, default_value_t = 2.0, value_name = "NT")]
+    pub jump_threshold: f64,
+    /// Spots after a jump that confirm it.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub jump_spots: usize,
+    /// Smallest baseline drift alerted (nT/day).
+    #[arg(long, default_value_t = 10.0, value_name = "NT_PER_DAY")]
+    pub drift_threshold: f64,
+    /// Spot residuals beyond this are out of tolerance (nT).
+    #[arg(long, default_value_t = 2.5, value_name = "NT")]
+    pub residual_tolerance: f64,
+    /// The absolute stream is silent when the variometer runs this far past the newest spot.
+    #[arg(long, default_value = "3h", value_name = "DURATION")]
+    pub absolute_silent_after: Span,
+    /// A hole in the variometer record longer than this (missing samples, fill values or a
+    /// forward clock jump) raises a `gap` alert.
+    #[arg(long, default_value = "60s", value_name = "DURATION")]
+    pub gap_alert: Span,
+}
+
+impl Default for FitFlags {
+    /// The flags' own defaults.
+    fn default() -> Self {
+        crate::flag::defaults()
+    }
+}
+
+impl TryFrom<&FitFlags> for CalibratorSettings {
+    type Error = anyhow::Error;
+    /// The calibrator with these rules; window, lateness and staleness at the core's defaults.
+    fn try_from(flags: &FitFlags) -> Result<Self> {
+        let fit = FitSettings::new()
+            .with_min_spots(flags.min_spots)?
+            .with_max_field_uncertainty_nt(flags.max_field_uncertainty)?
+            .with_max_condition(flags.max_condition)?
+            .with_excursion_nt(flags.excursion)?
+            .with_max_excursion_uncertainty_nt(flags.max_excursion_uncertainty)?
+            .with_robust(flags.robust);
+        if !flags.pier_correction.is_finite() {
+            bail!("--pier-correction must be a finite number of nT");
+        }
+        let positive = |value: f64, flag: &str| {
+            if value.is_finite() && value > 0.0 {
+                Ok(value)
+            } else {
+                Err(anyhow::anyhow!(
+                    "{flag} must be a positive number, got {value}"
+                ))
+            }
+        };
+        if flags.jump_spots < 2 {
+            bail!("--jump-spots must be at least 2 (one spot cannot tell a jump from a blunder)");
+        }
+        if flags.gap_alert.ns() == 0 {
+            bail!("--gap-alert must be a positive duration");
+        }
+        let monitor = MonitorSettings {
+            jump_threshold_nt: positive(flags.jump_threshold, "--jump-threshold")?,
+            jump_spots: flags.jump_spots,
+            drift_threshold_nt_per_day: positive(flags.drift_threshold, "--drift-threshold")?,
+            residual_tolerance_nt: positive(flags.residual_tolerance, "--residual-tolerance")?,
+            silent_after_ns: flags.absolute_silent_after.ns(),
+            ..MonitorSettings::default()
+        };
+        Ok(CalibratorSettings {
+            fit,
+            f_pier_correction_nt: flags.pier_correction,
+            monitor,
+            gap_alert_ns: flags.gap_alert.ns(),
+            ..CalibratorSettings::default()
+        })
+    }
+}
+
+impl TryFrom<&CalibrateFlags> for CalibrateConfig {
+    type Error = anyhow::Error;
+    fn try_from(flags: &CalibrateFlags) -> Result<Self> {
+        geomag_messages::keys::validate_id("station pattern", &flags.stations.replace('*', "x"))
+            .context("--stations")?;
+        Ok(CalibrateConfig {
+            stations: flags.stations.clone(),
+            calibrator: CalibratorSettings {
+                window: flags.window,
+                lateness_ns: flags.lateness.ns(),
+                stale_after_ns: flags.stale_after.ns(),
+                ..CalibratorSettings::try_from(&flags.fit)?
+            },
+            overflow: flags.overflow,
+            variometer_silent_after: flags.variometer_silent_after.0,
+            status_every: flags.status_every.0,
+            retention: flags.bus.retention(),
+            state_dir: flags.state.clone(),
+            ..CalibrateConfig::default()
+        })
+    }
+}
 
 /// Settings of the node's shell.
 #[derive(Debug, Clone)]
@@ -283,13 +451,6 @@ fn log_status(stats: &Stats, outputs: &Outputs, refused: u64, dropped: u64) {
     );
 }
 
-/// Logs refused payloads: the first ten, then one in a thousand.
-fn log_refused(count: u64, key: &str, reason: &str) {
-    if count <= 10 || count.is_multiple_of(1000) {
-        tracing::warn!(key, refused = count, "payload refused: {reason}");
-    }
-}
-
 /// A calibration node running as a task of this process (jobs, tests, embedded runs).
 pub type EmbeddedNode = crate::embedded::Embedded<Report>;
 
@@ -303,8 +464,8 @@ pub async fn start_embedded(
     config: CalibrateConfig,
 ) -> Result<EmbeddedNode> {
     let session = session.clone();
-    crate::embedded::Embedded::start("the calibration node", |ready, shutdown| {
-        run(session, config, Some(ready), shutdown)
+    crate::embedded::Embedded::start("the calibration node", |ready, shutdown| async move {
+        run(&session, config, Some(ready), shutdown).await
     })
     .await
 }
@@ -319,9 +480,9 @@ pub async fn start_embedded(
 /// # Errors
 /// A failed declaration or put.
 pub async fn run(
-    session: zenoh::Session,
+    session: &zenoh::Session,
     config: CalibrateConfig,
-    ready: Option<tokio::sync::oneshot::Sender<()>>,
+    ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Report> {
     let keys = [
@@ -329,14 +490,12 @@ pub async fn run(
         absolutes_of(&config.stations),
     ];
     let mut node = load_state(&config)?;
-    let mut inbox = Inbox::subscribe(&session, &keys, config.queue, config.overflow).await?;
+    let mut inbox = Inbox::subscribe(session, &keys, config.queue, config.overflow).await?;
     tracing::info!(keys = ?keys, "calibration node subscribed");
-    if let Some(ready) = ready {
-        let _ = ready.send(());
-    }
+    signal(ready);
     let mut saver = config.state_dir.clone().map(StateSaver::new);
     let mut gaps = GapTracker::new();
-    let mut outputs = Outputs::new(&session, config.retention);
+    let mut outputs = Outputs::new(session, config.retention);
     let mut out = Vec::new();
     let mut report = Report::default();
     let mut watch = config.variometer_silent_after.map(SilenceWatch::new);

@@ -1,7 +1,9 @@
-//! The corrected field as daily IAGA-2002 files (elements XYZF, Data Type `provisional`).
+//! `corrected/`: the corrected field as daily IAGA-2002 files (elements XYZF, Data Type
+//! `provisional`), written and read back.
 
-use crate::calibration_file::AppliedCalibration;
-use crate::sources::VariometerSeries;
+use super::calibration_json::AppliedCalibration;
+use crate::sources::{self, Strictness, VariometerSeries};
+use anyhow::{bail, Context, Result};
 use geomag_calibration::apply;
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
 use std::path::{Path, PathBuf};
@@ -97,7 +99,7 @@ pub fn write_daily(
     series: &VariometerSeries,
     calibration: &AppliedCalibration,
     info: &StationInfo,
-) -> anyhow::Result<Vec<PathBuf>> {
+) -> Result<Vec<PathBuf>> {
     use anyhow::Context;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let interval =
@@ -144,4 +146,28 @@ pub fn write_daily(
         written.push(path);
     }
     Ok(written)
+}
+
+/// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, X, Y,
+/// Z)` in time order.
+///
+/// # Errors
+/// The directory cannot be read, holds no `.sec`/`.min` file, or a file is malformed.
+pub fn read_dir(dir: &Path) -> Result<Vec<(i64, [f64; 3])>> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "sec" || x == "min"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{}: no IAGA-2002 file (.sec, .min)", dir.display());
+    }
+    let mut rows = Vec::new();
+    for path in files {
+        let series = sources::load_variometer_file(&path, None, "corrected", Strictness::Strict)?;
+        rows.extend(series.samples.iter().map(|s| (s.t_ns, s.uvw)));
+    }
+    rows.sort_by_key(|r| r.0);
+    Ok(rows)
 }

@@ -2,11 +2,11 @@
 //!
 //! A silent variometer stops the calibration node's event time, so the state machine cannot
 //! see it; only the shell, watching the wall clock, can. These alerts are outside the
-//! determinism contract (architecture.md): a replay raises them only if it pauses.
+//! determinism contract (README, "Determinism"): a replay raises them only if it pauses.
 //! The clock is passed in, so the rules are tested without waiting.
 
 use geomag_messages::keys::Topic;
-use geomag_messages::{Alert, AlertKind, Severity};
+use geomag_messages::Alert;
 use std::collections::BTreeMap;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -35,28 +35,15 @@ fn alert(station: &str, sensor: &str, since: SystemTime, now: SystemTime, cleare
     }
     .key();
     let seconds = now.duration_since(since).unwrap_or_default().as_secs_f64();
-    Alert {
-        station: station.to_string(),
-        sensor: Some(sensor.to_string()),
-        node: None,
-        stream: Some(key.clone()),
-        t_ns: nanos(now),
-        kind: AlertKind::Silent,
-        severity: if cleared {
-            Severity::Info
-        } else {
-            Severity::Warning
-        },
-        size: seconds,
-        span_ns: Some([nanos(since), nanos(now)]),
-        confidence: 1.0,
+    geomag_calibration::alerts::variometer_silent(
+        station,
+        sensor,
+        key,
+        nanos(since),
+        nanos(now),
+        seconds,
         cleared,
-        text: if cleared {
-            format!("{key} is back after {seconds:.0} s of silence (live clock)")
-        } else {
-            format!("{key} has been silent for {seconds:.0} s (live clock)")
-        },
-    }
+    )
 }
 
 impl SilenceWatch {
@@ -100,6 +87,7 @@ impl SilenceWatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use geomag_messages::AlertKind;
 
     #[test]
     fn a_stream_falls_silent_once_and_clears_when_data_return() {

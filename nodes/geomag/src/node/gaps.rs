@@ -6,8 +6,7 @@
 //! decoded only when a loss is reported, so the tracker costs one copy per message.
 
 use geomag_bus::Received;
-use geomag_messages::time::format_iso;
-use geomag_messages::{Alert, AlertKind, AnyMessage, Severity, Topic};
+use geomag_messages::{Alert, AnyMessage, Topic};
 use std::collections::HashMap;
 
 /// The data times a message covers: first and last instant, and its sample period if it
@@ -61,31 +60,15 @@ impl Gap {
         let station = Topic::parse(&self.stream)
             .map(|t| t.station().to_string())
             .unwrap_or_else(|_| "unknown".to_string());
-        let what = match self.samples {
-            Some(n) => format!("{n} samples ({} messages)", self.messages),
-            None => format!("{} messages", self.messages),
-        };
-        let when = match self.span_ns {
-            Some([start, end]) => format!("data from {} to {}", format_iso(start), format_iso(end)),
-            None => format!("data before {}", format_iso(self.resumed_ns)),
-        };
-        Alert {
+        geomag_calibration::alerts::bus_loss(
             station,
-            sensor: None,
-            node: Some(node.to_string()),
-            stream: Some(self.stream.clone()),
-            t_ns: self.resumed_ns,
-            kind: AlertKind::Gap,
-            severity: Severity::Warning,
-            size: self.samples.unwrap_or(i64::from(self.messages)) as f64,
-            span_ns: self.span_ns,
-            confidence: 1.0,
-            cleared: false,
-            text: format!(
-                "{}: {what} lost on the way and no longer in the publisher's cache: {when} is missing here",
-                self.stream
-            ),
-        }
+            node,
+            &self.stream,
+            self.messages,
+            self.samples,
+            self.span_ns,
+            self.resumed_ns,
+        )
     }
 }
 
@@ -176,6 +159,7 @@ fn gap_between(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use geomag_messages::AlertKind;
     use geomag_messages::{codec, AbsoluteSpot, Message, VariometerBatch, VariometerSample};
 
     fn batch(first_s: i64, n: i64) -> Received {

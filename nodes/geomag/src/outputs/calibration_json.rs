@@ -1,5 +1,5 @@
-//! `calibration.json`: the calibration a run found, in the format of architecture.md
-//! (`format: geomag-calibration/1`). Numbers are written with full f64 precision (shortest
+//! `calibration.json`: the calibration a run found (`format: geomag-calibration/1`; README,
+//! "Outputs"). Numbers are written with full f64 precision (shortest
 //! round-trip form), so they read back exactly; a value that is not a number is `null`.
 
 use anyhow::{bail, Context, Result};
@@ -134,6 +134,10 @@ pub struct AppliedCalibration {
     pub f_pier_correction_nt: f64,
     /// `seq` of the matrix, if given.
     pub seq: Option<u64>,
+    /// The station and the sensor calibrated, if given.
+    pub station: Option<String>,
+    /// The variometer id, if given.
+    pub sensor: Option<String>,
 }
 
 impl AppliedCalibration {
@@ -240,7 +244,24 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
         adopted,
         f_pier_correction_nt,
         seq: obj.get("seq").and_then(Value::as_u64),
+        station: obj
+            .get("station")
+            .and_then(Value::as_str)
+            .map(str::to_string),
+        sensor: obj
+            .get("sensor")
+            .and_then(Value::as_str)
+            .map(str::to_string),
     })
+}
+
+/// Reads `calibration.json` (or another tool's file holding at least `matrix` and `offset`).
+///
+/// # Errors
+/// The file cannot be read or is malformed; the error names it.
+pub fn read_file(path: &std::path::Path) -> Result<AppliedCalibration> {
+    let text = crate::sources::read_text(path)?;
+    read(&text).with_context(|| format!("{}", path.display()))
 }
 
 fn read_baseline(a: &Value, what: &str) -> Result<AdoptedBaseline> {

@@ -34,6 +34,22 @@ impl std::str::FromStr for Pace {
     }
 }
 
+impl Pace {
+    /// How long a source waits for a subscriber before its first put on a key: at `max`, a
+    /// node started just before on another host would otherwise miss the first batches.
+    const SUBSCRIBER_WAIT: Duration = Duration::from_secs(10);
+
+    /// Real time: the wall clock and data time advance together.
+    pub fn is_live(self) -> bool {
+        self == Pace::Rate(1.0)
+    }
+
+    /// The wait for a subscriber before the first put on each key (none when paced).
+    pub fn subscriber_wait(self) -> Option<Duration> {
+        (self == Pace::Max).then_some(Pace::SUBSCRIBER_WAIT)
+    }
+}
+
 /// What a feed published.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Published {

@@ -1,0 +1,26 @@
+//! Why a bus operation failed.
+
+/// Why the bus could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BusError {
+    /// A zenoh configuration could not be read or a setting was refused.
+    #[error("zenoh configuration: {0}")]
+    Config(String),
+    /// The session could not be opened.
+    #[error("cannot open the zenoh session: {0}")]
+    Open(String),
+    /// A declaration or a put failed.
+    #[error("zenoh {what} on {key}: {reason}")]
+    Zenoh {
+        /// What was attempted.
+        what: &'static str,
+        /// The key expression.
+        key: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// A message could not be encoded.
+    #[error(transparent)]
+    Codec(#[from] geomag_messages::CodecError),
+}

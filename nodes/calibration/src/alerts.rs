@@ -1,0 +1,348 @@
+//! Every alert the pipeline raises, worded in one place: the monitor's findings (jumps,
+//! drifts, residuals, errors appearing), silence of the absolute stream (event time) and of a
+//! variometer stream (live clock), late spots, holes in a record, and losses on the bus. The
+//! state machine and the node shells decide *when*; these functions say *what*.
+
+use crate::monitor::{confidence, Finding};
+use geomag_messages::time::{Iso, NANOS_PER_SECOND};
+use geomag_messages::{Alert, AlertKind, Severity, Verdict};
+
+/// The absolute stream has been silent for `silent_after_ns` of variometer time since the
+/// spot at `since` (or the first sample, when `stream` is unknown).
+pub fn absolute_silent(
+    station: &str,
+    sensor: &str,
+    stream: Option<String>,
+    since: i64,
+    silent_after_ns: i64,
+) -> Alert {
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream,
+        t_ns: since + silent_after_ns,
+        kind: AlertKind::Silent,
+        severity: Severity::Warning,
+        size: silent_after_ns as f64 / NANOS_PER_SECOND as f64,
+        span_ns: Some([since, since + silent_after_ns]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "no absolute spot since {}: the absolute stream has been silent for {} s of variometer time",
+            Iso(since),
+            silent_after_ns / NANOS_PER_SECOND
+        ),
+    }
+}
+
+/// A spot at `t_ns` on `stream` ends the absolute stream's silence since `since`.
+pub fn absolute_back(station: &str, sensor: &str, stream: String, since: i64, t_ns: i64) -> Alert {
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream),
+        t_ns,
+        kind: AlertKind::Silent,
+        severity: Severity::Info,
+        size: (t_ns - since) as f64 / NANOS_PER_SECOND as f64,
+        span_ns: Some([since, t_ns]),
+        confidence: 1.0,
+        cleared: true,
+        text: format!(
+            "absolute spots are back at {} after a silence from {}",
+            Iso(t_ns),
+            Iso(since)
+        ),
+    }
+}
+
+/// The spot at `spot_ns` on `stream` arrived when the variometer was at `now`, past the
+/// lateness: reported, not used.
+pub fn late_spot(
+    station: &str,
+    sensor: &str,
+    stream: String,
+    spot_ns: i64,
+    now: i64,
+    lateness_ns: i64,
+) -> Alert {
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream),
+        t_ns: now,
+        kind: AlertKind::Late,
+        severity: Severity::Warning,
+        size: (now - spot_ns) as f64 / 1e9,
+        span_ns: Some([spot_ns, now]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "spot {} arrived when the variometer was at {}, past the lateness of {} s: not used",
+            Iso(spot_ns),
+            Iso(now),
+            lateness_ns / 1_000_000_000
+        ),
+    }
+}
+
+/// A variometer stream `stream` silent on the live clock from `since_ns` to `now_ns`, or
+/// (`cleared`) back after such a silence. Outside the determinism contract: the wall clock
+/// decides it.
+pub fn variometer_silent(
+    station: &str,
+    sensor: &str,
+    stream: String,
+    since_ns: i64,
+    now_ns: i64,
+    seconds: f64,
+    cleared: bool,
+) -> Alert {
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        text: if cleared {
+            format!("{stream} is back after {seconds:.0} s of silence (live clock)")
+        } else {
+            format!("{stream} has been silent for {seconds:.0} s (live clock)")
+        },
+        stream: Some(stream),
+        t_ns: now_ns,
+        kind: AlertKind::Silent,
+        severity: if cleared {
+            Severity::Info
+        } else {
+            Severity::Warning
+        },
+        size: seconds,
+        span_ns: Some([since_ns, now_ns]),
+        confidence: 1.0,
+        cleared,
+    }
+}
+
+/// Messages lost on `stream` on the way to `node` and no longer in the publisher's cache:
+/// `messages` of them (`samples` samples when the stream's period is known), the data span
+/// `span_ns` when data had been received before, noticed when data resumed at `resumed_ns`.
+pub fn bus_loss(
+    station: String,
+    node: &str,
+    stream: &str,
+    messages: u32,
+    samples: Option<i64>,
+    span_ns: Option<[i64; 2]>,
+    resumed_ns: i64,
+) -> Alert {
+    let what = match samples {
+        Some(n) => format!("{n} samples ({messages} messages)"),
+        None => format!("{messages} messages"),
+    };
+    let when = match span_ns {
+        Some([start, end]) => format!("data from {} to {}", Iso(start), Iso(end)),
+        None => format!("data before {}", Iso(resumed_ns)),
+    };
+    Alert {
+        station,
+        sensor: None,
+        node: Some(node.to_string()),
+        stream: Some(stream.to_string()),
+        t_ns: resumed_ns,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: samples.unwrap_or(i64::from(messages)) as f64,
+        span_ns,
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "{stream}: {what} lost on the way and no longer in the publisher's cache: {when} is missing here"
+        ),
+    }
+}
+
+/// The `gap` alert of a hole in a record from its last complete sample `since` to the next,
+/// at `until`.
+pub fn record_gap(
+    station: &str,
+    sensor: &str,
+    stream: &str,
+    since: i64,
+    until: i64,
+    interval_ns: i64,
+) -> Alert {
+    let missing = if interval_ns > 0 {
+        ((until - since) as f64 / interval_ns as f64).round() - 1.0
+    } else {
+        f64::NAN
+    };
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream.to_string()),
+        t_ns: until,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: missing,
+        span_ns: Some([since, until]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "the variometer record has no complete sample from {} to {} ({} s, {missing} samples): spots there are uncovered",
+            Iso(since),
+            Iso(until),
+            (until - since) as f64 / NANOS_PER_SECOND as f64
+        ),
+    }
+}
+
+const COMPONENTS: [&str; 3] = ["X", "Y", "Z"];
+
+/// The alert that tells an operator about a finding of the monitor, at event time `t_ns`.
+pub fn of_finding(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> Alert {
+    let alert = |kind, severity, size, span_ns, confidence, cleared, text| Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: None,
+        t_ns,
+        kind,
+        severity,
+        size,
+        span_ns,
+        confidence,
+        cleared,
+        text,
+    };
+    match *finding {
+        Finding::Jump {
+            component,
+            size_nt,
+            z,
+            last_before_ns,
+            first_after_ns,
+        } => {
+            let from = last_before_ns.unwrap_or(first_after_ns);
+            alert(
+                AlertKind::Jump,
+                if size_nt.abs() >= 5.0 { Severity::Critical } else { Severity::Warning },
+                size_nt,
+                Some([from, t_ns]),
+                confidence(z),
+                false,
+                format!(
+                    "baseline jump of {size_nt:+.2} nT in {} between {} and {} ({:.1} σ); the window restarts at {}; corrected data from {} to {} are stale",
+                    COMPONENTS[component],
+                    Iso(from),
+                    Iso(first_after_ns),
+                    z.abs(),
+                    Iso(first_after_ns),
+                    Iso(from),
+                    Iso(t_ns)
+                ),
+            )
+        }
+        Finding::DriftStarted {
+            component,
+            rate_nt_per_day,
+            z,
+            since_ns,
+        } => alert(
+            AlertKind::Drift,
+            Severity::Warning,
+            rate_nt_per_day,
+            Some([since_ns, t_ns]),
+            confidence(z),
+            false,
+            format!(
+                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); the offsets now follow a drift line through the most recent spots",
+                COMPONENTS[component],
+                Iso(since_ns),
+                z.abs()
+            ),
+        ),
+        Finding::DriftEnded {
+            component,
+            rate_nt_per_day,
+            stable_since_ns,
+        } => alert(
+            AlertKind::Drift,
+            Severity::Info,
+            rate_nt_per_day,
+            Some([stable_since_ns, t_ns]),
+            1.0,
+            true,
+            format!(
+                "the baseline drift in {} stopped ({rate_nt_per_day:+.1} nT/day since {}); the window restarts there",
+                COMPONENTS[component],
+                Iso(stable_since_ns)
+            ),
+        ),
+        Finding::ResidualsOut {
+            component,
+            worst_nt,
+            since_ns,
+        } => alert(
+            AlertKind::Residuals,
+            Severity::Warning,
+            worst_nt,
+            Some([since_ns, t_ns]),
+            1.0,
+            false,
+            format!(
+                "spots disagree with the calibration in {} by up to {worst_nt:.2} nT since {}",
+                COMPONENTS[component],
+                Iso(since_ns)
+            ),
+        ),
+        Finding::ResidualsBack {
+            component,
+            since_ns,
+        } => alert(
+            AlertKind::Residuals,
+            Severity::Info,
+            0.0,
+            Some([since_ns, t_ns]),
+            1.0,
+            true,
+            format!(
+                "spots agree with the calibration in {} again since {}",
+                COMPONENTS[component],
+                Iso(since_ns)
+            ),
+        ),
+        Finding::Appearing {
+            verdict,
+            component,
+            slope,
+        } => alert(
+            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
+            Severity::Warning,
+            slope,
+            None,
+            1.0,
+            false,
+            format!(
+                "the recent spots' residuals in {} follow the variometer (slope {slope:+.4}): {} error appearing",
+                COMPONENTS[component],
+                verdict.as_str()
+            ),
+        ),
+        Finding::Disappeared { verdict, component } => alert(
+            if verdict == Verdict::Scale { AlertKind::Scale } else { AlertKind::Orientation },
+            Severity::Info,
+            0.0,
+            None,
+            1.0,
+            true,
+            format!(
+                "the {} error in {} is no longer seen in the recent spots",
+                verdict.as_str(),
+                COMPONENTS[component]
+            ),
+        ),
+    }
+}

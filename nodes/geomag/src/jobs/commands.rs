@@ -1,0 +1,248 @@
+//! The file commands' flags and what each does with them: `run`, `correct`, `demo`.
+
+use super::{RunOutcome, RunSettings};
+use crate::node::calibrate::FitFlags;
+use crate::outputs::corrected::StationInfo;
+use crate::sources::{self, Strictness};
+use anyhow::Result;
+use clap::Args;
+use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
+use std::path::PathBuf;
+
+/// Station metadata flags for the corrected files' headers.
+#[derive(Debug, Clone, Args)]
+pub struct StationFlags {
+    /// Station name (default: from the input header).
+    #[arg(long)]
+    pub station_name: Option<String>,
+    /// Geodetic latitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub latitude: Option<String>,
+    /// Geodetic longitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub longitude: Option<String>,
+    /// Elevation, m (default: from the input header).
+    #[arg(long)]
+    pub elevation: Option<String>,
+}
+
+impl StationFlags {
+    fn info(&self) -> StationInfo {
+        StationInfo {
+            name: self.station_name.clone(),
+            latitude: self.latitude.clone(),
+            longitude: self.longitude.clone(),
+            elevation: self.elevation.clone(),
+        }
+    }
+}
+
+/// Flags of `geomag run`.
+#[derive(Debug, Clone, Args)]
+pub struct RunFlags {
+    /// Variometer record: IAGA-2002 or variometer CSV files, a directory of them (.sec, .min,
+    /// .csv) or a quoted glob; repeatable. The files are joined by time into one record.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub variometer: Vec<PathBuf>,
+    /// Spot-value CSV files, a directory of them or a quoted glob; repeatable.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub absolutes: Vec<PathBuf>,
+    /// Reference: definitive X, Y, Z of a correctly installed variometer (IAGA-2002 or CSV).
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Fit window: a duration or `all`.
+    #[arg(long, default_value = "all", value_name = "DURATION|all")]
+    pub window: Window,
+    /// Adopted baseline: constant or poly:N.
+    #[arg(long, default_value = "constant")]
+    pub adopt: AdoptionModel,
+    /// Station id (default: the IAGA Code of the file, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Sensor id.
+    #[arg(long, default_value = "variometer")]
+    pub sensor: String,
+    /// The fit's rules.
+    #[command(flatten)]
+    pub fit: FitFlags,
+    /// Record every topic of the run to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Station metadata.
+    #[command(flatten)]
+    pub station_flags: StationFlags,
+    /// Warnings are errors: a record's dropped rows, overlapping files, no full matrix, most
+    /// spots uncovered end the run with exit status 1 and nothing written.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+impl TryFrom<&RunFlags> for RunSettings {
+    type Error = anyhow::Error;
+    fn try_from(flags: &RunFlags) -> Result<Self> {
+        Ok(RunSettings {
+            calibrator: CalibratorSettings {
+                window: flags.window,
+                ..CalibratorSettings::try_from(&flags.fit)?
+            },
+            adopt: flags.adopt,
+            station_info: flags.station_flags.info(),
+            record: flags.record.clone(),
+            strictness: strictness(flags.strict),
+        })
+    }
+}
+
+/// Flags of `geomag correct`.
+#[derive(Debug, Clone, Args)]
+pub struct CorrectFlags {
+    /// Variometer record: IAGA-2002 or variometer CSV files, a directory of them (.sec, .min,
+    /// .csv) or a quoted glob; repeatable.
+    #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
+    pub variometer: Vec<PathBuf>,
+    /// calibration.json (needs at least `matrix` and `offset`).
+    #[arg(long)]
+    pub calibration: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Station id (default: the IAGA Code of the file, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Station metadata.
+    #[command(flatten)]
+    pub station_flags: StationFlags,
+    /// Warnings are errors: exit status 1, nothing written.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// Flags of `geomag demo`.
+#[derive(Debug, Clone, Args)]
+pub struct DemoFlags {
+    /// Output directory.
+    #[arg(long, default_value = "demo-out")]
+    pub out: PathBuf,
+    /// Seed of the simulated session.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Length of the simulated session in days (1 to 366).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(i64).range(1..=366))]
+    pub days: i64,
+    /// The session recording (default DIR/session.mcap).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+/// The strictness a `--strict` flag asks for.
+fn strictness(strict: bool) -> Strictness {
+    if strict {
+        Strictness::Strict
+    } else {
+        Strictness::Tolerant
+    }
+}
+
+/// Runs `geomag run`: reads the inputs, runs the pipeline, writes the outputs.
+///
+/// # Errors
+/// Bad settings, unreadable or malformed inputs, a failed node, or (with `--strict`) warnings.
+pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
+    let settings = RunSettings::try_from(&flags)?;
+    let strictness = settings.strictness;
+    let series = sources::load_variometer(
+        &flags.variometer,
+        flags.station.as_deref(),
+        &flags.sensor,
+        strictness,
+    )?;
+    let spots = sources::load_spots(&flags.absolutes, &series.station, "absolute", strictness)?;
+    let reference = match &flags.reference {
+        Some(path) => Some(
+            sources::load_variometer_file(path, Some(&series.station), "reference", strictness)?
+                .samples,
+        ),
+        None => None,
+    };
+    super::run(&series, &spots, reference.as_deref(), &settings, &flags.out).await
+}
+
+/// Runs `geomag correct`.
+///
+/// # Errors
+/// An unreadable calibration or record, or (with `--strict`) warnings.
+pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
+    let calibration = crate::outputs::calibration_json::read_file(&flags.calibration)?;
+    let strictness = strictness(flags.strict);
+    let series = sources::load_variometer(
+        &flags.variometer,
+        flags.station.as_deref(),
+        "variometer",
+        strictness,
+    )?;
+    super::correct(
+        &series,
+        &calibration,
+        &flags.station_flags.info(),
+        &flags.out,
+        strictness,
+    )
+}
+
+/// Runs `geomag demo`: returns the outcome and the report text.
+///
+/// # Errors
+/// A failed node or an output that cannot be written.
+pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
+    let mut scenario = sources::scenario(flags.seed, "SIM", "LEMI025", "autodif");
+    scenario.duration_ns = flags.days * NANOS_PER_DAY;
+    let series = sources::VariometerSeries {
+        station: scenario.station.clone(),
+        sensor: scenario.sensor.clone(),
+        samples: scenario.variometer_samples().collect(),
+        iaga: None,
+        description: "simulated LEMI-025-like variometer".to_string(),
+        warnings: Vec::new(),
+    };
+    let reference: Vec<_> = (0..scenario.sample_count())
+        .map(|k| scenario.reference_sample(k))
+        .collect();
+    let settings = RunSettings {
+        calibrator: CalibratorSettings {
+            window: Window::All,
+            ..CalibratorSettings::default()
+        },
+        adopt: AdoptionModel::Constant,
+        station_info: StationInfo {
+            name: Some("Simulated observatory".to_string()),
+            latitude: Some("50.098".to_string()),
+            longitude: Some("4.595".to_string()),
+            elevation: Some("225".to_string()),
+        },
+        record: Some(
+            flags
+                .record
+                .clone()
+                .unwrap_or_else(|| flags.out.join("session.mcap")),
+        ),
+        strictness: Strictness::Tolerant,
+    };
+    let spots = sources::SpotSeries {
+        spots: scenario.spots(),
+        warnings: Vec::new(),
+    };
+    let outcome = super::run(&series, &spots, Some(&reference), &settings, &flags.out).await?;
+    let truth = geomag_calibration::decompose::decompose(&scenario.variometer.matrix);
+    let mut text = format!(
+        "geomag demo: {} days of {} Hz samples from a misoriented LEMI-025-like variometer at {}, AutoDIF spots every 30 min, a reference variometer beside it; all nodes on the embedded bus\n",
+        scenario.duration_ns / NANOS_PER_DAY,
+        NANOS_PER_SECOND / scenario.sample_interval_ns,
+        scenario.station
+    );
+    text.push_str(&crate::report::render(&outcome, Some(&truth)));
+    Ok((outcome, text))
+}

@@ -1,0 +1,70 @@
+//! The nodes: each module holds one node's flags (a `clap::Args` struct, the only place a flag
+//! and its default are written), the validated configuration built from them (`TryFrom`, the
+//! only validation), and `run(session, config, ready, shutdown)`.
+//!
+//! - [`variometer`], [`absolute`]: the sources, publishing through [`feeder`].
+//! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
+//! - [`record`], [`replay`]: MCAP recording and replay on the bus.
+//! - [`router`]: zenoh's router mode.
+//! - [`gaps`]: losses the bus could not recover, as `gap` alerts (calibrate and record).
+
+pub mod absolute;
+pub mod calibrate;
+pub mod feeder;
+pub mod gaps;
+pub mod record;
+pub mod replay;
+pub mod router;
+mod status;
+pub mod variometer;
+
+/// Told once a node is ready: its subscriptions are declared (a source: it starts publishing).
+pub type Ready = Option<tokio::sync::oneshot::Sender<()>>;
+
+/// Tells `ready`, if anyone waits.
+pub(crate) fn signal(ready: Ready) {
+    if let Some(ready) = ready {
+        let _ = ready.send(());
+    }
+}
+
+/// Default period of the nodes' one-line status log.
+pub const STATUS_EVERY: &str = "60s";
+
+/// Closes a node's session; a failure to close is logged, the node's work is done.
+pub async fn close(session: zenoh::Session) {
+    if let Err(e) = session.close().await {
+        tracing::warn!("closing the zenoh session: {e}");
+    }
+}
+
+/// The wall clock in ns since the Unix epoch: only the shells read it (status lines, the live
+/// simulator, a recording's start time), never the state machines.
+pub fn wall_clock_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// Logs a refused payload, rate limited: the first ten, then one in a thousand (`count` is the
+/// number refused so far, this one included).
+pub(crate) fn log_refused(count: u64, key: &str, reason: &str) {
+    if count <= 10 || count.is_multiple_of(1000) {
+        tracing::warn!(key, refused = count, "payload refused: {reason}");
+    }
+}
+
+/// The simulated session for a live (`realtime`) source: today's, from now on.
+fn live_scenario(
+    seed: u64,
+    station: &str,
+    sensor: &str,
+    instrument: &str,
+) -> geomag_calibration::simulate::Scenario {
+    use geomag_messages::time::NANOS_PER_DAY;
+    let mut s = crate::sources::scenario(seed, station, sensor, instrument);
+    let now = wall_clock_ns();
+    s.start_ns = now - now.rem_euclid(NANOS_PER_DAY);
+    s.duration_ns = 30 * NANOS_PER_DAY;
+    s
+}

@@ -1,0 +1,139 @@
+//! `geomag variometer`: publishes variometer samples from the simulator or a file.
+
+use super::feeder::{self, Pace, Published};
+use super::status::PublisherStatus;
+use super::{signal, Ready, STATUS_EVERY};
+use crate::flag::Period;
+use crate::sources::{self, Strictness, VariometerSource};
+use anyhow::{bail, Result};
+use clap::Args;
+use geomag_bus::{BusArgs, Retention};
+use geomag_calibration::feed::{batches, Record};
+use geomag_messages::VariometerSample;
+use std::future::Future;
+use std::time::Duration;
+
+/// Flags of `geomag variometer`.
+#[derive(Debug, Clone, Args)]
+pub struct VariometerFlags {
+    /// sim, sim:SEED, iaga2002:FILE or csv:FILE.
+    #[arg(long, default_value = "sim")]
+    pub source: VariometerSource,
+    /// Station id (default: the IAGA Code of the file, else SIM for the simulator, else XXX).
+    #[arg(long)]
+    pub station: Option<String>,
+    /// Sensor id.
+    #[arg(long, default_value = "variometer")]
+    pub sensor: String,
+    /// realtime, max, or a speed factor.
+    #[arg(long, default_value = "max")]
+    pub pace: Pace,
+    /// Samples per message.
+    #[arg(long, default_value_t = 60)]
+    pub batch: usize,
+    /// Period of the one-line status log (`30s`, `5m`; `off` for none).
+    #[arg(long, default_value = STATUS_EVERY, value_name = "DURATION|off")]
+    pub status_every: Period,
+    /// The bus.
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+/// The validated settings of a variometer source.
+#[derive(Debug, Clone)]
+pub struct VariometerConfig {
+    /// Where the samples come from.
+    pub source: VariometerSource,
+    /// Station id (none: the file's, else SIM).
+    pub station: Option<String>,
+    /// Sensor id.
+    pub sensor: String,
+    /// How fast samples are published.
+    pub pace: Pace,
+    /// Samples per message (at least 1).
+    pub batch: usize,
+    /// Period of the status line (none: no status line).
+    pub status_every: Option<Duration>,
+    /// What the publishers keep for subscribers that recover.
+    pub retention: Retention,
+}
+
+impl TryFrom<&VariometerFlags> for VariometerConfig {
+    type Error = anyhow::Error;
+    fn try_from(flags: &VariometerFlags) -> Result<Self> {
+        if flags.batch == 0 {
+            bail!("--batch must be at least 1 sample");
+        }
+        Ok(VariometerConfig {
+            source: flags.source.clone(),
+            station: flags.station.clone(),
+            sensor: flags.sensor.clone(),
+            pace: flags.pace,
+            batch: flags.batch,
+            status_every: flags.status_every.0,
+            retention: flags.bus.retention(),
+        })
+    }
+}
+
+/// Publishes the source's samples until they run out or `shutdown` completes.
+///
+/// # Errors
+/// The file cannot be read, or a put fails.
+pub async fn run(
+    session: &zenoh::Session,
+    config: VariometerConfig,
+    ready: Ready,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Published> {
+    // The simulation generates its samples as they are published; a file is read whole.
+    let (samples, station, sensor): (Box<dyn Iterator<Item = VariometerSample> + Send>, _, _) =
+        match &config.source {
+            VariometerSource::Sim(seed) => {
+                let station = config.station.clone().unwrap_or_else(|| "SIM".to_string());
+                let live = config.pace.is_live();
+                let scenario = if live {
+                    super::live_scenario(*seed, &station, &config.sensor, "autodif")
+                } else {
+                    sources::scenario(*seed, &station, &config.sensor, "autodif")
+                };
+                let first = if live {
+                    let now = super::wall_clock_ns();
+                    ((now - scenario.start_ns) / scenario.sample_interval_ns).max(0) as u64
+                } else {
+                    0
+                };
+                let samples =
+                    (first..scenario.sample_count()).map(move |k| scenario.variometer_sample(k));
+                (Box::new(samples), station, config.sensor.clone())
+            }
+            VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
+                let series = sources::load_variometer_file(
+                    path,
+                    config.station.as_deref(),
+                    &config.sensor,
+                    Strictness::Tolerant,
+                )?;
+                tracing::info!(file = %path.display(), station = %series.station, samples = series.samples.len(), "{}", series.description);
+                (
+                    Box::new(series.samples.into_iter()),
+                    series.station,
+                    series.sensor,
+                )
+            }
+        };
+    let status = PublisherStatus::start("variometer", config.status_every);
+    let records = batches(samples, config.batch, &station, &sensor).map(Record::Variometer);
+    signal(ready);
+    let published = feeder::publish(
+        session,
+        config.retention,
+        status.count(records),
+        config.pace,
+        config.pace.subscriber_wait(),
+        shutdown,
+    )
+    .await?;
+    tracing::info!(?published, "variometer source done");
+    Ok(published)
+}

@@ -1,0 +1,286 @@
+//! `baselines.csv`: one row per spot — the published columns (`time,status,before_*,after_*`),
+//! the variometer value paired with it (`var_u,var_v,var_w` = spot − before, nT) so the file
+//! alone can be plotted, why it was uncovered (`reason`), the out-of-sample
+//! `innovation_x,y,z`, and the final fit's `final_status`. Empty cells are NaN.
+
+use super::named;
+use anyhow::{anyhow, bail, Result};
+use geomag_messages::time::{format_iso, parse_iso};
+use geomag_messages::{BaselinePoint, BaselineStatus, CalibrationMatrix, UncoveredReason};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The header of the file.
+pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status";
+
+/// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
+/// agree with it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FinalStatus {
+    /// In the final window and used by the final fit.
+    Used,
+    /// Rejected by the final fit's robust rule.
+    Rejected,
+    /// Not in the final fit's window (before a window restart, or dropped by a sliding
+    /// window).
+    Outside,
+    /// Among the final window's spots without variometer coverage.
+    Uncovered,
+    /// Arrived after it was due; never fitted.
+    Late,
+}
+
+impl FinalStatus {
+    const ALL: [FinalStatus; 5] = [
+        FinalStatus::Used,
+        FinalStatus::Rejected,
+        FinalStatus::Outside,
+        FinalStatus::Uncovered,
+        FinalStatus::Late,
+    ];
+
+    /// The name in the file: `used`, `rejected`, `outside`, `uncovered`, `late`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FinalStatus::Used => "used",
+            FinalStatus::Rejected => "rejected",
+            FinalStatus::Outside => "outside",
+            FinalStatus::Uncovered => "uncovered",
+            FinalStatus::Late => "late",
+        }
+    }
+
+    /// The final matrix's view of a spot the node published as `b`.
+    pub fn of(b: &BaselinePoint, last: &CalibrationMatrix) -> FinalStatus {
+        let in_window = last.window_ns[0] <= b.t_ns && b.t_ns <= last.window_ns[1];
+        match b.status {
+            BaselineStatus::Late => FinalStatus::Late,
+            _ if last.spots_rejected_ns.contains(&b.t_ns) => FinalStatus::Rejected,
+            _ if last.spots_uncovered_ns.contains(&b.t_ns) => FinalStatus::Uncovered,
+            BaselineStatus::Used | BaselineStatus::Rejected if in_window => FinalStatus::Used,
+            _ => FinalStatus::Outside,
+        }
+    }
+}
+
+const STATUSES: [BaselineStatus; 4] = [
+    BaselineStatus::Used,
+    BaselineStatus::Rejected,
+    BaselineStatus::Uncovered,
+    BaselineStatus::Late,
+];
+
+const REASONS: [UncoveredReason; 4] = [
+    UncoveredReason::Gap,
+    UncoveredReason::Missing,
+    UncoveredReason::Outside,
+    UncoveredReason::Spike,
+];
+
+/// One row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaselineRow {
+    /// Time of the spot (ns).
+    pub t_ns: i64,
+    /// What the node published for it at its own fit.
+    pub status: BaselineStatus,
+    /// spot − v (nT).
+    pub before: [f64; 3],
+    /// spot − M·v with the final matrix (nT).
+    pub after: [f64; 3],
+    /// The variometer value paired with it, v (nT; NaN when uncovered).
+    pub variometer: [f64; 3],
+    /// Why it was uncovered.
+    pub reason: Option<UncoveredReason>,
+    /// spot − (M·v + o) with the matrix in use before it (nT; NaN before the first matrix).
+    pub innovation: [f64; 3],
+    /// The final fit's view (absent in files written before the column existed).
+    pub final_status: Option<FinalStatus>,
+}
+
+impl BaselineRow {
+    /// The row of a published baseline, its spot's field `spot_xyz` (none: unknown) and the
+    /// final fit's view.
+    pub fn new(
+        b: &BaselinePoint,
+        spot_xyz: Option<&[f64; 3]>,
+        final_status: Option<FinalStatus>,
+    ) -> BaselineRow {
+        BaselineRow {
+            t_ns: b.t_ns,
+            status: b.status,
+            before: b.before,
+            after: b.after,
+            variometer: spot_xyz.map_or([f64::NAN; 3], |s| [0, 1, 2].map(|c| s[c] - b.before[c])),
+            reason: b.uncovered_reason,
+            innovation: b.innovation,
+            final_status,
+        }
+    }
+}
+
+/// The file's text.
+pub fn to_csv(rows: &[BaselineRow]) -> String {
+    let mut out = format!("{HEADER}\n");
+    let v = |x: f64| {
+        if x.is_finite() {
+            format!("{x}")
+        } else {
+            String::new()
+        }
+    };
+    for r in rows {
+        let _ = write!(out, "{},{}", format_iso(r.t_ns), r.status.as_str());
+        for x in r.before.iter().chain(&r.after).chain(&r.variometer) {
+            let _ = write!(out, ",{}", v(*x));
+        }
+        let _ = write!(out, ",{}", r.reason.map_or("", UncoveredReason::as_str));
+        for x in &r.innovation {
+            let _ = write!(out, ",{}", v(*x));
+        }
+        let _ = writeln!(out, ",{}", r.final_status.map_or("", FinalStatus::as_str));
+    }
+    out
+}
+
+/// Reads a file written by [`to_csv`] (the columns after `after_z` may be absent, as in files
+/// of earlier versions).
+///
+/// # Errors
+/// A missing column or a malformed field, naming the file, line and field.
+pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
+    let text = crate::sources::read_text(path)?;
+    let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
+    let column = |name: &str| table.column(name);
+    let three = |names: [&str; 3]| -> Option<[usize; 3]> {
+        Some([column(names[0])?, column(names[1])?, column(names[2])?])
+    };
+    const BEFORE: [&str; 3] = ["before_x", "before_y", "before_z"];
+    const AFTER: [&str; 3] = ["after_x", "after_y", "after_z"];
+    const VAR: [&str; 3] = ["var_u", "var_v", "var_w"];
+    const INNOVATION: [&str; 3] = ["innovation_x", "innovation_y", "innovation_z"];
+    let (Some(t_col), Some(s_col), Some(before_cols), Some(after_cols)) = (
+        column("time"),
+        column("status"),
+        three(BEFORE),
+        three(AFTER),
+    ) else {
+        bail!(
+            "{}:{}: missing columns: expected at least time,status,before_x..after_z",
+            path.display(),
+            table.header_line
+        );
+    };
+    let (var_cols, innovation_cols) = (three(VAR), three(INNOVATION));
+    let (reason_col, final_col) = (column("reason"), column("final_status"));
+    let mut rows = Vec::with_capacity(table.rows.len());
+    for (line, fields) in &table.rows {
+        let at =
+            |name: &str, why: String| anyhow!("{}:{line}: field {name}: {why}", path.display());
+        // Every row has the header's fields (the table reader checks).
+        let numbers = |cols: Option<[usize; 3]>, names: [&str; 3]| -> Result<[f64; 3]> {
+            let Some(cols) = cols else {
+                return Ok([f64::NAN; 3]);
+            };
+            let mut out = [f64::NAN; 3];
+            for c in 0..3 {
+                let text = fields[cols[c]].as_str();
+                if !text.is_empty() {
+                    out[c] = text
+                        .parse()
+                        .map_err(|_| at(names[c], format!("not a number: {text:?}")))?;
+                }
+            }
+            Ok(out)
+        };
+        let t_ns = parse_iso(&fields[t_col]).map_err(|e| at("time", e.to_string()))?;
+        let status = named(&STATUSES, &fields[s_col], BaselineStatus::as_str).ok_or_else(|| {
+            at(
+                "status",
+                format!(
+                    "unknown status {:?} (used, rejected, uncovered, late)",
+                    fields[s_col]
+                ),
+            )
+        })?;
+        let optional =
+            |col: Option<usize>| col.map(|c| fields[c].as_str()).filter(|s| !s.is_empty());
+        let reason = optional(reason_col)
+            .map(|name| {
+                named(&REASONS, name, UncoveredReason::as_str).ok_or_else(|| {
+                    at(
+                        "reason",
+                        format!("unknown reason {name:?} (gap, missing, outside, spike)"),
+                    )
+                })
+            })
+            .transpose()?;
+        let final_status = optional(final_col)
+            .map(|name| {
+                named(&FinalStatus::ALL, name, FinalStatus::as_str).ok_or_else(|| {
+                    at(
+                        "final_status",
+                        format!(
+                            "unknown status {name:?} (used, rejected, outside, uncovered, late)"
+                        ),
+                    )
+                })
+            })
+            .transpose()?;
+        rows.push(BaselineRow {
+            t_ns,
+            status,
+            before: numbers(Some(before_cols), BEFORE)?,
+            after: numbers(Some(after_cols), AFTER)?,
+            variometer: numbers(var_cols, VAR)?,
+            reason,
+            innovation: numbers(innovation_cols, INNOVATION)?,
+            final_status,
+        });
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_read_back_as_written() {
+        let rows = vec![
+            BaselineRow {
+                t_ns: 1_600_000_000_000_000_000,
+                status: BaselineStatus::Used,
+                before: [1.5, -2.25, 3.0],
+                after: [0.125, 0.0, -0.5],
+                variometer: [20_000.1, -300.7, 44_000.0],
+                reason: None,
+                innovation: [f64::NAN; 3],
+                final_status: Some(FinalStatus::Used),
+            },
+            BaselineRow {
+                t_ns: 1_600_000_060_000_000_000,
+                status: BaselineStatus::Uncovered,
+                before: [f64::NAN; 3],
+                after: [f64::NAN; 3],
+                variometer: [f64::NAN; 3],
+                reason: Some(UncoveredReason::Spike),
+                innovation: [f64::NAN; 3],
+                final_status: Some(FinalStatus::Uncovered),
+            },
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("baselines.csv");
+        std::fs::write(&path, to_csv(&rows)).unwrap();
+        let back = read(&path).unwrap();
+        // NaN ≠ NaN: compare the text each would write.
+        assert_eq!(to_csv(&back), to_csv(&rows));
+        assert_eq!(back[1].reason, Some(UncoveredReason::Spike));
+        std::fs::write(&path, to_csv(&rows).replace(",spike,", ",spiky,")).unwrap();
+        let err = read(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("baselines.csv:3: field reason: unknown reason \"spiky\""),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,108 @@
+//! The files a run writes, each with its writer and its reader in one module, and the staging
+//! directory that makes them appear together or not at all:
+//!
+//! - [`calibration_json`]: `calibration.json` (the final matrix, adopted baseline, detection);
+//! - [`baselines_csv`]: `baselines.csv` (every spot's baselines and statuses);
+//! - [`quality_csv`]: `quality.csv` (the INTERMAGNET checks of each UTC day);
+//! - [`corrected`]: `corrected/` (daily IAGA-2002 files of the corrected field).
+
+pub mod baselines_csv;
+pub mod calibration_json;
+pub mod corrected;
+pub mod quality_csv;
+
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+/// The calibration file of a run.
+pub const CALIBRATION_JSON: &str = "calibration.json";
+/// The baselines of every spot.
+pub const BASELINES_CSV: &str = "baselines.csv";
+/// The daily quality checks.
+pub const QUALITY_CSV: &str = "quality.csv";
+/// The directory of corrected daily files.
+pub const CORRECTED_DIR: &str = "corrected";
+/// The directory of pictures.
+pub const PLOTS_DIR: &str = "plots";
+
+/// A staging directory inside the output directory: outputs appear in place only when the
+/// whole job succeeded.
+pub struct Staging {
+    out: PathBuf,
+    dir: PathBuf,
+    committed: bool,
+}
+
+impl Staging {
+    /// Creates `out` if needed and a fresh staging directory inside it.
+    ///
+    /// # Errors
+    /// I/O errors, naming the directory.
+    pub fn new(out: &Path) -> Result<Staging> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        let dir = out.join(format!(".geomag-partial-{}", std::process::id()));
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("cannot clear {}", dir.display()))?;
+        }
+        std::fs::create_dir(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        Ok(Staging {
+            out: out.to_path_buf(),
+            dir,
+            committed: false,
+        })
+    }
+
+    /// Where to write a staged output.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// Writes a staged file.
+    ///
+    /// # Errors
+    /// I/O errors, naming the file.
+    pub fn write(&self, name: &str, contents: &str) -> Result<()> {
+        let path = self.path(name);
+        std::fs::write(&path, contents).with_context(|| format!("cannot write {}", path.display()))
+    }
+
+    /// Where a staged path will be once committed.
+    pub fn final_path(&self, staged: &Path) -> PathBuf {
+        self.out
+            .join(staged.strip_prefix(&self.dir).unwrap_or(staged))
+    }
+
+    /// Moves every staged output into place (replacing older ones of the same name).
+    ///
+    /// # Errors
+    /// I/O errors, naming the file.
+    pub fn commit(mut self) -> Result<()> {
+        for entry in std::fs::read_dir(&self.dir)? {
+            let entry = entry?;
+            let target = self.out.join(entry.file_name());
+            if target.is_dir() {
+                std::fs::remove_dir_all(&target)
+                    .with_context(|| format!("cannot replace {}", target.display()))?;
+            }
+            std::fs::rename(entry.path(), &target)
+                .with_context(|| format!("cannot move {} into place", target.display()))?;
+        }
+        std::fs::remove_dir(&self.dir)?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// The value of `all` whose file name is `name` (`as_str` gives each one's name).
+fn named<T: Copy>(all: &[T], name: &str, as_str: impl Fn(T) -> &'static str) -> Option<T> {
+    all.iter().copied().find(|v| as_str(*v) == name)
+}

@@ -1,6 +1,7 @@
 //! The UTC time code of every message and file against jiff, on a day of 1 Hz instants: ISO
-//! 8601 formatting (every exported and written time), parsing (every input file's time
-//! column), and the civil split (IAGA-2002 date and time fields).
+//! 8601 parsing (every input file's time column; ours, kept because it is faster), and
+//! formatting and the civil split (jiff's behind our API since it measured faster than the
+//! hand-written code: these two rows give the cost of the wrapper).
 //!
 //! `cargo bench -p geomag-messages --bench time`; elements are instants.
 

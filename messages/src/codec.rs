@@ -58,7 +58,10 @@ pub fn version(bytes: &[u8]) -> Result<u16, CodecError> {
 /// Any [`CodecError`]; never panics, whatever the bytes.
 pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, CodecError> {
     if bytes.len() > MAX_PAYLOAD_BYTES + 2 {
-        return Err(CodecError::TooLarge(bytes.len()));
+        return Err(CodecError::TooLarge {
+            size: bytes.len(),
+            limit: MAX_PAYLOAD_BYTES,
+        });
     }
     let found = version(bytes)?;
     let body = &bytes[2..];

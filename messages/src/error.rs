@@ -1,7 +1,5 @@
 //! Why a payload could not be encoded or decoded.
 
-use crate::codec::MAX_PAYLOAD_BYTES;
-
 /// Why a payload could not be encoded or decoded.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -9,9 +7,14 @@ pub enum CodecError {
     /// The payload is shorter than the version prefix.
     #[error("payload of {0} bytes is too short to hold a version")]
     Truncated(usize),
-    /// The payload is larger than [`MAX_PAYLOAD_BYTES`].
-    #[error("payload of {0} bytes exceeds the {MAX_PAYLOAD_BYTES}-byte limit")]
-    TooLarge(usize),
+    /// The payload is larger than the decoder accepts (`codec::MAX_PAYLOAD_BYTES`).
+    #[error("payload of {size} bytes exceeds the {limit}-byte limit")]
+    TooLarge {
+        /// Bytes in the payload.
+        size: usize,
+        /// The largest payload accepted.
+        limit: usize,
+    },
     /// The version prefix names a version this build cannot read.
     #[error(
         "{schema_type} version {found} is not supported (this build reads versions 1 to {supported})"

@@ -207,7 +207,10 @@ fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecE
     };
     Some((|| {
         if bytes.len() > MAX_PAYLOAD_BYTES + 2 {
-            return Err(CodecError::TooLarge(bytes.len()));
+            return Err(CodecError::TooLarge {
+                size: bytes.len(),
+                limit: MAX_PAYLOAD_BYTES,
+            });
         }
         let found = codec::version(bytes)?;
         if found != supported {

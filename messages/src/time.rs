@@ -1,10 +1,13 @@
 //! Time as carried by every message: `i64` nanoseconds since the Unix epoch, UTC, the instant
 //! the value describes. Leap seconds are not counted (POSIX time), as in IAGA-2002 practice.
 //!
-//! Conversion to and from ISO-8601 is written here rather than taken from a date crate because
-//! it sits on the hot path of file readers (86 400 rows a day) and needs only the proleptic
-//! Gregorian calendar in UTC.
+//! Formatting and the civil (year … second) split are jiff's; parsing is written here: it is
+//! faster than jiff's on the readers' hot path (86 400 rows a day; `cargo bench -p
+//! geomag-messages --bench time`, BENCHMARKS.md), takes the shapes real files carry (a space for
+//! `T`, no `Z`) and tells a leap second apart, which jiff folds into second 59.
 
+use jiff::tz::Offset;
+use jiff::Timestamp;
 use std::fmt;
 
 /// Nanoseconds in one second.
@@ -56,20 +59,6 @@ pub fn days_from_civil(year: i64, month: u32, day: u32) -> i64 {
     era * 146_097 + doe - 719_468
 }
 
-/// The proleptic Gregorian date `(year, month, day)` of a day number since 1970-01-01.
-pub fn civil_from_days(days: i64) -> (i64, u32, u32) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    (year, month, day)
-}
-
 /// Whether `year` is a Gregorian leap year.
 pub fn is_leap_year(year: i64) -> bool {
     (year % 4 == 0 && year % 100 != 0) || year % 400 == 0
@@ -102,20 +91,23 @@ pub struct Civil {
 impl Civil {
     /// The broken-down UTC time of `t_ns`.
     pub fn from_nanos(t_ns: i64) -> Civil {
-        let days = t_ns.div_euclid(NANOS_PER_DAY);
-        let in_day = t_ns.rem_euclid(NANOS_PER_DAY);
-        let (year, month, day) = civil_from_days(days);
-        let secs = in_day / NANOS_PER_SECOND;
+        let t = Offset::UTC.to_datetime(timestamp(t_ns));
         Civil {
-            year,
-            month,
-            day,
-            hour: (secs / 3600) as u32,
-            minute: (secs / 60 % 60) as u32,
-            second: (secs % 60) as u32,
-            nanos: (in_day % NANOS_PER_SECOND) as u32,
+            year: i64::from(t.year()),
+            month: t.month() as u32,
+            day: t.day() as u32,
+            hour: t.hour() as u32,
+            minute: t.minute() as u32,
+            second: t.second() as u32,
+            nanos: t.subsec_nanosecond() as u32,
         }
     }
+}
+
+/// `t_ns` as a jiff timestamp.
+fn timestamp(t_ns: i64) -> Timestamp {
+    // jiff spans the years -9999 to 9999; i64 nanoseconds, 1677 to 2262.
+    Timestamp::from_nanosecond(i128::from(t_ns)).expect("i64 nanoseconds lie in jiff's range")
 }
 
 /// Formats nanoseconds since the epoch as ISO-8601 UTC: `2020-08-01T00:11:13Z`, with as many
@@ -130,20 +122,8 @@ pub struct Iso(pub i64);
 
 impl fmt::Display for Iso {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let c = Civil::from_nanos(self.0);
-        write!(
-            f,
-            "{:04}-{:02}-{:02}T{:02}:{:02}:{:02}",
-            c.year, c.month, c.day, c.hour, c.minute, c.second
-        )?;
-        if c.nanos != 0 {
-            let mut digits = format!("{:09}", c.nanos);
-            while digits.ends_with('0') {
-                digits.pop();
-            }
-            write!(f, ".{digits}")?;
-        }
-        f.write_str("Z")
+        // jiff writes the fraction only when there is one, trailing zeros trimmed.
+        fmt::Display::fmt(&timestamp(self.0), f)
     }
 }
 
@@ -275,7 +255,12 @@ pub fn parse_reading(text: &str) -> Result<Reading, TimeParseError> {
     }
     let days = days_from_civil(year, month, day);
     let secs = days * 86_400 + i64::from(hour) * 3600 + i64::from(minute) * 60 + i64::from(second);
-    Ok(Reading::Instant(secs * NANOS_PER_SECOND + i64::from(nanos)))
+    // i64 nanoseconds hold 1677-09-21 to 2262-04-11: a year beyond is out of range, not an
+    // overflow.
+    let t_ns = i128::from(secs) * i128::from(NANOS_PER_SECOND) + i128::from(nanos);
+    i64::try_from(t_ns)
+        .map(Reading::Instant)
+        .map_err(|_| range("year"))
 }
 
 /// Why a duration string could not be read.
@@ -315,10 +300,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn civil_round_trip_over_four_centuries() {
-        for days in (-146_097..146_097 * 2).step_by(7) {
-            let (y, m, d) = civil_from_days(days);
-            assert_eq!(days_from_civil(y, m, d), days);
+    fn civil_round_trip_over_the_years_i64_nanoseconds_hold() {
+        for days in (days_from_civil(1678, 1, 1)..days_from_civil(2262, 1, 1)).step_by(7) {
+            let c = Civil::from_nanos(days * NANOS_PER_DAY);
+            assert_eq!(days_from_civil(c.year, c.month, c.day), days);
         }
     }
 
@@ -333,6 +318,36 @@ mod tests {
             parse_iso("1969-12-31T23:59:59.5Z").unwrap(),
             -NANOS_PER_SECOND / 2
         );
+    }
+
+    #[test]
+    fn formats_fractions_trimmed_and_instants_before_the_epoch() {
+        for (t, text) in [
+            (1_748_736_662_609_947_087, "2025-06-01T00:11:02.609947087Z"),
+            (1_748_736_669_561_677_560, "2025-06-01T00:11:09.56167756Z"),
+            (1_748_736_669_500_000_000, "2025-06-01T00:11:09.5Z"),
+            (-1, "1969-12-31T23:59:59.999999999Z"),
+            (-NANOS_PER_DAY, "1969-12-31T00:00:00Z"),
+            (i64::MIN, "1677-09-21T00:12:43.145224192Z"),
+            (i64::MAX, "2262-04-11T23:47:16.854775807Z"),
+            (951_782_400 * NANOS_PER_SECOND, "2000-02-29T00:00:00Z"),
+        ] {
+            assert_eq!(format_iso(t), text);
+            assert_eq!(parse_iso(text).unwrap(), t, "{text}");
+        }
+        for beyond in [
+            "1677-09-21T00:12:43.145224191Z",
+            "2262-04-11T23:47:16.854775808Z",
+            "1600-01-01T00:00:00Z",
+        ] {
+            assert!(
+                matches!(
+                    parse_iso(beyond),
+                    Err(TimeParseError::Range { field: "year", .. })
+                ),
+                "{beyond}"
+            );
+        }
     }
 
     #[test]

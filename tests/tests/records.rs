@@ -783,7 +783,7 @@ async fn a_spike_and_a_clock_jump_reach_baselines_csv_and_the_report() {
         .collect();
     assert_eq!(gaps.len(), 1, "{gaps:?}");
     assert_eq!(gaps[0].size, 3600.0);
-    let report = geomag::report::render(&outcome, None);
+    let report = geomag::jobs::report::render(&outcome, None);
     assert!(report.contains("3 uncovered (1 spike, 2 gap)"), "{report}");
     assert!(report.contains("no complete sample from"), "{report}");
     assert_eq!(outcome.matrix.model, geomag_messages::Model::Full);

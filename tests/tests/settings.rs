@@ -254,7 +254,8 @@ fn every_long_flag_of_every_command_is_a_settings_key() {
             }
         }
         // ...and every key reached its flag.
-        let expanded = geomag::settings::expand(argv).unwrap_or_else(|_| panic!("{name}"));
+        let expanded =
+            geomag::settings::expand(&Cli::command(), argv).unwrap_or_else(|_| panic!("{name}"));
         let matches = Cli::command().try_get_matches_from(expanded).unwrap();
         let (_, matches) = matches.subcommand().unwrap();
         for (id, values) in expected {
@@ -384,4 +385,108 @@ fn the_command_lines_defaults_are_the_cores() {
     };
     let config = CalibrateConfig::try_from(&calibrate).unwrap();
     assert_eq!(config.calibrator, CalibratorSettings::default());
+}
+
+// The expansion itself: where the file's flags go, what is refused and where.
+fn os(list: &[&str]) -> Vec<OsString> {
+    list.iter().map(OsString::from).collect()
+}
+
+fn expand_with(text: &str, args: &[&str]) -> Result<Vec<OsString>, String> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut argv = os(args);
+    argv.extend(os(&["--settings", path.to_str().unwrap()]));
+    geomag::settings::expand(&Cli::command(), argv)
+        .map(|mut a| {
+            a.truncate(a.len() - 2);
+            a
+        })
+        .map_err(|e| match e {
+            ParseFailure::Clap(e) => e.to_string(),
+            ParseFailure::Settings(e) => format!("{e:#}"),
+        })
+}
+
+#[test]
+fn file_flags_go_before_the_command_lines_own() {
+    let text = "[calibrate]\nwindow = \"2d\"\nmin_spots = 12\nmax_condition = 500.5\n\n[record]\nkeys = [\"a/**\", \"b/**\"]\n";
+    let out = expand_with(text, &["geomag", "calibrate", "--window", "1d"]).unwrap();
+    assert_eq!(
+        out,
+        os(&[
+            "geomag",
+            "calibrate",
+            "--max-condition=500.5",
+            "--min-spots=12",
+            "--window=2d",
+            "--window",
+            "1d"
+        ])
+    );
+    let out = expand_with(text, &["geomag", "record", "--out", "x.mcap"]).unwrap();
+    assert_eq!(
+        out,
+        os(&[
+            "geomag",
+            "record",
+            "--keys=a/**",
+            "--keys=b/**",
+            "--out",
+            "x.mcap"
+        ])
+    );
+    let out = expand_with(text, &["geomag", "record", "--out", "x", "--keys", "c/**"]).unwrap();
+    assert_eq!(
+        out,
+        os(&["geomag", "record", "--out", "x", "--keys", "c/**"])
+    );
+}
+
+#[test]
+fn a_required_flag_may_come_from_the_file() {
+    let out = expand_with("[record]\nout = \"x.mcap\"\n", &["geomag", "record"]).unwrap();
+    assert_eq!(out, os(&["geomag", "record", "--out=x.mcap"]));
+}
+
+#[test]
+fn unknown_keys_and_refused_values_name_line_and_column() {
+    let err = expand_with(
+        "[calibrate]\nwindow = \"4d\"\nwindwo = \"1d\"\n",
+        &["geomag", "calibrate"],
+    )
+    .unwrap_err();
+    assert!(
+        err.contains("s.toml: line 3, column 1: unknown field `windwo`"),
+        "{err}"
+    );
+    let err = expand_with(
+        "[calibrate]\nmin_spots = \"many\"\n",
+        &["geomag", "calibrate"],
+    )
+    .unwrap_err();
+    assert!(
+        err.contains(
+            "line 2, column 13: [calibrate] min_spots: invalid value 'many' for '--min-spots"
+        ),
+        "{err}"
+    );
+    let err = expand_with("[calibrate]\nstrict = true\n", &["geomag", "calibrate"]).unwrap_err();
+    assert!(err.contains("unknown field `strict`"), "{err}");
+    let err = expand_with("[run]\nstrict = \"yes\"\n", &["geomag", "calibrate"]).unwrap_err();
+    assert!(
+        err.contains("line 2, column 10: [run] strict: expected true or false"),
+        "every table is checked, not only the command's: {err}"
+    );
+    let err =
+        expand_with("[calibrate]\nwindow = [\"4d\"]\n", &["geomag", "calibrate"]).unwrap_err();
+    assert!(err.contains("takes one value"), "{err}");
+    let err = expand_with("[calibrat]\n", &["geomag", "calibrate"]).unwrap_err();
+    assert!(
+        err.contains("line 1, column 2: unknown table `[calibrat]`"),
+        "{err}"
+    );
+    let err = expand_with("[calibrate\n", &["geomag", "calibrate"]).unwrap_err();
+    assert!(err.contains("line 1"), "{err}");
 }

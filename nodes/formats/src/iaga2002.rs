@@ -929,22 +929,27 @@ mod tests {
             check(t_ns);
         }
         // Day of year against the calendar's own, over years i64 nanoseconds do not reach too.
-        for day in time::days_from_civil(-401, 1, 1)..time::days_from_civil(10_001, 1, 1) {
-            let (year, month, day) = time::civil_from_days(day);
-            let c = Civil {
-                year,
-                month,
-                day,
-                hour: 0,
-                minute: 0,
-                second: 0,
-                nanos: 0,
-            };
-            assert_eq!(
-                day_of_year(&c),
-                time::day_of_year(c.year, c.month, c.day),
-                "{c:?}"
-            );
+        for year in -401..10_001 {
+            let february = if time::is_leap_year(year) { 29 } else { 28 };
+            let lengths = [31, february, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31];
+            for (month, length) in (1..=12).zip(lengths) {
+                for day in 1..=length {
+                    let c = Civil {
+                        year,
+                        month,
+                        day,
+                        hour: 0,
+                        minute: 0,
+                        second: 0,
+                        nanos: 0,
+                    };
+                    assert_eq!(
+                        day_of_year(&c),
+                        time::day_of_year(year, month, day),
+                        "{c:?}"
+                    );
+                }
+            }
         }
     }
 

@@ -5,16 +5,17 @@
 use crate::export::ExportFlags;
 use crate::inspect::InspectFlags;
 use crate::jobs::{CorrectFlags, DemoFlags, RunFlags};
+use crate::node;
 use crate::node::absolute::{AbsoluteConfig, AbsoluteFlags};
 use crate::node::calibrate::{CalibrateConfig, CalibrateFlags};
 use crate::node::record::{RecordConfig, RecordFlags};
 use crate::node::replay::{ReplayConfig, ReplayFlags};
 use crate::node::router::{RouterConfig, RouterFlags};
 use crate::node::variometer::{VariometerConfig, VariometerFlags};
-use crate::node::{self};
 use crate::plot::PlotFlags;
+pub use crate::settings::ParseFailure;
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::future::Future;
 use std::path::PathBuf;
 
@@ -93,22 +94,13 @@ pub enum Command {
     Router(RouterFlags),
 }
 
-/// Why the command line was refused.
-#[derive(Debug)]
-pub enum ParseFailure {
-    /// clap's own error (or `--help`/`--version`): print it with `exit()`.
-    Clap(clap::Error),
-    /// The settings file is unreadable or malformed, or one of its values is refused.
-    Settings(anyhow::Error),
-}
-
 /// Parses the command line; with `--settings FILE`, the file's table for the command is
 /// turned into flags placed before the command line's own (which therefore win).
 ///
 /// # Errors
 /// [`ParseFailure`].
 pub fn parse(args: Vec<std::ffi::OsString>) -> Result<Cli, ParseFailure> {
-    let args = crate::settings::expand(args)?;
+    let args = crate::settings::expand(&Cli::command(), args)?;
     Cli::try_parse_from(args).map_err(ParseFailure::Clap)
 }
 
@@ -180,7 +172,7 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Run(flags) => {
             let outcome = crate::jobs::run_files(flags).await?;
-            print!("{}", crate::report::render(&outcome, None));
+            print!("{}", crate::jobs::report::render(&outcome, None));
             print_warnings(&outcome.warnings);
             Ok(())
         }

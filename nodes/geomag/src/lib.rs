@@ -10,7 +10,7 @@
 //!   node run as a task of this process.
 //! - [`sources`]: simulator, IAGA-2002 and CSV inputs.
 //! - [`jobs`]: `run`, `demo`, `correct` (every node in one process on the embedded bus);
-//!   [`outputs`]: each output file's writer and reader; [`report`]: the printed summary.
+//!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
 //! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
 //!   CSV and IAGA-2002.
 //! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
@@ -27,6 +27,5 @@ pub mod outputs;
 pub mod plot;
 pub mod progress;
 pub mod recording;
-pub mod report;
 pub mod settings;
 pub mod sources;

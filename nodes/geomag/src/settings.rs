@@ -17,14 +17,22 @@
 //! max_field_uncertainty = 0.5   # nT
 //! ```
 
-use crate::cli::{Cli, ParseFailure};
 use anyhow::{anyhow, Context, Result};
 use clap::parser::ValueSource;
-use clap::{ArgAction, ArgMatches, CommandFactory, Parser};
+use clap::{ArgAction, ArgMatches};
 use std::ffi::OsString;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use toml::de::{DeTable, DeValue};
+
+/// Why the command line was refused.
+#[derive(Debug)]
+pub enum ParseFailure {
+    /// clap's own error (or `--help`/`--version`): print it with `exit()`.
+    Clap(clap::Error),
+    /// The settings file is unreadable or malformed, or one of its values is refused.
+    Settings(anyhow::Error),
+}
 
 /// Flags no settings file sets: the file itself, and clap's own.
 const NOT_KEYS: [&str; 3] = ["settings", "help", "version"];
@@ -35,15 +43,18 @@ const NOT_KEYS: [&str; 3] = ["settings", "help", "version"];
 /// # Errors
 /// [`ParseFailure::Clap`] for a command line clap refuses; [`ParseFailure::Settings`] when the
 /// file cannot be read or one of its keys or values is refused.
-pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ParseFailure> {
+pub fn expand(cli: &clap::Command, args: Vec<OsString>) -> Result<Vec<OsString>, ParseFailure> {
     // Required flags may come from the file: find the file and the command with them relaxed.
-    let matches = match relaxed(Cli::command()).try_get_matches_from(&args) {
+    let matches = match relaxed(cli.clone()).try_get_matches_from(&args) {
         Ok(matches) => matches,
         Err(_) => {
             return Err(ParseFailure::Clap(
-                Cli::try_parse_from(&args).err().unwrap_or_else(|| {
-                    clap::Error::raw(clap::error::ErrorKind::InvalidValue, "unparsable")
-                }),
+                cli.clone()
+                    .try_get_matches_from(&args)
+                    .err()
+                    .unwrap_or_else(|| {
+                        clap::Error::raw(clap::error::ErrorKind::InvalidValue, "unparsable")
+                    }),
             ))
         }
     };
@@ -56,7 +67,7 @@ pub fn expand(args: Vec<OsString>) -> Result<Vec<OsString>, ParseFailure> {
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))
         .map_err(ParseFailure::Settings)?;
-    let flags = flags_for(&path, &text, name, given).map_err(ParseFailure::Settings)?;
+    let flags = flags_for(cli, &path, &text, name, given).map_err(ParseFailure::Settings)?;
     let position = args
         .iter()
         .skip(1)
@@ -87,7 +98,13 @@ fn relaxed(command: clap::Command) -> clap::Command {
 /// # Errors
 /// TOML syntax, an unknown table or key, or a refused value: the message names the file, line
 /// and column.
-pub fn flags_for(path: &Path, text: &str, name: &str, given: &ArgMatches) -> Result<Vec<OsString>> {
+pub fn flags_for(
+    cli: &clap::Command,
+    path: &Path,
+    text: &str,
+    name: &str,
+    given: &ArgMatches,
+) -> Result<Vec<OsString>> {
     let at = |span: Range<usize>, message: String| {
         anyhow!(
             "{}: {}: {message}",
@@ -101,7 +118,7 @@ pub fn flags_for(path: &Path, text: &str, name: &str, given: &ArgMatches) -> Res
             e.message().trim().trim_end_matches('.').to_string(),
         )
     })?;
-    let mut cli = Cli::command();
+    let mut cli = cli.clone();
     cli.build();
     let commands: Vec<&str> = cli.get_subcommands().map(|c| c.get_name()).collect();
     let mut flags = Vec::new();
@@ -244,113 +261,4 @@ fn locate(text: &str, offset: usize) -> String {
     let line_start = before.rfind('\n').map_or(0, |i| i + 1);
     let column = before[line_start..].chars().count() + 1;
     format!("line {line}, column {column}")
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn os(list: &[&str]) -> Vec<OsString> {
-        list.iter().map(OsString::from).collect()
-    }
-
-    fn expand_with(text: &str, args: &[&str]) -> Result<Vec<OsString>, String> {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("s.toml");
-        std::fs::write(&path, text).unwrap();
-        let mut argv = os(args);
-        argv.extend(os(&["--settings", path.to_str().unwrap()]));
-        expand(argv)
-            .map(|mut a| {
-                a.truncate(a.len() - 2);
-                a
-            })
-            .map_err(|e| match e {
-                ParseFailure::Clap(e) => e.to_string(),
-                ParseFailure::Settings(e) => format!("{e:#}"),
-            })
-    }
-
-    #[test]
-    fn file_flags_go_before_the_command_lines_own() {
-        let text = "[calibrate]\nwindow = \"2d\"\nmin_spots = 12\nmax_condition = 500.5\n\n[record]\nkeys = [\"a/**\", \"b/**\"]\n";
-        let out = expand_with(text, &["geomag", "calibrate", "--window", "1d"]).unwrap();
-        assert_eq!(
-            out,
-            os(&[
-                "geomag",
-                "calibrate",
-                "--max-condition=500.5",
-                "--min-spots=12",
-                "--window=2d",
-                "--window",
-                "1d"
-            ])
-        );
-        let out = expand_with(text, &["geomag", "record", "--out", "x.mcap"]).unwrap();
-        assert_eq!(
-            out,
-            os(&[
-                "geomag",
-                "record",
-                "--keys=a/**",
-                "--keys=b/**",
-                "--out",
-                "x.mcap"
-            ])
-        );
-        let out = expand_with(text, &["geomag", "record", "--out", "x", "--keys", "c/**"]).unwrap();
-        assert_eq!(
-            out,
-            os(&["geomag", "record", "--out", "x", "--keys", "c/**"])
-        );
-    }
-
-    #[test]
-    fn a_required_flag_may_come_from_the_file() {
-        let out = expand_with("[record]\nout = \"x.mcap\"\n", &["geomag", "record"]).unwrap();
-        assert_eq!(out, os(&["geomag", "record", "--out=x.mcap"]));
-    }
-
-    #[test]
-    fn unknown_keys_and_refused_values_name_line_and_column() {
-        let err = expand_with(
-            "[calibrate]\nwindow = \"4d\"\nwindwo = \"1d\"\n",
-            &["geomag", "calibrate"],
-        )
-        .unwrap_err();
-        assert!(
-            err.contains("s.toml: line 3, column 1: unknown field `windwo`"),
-            "{err}"
-        );
-        let err = expand_with(
-            "[calibrate]\nmin_spots = \"many\"\n",
-            &["geomag", "calibrate"],
-        )
-        .unwrap_err();
-        assert!(
-            err.contains(
-                "line 2, column 13: [calibrate] min_spots: invalid value 'many' for '--min-spots"
-            ),
-            "{err}"
-        );
-        let err =
-            expand_with("[calibrate]\nstrict = true\n", &["geomag", "calibrate"]).unwrap_err();
-        assert!(err.contains("unknown field `strict`"), "{err}");
-        let err = expand_with("[run]\nstrict = \"yes\"\n", &["geomag", "calibrate"]).unwrap_err();
-        assert!(
-            err.contains("line 2, column 10: [run] strict: expected true or false"),
-            "every table is checked, not only the command's: {err}"
-        );
-        let err =
-            expand_with("[calibrate]\nwindow = [\"4d\"]\n", &["geomag", "calibrate"]).unwrap_err();
-        assert!(err.contains("takes one value"), "{err}");
-        let err = expand_with("[calibrat]\n", &["geomag", "calibrate"]).unwrap_err();
-        assert!(
-            err.contains("line 1, column 2: unknown table `[calibrat]`"),
-            "{err}"
-        );
-        let err = expand_with("[calibrate\n", &["geomag", "calibrate"]).unwrap_err();
-        assert!(err.contains("line 1"), "{err}");
-    }
 }

@@ -243,6 +243,6 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         NANOS_PER_SECOND / scenario.sample_interval_ns,
         scenario.station
     );
-    text.push_str(&crate::report::render(&outcome, Some(&truth)));
+    text.push_str(&crate::jobs::report::render(&outcome, Some(&truth)));
     Ok((outcome, text))
 }

@@ -3,6 +3,7 @@
 //! process on the embedded bus.
 
 mod commands;
+pub mod report;
 
 pub use commands::{
     correct_files, demo, run_files, CorrectFlags, DemoFlags, RunFlags, StationFlags,

@@ -1,5 +1,5 @@
 //! The figures, as backend-free specs: what each panel shows, built from [`PlotData`] alone.
-//! [`super::render`] draws them.
+//! `render` draws them.
 
 use super::axes::{days, fixed, range_of, XAxis};
 use super::load::PlotData;

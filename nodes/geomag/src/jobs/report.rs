@@ -1,6 +1,6 @@
 //! The short report `demo` and `run` print: every number with its unit.
 
-use crate::jobs::RunOutcome;
+use super::RunOutcome;
 use crate::outputs::baselines_csv::FinalStatus;
 use geomag_calibration::decompose::std_errors;
 use geomag_messages::{BaselineStatus, Decomposition, Model};

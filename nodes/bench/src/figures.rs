@@ -319,12 +319,7 @@ pub async fn raw_in_process(selection: &[Recorded]) -> Result<Duration> {
     };
     let publishers = declare_raw_publishers(&session, selection).await?;
     let t0 = Instant::now();
-    for m in selection {
-        publishers[&m.key]
-            .put(m.payload.clone())
-            .await
-            .map_err(zerr("raw put"))?;
-    }
+    put_all(&publishers, selection).await?;
     if count.load(Ordering::Relaxed) < expected {
         done.notified().await;
     }
@@ -352,6 +347,30 @@ async fn declare_raw_publishers(
         }
     }
     Ok(publishers)
+}
+
+/// Puts every recorded message on its key's publisher, in order.
+async fn put_all(
+    publishers: &BTreeMap<String, zenoh::pubsub::Publisher<'static>>,
+    selection: &[Recorded],
+) -> Result<()> {
+    for m in selection {
+        publishers[&m.key]
+            .put(m.payload.clone())
+            .await
+            .map_err(zerr("put"))?;
+    }
+    Ok(())
+}
+
+/// Waits until each publisher has a subscriber.
+async fn wait_all_matching(
+    publishers: &BTreeMap<String, zenoh::pubsub::Publisher<'static>>,
+) -> Result<()> {
+    for p in publishers.values() {
+        wait_matching(p).await?;
+    }
+    Ok(())
 }
 
 async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<()> {
@@ -404,21 +423,14 @@ pub fn pipeline_across_processes(
                 .map_err(zerr("corrected subscriber"))?
         };
         let publishers = declare_raw_publishers(&session, selection).await?;
-        for p in publishers.values() {
-            wait_matching(p).await?;
-        }
+        wait_all_matching(&publishers).await?;
         let fence = session
             .declare_publisher(FENCE)
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(zerr("fence"))?;
         let t0 = Instant::now();
-        for m in selection {
-            publishers[&m.key]
-                .put(m.payload.clone())
-                .await
-                .map_err(zerr("put"))?;
-        }
+        put_all(&publishers, selection).await?;
         if corrected.load(Ordering::Relaxed) < expected_corrected {
             tokio::time::timeout(Duration::from_secs(600), done.notified())
                 .await
@@ -454,16 +466,9 @@ pub fn raw_across_processes(
     let session = runtime.block_on(geomag_bus::open(child::client_of(router).to_config()?))?;
     let t0 = runtime.block_on(async {
         let publishers = declare_raw_publishers(&session, selection).await?;
-        for p in publishers.values() {
-            wait_matching(p).await?;
-        }
+        wait_all_matching(&publishers).await?;
         let t0 = Instant::now();
-        for m in selection {
-            publishers[&m.key]
-                .put(m.payload.clone())
-                .await
-                .map_err(zerr("put"))?;
-        }
+        put_all(&publishers, selection).await?;
         anyhow::Ok(t0)
     })?;
     let fields = sink.done()?;
@@ -595,19 +600,22 @@ pub fn pipeline_latency(
             }
         }
         await_latencies(&latencies, stations * ticks, &all_in, "corrected samples").await?;
-        let fence = session
-            .declare_publisher(FENCE)
-            .await
-            .map_err(zerr("fence"))?;
-        fence
-            .put(Vec::<u8>::new())
-            .await
-            .map_err(zerr("fence put"))?;
+        put_fence(&session).await?;
         anyhow::Ok(())
     });
     result?;
     node.done()?;
     collected(runtime, session, &latencies)
+}
+
+/// Puts the fence: the calibrate and record children stop at it, having received every input
+/// published before it.
+async fn put_fence(session: &zenoh::Session) -> Result<()> {
+    let fence = session
+        .declare_publisher(FENCE)
+        .await
+        .map_err(zerr("fence"))?;
+    fence.put(Vec::<u8>::new()).await.map_err(zerr("fence put"))
 }
 
 /// Closes the bench's session and hands over the latencies its subscriber collected.
@@ -863,14 +871,7 @@ pub fn node_memory(
             }
             seen = now;
         }
-        let fence = session
-            .declare_publisher(FENCE)
-            .await
-            .map_err(zerr("fence"))?;
-        fence
-            .put(Vec::<u8>::new())
-            .await
-            .map_err(zerr("fence put"))?;
+        put_fence(&session).await?;
         anyhow::Ok(())
     })?;
     let fields = node.done()?;

@@ -165,13 +165,7 @@ fn write_csv(topics: &BTreeMap<String, (bool, Vec<FieldRow>)>, dir: &Path) -> Re
         } else {
             "time,u,v,w,f\n"
         });
-        let v = |x: f64| {
-            if x.is_finite() {
-                format!("{x}")
-            } else {
-                String::new()
-            }
-        };
+        let v = crate::outputs::csv_number;
         for r in rows {
             let _ = writeln!(
                 out,

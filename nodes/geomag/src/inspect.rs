@@ -50,12 +50,7 @@ pub fn inspect(path: &Path) -> Result<String> {
                     }
                 };
                 total += 1;
-                let schema = message
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default();
+                let schema = crate::recording::schema_name(&message);
                 let t = message.log_time as i64;
                 if schema.starts_with("geomag/Alert/") {
                     if let Ok(AnyMessage::Alert(alert)) = AnyMessage::decode(&schema, &message.data)

@@ -195,12 +195,7 @@ pub fn read_span(path: &Path, start_ns: Option<i64>, end_ns: Option<i64>) -> Res
         if t < lo || t >= hi {
             return Ok(());
         }
-        let schema = message
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default();
+        let schema = schema_name(&message);
         if !known.contains(&schema) {
             bail!(
                 "{}: channel {} has unknown schema {schema:?} (this build reads {})",
@@ -242,4 +237,14 @@ pub fn read_span(path: &Path, start_ns: Option<i64>, end_ns: Option<i64>) -> Res
     }
     messages.sort_by_key(|m| m.log_time_ns);
     Ok(messages)
+}
+
+/// The schema name of a message's channel (empty when the channel has none).
+pub fn schema_name(message: &mcap::Message<'_>) -> String {
+    message
+        .channel
+        .schema
+        .as_ref()
+        .map(|s| s.name.clone())
+        .unwrap_or_default()
 }

@@ -122,13 +122,7 @@ impl BaselineRow {
 /// The file's text.
 pub fn to_csv(rows: &[BaselineRow]) -> String {
     let mut out = format!("{HEADER}\n");
-    let v = |x: f64| {
-        if x.is_finite() {
-            format!("{x}")
-        } else {
-            String::new()
-        }
-    };
+    let v = crate::outputs::csv_number;
     for r in rows {
         let _ = write!(out, "{},{}", format_iso(r.t_ns), r.status.as_str());
         for x in r.before.iter().chain(&r.after).chain(&r.variometer) {

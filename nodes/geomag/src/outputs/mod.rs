@@ -106,3 +106,12 @@ impl Drop for Staging {
 fn named<T: Copy>(all: &[T], name: &str, as_str: impl Fn(T) -> &'static str) -> Option<T> {
     all.iter().copied().find(|v| as_str(*v) == name)
 }
+
+/// A number as a CSV field: its shortest exact text, empty when it is not finite (no value).
+pub fn csv_number(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x}")
+    } else {
+        String::new()
+    }
+}

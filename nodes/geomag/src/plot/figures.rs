@@ -69,6 +69,32 @@ pub struct Panel {
     pub extra_y: Vec<f64>,
 }
 
+impl Panel {
+    /// A panel over UTC time (days since `t0`) with those of `series` that have points, and the
+    /// alert markers.
+    fn over_time(
+        caption: String,
+        t0: i64,
+        y_desc: String,
+        x_range: &Range<f64>,
+        series: impl IntoIterator<Item = Series>,
+        markers: &[(f64, String)],
+    ) -> Panel {
+        Panel {
+            caption,
+            x: XAxis::Time { t0 },
+            y_desc,
+            x_range: x_range.clone(),
+            series: series
+                .into_iter()
+                .filter(|s| !s.points.is_empty())
+                .collect(),
+            markers: markers.to_vec(),
+            extra_y: Vec::new(),
+        }
+    }
+}
+
 /// A figure: a file name, a pixel size, a title and a grid of panels, row by row.
 pub struct Figure {
     pub name: &'static str,
@@ -169,22 +195,18 @@ pub fn baselines(data: &PlotData) -> Figure {
                     BaselineStatus::Uncovered => {}
                 }
             }
-            panels.push(Panel {
-                caption: format!("{} {title}", XYZ[c]),
-                x: XAxis::Time { t0 },
-                y_desc: format!(
+            panels.push(Panel::over_time(
+                format!("{} {title}", XYZ[c]),
+                t0,
+                format!(
                     "{} {} (nT)",
                     XYZ[c],
                     if col == 2 { "innovation" } else { "baseline" }
                 ),
-                x_range: x_range.clone(),
-                series: [used, rejected, late]
-                    .into_iter()
-                    .filter(|s| !s.points.is_empty())
-                    .collect(),
-                markers: markers.clone(),
-                extra_y: Vec::new(),
-            });
+                &x_range,
+                [used, rejected, late],
+                &markers,
+            ));
         }
     }
     Figure {
@@ -306,13 +328,16 @@ pub fn difference(data: &PlotData) -> Figure {
                 .map(|d| (days(t0, d.0), d.1[c]))
                 .collect();
             Panel {
-                caption: format!("{} corrected − reference", XYZ[c]),
-                x: XAxis::Time { t0 },
-                y_desc: format!("Δ{} (nT)", XYZ[c]),
-                x_range: x_range.clone(),
-                series: vec![line],
-                markers: markers.clone(),
+                // The zero line is always in view.
                 extra_y: vec![0.0],
+                ..Panel::over_time(
+                    format!("{} corrected − reference", XYZ[c]),
+                    t0,
+                    format!("Δ{} (nT)", XYZ[c]),
+                    &x_range,
+                    [line],
+                    &markers,
+                )
             }
         })
         .collect();
@@ -362,18 +387,14 @@ pub fn coefficients(data: &PlotData) -> Figure {
                     format!("{}0 (nT)", XYZ[j].to_lowercase()),
                 )
             };
-            panels.push(Panel {
+            panels.push(Panel::over_time(
                 caption,
-                x: XAxis::Time { t0 },
+                t0,
                 y_desc,
-                x_range: x_range.clone(),
-                series: [full, offsets_only]
-                    .into_iter()
-                    .filter(|s| !s.points.is_empty())
-                    .collect(),
-                markers: markers.clone(),
-                extra_y: Vec::new(),
-            });
+                &x_range,
+                [full, offsets_only],
+                &markers,
+            ));
         }
     }
     Figure {

@@ -17,6 +17,9 @@ mod jobs;
 // Real records: the messy-records corpus (daily files, logger glitches, spreadsheets).
 mod records;
 
+// One-minute values: `geomag minute` and `corrected-minute/`.
+mod minute;
+
 // Record and replay: the determinism contract.
 mod replay;
 

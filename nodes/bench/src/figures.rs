@@ -1038,7 +1038,8 @@ pub fn correct_whole_process(dir: &Path, runs: usize) -> Result<(f64, Option<f64
         let fields = p.done()?;
         p.stop()?;
         ours.push(t.elapsed().as_secs_f64());
-        if field(&fields, "files") != Some(1) {
+        // The day's corrected 1-s file and its one-minute values.
+        if field(&fields, "files") != Some(2) {
             bail!("geomag correct wrote {fields:?}");
         }
     }

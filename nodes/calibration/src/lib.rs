@@ -12,6 +12,7 @@
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
 //! - [`feed`]: input streams merged in data-time order.
 //! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
+//! - [`minute`]: INTERMAGNET one-minute values from 1-s samples (the Gaussian filter).
 //! - [`calibrator`]: the calibration node's state machine (event time, lateness, window);
 //!   `kept`: the spots a station keeps for sensors that appear later.
 //! - [`alerts`]: every alert's wording, from findings, silence, lateness, gaps and losses.
@@ -40,6 +41,7 @@ pub mod feed;
 pub mod fit;
 mod kept;
 pub mod lsq;
+pub mod minute;
 pub mod monitor;
 pub mod pairing;
 pub mod robust;

@@ -5,6 +5,7 @@
 use crate::export::ExportFlags;
 use crate::inspect::InspectFlags;
 use crate::jobs::{CorrectFlags, DemoFlags, RunFlags};
+use crate::minute::MinuteFlags;
 use crate::node;
 use crate::node::absolute::{AbsoluteConfig, AbsoluteFlags};
 use crate::node::calibrate::{CalibrateConfig, CalibrateFlags};
@@ -73,6 +74,11 @@ pub enum Command {
         after_help = "Examples:\n  geomag replay session.mcap --rate max -e tcp/127.0.0.1:7447\n  geomag replay session.mcap --keys 'geomag/*/variometer/*' --keys 'geomag/*/absolute/*' --start 2025-06-02T00:00:00Z\n  geomag replay session.mcap --remap geomag/=replay/geomag/"
     )]
     Replay(ReplayFlags),
+    /// One-minute values of 1-s IAGA-2002 files (the INTERMAGNET Gaussian filter), per UTC day.
+    #[command(
+        after_help = "Examples:\n  geomag minute bou20200101vsec.sec --out minute/\n  geomag minute dou2020080*vsec.sec --out minute/   # consecutive days, filtered across midnight"
+    )]
+    Minute(MinuteFlags),
     /// Channels, counts, time span, schemas and a first message per channel of a recording.
     #[command(after_help = "Examples:\n  geomag inspect recordings/demo-1day.mcap")]
     Inspect(InspectFlags),
@@ -192,6 +198,10 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Plot(flags) => {
             print_written(&crate::plot::plot(flags)?);
+            Ok(())
+        }
+        Command::Minute(flags) => {
+            print_written(&crate::minute::minute(&flags)?);
             Ok(())
         }
         Command::Inspect(flags) => {

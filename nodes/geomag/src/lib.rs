@@ -13,6 +13,7 @@
 //!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
 //! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
 //!   CSV and IAGA-2002.
+//! - [`minute`]: `geomag minute`, INTERMAGNET one-minute values of 1-s files.
 //! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`progress`]: progress bars (on a terminal) and the nodes' status ticker.
 
@@ -22,6 +23,7 @@ pub mod export;
 pub mod flag;
 pub mod inspect;
 pub mod jobs;
+pub mod minute;
 pub mod node;
 pub mod outputs;
 pub mod plot;

@@ -16,7 +16,9 @@ use crate::outputs::baselines_csv::{self, BaselineRow, FinalStatus};
 use crate::outputs::calibration_json::{AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::outputs::corrected::{self, StationInfo};
 use crate::outputs::{quality_csv, Staging};
-use crate::outputs::{BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, PLOTS_DIR, QUALITY_CSV};
+use crate::outputs::{
+    BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, PLOTS_DIR, QUALITY_CSV,
+};
 use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
@@ -487,6 +489,12 @@ pub async fn run(
         &applied,
         &settings.station_info,
     )?;
+    let corrected_minute = corrected::write_minutes(
+        &staging.path(CORRECTED_MINUTE_DIR),
+        series,
+        &applied,
+        &settings.station_info,
+    )?;
     let plot_data = plot::PlotData {
         station: series.station.clone(),
         sensor: series.sensor.clone(),
@@ -503,6 +511,7 @@ pub async fn run(
         .chain(
             corrected
                 .iter()
+                .chain(&corrected_minute)
                 .chain(&plots)
                 .map(|p| staging.final_path(p)),
         )
@@ -553,7 +562,14 @@ pub fn correct(
 ) -> Result<CorrectOutcome> {
     check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
-    let written = corrected::write_daily(&staging.path(CORRECTED_DIR), series, calibration, info)?;
+    let mut written =
+        corrected::write_daily(&staging.path(CORRECTED_DIR), series, calibration, info)?;
+    written.extend(corrected::write_minutes(
+        &staging.path(CORRECTED_MINUTE_DIR),
+        series,
+        calibration,
+        info,
+    )?);
     let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
     Ok(CorrectOutcome {

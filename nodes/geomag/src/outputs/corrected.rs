@@ -89,6 +89,51 @@ fn header(
     }
 }
 
+/// The corrected record: times, X, Y, Z, F rows, the fill of each column, the nominal
+/// interval.
+struct Corrected {
+    times_ns: Vec<i64>,
+    values: Vec<[f64; 4]>,
+    fills: [f64; 4],
+    interval_ns: i64,
+}
+
+/// F is the input's F plus the pier correction, or not recorded when the input has no F.
+fn corrected(series: &VariometerSeries, calibration: &AppliedCalibration) -> Corrected {
+    let interval_ns =
+        geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
+    let has_f = series.samples.iter().any(|s| s.f.is_finite());
+    let fills = [
+        MISSING,
+        MISSING,
+        MISSING,
+        if has_f { MISSING } else { NOT_RECORDED },
+    ];
+    let values = series
+        .samples
+        .iter()
+        .map(|s| {
+            let xyz = apply(
+                &calibration.matrix,
+                &calibration.baseline_at(s.t_ns),
+                &s.uvw,
+            );
+            [
+                xyz[0],
+                xyz[1],
+                xyz[2],
+                s.f + calibration.f_pier_correction_nt,
+            ]
+        })
+        .collect();
+    Corrected {
+        times_ns: series.samples.iter().map(|s| s.t_ns).collect(),
+        values,
+        fills,
+        interval_ns,
+    }
+}
+
 /// Writes one file per UTC day into `dir`, returning the paths written. F is the input's F plus
 /// the pier correction, or 88888.00 when the input has no F.
 ///
@@ -100,52 +145,57 @@ pub fn write_daily(
     calibration: &AppliedCalibration,
     info: &StationInfo,
 ) -> Result<Vec<PathBuf>> {
-    use anyhow::Context;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let interval =
-        geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
-    let has_f = series.samples.iter().any(|s| s.f.is_finite());
-    let fills = [
-        MISSING,
-        MISSING,
-        MISSING,
-        if has_f { MISSING } else { NOT_RECORDED },
-    ];
-    let header = header(series, info, interval, calibration);
+    let record = corrected(series, calibration);
+    let header = header(series, info, record.interval_ns, calibration);
     let mut written = Vec::new();
-    let all_times: Vec<i64> = series.samples.iter().map(|s| s.t_ns).collect();
-    for (day_start, range) in iaga2002::utc_days(&all_times) {
-        let day_samples = &series.samples[range.clone()];
-        let values: Vec<[f64; 4]> = day_samples
-            .iter()
-            .map(|s| {
-                let xyz = apply(
-                    &calibration.matrix,
-                    &calibration.baseline_at(s.t_ns),
-                    &s.uvw,
-                );
-                [
-                    xyz[0],
-                    xyz[1],
-                    xyz[2],
-                    s.f + calibration.f_pier_correction_nt,
-                ]
-            })
-            .collect();
+    for (day_start, range) in iaga2002::utc_days(&record.times_ns) {
         let path = dir.join(iaga2002::daily_file_name(
             &series.station,
             day_start,
             'p',
-            interval,
+            record.interval_ns,
         ));
         std::fs::write(
             &path,
-            iaga2002::write(&header, &all_times[range], &values, fills),
+            iaga2002::write(
+                &header,
+                &record.times_ns[range.clone()],
+                &record.values[range],
+                record.fills,
+            ),
         )
         .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
     }
     Ok(written)
+}
+
+/// Writes the one-minute values of the corrected field into `dir` (`corrected-minute/`), one
+/// file per UTC day, when the record is 1-s; nothing for another interval (its corrected
+/// files are the product already).
+///
+/// # Errors
+/// I/O errors, naming the file.
+pub fn write_minutes(
+    dir: &Path,
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+) -> Result<Vec<PathBuf>> {
+    let record = corrected(series, calibration);
+    if !super::minute::is_one_second(record.interval_ns) {
+        return Ok(Vec::new());
+    }
+    let header = header(series, info, record.interval_ns, calibration);
+    super::minute::write_daily(
+        dir,
+        &header,
+        'p',
+        &record.times_ns,
+        &record.values,
+        record.fills,
+    )
 }
 
 /// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, X, Y,

@@ -4,11 +4,14 @@
 //! - [`calibration_json`]: `calibration.json` (the final matrix, adopted baseline, detection);
 //! - [`baselines_csv`]: `baselines.csv` (every spot's baselines and statuses);
 //! - [`quality_csv`]: `quality.csv` (the INTERMAGNET checks of each UTC day);
-//! - [`corrected`]: `corrected/` (daily IAGA-2002 files of the corrected field).
+//! - [`corrected`]: `corrected/` (daily IAGA-2002 files of the corrected field) and
+//!   `corrected-minute/` (their one-minute values);
+//! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record.
 
 pub mod baselines_csv;
 pub mod calibration_json;
 pub mod corrected;
+pub mod minute;
 pub mod quality_csv;
 
 use anyhow::{Context, Result};
@@ -22,6 +25,8 @@ pub const BASELINES_CSV: &str = "baselines.csv";
 pub const QUALITY_CSV: &str = "quality.csv";
 /// The directory of corrected daily files.
 pub const CORRECTED_DIR: &str = "corrected";
+/// The directory of one-minute values of the corrected field (from a 1-s record).
+pub const CORRECTED_MINUTE_DIR: &str = "corrected-minute";
 /// The directory of pictures.
 pub const PLOTS_DIR: &str = "plots";
 

@@ -1,0 +1,127 @@
+//! `geomag minute`: one-minute values of 1-s IAGA-2002 files, filtered the INTERMAGNET way
+//! (`geomag_calibration::minute`), one file per UTC day. Consecutive days given together are
+//! filtered across midnight; a 1-minute (or other) input is refused.
+
+use crate::outputs::{minute, Staging};
+use crate::sources;
+use anyhow::{anyhow, bail, Result};
+use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Flags of `geomag minute`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct MinuteFlags {
+    /// 1-s IAGA-2002 files (one or more days, one or more stations).
+    #[arg(value_name = "FILE", required = true)]
+    pub files: Vec<PathBuf>,
+    /// Output directory of the one-minute files.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// One station's 1-s record, from one or more files.
+struct Record {
+    header: IagaHeader,
+    type_letter: char,
+    rows: BTreeMap<i64, [f64; 4]>,
+    /// Columns with a value somewhere (else written as not recorded).
+    recorded: [bool; 4],
+}
+
+/// Runs `geomag minute`: returns the files written.
+///
+/// # Errors
+/// An unreadable or malformed file (naming it), an input that is not 1-s, two files of one
+/// station disagreeing on the elements, or an output that cannot be written. Nothing is
+/// written then.
+pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
+    let mut records: BTreeMap<String, Record> = BTreeMap::new();
+    for path in &flags.files {
+        let file = read(path)?;
+        let code = file
+            .header_value("IAGA Code")
+            .map(str::to_ascii_uppercase)
+            .unwrap_or_else(|| file.station.clone());
+        let record = records.entry(code).or_insert_with(|| Record {
+            header: IagaHeader {
+                fields: file.header.clone(),
+                comments: file.comments.clone(),
+                station: file.station.clone(),
+                elements: file.elements.clone(),
+            },
+            type_letter: type_letter(&file),
+            rows: BTreeMap::new(),
+            recorded: [false; 4],
+        });
+        if record.header.elements != file.elements {
+            bail!(
+                "{}: elements {} where an earlier file of {} has {}",
+                path.display(),
+                file.elements.join(""),
+                record.header.station,
+                record.header.elements.join("")
+            );
+        }
+        for (t, row) in file.times_ns.iter().zip(&file.values) {
+            // A day given twice (or overlapping files): the first file's value stands.
+            record.rows.entry(*t).or_insert(*row);
+            for c in 0..4 {
+                record.recorded[c] |= row[c].is_finite();
+            }
+        }
+    }
+    let staging = Staging::new(&flags.out)?;
+    let mut written = Vec::new();
+    for record in records.values() {
+        let (times, values): (Vec<i64>, Vec<[f64; 4]>) =
+            record.rows.iter().map(|(t, v)| (*t, *v)).unzip();
+        let fills = record
+            .recorded
+            .map(|recorded| if recorded { MISSING } else { NOT_RECORDED });
+        written.extend(minute::write_daily(
+            &staging.path(""),
+            &record.header,
+            record.type_letter,
+            &times,
+            &values,
+            fills,
+        )?);
+    }
+    let written = written
+        .iter()
+        .map(|p| flags.out.join(p.file_name().expect("a file name")))
+        .collect();
+    staging.commit()?;
+    Ok(written)
+}
+
+/// Reads a 1-s IAGA-2002 file.
+fn read(path: &Path) -> Result<IagaFile> {
+    let text = sources::read_text(path)?;
+    if !iaga2002::looks_like(&text) {
+        bail!("{}: not an IAGA-2002 file", path.display());
+    }
+    let file = IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?;
+    let interval = file
+        .interval_ns()
+        .ok_or_else(|| anyhow!("{}: fewer than two samples", path.display()))?;
+    if !minute::is_one_second(interval) {
+        bail!(
+            "{}: a {} record: `geomag minute` filters 1-second data into 1-minute values",
+            path.display(),
+            iaga2002::interval_text(interval)
+        );
+    }
+    Ok(file)
+}
+
+/// The file-name letter of the record's data type (`v`ariation, `p`rovisional,
+/// `q`uasi-definitive, `d`efinitive), `v` when the header names none of them.
+fn type_letter(file: &IagaFile) -> char {
+    file.header_value("Data Type")
+        .and_then(|t| t.trim().chars().next())
+        .map(|c| c.to_ascii_lowercase())
+        .filter(|c| matches!(c, 'v' | 'p' | 'q' | 'd'))
+        .unwrap_or('v')
+}

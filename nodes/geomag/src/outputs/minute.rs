@@ -1,0 +1,95 @@
+//! One-minute IAGA-2002 files filtered from a 1-s record (INTERMAGNET's Gaussian filter,
+//! `geomag_calibration::minute`): what `geomag minute` writes, and `corrected-minute/` beside
+//! `corrected/` in the output of `run`, `correct` and `demo`. Read back as any IAGA-2002 file.
+
+use anyhow::{Context, Result};
+use geomag_calibration::minute;
+use geomag_formats::iaga2002::{self, IagaHeader};
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
+use std::path::{Path, PathBuf};
+
+/// The `Data Interval Type` of a filtered file, as INTERMAGNET files name one-minute values of
+/// the Gaussian filter.
+pub const FILTERED_INTERVAL_TYPE: &str = "Filtered 1-minute (00:15-01:45)";
+
+/// Whether a record's nominal interval is one second (the filter's input).
+pub fn is_one_second(interval_ns: i64) -> bool {
+    interval_ns == NANOS_PER_SECOND
+}
+
+/// Writes one file of one-minute values per UTC day the 1-s record covers (every minute of
+/// the day, 99999 where less than 90 % of the filter's weight is present), named
+/// `<code><yyyymmdd><type>min.min`, into `dir` (created). The header is the record's own with
+/// `Data Interval Type` filtered; `fills[c]` is written for a missing value in column `c`.
+/// Samples of the days before and after, when the record has them, are used across midnight.
+///
+/// # Errors
+/// An I/O error naming the file.
+pub fn write_daily(
+    dir: &Path,
+    header: &IagaHeader,
+    type_letter: char,
+    times_ns: &[i64],
+    values: &[[f64; 4]],
+    fills: [f64; 4],
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let header = filtered_header(header);
+    let mut written = Vec::new();
+    for (day_start, _) in iaga2002::utc_days(times_ns) {
+        let rows = minute::minutes(times_ns, values, day_start, day_start + NANOS_PER_DAY);
+        let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
+        let path = dir.join(iaga2002::daily_file_name(
+            &header.station,
+            day_start,
+            type_letter,
+            NANOS_PER_MINUTE,
+        ));
+        std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// The header of the 1-s record, its interval type now the filter's.
+fn filtered_header(header: &IagaHeader) -> IagaHeader {
+    let mut header = header.clone();
+    let interval = (
+        "Data Interval Type".to_string(),
+        FILTERED_INTERVAL_TYPE.to_string(),
+    );
+    match header
+        .fields
+        .iter_mut()
+        .find(|(key, _)| key.eq_ignore_ascii_case("Data Interval Type"))
+    {
+        Some(field) => *field = interval,
+        None => header.fields.push(interval),
+    }
+    header
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_interval_type_is_replaced_or_added() {
+        let mut header = IagaHeader {
+            fields: vec![
+                ("Format".into(), "IAGA-2002".into()),
+                ("Data Interval Type".into(), "1-second".into()),
+            ],
+            comments: Vec::new(),
+            station: "BOU".into(),
+            elements: ["X", "Y", "Z", "F"].map(String::from),
+        };
+        assert_eq!(filtered_header(&header).fields[1].1, FILTERED_INTERVAL_TYPE);
+        header.fields.pop();
+        assert_eq!(
+            filtered_header(&header).fields.last().unwrap().1,
+            FILTERED_INTERVAL_TYPE
+        );
+    }
+}

@@ -1,0 +1,264 @@
+//! One-minute values: `geomag minute` on real 1-s days, against the manual's filter table read
+//! here on its own; `corrected-minute/` of `correct` against `geomag minute` on `corrected/`.
+
+use crate::util::geomag_binary;
+use geomag::jobs::{self, CorrectFlags};
+use geomag_formats::iaga2002::IagaFile;
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn shared(path: &str) -> PathBuf {
+    PathBuf::from(format!(
+        "{}/../../shared/data/{path}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+}
+
+/// The manual's table, read from the shared CSV: coefficient per offset −45 … +45 s.
+fn table() -> Vec<(i64, f64)> {
+    let text = std::fs::read_to_string(shared("intermagnet/gaussian-1min-from-1s.csv")).unwrap();
+    let half: Vec<(i64, f64)> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("offset"))
+        .map(|l| {
+            let (k, c) = l.split_once(',').unwrap();
+            (k.parse().unwrap(), c.parse().unwrap())
+        })
+        .collect();
+    assert_eq!(half.len(), 46);
+    let mut taps: Vec<(i64, f64)> = half.iter().map(|(k, c)| (-k, *c)).collect();
+    taps.extend(half.iter().filter(|(k, _)| *k > 0).copied());
+    taps
+}
+
+fn geomag(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(geomag_binary()).args(args).output().unwrap()
+}
+
+fn minute_files(inputs: &[&Path], out: &Path) -> Vec<IagaFile> {
+    let mut args = vec!["minute".as_ref()];
+    args.extend(inputs.iter().map(|p| p.as_os_str()));
+    args.extend(["--out".as_ref(), out.as_os_str()]);
+    let output = geomag(&args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let mut names: Vec<PathBuf> = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    names
+        .iter()
+        .map(|p| IagaFile::parse(&std::fs::read_to_string(p).unwrap()).unwrap())
+        .collect()
+}
+
+/// A real 1-s day (Conrad Observatory, 86 400 rows) with gaps cut into it: a value is missing
+/// exactly where less than 90 % of the table's weight is left, and every other equals the
+/// table's weighted mean of the samples present, to the two decimals written.
+#[test]
+fn a_real_day_with_gaps_is_filtered_as_the_table_says() {
+    let source = std::fs::read_to_string(shared("magpy/example5.sec")).unwrap();
+    let day = IagaFile::parse(&source).unwrap();
+    let t0 = day.times_ns[0];
+    // Gaps: 10 s around 01:00:00 (-5 … +4 s), the 30 s before 02:00:00, 60 s from 03:00:20,
+    // and Z alone for the 20 s from 04:10:00.
+    let cut = |t: i64, c: usize| {
+        let s = (t - t0) / NANOS_PER_SECOND;
+        (3595..3605).contains(&s)
+            || (7170..7200).contains(&s)
+            || (10_820..10_880).contains(&s)
+            || (c == 2 && (15_000..15_020).contains(&s))
+    };
+    let lines: Vec<String> = source
+        .lines()
+        .map(|l| {
+            if !l.starts_with("2018-") {
+                return l.to_string();
+            }
+            let t = geomag_messages::time::parse_iso(&l[..23]).unwrap();
+            let mut line = l[..30].to_string();
+            for c in 0..4 {
+                let field = &l[30 + 10 * c..(40 + 10 * c).min(l.len())];
+                if cut(t, c) {
+                    line.push_str(&format!("{:>10}", "99999.00"));
+                } else {
+                    line.push_str(field);
+                }
+            }
+            line
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("wic20180829vsec.sec");
+    std::fs::write(&input, lines.join("\n") + "\n").unwrap();
+    let cut_day = IagaFile::parse(&std::fs::read_to_string(&input).unwrap()).unwrap();
+    let files = minute_files(&[&input], &dir.path().join("out"));
+    assert_eq!(files.len(), 1);
+    let minutes = &files[0];
+    assert_eq!(minutes.times_ns.len(), 1440);
+    assert_eq!(
+        minutes.header_value("Data Interval Type"),
+        Some("Filtered 1-minute (00:15-01:45)")
+    );
+    let taps = table();
+    let total: f64 = taps.iter().map(|t| t.1).sum();
+    for (m, (t, row)) in minutes.times_ns.iter().zip(&minutes.values).enumerate() {
+        assert_eq!(*t, t0 + m as i64 * NANOS_PER_MINUTE);
+        for c in 0..4 {
+            let (mut sum, mut weight) = (0.0, 0.0);
+            for (k, w) in &taps {
+                let at = t + k * NANOS_PER_SECOND;
+                if at < t0 || at >= t0 + NANOS_PER_DAY {
+                    continue;
+                }
+                let v = cut_day.values[((at - t0) / NANOS_PER_SECOND) as usize][c];
+                if v.is_finite() {
+                    sum += w * v;
+                    weight += w;
+                }
+            }
+            if weight < 0.9 * total {
+                assert!(row[c].is_nan(), "minute {m} column {c}: {}", row[c]);
+            } else {
+                let expected = sum / weight;
+                assert!(
+                    (row[c] - expected).abs() <= 0.005 + 1e-9,
+                    "minute {m} column {c}: {} vs {expected}",
+                    row[c]
+                );
+            }
+        }
+    }
+    // The day alone: 00:00 lacks its taps before midnight (23:59 has all of its own). 01:00 lost
+    // its ten central taps (25 % of the weight); Z at 04:10 lost its centre and the 19 s after
+    // (40 %), X, Y and F there are whole.
+    assert!(minutes.values[0].iter().all(|v| v.is_nan()), "00:00");
+    assert!(minutes.values[1439].iter().all(|v| v.is_finite()), "23:59");
+    assert!(minutes.values[60].iter().all(|v| v.is_nan()), "01:00");
+    let z_cut = minutes.values[250];
+    assert!(
+        z_cut[2].is_nan() && [0, 1, 3].iter().all(|c| z_cut[*c].is_finite()),
+        "04:10 {z_cut:?}"
+    );
+}
+
+/// Two consecutive days given together are filtered across midnight: the second day's 00:00
+/// then has all its taps.
+#[test]
+fn consecutive_days_are_filtered_across_midnight() {
+    let source = std::fs::read_to_string(shared("magpy/example5.sec")).unwrap();
+    let next: String = source
+        .lines()
+        .map(|l| {
+            if l.starts_with("2018-08-29") {
+                let doy: u32 = l[24..27].parse().unwrap();
+                format!("2018-08-30{} {:03}{}", &l[10..23], doy + 1, &l[27..])
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let dir = tempfile::tempdir().unwrap();
+    let first = dir.path().join("wic20180829vsec.sec");
+    let second = dir.path().join("wic20180830vsec.sec");
+    std::fs::write(&first, &source).unwrap();
+    std::fs::write(&second, next + "\n").unwrap();
+    let both = minute_files(&[&first, &second], &dir.path().join("both"));
+    assert_eq!(both.len(), 2);
+    assert!(
+        both[1].values[0].iter().all(|v| v.is_finite()),
+        "{:?}",
+        both[1].values[0]
+    );
+    assert!(both[0].values[1439].iter().all(|v| v.is_finite()));
+    let alone = minute_files(&[&second], &dir.path().join("alone"));
+    assert!(alone[0].values[0].iter().all(|v| v.is_nan()));
+    // The rest of the day does not depend on the neighbour (Debug text: NaN is not == NaN).
+    let text = |v: &[[f64; 4]]| format!("{v:?}");
+    assert!(
+        text(&alone[0].values[1..]) == text(&both[1].values[1..]),
+        "minutes after 00:00 changed with the day before"
+    );
+}
+
+#[test]
+fn a_one_minute_input_is_refused_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let input = shared("usgs/bou20141101vmin.min");
+    let output = geomag(&[
+        "minute".as_ref(),
+        input.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(
+            "bou20141101vmin.min: a 1-minute record: `geomag minute` filters 1-second data"
+        ),
+        "{stderr}"
+    );
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
+}
+
+/// `correct` on a 1-s file writes `corrected-minute/`: the filter of its own `corrected/`.
+#[test]
+fn corrected_minute_is_the_filter_of_corrected() {
+    let dir = tempfile::tempdir().unwrap();
+    let calibration = dir.path().join("cal.json");
+    std::fs::write(
+        &calibration,
+        r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let flags: CorrectFlags = crate::util::flags([
+        "--variometer",
+        shared("magpy/example5.sec").to_str().unwrap(),
+        "--calibration",
+        calibration.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    jobs::correct_files(flags).unwrap();
+    let corrected = out.join("corrected/wic20180829psec.sec");
+    let from_correct =
+        std::fs::read_to_string(out.join("corrected-minute/wic20180829pmin.min")).unwrap();
+    let again = minute_files(&[&corrected], &dir.path().join("again"));
+    let again_text = std::fs::read_to_string(dir.path().join("again/wic20180829pmin.min")).unwrap();
+    assert_eq!(again.len(), 1);
+    // The same header; the same minutes, to the rounding of the 1-s file (two decimals):
+    // `corrected-minute/` filters the unrounded values.
+    let header = |t: &str| -> Vec<String> {
+        t.lines()
+            .take_while(|l| !l.starts_with("DATE"))
+            .map(str::to_string)
+            .collect()
+    };
+    assert_eq!(header(&from_correct), header(&again_text));
+    let data = |t: &str| -> Vec<String> {
+        t.lines()
+            .filter(|l| l.starts_with("2018"))
+            .map(str::to_string)
+            .collect()
+    };
+    let (a, b) = (data(&from_correct), data(&again_text));
+    assert_eq!(a.len(), 1440);
+    let parse = |l: &str| -> Vec<f64> {
+        l[30..]
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect()
+    };
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x[..30], y[..30]);
+        for (u, v) in parse(x).iter().zip(parse(y)) {
+            assert!((u - v).abs() <= 0.011, "{x}\n{y}");
+        }
+    }
+}

@@ -8,6 +8,7 @@
 //! geomag/<station>/calibration/<sensor>/diagnostic Diagnostic
 //! geomag/<station>/calibration/<sensor>/alert      Alert (raised by the calibration)
 //! geomag/<station>/corrected/<sensor>              CorrectedBatch
+//! geomag/<station>/minute/<sensor>                 CorrectedBatch (one-minute values)
 //! geomag/<station>/alert/<node>                    Alert (raised by another node)
 //! ```
 
@@ -123,6 +124,13 @@ pub enum Topic {
         /// Variometer id.
         sensor: String,
     },
+    /// `geomag/<station>/minute/<sensor>`: one-minute values of the corrected field.
+    Minute {
+        /// Station (IAGA code).
+        station: String,
+        /// Variometer id.
+        sensor: String,
+    },
     /// `geomag/<station>/alert/<node>`: alerts raised by a node other than the calibration.
     NodeAlert {
         /// Station (IAGA code).
@@ -140,6 +148,7 @@ impl Topic {
             | Topic::Absolute { station, .. }
             | Topic::Calibration { station, .. }
             | Topic::Corrected { station, .. }
+            | Topic::Minute { station, .. }
             | Topic::NodeAlert { station, .. } => station,
         }
     }
@@ -153,7 +162,8 @@ impl Topic {
         match self {
             Topic::Variometer { sensor, .. }
             | Topic::Calibration { sensor, .. }
-            | Topic::Corrected { sensor, .. } => validate_id("sensor", sensor),
+            | Topic::Corrected { sensor, .. }
+            | Topic::Minute { sensor, .. } => validate_id("sensor", sensor),
             Topic::Absolute { instrument, .. } => validate_id("instrument", instrument),
             Topic::NodeAlert { node, .. } => validate_id("node", node),
         }
@@ -182,6 +192,10 @@ impl Topic {
                 instrument: own(instrument),
             },
             [ROOT, station, "corrected", sensor] => Topic::Corrected {
+                station: own(station),
+                sensor: own(sensor),
+            },
+            [ROOT, station, "minute", sensor] => Topic::Minute {
                 station: own(station),
                 sensor: own(sensor),
             },
@@ -234,6 +248,7 @@ impl fmt::Display for Topic {
             Topic::Corrected { station, sensor } => {
                 write!(f, "{ROOT}/{station}/corrected/{sensor}")
             }
+            Topic::Minute { station, sensor } => write!(f, "{ROOT}/{station}/minute/{sensor}"),
             Topic::NodeAlert { station, node } => write!(f, "{ROOT}/{station}/alert/{node}"),
         }
     }
@@ -267,6 +282,10 @@ mod tests {
                 instrument: s("autodif"),
             },
             Topic::Corrected {
+                station: s("BOU"),
+                sensor: s("v1"),
+            },
+            Topic::Minute {
                 station: s("BOU"),
                 sensor: s("v1"),
             },

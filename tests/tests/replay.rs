@@ -147,6 +147,88 @@ async fn two_replays_give_byte_identical_calibration_outputs() {
     for (key, messages) in &a {
         assert_same(key, messages, &b[key]);
     }
+    let minutes = |published: &[Received]| -> Vec<Vec<u8>> {
+        published
+            .iter()
+            .filter(|r| r.key == "geomag/SIM/minute/LEMI025")
+            .map(|r| r.payload.clone())
+            .collect()
+    };
+    assert_same("minutes", &minutes(&first), &minutes(&second));
+    assert_minutes_filter_the_corrected_stream(&first);
+}
+
+/// The `minute` stream is `geomag minute` on the corrected stream written as a 1-s IAGA-2002
+/// day: the same minutes, equal to the file's two decimals (the file rounds its samples).
+fn assert_minutes_filter_the_corrected_stream(published: &[Received]) {
+    use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING};
+    use geomag_messages::CorrectedBatch;
+    let decoded = |key: &str| -> Vec<CorrectedBatch> {
+        published
+            .iter()
+            .filter(|r| r.key == key)
+            .map(|r| codec::decode(&r.payload).unwrap())
+            .collect()
+    };
+    let (times, values): (Vec<i64>, Vec<[f64; 4]>) = decoded("geomag/SIM/corrected/LEMI025")
+        .iter()
+        .flat_map(|b| b.samples.clone())
+        .map(|s| (s.t_ns, [s.xyz[0], s.xyz[1], s.xyz[2], s.f]))
+        .unzip();
+    let stream: Vec<(i64, [f64; 4])> = decoded("geomag/SIM/minute/LEMI025")
+        .iter()
+        .map(|b| {
+            let s = &b.samples[0];
+            (s.t_ns, [s.xyz[0], s.xyz[1], s.xyz[2], s.f])
+        })
+        .collect();
+    assert!(stream.len() > 1000, "{} minutes", stream.len());
+    let header = IagaHeader {
+        fields: vec![
+            ("Format".into(), "IAGA-2002".into()),
+            ("IAGA Code".into(), "SIM".into()),
+            ("Data Interval Type".into(), "1-second".into()),
+            ("Data Type".into(), "provisional".into()),
+        ],
+        comments: Vec::new(),
+        station: "SIM".into(),
+        elements: ["X", "Y", "Z", "F"].map(String::from),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let day = dir.path().join("sim20250601psec.sec");
+    std::fs::write(
+        &day,
+        iaga2002::write(&header, &times, &values, [MISSING; 4]),
+    )
+    .unwrap();
+    let out = dir.path().join("minute");
+    let status = std::process::Command::new(crate::util::geomag_binary())
+        .args([
+            "minute".as_ref(),
+            day.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let text = std::fs::read_to_string(out.join("sim20250601pmin.min")).unwrap();
+    let file = IagaFile::parse(&text).unwrap();
+    for (t, v) in &stream {
+        let k = file
+            .times_ns
+            .binary_search(t)
+            .expect("the minute is in the file");
+        for c in 0..4 {
+            let f = file.values[k][c];
+            assert!(
+                (v[c].is_nan() && f.is_nan()) || (v[c] - f).abs() <= 0.01 + 1e-9,
+                "{} column {c}: stream {} file {f}",
+                geomag_messages::time::format_iso(*t),
+                v[c]
+            );
+        }
+    }
 }
 
 #[test]

@@ -210,7 +210,11 @@ where
     let node_session = listening(port).await;
     let probe = probe(
         &node_session,
-        &["geomag/*/calibration/*/*", "geomag/*/corrected/*"],
+        &[
+            "geomag/*/calibration/*/*",
+            "geomag/*/corrected/*",
+            "geomag/*/minute/*",
+        ],
     )
     .await;
     let node = calibrate::start_embedded(

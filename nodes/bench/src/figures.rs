@@ -972,6 +972,7 @@ pub fn stages(selection: &[Recorded], samples: u64, scratch: &Path) -> Result<St
                 codec::encode(m)?,
             ),
             Output::Corrected(m) => (m.topic().key(), CorrectedBatch::schema(), codec::encode(m)?),
+            Output::Minute(m) => (o.topic().key(), CorrectedBatch::schema(), codec::encode(m)?),
             Output::Alert(m) => (
                 m.topic().key(),
                 geomag_messages::Alert::schema(),

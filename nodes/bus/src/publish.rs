@@ -207,7 +207,15 @@ impl<M: Message> Publishers<M> {
     /// # Errors
     /// [`BusError`] when the declaration, encoding or put fails.
     pub async fn put(&mut self, message: &M) -> Result<(), BusError> {
-        let key = message.topic().key();
+        self.put_on(message.topic().key(), message).await
+    }
+
+    /// Publishes a message on `key` (a type published on more than one topic: corrected
+    /// batches on `corrected` and on `minute`).
+    ///
+    /// # Errors
+    /// [`BusError`] when the declaration, encoding or put fails.
+    pub async fn put_on(&mut self, key: String, message: &M) -> Result<(), BusError> {
         if !self.by_key.contains_key(&key) {
             let publisher =
                 TypedPublisher::declare(&self.session, key.clone(), self.retention).await?;

@@ -36,6 +36,7 @@ use crate::feed::Record;
 use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
 use crate::kept::{spot_key, KeptSpots, SpotKey};
 use crate::lsq::PARAMETERS;
+use crate::minute;
 use crate::monitor::{Finding, Innovation, Monitor, MonitorSettings};
 use crate::pairing::{interpolate, spike_deviation, Uncovered, SPIKE_HALF_WINDOW_NS};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
@@ -128,8 +129,29 @@ pub enum Output {
     Diagnostic(Diagnostic),
     /// Corrected samples.
     Corrected(CorrectedBatch),
+    /// One one-minute value of the corrected field (INTERMAGNET filter), on the `minute`
+    /// topic: published once the variometer's time reaches mm:00 + 45 s, NaN when less than
+    /// 90 % of the filter's weight was corrected.
+    Minute(CorrectedBatch),
     /// Something an operator must hear about.
     Alert(Alert),
+}
+
+impl Output {
+    /// The topic the output is published on.
+    pub fn topic(&self) -> geomag_messages::Topic {
+        match self {
+            Output::Matrix(m) => m.topic(),
+            Output::Baseline(b) => b.topic(),
+            Output::Diagnostic(d) => d.topic(),
+            Output::Corrected(c) => c.topic(),
+            Output::Minute(m) => geomag_messages::Topic::Minute {
+                station: m.station.clone(),
+                sensor: m.sensor.clone(),
+            },
+            Output::Alert(a) => a.topic(),
+        }
+    }
 }
 
 /// Counters of what the node saw (for the status line and tests).
@@ -195,6 +217,80 @@ struct SensorState {
     /// The out-of-sample checks of the most recent spots used, for the detection on
     /// innovations.
     recent_innovations: VecDeque<RecentInnovation>,
+    /// The corrected samples the coming one-minute values need.
+    minutes: MinuteStream,
+}
+
+/// The one-minute values of a sensor's corrected field as they become due: the corrected
+/// samples of the last ±45 s (with the matrix each used) and the next minute to publish.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct MinuteStream {
+    taps: VecDeque<Tap>,
+    /// The next minute to publish (set by the first corrected sample).
+    next_ns: Option<i64>,
+    /// The newest matrix seq seen: named by a minute without any corrected sample.
+    last_seq: u64,
+}
+
+/// A corrected sample as a tap of the one-minute filter.
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+struct Tap {
+    sample: CorrectedSample,
+    seq: u64,
+    stale: bool,
+}
+
+impl MinuteStream {
+    /// Takes a corrected sample.
+    fn push(&mut self, sample: CorrectedSample, seq: u64, stale: bool) {
+        let first = sample.t_ns.div_euclid(NANOS_PER_MINUTE)
+            + i64::from(sample.t_ns.rem_euclid(NANOS_PER_MINUTE) != 0);
+        self.next_ns.get_or_insert(first * NANOS_PER_MINUTE);
+        self.last_seq = seq;
+        self.taps.push_back(Tap { sample, seq, stale });
+    }
+
+    /// Publishes every minute whose last tap (mm:00 + 45 s) is at or before `until_ns`.
+    fn emit(&mut self, station: &str, sensor: &str, until_ns: i64, out: &mut Vec<Output>) {
+        let reach = minute::HALF_WIDTH_S * NANOS_PER_SECOND;
+        while let Some(centre) = self.next_ns.filter(|m| m + reach <= until_ns) {
+            let window: Vec<&Tap> = self
+                .taps
+                .iter()
+                .filter(|t| (t.sample.t_ns - centre).abs() <= reach)
+                .collect();
+            let times: Vec<i64> = window.iter().map(|t| t.sample.t_ns).collect();
+            let values: Vec<[f64; 4]> = window
+                .iter()
+                .map(|t| {
+                    let [x, y, z] = t.sample.xyz;
+                    [x, y, z, t.sample.f]
+                })
+                .collect();
+            let [x, y, z, f] = minute::filter_at(&times, &values, centre);
+            out.push(Output::Minute(CorrectedBatch {
+                station: station.to_string(),
+                sensor: sensor.to_string(),
+                matrix_seq: window.iter().map(|t| t.seq).max().unwrap_or(self.last_seq),
+                stale: window.iter().any(|t| t.stale),
+                samples: vec![CorrectedSample {
+                    t_ns: centre,
+                    xyz: [x, y, z],
+                    f,
+                    extrapolated: window.iter().any(|t| t.sample.extrapolated),
+                }],
+            }));
+            let next = centre + NANOS_PER_MINUTE;
+            self.next_ns = Some(next);
+            while self
+                .taps
+                .front()
+                .is_some_and(|t| t.sample.t_ns < next - reach)
+            {
+                self.taps.pop_front();
+            }
+        }
+    }
 }
 
 /// One spot's out-of-sample check, as the detection on innovations needs it.
@@ -492,7 +588,10 @@ impl Calibrator {
             }
             self.stats.samples += 1;
             if let Some(matrix) = &sensor.current {
-                corrected.push(correct(settings, matrix, &sample));
+                let sample = correct(settings, matrix, &sample);
+                let stale = sample.t_ns - matrix.t_ns > settings.stale_after_ns;
+                sensor.minutes.push(sample, matrix.seq, stale);
+                corrected.push(sample);
             }
         }
         flush_corrected(
@@ -504,6 +603,9 @@ impl Calibrator {
             &mut corrected,
             out,
         );
+        if let Some(now) = sensor.event_time_ns {
+            sensor.minutes.emit(&batch.station, &batch.sensor, now, out);
+        }
         // Keep what pairing a not-yet-due spot can still need: its neighbours and the spike
         // guard's window.
         if let Some(now) = sensor.event_time_ns {
@@ -517,7 +619,7 @@ impl Calibrator {
     }
 
     /// End of input: every pending spot becomes due (spots after the last sample are
-    /// uncovered).
+    /// uncovered), and the minutes up to the last sample are published.
     pub fn flush(&mut self, out: &mut Vec<Output>) {
         for (station_id, station) in &mut self.stations {
             for (sensor_id, sensor) in &mut station.sensors {
@@ -531,6 +633,11 @@ impl Calibrator {
                         &spot,
                         out,
                     );
+                }
+                // The minutes up to the last sample, with the taps there are.
+                if let Some(now) = sensor.event_time_ns {
+                    let reach = minute::HALF_WIDTH_S * NANOS_PER_SECOND;
+                    sensor.minutes.emit(station_id, sensor_id, now + reach, out);
                 }
             }
         }

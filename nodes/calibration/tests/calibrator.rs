@@ -3,6 +3,7 @@
 use geomag_calibration::feed::{batches, interleaved, merged, spots_delayed, spots_first, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
+use geomag_messages::time::{NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{codec, BaselineStatus, CalibrationMatrix, Model};
 
 fn run(records: impl IntoIterator<Item = Record>) -> (Calibrator, Vec<Output>) {
@@ -97,6 +98,73 @@ fn a_merged_session_publishes_full_matrices_and_a_corrected_field_near_the_truth
     }
 }
 
+/// The one-minute outputs, as `(minute, [x, y, z, f], matrix seq, stale, extrapolated)`.
+fn minute_values(out: &[Output]) -> Vec<(i64, [f64; 4], u64, bool, bool)> {
+    out.iter()
+        .filter_map(|o| match o {
+            Output::Minute(m) => {
+                assert_eq!(m.samples.len(), 1, "one minute per message");
+                let s = &m.samples[0];
+                let [x, y, z] = s.xyz;
+                Some((
+                    s.t_ns,
+                    [x, y, z, s.f],
+                    m.matrix_seq,
+                    m.stale,
+                    s.extrapolated,
+                ))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn every_minute_is_published_once_as_the_filter_of_the_corrected_samples() {
+    let (_, out) = run(two_days(4).records(60));
+    // Every corrected sample, with the matrix it used.
+    let mut times = Vec::new();
+    let mut values = Vec::new();
+    let mut seqs = Vec::new();
+    for o in &out {
+        if let Output::Corrected(b) = o {
+            for s in &b.samples {
+                times.push(s.t_ns);
+                let [x, y, z] = s.xyz;
+                values.push([x, y, z, s.f]);
+                seqs.push(b.matrix_seq);
+            }
+        }
+    }
+    let minutes = minute_values(&out);
+    let first = times[0].div_euclid(NANOS_PER_MINUTE) + i64::from(times[0] % NANOS_PER_MINUTE != 0);
+    let last = *times.last().unwrap();
+    let expected =
+        geomag_calibration::minute::minutes(&times, &values, first * NANOS_PER_MINUTE, last + 1);
+    assert_eq!(
+        minutes.len(),
+        expected.len(),
+        "every minute, once, in order"
+    );
+    let reach = 45 * NANOS_PER_SECOND;
+    for ((t, v, seq, _, _), (te, ve)) in minutes.iter().zip(&expected) {
+        assert_eq!(t, te);
+        assert_eq!(format!("{v:?}"), format!("{ve:?}"), "minute at {t}");
+        let newest = times
+            .iter()
+            .zip(&seqs)
+            .filter(|(ts, _)| (**ts - t).abs() <= reach)
+            .map(|(_, s)| *s)
+            .max();
+        if let Some(newest) = newest {
+            assert_eq!(*seq, newest, "the newest matrix among the taps");
+        }
+    }
+    // Complete minutes are the norm on an unbroken record.
+    let missing = minutes.iter().filter(|m| m.1[0].is_nan()).count();
+    assert!(missing <= 1, "{missing} minutes missing");
+}
+
 #[test]
 fn early_late_and_shuffled_spots_give_the_same_matrices() {
     let scenario = two_days(2);
@@ -110,10 +178,16 @@ fn early_late_and_shuffled_spots_give_the_same_matrices() {
         "spots early"
     );
     // Each spot delayed by up to 10 min of data: some overtake others.
+    let (_, delayed) = run(spots_delayed(&in_order, 600));
     assert_eq!(
-        matrix_bytes(&run(spots_delayed(&in_order, 600)).1),
+        matrix_bytes(&delayed),
         reference,
         "spots late within the lateness"
+    );
+    assert_eq!(
+        format!("{:?}", minute_values(&delayed)),
+        format!("{:?}", minute_values(&run(in_order.clone()).1)),
+        "the one-minute values too"
     );
 
     let mut batch_sizes = scenario.records(17);

@@ -355,6 +355,7 @@ impl Outputs {
                 }
                 Output::Diagnostic(d) => self.diagnostics.put(&d).await?,
                 Output::Corrected(c) => self.corrected.put(&c).await?,
+                Output::Minute(ref m) => self.corrected.put_on(output.topic().key(), m).await?,
                 Output::Alert(a) => {
                     if a.kind == AlertKind::Gap {
                         self.gaps += 1;

@@ -8,7 +8,7 @@ use crate::recording;
 use anyhow::{bail, Context, Result};
 use geomag_messages::time::{format_iso, NANOS_PER_MINUTE};
 use geomag_messages::{
-    Alert, AnyMessage, BaselinePoint, BaselineStatus, CalibrationMatrix, VariometerSample,
+    Alert, AnyMessage, BaselinePoint, BaselineStatus, CalibrationMatrix, Topic, VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -110,10 +110,16 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
                 .entry((c.station.clone(), c.sensor.clone()))
                 .or_default()
                 .push(c),
-            AnyMessage::CorrectedBatch(b) if reference.is_some() => corrected
-                .entry((b.station.clone(), b.sensor.clone()))
-                .or_default()
-                .extend(b.samples.iter().map(|s| (s.t_ns, s.xyz))),
+            // The 1-s corrected stream, not the one-minute values (the same type).
+            AnyMessage::CorrectedBatch(b)
+                if reference.is_some()
+                    && matches!(Topic::parse(&m.key), Ok(Topic::Corrected { .. })) =>
+            {
+                corrected
+                    .entry((b.station.clone(), b.sensor.clone()))
+                    .or_default()
+                    .extend(b.samples.iter().map(|s| (s.t_ns, s.xyz)))
+            }
             AnyMessage::Alert(a) => alerts.push(a),
             _ => {}
         }

@@ -175,6 +175,38 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
     }
 }
 
+/// ΔF = |corrected X, Y, Z| − (F + pier correction): near zero after calibration with a scalar
+/// magnetometer beside the variometer, a clear offset on the raw variometer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn delta_f_is_near_zero_after_calibration_and_far_from_it_before() {
+    const PIER_NT: f64 = 22.0;
+    let mut scenario = two_days();
+    scenario.variometer.f_pier_difference_nt = Some(PIER_NT);
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    let out = dir.path().join("out");
+    let mut args = run_args(&csv, &spots, &out);
+    args.fit.pier_correction = -PIER_NT;
+    jobs::run_files(args).await.unwrap();
+    let quality = geomag::outputs::quality_csv::read(&out.join("quality.csv")).unwrap();
+    assert_eq!(quality.len(), 2);
+    for day in &quality {
+        let [mean, sd] = day.delta_f_nt;
+        assert!(mean.abs() < 0.2 && sd < 0.3, "ΔF after: {mean} ± {sd} nT");
+    }
+    // Before: the raw variometer (misoriented, mis-scaled, offsets) against the same F.
+    let before: Vec<f64> = samples
+        .iter()
+        .map(|s| geomag_calibration::delta_f(&s.uvw, s.f + -PIER_NT))
+        .collect();
+    let mean_before = before.iter().sum::<f64>() / before.len() as f64;
+    assert!(mean_before.abs() > 100.0, "ΔF before: {mean_before} nT");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn run_on_the_real_dourbes_pair_rejects_the_1941_set() {
     let dir = tempfile::tempdir().unwrap();
@@ -610,7 +642,10 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
     );
     // The 1-minute limit holds every day; the 1-second one may not with a 1 nT Y scatter.
     assert!(
-        quality.lines().skip(1).all(|l| l.ends_with(",pass")),
+        quality
+            .lines()
+            .skip(1)
+            .all(|l| l.split(',').nth(9) == Some("pass")),
         "{quality}"
     );
 

@@ -261,4 +261,49 @@ fn corrected_minute_is_the_filter_of_corrected() {
             assert!((u - v).abs() <= 0.011, "{x}\n{y}");
         }
     }
+
+    // G = ΔF of each second, filtered: close to ΔF of the filtered values (the field varies
+    // little within a minute), and an input other than XYZF is refused for it.
+    let g_out = dir.path().join("g");
+    let output = geomag(&[
+        "minute".as_ref(),
+        corrected.as_os_str(),
+        "--elements".as_ref(),
+        "XYZG".as_ref(),
+        "--out".as_ref(),
+        g_out.as_os_str(),
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let with_g =
+        IagaFile::parse(&std::fs::read_to_string(g_out.join("wic20180829pmin.min")).unwrap())
+            .unwrap();
+    assert_eq!(with_g.elements[3], "G");
+    assert_eq!(with_g.header_value("Reported"), Some("XYZG"));
+    let mut compared = 0;
+    for (g, f) in with_g.values.iter().zip(&again[0].values) {
+        if g[3].is_finite() {
+            let delta_f = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt() - f[3];
+            assert!((g[3] - delta_f).abs() < 0.02, "G {} vs ΔF {delta_f}", g[3]);
+            compared += 1;
+        }
+    }
+    assert!(compared > 1400, "{compared} minutes with G");
+    let refused = geomag(&[
+        "minute".as_ref(),
+        shared("magpy/example5.sec").as_os_str(),
+        "--elements".as_ref(),
+        "XYZG".as_ref(),
+        "--out".as_ref(),
+        dir.path().join("refused").as_os_str(),
+    ]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("--elements XYZG needs an XYZF record"),
+        "{stderr}"
+    );
 }

@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 12] = [
+    const CANDIDATES: [&str; 13] = [
         "7",
         "2.5",
         "7s",
@@ -179,6 +179,7 @@ fn sample_value(arg: &clap::Arg) -> String {
         "2026-01-01T00:00:00Z",
         "a=b",
         "512MiB",
+        "XYZG",
         "x",
     ];
     let long = arg.get_long().unwrap();

@@ -247,6 +247,45 @@ pub struct DailyQuality {
     pub scatter_nt: [f64; 3],
     /// Largest |observed − adopted| baseline, X, Y, Z (nT).
     pub max_deviation_nt: [f64; 3],
+    /// Mean and standard deviation of ΔF over the day's samples (nT, [`delta_f`]); NaN when
+    /// the record carries no F that day.
+    pub delta_f_nt: [f64; 2],
+}
+
+/// ΔF of a sample: the magnitude of the corrected vector minus the (pier-corrected) scalar F,
+/// nT; NaN when F is missing. A well calibrated variometer gives ΔF ≈ 0 within the noise of
+/// both instruments; a scale error or a wrong baseline shows as an offset or a variation of ΔF
+/// with the field.
+pub fn delta_f(xyz: &[f64; 3], f: f64) -> f64 {
+    (xyz[0] * xyz[0] + xyz[1] * xyz[1] + xyz[2] * xyz[2]).sqrt() - f
+}
+
+/// Mean and standard deviation (n − 1) of the finite ΔF of each UTC day: `day start → [mean,
+/// sd]` (sd NaN for one value).
+pub fn daily_delta_f(
+    times_ns: &[i64],
+    delta_f_nt: &[f64],
+) -> std::collections::BTreeMap<i64, [f64; 2]> {
+    let mut days: std::collections::BTreeMap<i64, Vec<f64>> = std::collections::BTreeMap::new();
+    for (t, d) in times_ns.iter().zip(delta_f_nt) {
+        if d.is_finite() {
+            days.entry(t.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY)
+                .or_default()
+                .push(*d);
+        }
+    }
+    days.into_iter()
+        .map(|(day, values)| {
+            let n = values.len() as f64;
+            let mean = values.iter().sum::<f64>() / n;
+            let sd = if values.len() > 1 {
+                (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+            } else {
+                f64::NAN
+            };
+            (day, [mean, sd])
+        })
+        .collect()
 }
 
 /// INTERMAGNET limit on 1-second data: observed minus adopted baselines within ±2.5 nT.
@@ -262,7 +301,8 @@ impl DailyQuality {
 }
 
 /// The daily quality record: observed baselines (spot − M·v of the spots used) against the
-/// adopted baseline, per UTC day that has spots.
+/// adopted baseline, per UTC day that has spots. ΔF comes from the corrected record, which
+/// this does not see: the caller fills it in from [`daily_delta_f`].
 pub fn daily_quality(
     times_ns: &[i64],
     observed: &[[f64; 3]],
@@ -296,6 +336,7 @@ pub fn daily_quality(
                 spots: ks.len(),
                 scatter_nt,
                 max_deviation_nt,
+                delta_f_nt: [f64::NAN; 2],
             }
         })
         .collect()

@@ -49,8 +49,8 @@ pub mod simulate;
 pub mod state;
 
 pub use baseline::{
-    apply, daily_quality, AdoptedBaseline, AdoptionModel, BaselinePiece, DailyQuality,
-    PiecewiseBaseline,
+    apply, daily_delta_f, daily_quality, delta_f, AdoptedBaseline, AdoptionModel, BaselinePiece,
+    DailyQuality, PiecewiseBaseline,
 };
 pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{

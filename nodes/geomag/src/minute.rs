@@ -18,6 +18,10 @@ pub struct MinuteFlags {
     /// Output directory of the one-minute files.
     #[arg(long)]
     pub out: PathBuf,
+    /// The elements written: `XYZF` as the input, or `XYZG` with G = ΔF = |X, Y, Z| − F of
+    /// each second, filtered like the others (an XYZF input).
+    #[arg(long, default_value = "XYZF", value_parser = ["XYZF", "XYZG"])]
+    pub elements: String,
 }
 
 /// One station's 1-s record, from one or more files.
@@ -37,8 +41,12 @@ struct Record {
 /// written then.
 pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
     let mut records: BTreeMap<String, Record> = BTreeMap::new();
+    let with_g = flags.elements == "XYZG";
     for path in &flags.files {
-        let file = read(path)?;
+        let mut file = read(path)?;
+        if with_g {
+            to_delta_f(path, &mut file)?;
+        }
         let code = file
             .header_value("IAGA Code")
             .map(str::to_ascii_uppercase)
@@ -94,6 +102,32 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
         .collect();
     staging.commit()?;
     Ok(written)
+}
+
+/// Replaces F by G = ΔF in an XYZF record (the `Reported` header follows).
+fn to_delta_f(path: &Path, file: &mut IagaFile) -> Result<()> {
+    let elements: Vec<String> = file
+        .elements
+        .iter()
+        .map(|e| e.to_ascii_uppercase())
+        .collect();
+    if elements != ["X", "Y", "Z", "F"] {
+        bail!(
+            "{}: elements {}: --elements XYZG needs an XYZF record",
+            path.display(),
+            file.elements.join("")
+        );
+    }
+    for row in &mut file.values {
+        row[3] = geomag_calibration::delta_f(&[row[0], row[1], row[2]], row[3]);
+    }
+    file.elements[3] = "G".to_string();
+    for (key, value) in &mut file.header {
+        if key.eq_ignore_ascii_case("Reported") {
+            *value = "XYZG".to_string();
+        }
+    }
+    Ok(())
 }
 
 /// Reads a 1-s IAGA-2002 file.

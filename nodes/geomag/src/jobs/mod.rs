@@ -25,8 +25,8 @@ use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
 use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::{
-    baseline, daily_quality, monitor, AdoptionModel, CalibratorSettings, DailyQuality,
-    PiecewiseBaseline,
+    baseline, daily_delta_f, daily_quality, delta_f, monitor, AdoptionModel, CalibratorSettings,
+    DailyQuality, PiecewiseBaseline,
 };
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::{
@@ -428,7 +428,7 @@ pub async fn run(
             breaks.len() + 1
         )
     })?;
-    let quality = daily_quality(&times_used, &values_used, &adopted);
+    let mut quality = daily_quality(&times_used, &values_used, &adopted);
     let applied = AppliedCalibration {
         matrix: matrix.matrix,
         offset: matrix.offset,
@@ -438,21 +438,33 @@ pub async fn run(
         station: Some(series.station.clone()),
         sensor: Some(series.sensor.clone()),
     };
-    let difference = reference.map(|r| {
-        plot::difference_series(
-            series.samples.iter().map(|s| {
-                (
-                    s.t_ns,
-                    geomag_calibration::apply(
-                        &applied.matrix,
-                        &applied.baseline_at(s.t_ns),
-                        &s.uvw,
-                    ),
-                )
-            }),
-            r,
-        )
-    });
+    // ΔF of the corrected record, per day with spots.
+    let corrected_field = corrected::field(series, &applied);
+    let delta_f_nt: Vec<f64> = corrected_field
+        .values
+        .iter()
+        .map(|v| delta_f(&[v[0], v[1], v[2]], v[3]))
+        .collect();
+    let delta_f_by_day = daily_delta_f(&corrected_field.times_ns, &delta_f_nt);
+    for day in &mut quality {
+        if let Some(d) = delta_f_by_day.get(&day.day_ns) {
+            day.delta_f_nt = *d;
+        }
+    }
+    let rows_xyzf = || {
+        corrected_field
+            .times_ns
+            .iter()
+            .copied()
+            .zip(corrected_field.values.iter().copied())
+    };
+    let difference = reference
+        .map(|r| plot::difference_series(rows_xyzf().map(|(t, v)| (t, [v[0], v[1], v[2]])), r));
+    // Drawn beside the difference, so only with a reference.
+    let delta_f = match reference {
+        Some(_) => plot::delta_f_series(rows_xyzf()),
+        None => Vec::new(),
+    };
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
 
     let mut warnings = input_warnings.to_vec();
@@ -503,6 +515,7 @@ pub async fn run(
         matrices: matrices.clone(),
         alerts: alerts.clone(),
         difference: difference.unwrap_or_default(),
+        delta_f,
     };
     let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path(PLOTS_DIR))?;
     let written: Vec<PathBuf> = [CALIBRATION_JSON, BASELINES_CSV, QUALITY_CSV]

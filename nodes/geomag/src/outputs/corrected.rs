@@ -89,17 +89,21 @@ fn header(
     }
 }
 
-/// The corrected record: times, X, Y, Z, F rows, the fill of each column, the nominal
-/// interval.
-struct Corrected {
-    times_ns: Vec<i64>,
-    values: Vec<[f64; 4]>,
-    fills: [f64; 4],
-    interval_ns: i64,
+/// The corrected record, as `corrected/` writes it.
+pub struct Corrected {
+    /// Sample times (ns).
+    pub times_ns: Vec<i64>,
+    /// X, Y, Z (the calibration applied) and F (plus the pier correction), nT.
+    pub values: Vec<[f64; 4]>,
+    /// The fill of each column in a file: F not recorded when the input has none.
+    pub fills: [f64; 4],
+    /// The record's nominal interval (ns).
+    pub interval_ns: i64,
 }
 
-/// F is the input's F plus the pier correction, or not recorded when the input has no F.
-fn corrected(series: &VariometerSeries, calibration: &AppliedCalibration) -> Corrected {
+/// The corrected record of `series`: F is the input's F plus the pier correction, or not
+/// recorded when the input has no F.
+pub fn field(series: &VariometerSeries, calibration: &AppliedCalibration) -> Corrected {
     let interval_ns =
         geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
     let has_f = series.samples.iter().any(|s| s.f.is_finite());
@@ -146,7 +150,7 @@ pub fn write_daily(
     info: &StationInfo,
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let record = corrected(series, calibration);
+    let record = field(series, calibration);
     let header = header(series, info, record.interval_ns, calibration);
     let mut written = Vec::new();
     for (day_start, range) in iaga2002::utc_days(&record.times_ns) {
@@ -183,7 +187,7 @@ pub fn write_minutes(
     calibration: &AppliedCalibration,
     info: &StationInfo,
 ) -> Result<Vec<PathBuf>> {
-    let record = corrected(series, calibration);
+    let record = field(series, calibration);
     if !super::minute::is_one_second(record.interval_ns) {
         return Ok(Vec::new());
     }
@@ -198,12 +202,12 @@ pub fn write_minutes(
     )
 }
 
-/// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, X, Y,
-/// Z)` in time order.
+/// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, [X,
+/// Y, Z, F])` in time order.
 ///
 /// # Errors
 /// The directory cannot be read, holds no `.sec`/`.min` file, or a file is malformed.
-pub fn read_dir(dir: &Path) -> Result<Vec<(i64, [f64; 3])>> {
+pub fn read_dir(dir: &Path) -> Result<Vec<(i64, [f64; 4])>> {
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -216,7 +220,10 @@ pub fn read_dir(dir: &Path) -> Result<Vec<(i64, [f64; 3])>> {
     let mut rows = Vec::new();
     for path in files {
         let series = sources::load_variometer_file(&path, None, "corrected", Strictness::Strict)?;
-        rows.extend(series.samples.iter().map(|s| (s.t_ns, s.uvw)));
+        rows.extend(series.samples.iter().map(|s| {
+            let [x, y, z] = s.uvw;
+            (s.t_ns, [x, y, z, s.f])
+        }));
     }
     rows.sort_by_key(|r| r.0);
     Ok(rows)

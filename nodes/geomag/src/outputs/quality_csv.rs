@@ -1,7 +1,8 @@
 //! `quality.csv`: the INTERMAGNET checks of each UTC day — the spots used, the scatter of the
 //! observed baselines about their daily mean and their largest deviation from the adopted
-//! baseline (nT), and whether that deviation is within ±2.5 nT (1-second data) and ±5 nT
-//! (definitive 1-minute data).
+//! baseline (nT), whether that deviation is within ±2.5 nT (1-second data) and ±5 nT
+//! (definitive 1-minute data), and the day's ΔF (|corrected X, Y, Z| − F) mean and standard
+//! deviation, empty when the record carries no F.
 
 use anyhow::{anyhow, bail, Result};
 use geomag_calibration::{baseline, DailyQuality};
@@ -10,7 +11,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
-pub const HEADER: &str = "date,spots,scatter_x_nt,scatter_y_nt,scatter_z_nt,max_dev_x_nt,max_dev_y_nt,max_dev_z_nt,within_2.5nt_1s,within_5nt_1min";
+pub const HEADER: &str = "date,spots,scatter_x_nt,scatter_y_nt,scatter_z_nt,max_dev_x_nt,max_dev_y_nt,max_dev_z_nt,within_2.5nt_1s,within_5nt_1min,delta_f_mean_nt,delta_f_sd_nt";
 
 /// The file's text (numbers to 0.001 nT).
 pub fn to_csv(days: &[DailyQuality]) -> String {
@@ -19,13 +20,22 @@ pub fn to_csv(days: &[DailyQuality]) -> String {
         let [sx, sy, sz] = d.scatter_nt;
         let [mx, my, mz] = d.max_deviation_nt;
         let pass = |ok: bool| if ok { "pass" } else { "fail" };
+        let millis = |x: f64| {
+            if x.is_finite() {
+                format!("{x:.3}")
+            } else {
+                String::new()
+            }
+        };
         let _ = writeln!(
             out,
-            "{},{},{sx:.3},{sy:.3},{sz:.3},{mx:.3},{my:.3},{mz:.3},{},{}",
+            "{},{},{sx:.3},{sy:.3},{sz:.3},{mx:.3},{my:.3},{mz:.3},{},{},{},{}",
             &format_iso(d.day_ns)[..10],
             d.spots,
             pass(d.within(baseline::ONE_SECOND_LIMIT_NT)),
-            pass(d.within(baseline::ONE_MINUTE_LIMIT_NT))
+            pass(d.within(baseline::ONE_MINUTE_LIMIT_NT)),
+            millis(d.delta_f_nt[0]),
+            millis(d.delta_f_nt[1])
         );
     }
     out
@@ -61,6 +71,14 @@ pub fn read(path: &Path) -> Result<Vec<DailyQuality>> {
                 .parse()
                 .map_err(|_| at(i, format!("not a number: {:?}", field(i))))
         };
+        // Empty: the record carried no F that day.
+        let optional = |i: usize| {
+            if field(i).is_empty() {
+                Ok(f64::NAN)
+            } else {
+                number(i)
+            }
+        };
         let day_ns =
             parse_iso(&format!("{}T00:00:00Z", field(0))).map_err(|e| at(0, e.to_string()))?;
         let spots = field(1)
@@ -71,6 +89,7 @@ pub fn read(path: &Path) -> Result<Vec<DailyQuality>> {
             spots,
             scatter_nt: [number(2)?, number(3)?, number(4)?],
             max_deviation_nt: [number(5)?, number(6)?, number(7)?],
+            delta_f_nt: [optional(10)?, optional(11)?],
         };
         for (i, limit) in [
             (8, baseline::ONE_SECOND_LIMIT_NT),
@@ -101,12 +120,14 @@ mod tests {
                 spots: 48,
                 scatter_nt: [0.25, 0.5, 0.125],
                 max_deviation_nt: [1.0, 2.25, 0.5],
+                delta_f_nt: [-0.125, 0.25],
             },
             DailyQuality {
                 day_ns: 1_596_326_400_000_000_000,
                 spots: 3,
                 scatter_nt: [1.5, 0.5, 0.125],
                 max_deviation_nt: [6.0, 2.0, 0.5],
+                delta_f_nt: [f64::NAN; 2],
             },
         ];
         let dir = tempfile::tempdir().unwrap();
@@ -114,11 +135,12 @@ mod tests {
         let text = to_csv(&days);
         assert!(text.contains("2020-08-01,48,"), "{text}");
         assert!(
-            text.contains(",pass,pass\n") && text.contains(",fail,fail\n"),
+            text.contains(",pass,pass,-0.125,0.250\n") && text.contains(",fail,fail,,\n"),
             "{text}"
         );
         std::fs::write(&path, &text).unwrap();
-        assert_eq!(read(&path).unwrap(), days);
+        // Debug text: NaN (no F) is not == NaN.
+        assert_eq!(format!("{:?}", read(&path).unwrap()), format!("{days:?}"));
         std::fs::write(&path, text.replacen("pass,pass", "pass,fail", 1)).unwrap();
         let err = read(&path).unwrap_err().to_string();
         assert!(

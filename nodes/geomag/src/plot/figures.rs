@@ -22,6 +22,7 @@ const UVW: [&str; 3] = ["U", "V", "W"];
 const BASELINES_SIZE: (u32, u32) = (2000, 1100);
 const REGRESSION_SIZE: (u32, u32) = (1500, 1100);
 const DIFFERENCE_SIZE: (u32, u32) = (1500, 1000);
+const DIFFERENCE_WITH_DELTA_F_SIZE: (u32, u32) = (1500, 1300);
 const COEFFICIENTS_SIZE: (u32, u32) = (1700, 1300);
 
 /// How a series' points are drawn.
@@ -306,7 +307,7 @@ pub fn difference(data: &PlotData) -> Figure {
     let t0 = data.t0();
     let x_range = data.time_range(data.difference.iter().map(|d| d.0));
     let markers = data.markers();
-    let panels = (0..3)
+    let mut panels: Vec<Panel> = (0..3)
         .map(|c| {
             let values: Vec<f64> = data
                 .difference
@@ -341,11 +342,46 @@ pub fn difference(data: &PlotData) -> Figure {
             }
         })
         .collect();
+    if data.delta_f.is_empty() {
+        return Figure {
+            name: "corrected-minus-reference",
+            size: DIFFERENCE_SIZE,
+            title: data.title("corrected field minus reference, 1-minute means"),
+            grid: (3, 1),
+            panels,
+        };
+    }
+    // With a scalar magnetometer: ΔF, the check that needs no reference.
+    let values: Vec<f64> = data.delta_f.iter().map(|d| d.1).collect();
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    let mut line = Series::new(
+        format!("mean {mean:.3} nT, standard deviation {sd:.3} nT (of the 1-minute means)"),
+        GREEN_,
+        Mark::Trace,
+    );
+    line.points = data
+        .delta_f
+        .iter()
+        .map(|(t, d)| (days(t0, *t), *d))
+        .collect();
+    panels.push(Panel {
+        extra_y: vec![0.0],
+        ..Panel::over_time(
+            "ΔF = |corrected X, Y, Z| − F".to_string(),
+            t0,
+            "ΔF (nT)".to_string(),
+            &x_range,
+            [line],
+            &markers,
+        )
+    });
     Figure {
         name: "corrected-minus-reference",
-        size: DIFFERENCE_SIZE,
-        title: data.title("corrected field minus reference, 1-minute means"),
-        grid: (3, 1),
+        size: DIFFERENCE_WITH_DELTA_F_SIZE,
+        title: data.title("corrected field minus reference, and ΔF, 1-minute means"),
+        grid: (4, 1),
         panels,
     }
 }

@@ -30,6 +30,9 @@ pub struct PlotData {
     pub alerts: Vec<Alert>,
     /// Corrected minus reference: `(bucket start, mean difference X, Y, Z in nT)` per minute.
     pub difference: Vec<(i64, [f64; 3])>,
+    /// ΔF = |corrected X, Y, Z| − F, 1-minute means: `(bucket start, nT)`; empty when the
+    /// record carries no F (or no reference was given: it is drawn beside the difference).
+    pub delta_f: Vec<(i64, f64)>,
 }
 
 /// A spot's row from its published baseline and its absolute value, `after` with the final
@@ -38,6 +41,26 @@ fn spot_row(b: &BaselinePoint, spot_xyz: &[f64; 3], matrix: &[[f64; 3]; 3]) -> B
     let mut row = BaselineRow::new(b, Some(spot_xyz), None);
     row.after = geomag_calibration::baseline::after(spot_xyz, matrix, &row.variometer);
     row
+}
+
+/// ΔF (|X, Y, Z| − F) of corrected samples `(time, [X, Y, Z, F])` as 1-minute means of its
+/// finite values; empty when no sample has F.
+pub fn delta_f_series(corrected: impl IntoIterator<Item = (i64, [f64; 4])>) -> Vec<(i64, f64)> {
+    let mut buckets: BTreeMap<i64, (f64, u32)> = BTreeMap::new();
+    for (t, [x, y, z, f]) in corrected {
+        let d = geomag_calibration::delta_f(&[x, y, z], f);
+        if d.is_finite() {
+            let entry = buckets
+                .entry(t.div_euclid(NANOS_PER_MINUTE) * NANOS_PER_MINUTE)
+                .or_insert((0.0, 0));
+            entry.0 += d;
+            entry.1 += 1;
+        }
+    }
+    buckets
+        .into_iter()
+        .map(|(t, (sum, n))| (t, sum / f64::from(n)))
+        .collect()
 }
 
 /// Corrected minus reference at the instants both have, as 1-minute means.
@@ -118,7 +141,10 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
                 corrected
                     .entry((b.station.clone(), b.sensor.clone()))
                     .or_default()
-                    .extend(b.samples.iter().map(|s| (s.t_ns, s.xyz)))
+                    .extend(b.samples.iter().map(|s| {
+                        let [x, y, z] = s.xyz;
+                        (s.t_ns, [x, y, z, s.f])
+                    }))
             }
             AnyMessage::Alert(a) => alerts.push(a),
             _ => {}
@@ -151,15 +177,18 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
             }
         }
         points.sort_by_key(|p| p.t_ns);
-        let difference = match (
+        let (difference, delta_f) = match (
             reference,
             corrected.remove(&(station.clone(), sensor.clone())),
         ) {
             (Some(r), Some(mut c)) => {
                 c.sort_by_key(|s| s.0);
-                difference_series(c, r)
+                (
+                    difference_series(c.iter().map(|(t, v)| (*t, [v[0], v[1], v[2]])), r),
+                    delta_f_series(c),
+                )
             }
-            _ => Vec::new(),
+            _ => (Vec::new(), Vec::new()),
         };
         out.push(PlotData {
             alerts: alerts
@@ -173,13 +202,14 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
             spots: points,
             matrices: ms,
             difference,
+            delta_f,
         });
     }
     Ok(out)
 }
 
-/// A time and three field components (nT).
-type FieldRow = (i64, [f64; 3]);
+/// A time and X, Y, Z, F (nT).
+type FieldRow = (i64, [f64; 4]);
 
 /// The plot data of an output directory of `run` or `demo`: its `session.mcap` when there is
 /// one (every matrix over time); else `calibration.json` and `baselines.csv` (the final matrix
@@ -202,12 +232,15 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
     }
     let calibration = calibration_json::read_file(&json_path)?;
     let spots = baselines_csv::read(&csv_path)?;
-    let difference = match reference {
+    let (difference, delta_f) = match reference {
         Some(r) => {
             let corrected = corrected::read_dir(&dir.join(CORRECTED_DIR))?;
-            difference_series(corrected, r)
+            (
+                difference_series(corrected.iter().map(|(t, v)| (*t, [v[0], v[1], v[2]])), r),
+                delta_f_series(corrected),
+            )
         }
-        None => Vec::new(),
+        None => (Vec::new(), Vec::new()),
     };
     Ok(vec![PlotData {
         station: calibration.station.unwrap_or_default(),
@@ -217,6 +250,7 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
         matrices: Vec::new(),
         alerts: Vec::new(),
         difference,
+        delta_f,
     }])
 }
 

@@ -19,7 +19,7 @@ mod figures;
 mod load;
 mod render;
 
-pub use load::{difference_series, from_dir, from_session, PlotData};
+pub use load::{delta_f_series, difference_series, from_dir, from_session, PlotData};
 
 use crate::outputs::Staging;
 use crate::sources::{self, Strictness};
@@ -153,6 +153,7 @@ mod tests {
                 text: "baseline jump".into(),
             }],
             difference: Vec::new(),
+            delta_f: Vec::new(),
         }
     }
 

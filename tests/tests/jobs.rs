@@ -175,6 +175,121 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
     }
 }
 
+/// The real Dourbes baseline file parses as IBFV2.00 (the grammar the writer follows).
+#[test]
+fn the_real_dourbes_baseline_file_parses_as_ibfv2() {
+    let file = geomag::outputs::blv::read(&shared("magpy/example7.blv")).unwrap();
+    assert_eq!(
+        (file.components.as_str(), file.station.as_str(), file.year),
+        ("DIF", "DOU", 2020)
+    );
+    assert_eq!((file.annual_h, file.annual_f), (20173.0, 48762.0));
+    assert_eq!(file.adopted.len(), 366, "2020 is a leap year");
+    assert_eq!(file.observed.len(), 205);
+    assert_eq!(file.observed[0], (6, [112.08, 3933.77, 48779.32, 88888.0]));
+    assert_eq!(
+        file.adopted[0],
+        (1, [112.10, 3933.83, 48778.98, 88888.0], 888.0, 'c')
+    );
+    assert!(file.comments.iter().any(|c| c.contains("polynomial")));
+    // A line one character short is refused with its number.
+    let text = std::fs::read_to_string(shared("magpy/example7.blv")).unwrap();
+    let broken = text.replacen("  6    112.08", "  6   112.08", 1);
+    let err = geomag::outputs::blv::parse(&broken)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("line 2: an observed line has 43 characters"),
+        "{err}"
+    );
+}
+
+/// `run` writes `<CODE><YYYY>.blv`: its observed baselines are baselines.csv's "after" values of
+/// the spots used, its adopted values the adopted baseline of calibration.json on the days of
+/// the run and 99999.00 on the others, and every line has the format's length.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_writes_an_ibfv2_baseline_file_of_its_baselines() {
+    use geomag::outputs::baselines_csv::{self, FinalStatus};
+    let mut scenario = two_days();
+    scenario.variometer.f_pier_difference_nt = Some(3.0);
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let spots = dir.path().join("spots.csv");
+    let scenario_spots = scenario.spots();
+    std::fs::write(&spots, write_spots(&scenario_spots)).unwrap();
+    let out = dir.path().join("out");
+    let mut args = run_args(&csv, &spots, &out);
+    args.station = Some("SIM".to_string());
+    jobs::run_files(args).await.unwrap();
+    let path = out.join("SIM2025.blv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(text.contains("\r\n"), "CR LF line ends");
+    let file = geomag::outputs::blv::read(&path).unwrap();
+    assert_eq!((file.components.as_str(), file.year), ("XYZF", 2025));
+    assert_eq!(file.adopted.len(), 365);
+    assert!(text
+        .lines()
+        .skip(file.observed.len() + file.adopted.len() + 3)
+        .all(|l| l.trim_end().chars().count() <= 53));
+
+    let rows = baselines_csv::read(&out.join("baselines.csv")).unwrap();
+    let used: Vec<_> = rows
+        .iter()
+        .filter(|r| r.final_status == Some(FinalStatus::Used))
+        .collect();
+    assert_eq!(file.observed.len(), used.len());
+    for ((day, v), row) in file.observed.iter().zip(&used) {
+        let c = geomag_messages::time::Civil::from_nanos(row.t_ns);
+        assert_eq!(
+            *day,
+            geomag_messages::time::day_of_year(c.year, c.month, c.day)
+        );
+        for k in 0..3 {
+            assert!(
+                (v[k] - row.after[k]).abs() <= 0.005 + 1e-9,
+                "{v:?} vs {:?}",
+                row.after
+            );
+        }
+        // Absolute F − scalar F (the simulated scalar stands 3 nT off the absolute pier): the
+        // spot's F minus the record's, linear between the samples either side.
+        let spot = scenario_spots.iter().find(|s| s.t_ns == row.t_ns).unwrap();
+        let k = samples.partition_point(|s| s.t_ns < row.t_ns);
+        let (a, b) = (&samples[k - 1], &samples[k]);
+        let w = (row.t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+        let expected = spot.f - (a.f + w * (b.f - a.f));
+        assert!(
+            (v[3] - expected).abs() <= 0.005 + 1e-9,
+            "F baseline {} vs {expected}",
+            v[3]
+        );
+        assert!((v[3] + 3.0).abs() < 1.0, "F baseline {}", v[3]);
+    }
+    let json = read_json(&out.join("calibration.json"));
+    let adopted = [0, 1, 2].map(|k| {
+        json["adopted_baseline"]["coefficients"][["x", "y", "z"][k]][0]
+            .as_f64()
+            .unwrap()
+    });
+    for (day, v, delta_f, marker) in &file.adopted {
+        assert_eq!(*marker, 'c', "no jump");
+        if (152..=153).contains(day) {
+            for k in 0..3 {
+                assert!(
+                    (v[k] - adopted[k]).abs() <= 0.005 + 1e-9,
+                    "day {day}: {v:?}"
+                );
+            }
+            assert!(delta_f.abs() < 3.5, "day {day}: ΔF {delta_f}");
+        } else {
+            assert_eq!(v[..3], [99999.0; 3], "day {day} is outside the run");
+            assert_eq!(*delta_f, 999.0);
+        }
+    }
+}
+
 /// ΔF = |corrected X, Y, Z| − (F + pier correction): near zero after calibration with a scalar
 /// magnetometer beside the variometer, a clear offset on the raw variometer.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]

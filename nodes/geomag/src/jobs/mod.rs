@@ -15,10 +15,11 @@ use crate::node::record::{self, RecordConfig};
 use crate::outputs::baselines_csv::{self, BaselineRow, FinalStatus};
 use crate::outputs::calibration_json::{AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::outputs::corrected::{self, StationInfo};
-use crate::outputs::{quality_csv, Staging};
 use crate::outputs::{
-    BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, PLOTS_DIR, QUALITY_CSV,
+    blv, BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, PLOTS_DIR,
+    QUALITY_CSV,
 };
+use crate::outputs::{quality_csv, Staging};
 use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
@@ -33,7 +34,7 @@ use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
     Diagnostic, Model, Topic, VariometerSample,
 };
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 /// Samples per published batch in the jobs (well under the lateness at 1 Hz).
@@ -116,7 +117,7 @@ async fn calibrate_on_embedded_bus(
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
     let recorder = match record {
         Some(path) => {
-            let mut metadata = std::collections::BTreeMap::new();
+            let mut metadata = BTreeMap::new();
             metadata.insert("stations".to_string(), series.station.clone());
             metadata.insert("configuration".to_string(), format!("{settings:?}"));
             let config = RecordConfig {
@@ -466,6 +467,23 @@ pub async fn run(
         None => Vec::new(),
     };
     let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
+    let observed: Vec<blv::Observed> = times_used
+        .iter()
+        .zip(&values_used)
+        .map(|(t, xyz)| blv::Observed {
+            t_ns: *t,
+            xyz: *xyz,
+            f: spots_by_time
+                .get(t)
+                .map_or(f64::NAN, |spot| spot.f - scalar_at(&series.samples, *t)),
+        })
+        .collect();
+    let blv_delta_f: BTreeMap<i64, f64> = delta_f_by_day
+        .iter()
+        .map(|(day, [mean, _])| (*day, *mean))
+        .collect();
+    let annual_means = annual_means(&corrected_field);
+    let blv_comments = blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name());
 
     let mut warnings = input_warnings.to_vec();
     warnings.extend(run_warnings(
@@ -507,6 +525,22 @@ pub async fn run(
         &applied,
         &settings.station_info,
     )?;
+    let baseline_files = blv::write(
+        &staging.path(""),
+        &blv::Baselines {
+            station: &series.station,
+            observed: &observed,
+            adopted: &adopted,
+            span_ns: (
+                series.samples.first().map_or(0, |s| s.t_ns),
+                series.samples.last().map_or(0, |s| s.t_ns),
+            ),
+            has_scalar: series.samples.iter().any(|s| s.f.is_finite()),
+            delta_f_by_day: &blv_delta_f,
+            annual_means: &annual_means,
+            comments: &blv_comments,
+        },
+    )?;
     let plot_data = plot::PlotData {
         station: series.station.clone(),
         sensor: series.sensor.clone(),
@@ -522,8 +556,9 @@ pub async fn run(
         .iter()
         .map(|n| out.join(n))
         .chain(
-            corrected
+            baseline_files
                 .iter()
+                .chain(&corrected)
                 .chain(&corrected_minute)
                 .chain(&plots)
                 .map(|p| staging.final_path(p)),
@@ -589,4 +624,39 @@ pub fn correct(
         written,
         warnings: series.warnings.clone(),
     })
+}
+
+/// The scalar F of the record at `t_ns`, linear between the samples either side (NaN when one
+/// lacks F or the instant is outside the record).
+fn scalar_at(samples: &[VariometerSample], t_ns: i64) -> f64 {
+    let after = samples.partition_point(|s| s.t_ns < t_ns);
+    match (samples.get(after.wrapping_sub(1)), samples.get(after)) {
+        (_, Some(b)) if b.t_ns == t_ns => b.f,
+        (Some(a), Some(b)) => {
+            let w = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+            a.f + w * (b.f - a.f)
+        }
+        _ => f64::NAN,
+    }
+}
+
+/// Annual means of H = |X, Y| and F = |X, Y, Z| of the corrected field, per year (nT).
+fn annual_means(field: &corrected::Corrected) -> BTreeMap<i64, (f64, f64)> {
+    let mut sums: BTreeMap<i64, (f64, f64, u64)> = BTreeMap::new();
+    for (t, v) in field.times_ns.iter().zip(&field.values) {
+        let (h, f) = (
+            v[0].hypot(v[1]),
+            (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt(),
+        );
+        if h.is_finite() && f.is_finite() {
+            let year = geomag_messages::time::Civil::from_nanos(*t).year;
+            let entry = sums.entry(year).or_insert((0.0, 0.0, 0));
+            entry.0 += h;
+            entry.1 += f;
+            entry.2 += 1;
+        }
+    }
+    sums.into_iter()
+        .map(|(year, (h, f, n))| (year, (h / n as f64, f / n as f64)))
+        .collect()
 }

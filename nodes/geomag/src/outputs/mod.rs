@@ -6,9 +6,11 @@
 //! - [`quality_csv`]: `quality.csv` (the INTERMAGNET checks of each UTC day);
 //! - [`corrected`]: `corrected/` (daily IAGA-2002 files of the corrected field) and
 //!   `corrected-minute/` (their one-minute values);
-//! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record.
+//! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record;
+//! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00).
 
 pub mod baselines_csv;
+pub mod blv;
 pub mod calibration_json;
 pub mod corrected;
 pub mod minute;

@@ -1,0 +1,388 @@
+//! `<CODE><YYYY>.blv`: the INTERMAGNET baseline file, format IBFV2.00, one per year of a run —
+//! the observed baselines of the spots the adopted baseline was fitted to, the adopted baseline
+//! of every day of the year, and comments naming the method and the matrix. Written and read
+//! back.
+//!
+//! The grammar: a header `COMP HHHHH FFFFF IDC YEAR`; observed lines `DDD` and four values
+//! (F9.2: X, Y, Z and the scalar F baseline), 43 characters; `*`; adopted lines, one per day of
+//! the year, `DDD`, four values, ΔF (F7.2) and the discontinuity marker `c`/`d`, 53
+//! characters; `*`; comments of at most 53 characters. 99999.00 is missing, 88888.00 (888.00
+//! for ΔF) not observed.
+
+use anyhow::{bail, Context, Result};
+use geomag_calibration::PiecewiseBaseline;
+use geomag_messages::time::{self, Civil, NANOS_PER_DAY, NANOS_PER_HOUR};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// A missing value.
+pub const MISSING: f64 = 99999.0;
+/// A component that is not observed.
+pub const NOT_OBSERVED: f64 = 88888.0;
+/// ΔF missing.
+pub const DELTA_F_MISSING: f64 = 999.0;
+/// ΔF not observed.
+pub const DELTA_F_NOT_OBSERVED: f64 = 888.0;
+/// Longest comment line.
+pub const COMMENT_WIDTH: usize = 53;
+
+/// One observed baseline: a spot's absolute value minus the calibrated variometer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observed {
+    /// The spot's instant (ns).
+    pub t_ns: i64,
+    /// X, Y, Z baselines: spot − M·v (nT).
+    pub xyz: [f64; 3],
+    /// Absolute F − scalar F, no pier correction (nT); NaN when missing.
+    pub f: f64,
+}
+
+/// What the files of a run are made of.
+pub struct Baselines<'a> {
+    /// IAGA code.
+    pub station: &'a str,
+    /// The observed baselines, in time order.
+    pub observed: &'a [Observed],
+    /// The adopted baseline of X, Y, Z.
+    pub adopted: &'a PiecewiseBaseline,
+    /// First and last instants of the record: days outside get 99999.00.
+    pub span_ns: (i64, i64),
+    /// Whether the record carries a scalar F (else F baselines and ΔF are not observed).
+    pub has_scalar: bool,
+    /// ΔF mean per UTC day (day start → nT).
+    pub delta_f_by_day: &'a BTreeMap<i64, f64>,
+    /// Annual means of H and F of the corrected field per year (nT).
+    pub annual_means: &'a BTreeMap<i64, (f64, f64)>,
+    /// The comment section's text (wrapped to 53 characters).
+    pub comments: &'a [String],
+}
+
+/// The file name of a year: `<CODE><YYYY>.blv`.
+pub fn file_name(station: &str, year: i64) -> String {
+    format!("{}{year:04}.blv", station.to_ascii_uppercase())
+}
+
+/// Writes one file per year the record spans into `dir`; the paths written.
+///
+/// # Errors
+/// An I/O error naming the file.
+pub fn write(dir: &Path, baselines: &Baselines<'_>) -> Result<Vec<PathBuf>> {
+    let first = Civil::from_nanos(baselines.span_ns.0).year;
+    let last = Civil::from_nanos(baselines.span_ns.1).year;
+    let mut written = Vec::new();
+    for year in first..=last {
+        let path = dir.join(file_name(baselines.station, year));
+        std::fs::write(&path, to_text(baselines, year))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn value(v: f64) -> f64 {
+    if v.is_finite() {
+        v
+    } else {
+        MISSING
+    }
+}
+
+/// The text of one year's file (CR LF line ends).
+pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
+    let mut out = String::new();
+    let mut line = |text: String| {
+        out.push_str(&text);
+        out.push_str("\r\n");
+    };
+    let (h, f) = b
+        .annual_means
+        .get(&year)
+        .copied()
+        .unwrap_or((MISSING, MISSING));
+    line(format!(
+        "XYZF {:5.0} {:5.0} {} {year:04}",
+        h.min(MISSING),
+        f.min(MISSING),
+        b.station.to_ascii_uppercase()
+    ));
+    let scalar = |f: f64| {
+        if b.has_scalar {
+            value(f)
+        } else {
+            NOT_OBSERVED
+        }
+    };
+    for o in b
+        .observed
+        .iter()
+        .filter(|o| Civil::from_nanos(o.t_ns).year == year)
+    {
+        let c = Civil::from_nanos(o.t_ns);
+        line(format!(
+            "{:03} {:9.2} {:9.2} {:9.2} {:9.2}",
+            time::day_of_year(c.year, c.month, c.day),
+            value(o.xyz[0]),
+            value(o.xyz[1]),
+            value(o.xyz[2]),
+            scalar(o.f)
+        ));
+    }
+    line("*".to_string());
+    // The adopted scalar baseline: the mean of the observed ones.
+    let observed_f: Vec<f64> = b
+        .observed
+        .iter()
+        .map(|o| o.f)
+        .filter(|f| f.is_finite())
+        .collect();
+    let adopted_f = observed_f.iter().sum::<f64>() / observed_f.len() as f64;
+    let first_day = time::days_from_civil(year, 1, 1);
+    let days = if time::is_leap_year(year) { 366 } else { 365 };
+    for d in 0..days {
+        let start = (first_day + d) * NANOS_PER_DAY;
+        let covered = start + NANOS_PER_DAY > b.span_ns.0 && start <= b.span_ns.1;
+        let (xyz, f, delta_f) = if covered {
+            let xyz = b.adopted.at(start + 12 * NANOS_PER_HOUR);
+            let delta_f = if b.has_scalar {
+                b.delta_f_by_day
+                    .get(&start)
+                    .copied()
+                    .filter(|d| d.is_finite())
+                    .unwrap_or(DELTA_F_MISSING)
+            } else {
+                DELTA_F_NOT_OBSERVED
+            };
+            (xyz.map(value), scalar(adopted_f), delta_f)
+        } else {
+            let f = if b.has_scalar { MISSING } else { NOT_OBSERVED };
+            let delta_f = if b.has_scalar {
+                DELTA_F_MISSING
+            } else {
+                DELTA_F_NOT_OBSERVED
+            };
+            ([MISSING; 3], f, delta_f)
+        };
+        // A new piece of the adopted baseline starts this day: a step (a jump).
+        let step = b
+            .adopted
+            .pieces
+            .iter()
+            .filter_map(|p| p.from_ns)
+            .any(|from| (start..start + NANOS_PER_DAY).contains(&from));
+        line(format!(
+            "{:03} {:9.2} {:9.2} {:9.2} {:9.2} {:7.2} {}",
+            d + 1,
+            xyz[0],
+            xyz[1],
+            xyz[2],
+            f,
+            delta_f,
+            if step { 'd' } else { 'c' }
+        ));
+    }
+    line("*".to_string());
+    line("Comments:".to_string());
+    for comment in b.comments {
+        for wrapped in wrap(comment, COMMENT_WIDTH) {
+            line(wrapped);
+        }
+    }
+    out
+}
+
+/// Words of `text` in lines of at most `width` characters.
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = Vec::new();
+    let mut current = String::new();
+    for word in text.split_whitespace() {
+        if !current.is_empty() && current.chars().count() + 1 + word.chars().count() > width {
+            lines.push(std::mem::take(&mut current));
+        }
+        if !current.is_empty() {
+            current.push(' ');
+        }
+        current.push_str(word);
+    }
+    if !current.is_empty() {
+        lines.push(current);
+    }
+    lines
+}
+
+/// A parsed IBFV2.00 file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BlvFile {
+    /// `XYZF`, `DIF`, `HDZF` or `UVZF`.
+    pub components: String,
+    /// Annual mean H and F (nT).
+    pub annual_h: f64,
+    /// Annual mean F (nT).
+    pub annual_f: f64,
+    /// IAGA code.
+    pub station: String,
+    /// Year.
+    pub year: i64,
+    /// Observed lines: day of year and four values.
+    pub observed: Vec<(u32, [f64; 4])>,
+    /// Adopted lines: day of year, four values, ΔF, discontinuity marker.
+    pub adopted: Vec<(u32, [f64; 4], f64, char)>,
+    /// Comment lines (after the second `*`).
+    pub comments: Vec<String>,
+}
+
+/// Reads an IBFV2.00 file: the header, the observed section (43-character lines), the adopted
+/// section (53-character lines, day numbers 1 to 365 or 366 in order, marker `c` or `d`) and
+/// the comments.
+///
+/// # Errors
+/// A line that does not follow the grammar, naming the line (1-based) and why.
+pub fn parse(text: &str) -> Result<BlvFile> {
+    let lines: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
+    let at = |n: usize, why: &str| anyhow::anyhow!("line {}: {why}", n + 1);
+    let header: Vec<&str> = lines
+        .first()
+        .ok_or_else(|| at(0, "empty file"))?
+        .split_whitespace()
+        .collect();
+    let [components, h, f, station, year] = header.as_slice() else {
+        bail!("line 1: expected `COMP HHHHH FFFFF IDC YEAR`");
+    };
+    if !["XYZF", "DIF", "HDZF", "UVZF"].contains(components) {
+        bail!("line 1: components {components:?} is not XYZF, DIF, HDZF or UVZF");
+    }
+    let number = |n: usize, field: &str| -> Result<f64> {
+        field
+            .trim()
+            .parse()
+            .map_err(|_| at(n, &format!("not a number: {field:?}")))
+    };
+    let values = |n: usize, line: &str, count: usize| -> Result<Vec<f64>> {
+        (0..count)
+            .map(|k| number(n, &line[3 + 10 * k..13 + 10 * k]))
+            .collect()
+    };
+    let mut file = BlvFile {
+        components: components.to_string(),
+        annual_h: number(0, h)?,
+        annual_f: number(0, f)?,
+        station: station.to_string(),
+        year: year
+            .parse()
+            .map_err(|_| at(0, "the year is not a number"))?,
+        observed: Vec::new(),
+        adopted: Vec::new(),
+        comments: Vec::new(),
+    };
+    let day = |n: usize, line: &str| -> Result<u32> {
+        line.get(..3)
+            .and_then(|d| d.trim().parse().ok())
+            .filter(|d| (1..=366).contains(d))
+            .ok_or_else(|| at(n, "the day of year is not 1 to 366"))
+    };
+    let mut n = 1;
+    while n < lines.len() && lines[n].trim() != "*" {
+        let line = lines[n];
+        if line.len() != 43 {
+            return Err(at(
+                n,
+                &format!("an observed line has 43 characters, not {}", line.len()),
+            ));
+        }
+        let v = values(n, line, 4)?;
+        file.observed
+            .push((day(n, line)?, [v[0], v[1], v[2], v[3]]));
+        n += 1;
+    }
+    if n == lines.len() {
+        bail!("line {}: the first `*` is missing", n + 1);
+    }
+    n += 1;
+    while n < lines.len() && lines[n].trim() != "*" {
+        let line = lines[n];
+        if line.len() != 53 {
+            return Err(at(
+                n,
+                &format!("an adopted line has 53 characters, not {}", line.len()),
+            ));
+        }
+        let v = values(n, line, 4)?;
+        let delta_f = number(n, &line[43..51])?;
+        let marker = line[51..].trim();
+        let marker = match marker {
+            "c" => 'c',
+            "d" => 'd',
+            _ => return Err(at(n, &format!("marker {marker:?} is not c or d"))),
+        };
+        let d = day(n, line)?;
+        if d as usize != file.adopted.len() + 1 {
+            return Err(at(
+                n,
+                &format!("day {d} where day {} is due", file.adopted.len() + 1),
+            ));
+        }
+        file.adopted
+            .push((d, [v[0], v[1], v[2], v[3]], delta_f, marker));
+        n += 1;
+    }
+    if n == lines.len() {
+        bail!("line {}: the second `*` is missing", n + 1);
+    }
+    let days = if time::is_leap_year(file.year) {
+        366
+    } else {
+        365
+    };
+    if file.adopted.len() != days {
+        bail!(
+            "{} adopted days in {}, which has {days}",
+            file.adopted.len(),
+            file.year
+        );
+    }
+    file.comments = lines[n + 1..].iter().map(|l| l.to_string()).collect();
+    Ok(file)
+}
+
+/// [`parse`] of a file, naming it in the error.
+///
+/// # Errors
+/// As [`parse`], or the file cannot be read.
+pub fn read(path: &Path) -> Result<BlvFile> {
+    let text = crate::sources::read_text(path)?;
+    parse(&text).with_context(|| path.display().to_string())
+}
+
+/// The comment section of a run: the method and the matrix.
+pub fn comments(matrix_seq: u64, matrix: &[[f64; 3]; 3], adoption: &str) -> Vec<String> {
+    let mut out = vec![
+        "Written by geomag. Observed baselines are spot - M.v with the final matrix M below, so the data are M.v + baseline.".to_string(),
+        format!(
+            "Adopted baseline: a {adoption} least-squares fit of the observed baselines, one piece between jumps (d marks a new piece)."
+        ),
+        "F baseline: absolute F - scalar F, no pier correction; adopted: the mean of the observed. Delta F: daily mean of |X, Y, Z| - F.".to_string(),
+        format!("M (rows to X, Y, Z from U, V, W), seq {matrix_seq}:"),
+    ];
+    for row in matrix {
+        let mut text = String::new();
+        for m in row {
+            let _ = write!(text, " {m:12.8}");
+        }
+        out.push(text.trim_start().to_string());
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comments_wrap_at_53_characters() {
+        let long = "word ".repeat(40);
+        let lines = wrap(&long, COMMENT_WIDTH);
+        assert!(lines.len() > 2);
+        assert!(lines.iter().all(|l| l.chars().count() <= COMMENT_WIDTH));
+        assert_eq!(lines.join(" "), long.trim());
+    }
+}

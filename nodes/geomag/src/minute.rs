@@ -96,10 +96,7 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
             fills,
         )?);
     }
-    let written = written
-        .iter()
-        .map(|p| flags.out.join(p.file_name().expect("a file name")))
-        .collect();
+    let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
     Ok(written)
 }

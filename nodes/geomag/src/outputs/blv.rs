@@ -80,6 +80,7 @@ pub fn write(dir: &Path, baselines: &Baselines<'_>) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
+/// A value as written: missing when not finite.
 fn value(v: f64) -> f64 {
     if v.is_finite() {
         v
@@ -102,8 +103,8 @@ pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
         .unwrap_or((MISSING, MISSING));
     line(format!(
         "XYZF {:5.0} {:5.0} {} {year:04}",
-        h.min(MISSING),
-        f.min(MISSING),
+        value(h),
+        value(f),
         b.station.to_ascii_uppercase()
     ));
     let scalar = |f: f64| {

@@ -61,10 +61,7 @@ pub fn plot(flags: PlotFlags) -> Result<Vec<PathBuf>> {
     };
     let staging = Staging::new(&flags.out)?;
     let written = write_all(&data, &staging.path(""))?;
-    let written = written
-        .iter()
-        .map(|p| flags.out.join(p.file_name().expect("a file name")))
-        .collect();
+    let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
     Ok(written)
 }

@@ -20,6 +20,9 @@ mod records;
 // One-minute values: `geomag minute` and `corrected-minute/`.
 mod minute;
 
+// ImagCDF: `geomag convert`, checked with the reference Python reader.
+mod imagcdf;
+
 // Record and replay: the determinism contract.
 mod replay;
 

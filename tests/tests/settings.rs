@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 13] = [
+    const CANDIDATES: [&str; 14] = [
         "7",
         "2.5",
         "7s",
@@ -180,6 +180,7 @@ fn sample_value(arg: &clap::Arg) -> String {
         "a=b",
         "512MiB",
         "XYZG",
+        "imagcdf",
         "x",
     ];
     let long = arg.get_long().unwrap();

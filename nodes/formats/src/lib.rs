@@ -3,6 +3,7 @@
 //! # Layout
 //! - [`iaga2002`]: the IAGA-2002 exchange format, reader tolerant of files in the wild and a
 //!   writer other tools accept; the element mapping to variometer U, V, W.
+//! - [`imagcdf`]: ImagCDF 1.3 (CDF version 3, uncompressed), written and read without the C library.
 //! - [`csv`]: variometer CSV and spot-value CSV, as spreadsheets write them too.
 //! - [`rows`]: rows whose times do not increase (duplicates, steps back, leap seconds).
 //! - [`text`]: a file's bytes as text (byte-order mark, Latin-1).
@@ -12,6 +13,7 @@
 pub mod csv;
 pub mod error;
 pub mod iaga2002;
+pub mod imagcdf;
 pub mod rows;
 pub mod text;
 

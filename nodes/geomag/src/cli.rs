@@ -2,6 +2,7 @@
 //! the dispatch. Each command's flags live with what it runs (`node::*`, `jobs`, `plot`,
 //! `export`, `inspect`); the bus flags only on the commands that open a bus.
 
+use crate::convert::ConvertFlags;
 use crate::export::ExportFlags;
 use crate::inspect::InspectFlags;
 use crate::jobs::{CorrectFlags, DemoFlags, RunFlags};
@@ -79,6 +80,11 @@ pub enum Command {
         after_help = "Examples:\n  geomag minute bou20200101vsec.sec --out minute/\n  geomag minute dou2020080*vsec.sec --out minute/   # consecutive days, filtered across midnight"
     )]
     Minute(MinuteFlags),
+    /// IAGA-2002 files to ImagCDF 1.3, or ImagCDF files to IAGA-2002.
+    #[command(
+        after_help = "Examples:\n  geomag convert bou20200101vsec.sec --to imagcdf --out cdf/\n  geomag convert cdf/bou_20200101_pt1s_1.cdf --to iaga2002 --out iaga/"
+    )]
+    Convert(ConvertFlags),
     /// Channels, counts, time span, schemas and a first message per channel of a recording.
     #[command(after_help = "Examples:\n  geomag inspect recordings/demo-1day.mcap")]
     Inspect(InspectFlags),
@@ -202,6 +208,10 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Minute(flags) => {
             print_written(&crate::minute::minute(&flags)?);
+            Ok(())
+        }
+        Command::Convert(flags) => {
+            print_written(&crate::convert::convert(&flags)?);
             Ok(())
         }
         Command::Inspect(flags) => {

@@ -13,11 +13,13 @@
 //!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
 //! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
 //!   CSV and IAGA-2002.
-//! - [`minute`]: `geomag minute`, INTERMAGNET one-minute values of 1-s files.
+//! - [`minute`]: `geomag minute`, INTERMAGNET one-minute values of 1-s files; [`convert`]:
+//!   IAGA-2002 ⇄ ImagCDF.
 //! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`progress`]: progress bars (on a terminal) and the nodes' status ticker.
 
 pub mod cli;
+pub mod convert;
 pub mod embedded;
 pub mod export;
 pub mod flag;

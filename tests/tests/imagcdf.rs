@@ -216,3 +216,56 @@ fn a_file_that_is_not_a_cdf_is_refused_and_nothing_is_written() {
     );
     assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
 }
+
+/// `correct --imagcdf` writes `imagcdf/` beside `corrected/`: the same field, unrounded.
+#[test]
+fn correct_writes_the_corrected_field_as_imagcdf_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let calibration = dir.path().join("cal.json");
+    std::fs::write(
+        &calibration,
+        r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#,
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let output = Command::new(geomag_binary())
+        .args([
+            "correct".as_ref(),
+            "--variometer".as_ref(),
+            shared("magpy/example5.sec").as_os_str(),
+            "--calibration".as_ref(),
+            calibration.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--imagcdf".as_ref(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let read = cdflib(&out.join("imagcdf/wic_20180829_pt1s_2.cdf"));
+    assert_eq!(read["globals"]["ElementsRecorded"][0], "XYZF");
+    assert_eq!(read["globals"]["PublicationLevel"][0], "2", "provisional");
+    let corrected = IagaFile::parse(
+        &std::fs::read_to_string(out.join("corrected/wic20180829psec.sec")).unwrap(),
+    )
+    .unwrap();
+    for (c, name) in ["X", "Y", "Z", "F"].iter().enumerate() {
+        let values = read["variables"][format!("GeomagneticField{name}")]
+            .as_array()
+            .unwrap();
+        assert_eq!(values.len(), corrected.times_ns.len());
+        for (k, v) in values.iter().enumerate() {
+            let expected = corrected.values[k][c];
+            if expected.is_finite() {
+                assert!(
+                    (v.as_f64().unwrap() - expected).abs() <= 0.005 + 1e-6,
+                    "{name}[{k}]"
+                );
+            }
+        }
+    }
+}

@@ -79,6 +79,9 @@ pub struct RunFlags {
     /// spots uncovered end the run with exit status 1 and nothing written.
     #[arg(long)]
     pub strict: bool,
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    #[arg(long)]
+    pub imagcdf: bool,
 }
 
 impl TryFrom<&RunFlags> for RunSettings {
@@ -93,6 +96,7 @@ impl TryFrom<&RunFlags> for RunSettings {
             station_info: flags.station_flags.info(),
             record: flags.record.clone(),
             strictness: strictness(flags.strict),
+            imagcdf: flags.imagcdf,
         })
     }
 }
@@ -119,6 +123,9 @@ pub struct CorrectFlags {
     /// Warnings are errors: exit status 1, nothing written.
     #[arg(long)]
     pub strict: bool,
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    #[arg(long)]
+    pub imagcdf: bool,
 }
 
 /// Flags of `geomag demo`.
@@ -190,6 +197,7 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
         &flags.station_flags.info(),
         &flags.out,
         strictness,
+        flags.imagcdf,
     )
 }
 
@@ -230,6 +238,7 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
                 .unwrap_or_else(|| flags.out.join("session.mcap")),
         ),
         strictness: Strictness::Tolerant,
+        imagcdf: false,
     };
     let spots = sources::SpotSeries {
         spots: scenario.spots(),

@@ -16,8 +16,8 @@ use crate::outputs::baselines_csv::{self, BaselineRow, FinalStatus};
 use crate::outputs::calibration_json::{AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::outputs::corrected::{self, StationInfo};
 use crate::outputs::{
-    blv, BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, PLOTS_DIR,
-    QUALITY_CSV,
+    blv, BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, IMAGCDF_DIR,
+    PLOTS_DIR, QUALITY_CSV,
 };
 use crate::outputs::{quality_csv, Staging};
 use crate::plot;
@@ -53,6 +53,8 @@ pub struct RunSettings {
     pub record: Option<PathBuf>,
     /// Whether warnings are errors (`--strict`).
     pub strictness: Strictness,
+    /// Whether to write `imagcdf/` (`--imagcdf`).
+    pub imagcdf: bool,
 }
 
 /// Refuses to write anything when warnings are errors.
@@ -525,6 +527,16 @@ pub async fn run(
         &applied,
         &settings.station_info,
     )?;
+    let imagcdf_files = if settings.imagcdf {
+        corrected::write_imagcdf(
+            &staging.path(IMAGCDF_DIR),
+            series,
+            &applied,
+            &settings.station_info,
+        )?
+    } else {
+        Vec::new()
+    };
     let baseline_files = blv::write(
         &staging.path(""),
         &blv::Baselines {
@@ -560,6 +572,7 @@ pub async fn run(
                 .iter()
                 .chain(&corrected)
                 .chain(&corrected_minute)
+                .chain(&imagcdf_files)
                 .chain(&plots)
                 .map(|p| staging.final_path(p)),
         )
@@ -607,6 +620,7 @@ pub fn correct(
     info: &StationInfo,
     out: &Path,
     strictness: Strictness,
+    imagcdf: bool,
 ) -> Result<CorrectOutcome> {
     check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
@@ -618,6 +632,14 @@ pub fn correct(
         calibration,
         info,
     )?);
+    if imagcdf {
+        written.extend(corrected::write_imagcdf(
+            &staging.path(IMAGCDF_DIR),
+            series,
+            calibration,
+            info,
+        )?);
+    }
     let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
     Ok(CorrectOutcome {

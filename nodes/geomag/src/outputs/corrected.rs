@@ -202,6 +202,40 @@ pub fn write_minutes(
     )
 }
 
+/// Writes the corrected field as ImagCDF files into `dir` (`imagcdf/`), one per UTC day, from
+/// the unrounded values (the header of `corrected/`, mapped as `geomag convert` maps it).
+///
+/// # Errors
+/// A time before 1972 (TT2000), or an I/O error naming the file.
+pub fn write_imagcdf(
+    dir: &Path,
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let record = field(series, calibration);
+    let header = header(series, info, record.interval_ns, calibration);
+    let mut written = Vec::new();
+    for (_, range) in iaga2002::utc_days(&record.times_ns) {
+        let day = iaga2002::IagaFile {
+            header: header.fields.clone(),
+            comments: header.comments.clone(),
+            station: header.station.clone(),
+            elements: header.elements.clone(),
+            times_ns: record.times_ns[range.clone()].to_vec(),
+            values: record.values[range].to_vec(),
+            skipped: Vec::new(),
+        };
+        let cdf = super::imagcdf::from_iaga2002(&day);
+        let bytes = geomag_formats::imagcdf::write(&cdf).map_err(|e| anyhow::anyhow!(e))?;
+        let path = dir.join(super::imagcdf::file_name(&cdf, &day));
+        std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 /// The corrected field of a `corrected/` directory (daily IAGA-2002 files, XYZF): `(time, [X,
 /// Y, Z, F])` in time order.
 ///

@@ -7,12 +7,14 @@
 //! - [`corrected`]: `corrected/` (daily IAGA-2002 files of the corrected field) and
 //!   `corrected-minute/` (their one-minute values);
 //! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record;
-//! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00).
+//! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00);
+//! - [`imagcdf`]: ImagCDF files of an IAGA-2002 record (`imagcdf/`, `geomag convert`).
 
 pub mod baselines_csv;
 pub mod blv;
 pub mod calibration_json;
 pub mod corrected;
+pub mod imagcdf;
 pub mod minute;
 pub mod quality_csv;
 
@@ -29,6 +31,8 @@ pub const QUALITY_CSV: &str = "quality.csv";
 pub const CORRECTED_DIR: &str = "corrected";
 /// The directory of one-minute values of the corrected field (from a 1-s record).
 pub const CORRECTED_MINUTE_DIR: &str = "corrected-minute";
+/// The directory of ImagCDF files of the corrected field (`--imagcdf`).
+pub const IMAGCDF_DIR: &str = "imagcdf";
 /// The directory of pictures.
 pub const PLOTS_DIR: &str = "plots";
 

@@ -269,3 +269,37 @@ fn correct_writes_the_corrected_field_as_imagcdf_too() {
         }
     }
 }
+
+/// Files the reference writer (cdflib) compresses with GZIP, per variable as the manual's
+/// example is and as a whole file, convert to IAGA-2002 with every value.
+#[test]
+fn gzip_compressed_files_of_the_reference_writer_convert_to_iaga2002() {
+    ensure_cdflib();
+    let dir = tempfile::tempdir().unwrap();
+    for mode in ["variables", "file"] {
+        let cdf = dir.path().join(format!("tst-{mode}.cdf"));
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/make_imagcdf.py");
+        let status = Command::new("python3")
+            .args([script.as_ref(), cdf.as_os_str(), mode.as_ref()])
+            .status()
+            .unwrap();
+        assert!(status.success(), "cdflib writes the {mode}-compressed file");
+        let iaga = convert(&cdf, "iaga2002", &dir.path().join(mode));
+        assert_eq!(
+            iaga.file_name().unwrap(),
+            "tst20200601dmin.min",
+            "definitive, 1 min"
+        );
+        let file = IagaFile::parse(&std::fs::read_to_string(&iaga).unwrap()).unwrap();
+        assert_eq!(file.times_ns.len(), 1440, "{mode}");
+        for (k, row) in file.values.iter().enumerate() {
+            let k = k as f64;
+            assert_eq!(row[..3], [k / 2.0, -k, 40000.0 + k], "{mode} minute {k}");
+            if (k as usize).is_multiple_of(100) {
+                assert!(row[3].is_nan(), "{mode}: F missing at minute {k}");
+            } else {
+                assert_eq!(row[3], 48000.0 + k * 0.25, "{mode} minute {k}");
+            }
+        }
+    }
+}

@@ -5,7 +5,8 @@
 //!
 //! CDF records (all fields big-endian, offsets 8 bytes): the CDR, the GDR, each attribute's
 //! ADR followed by its entries (AEDRs), each zVariable's VDR followed by one VXR and one VVR.
-//! The reader reads such files; a compressed CDF is refused with the reason.
+//! The reader reads such files, and those the CDF library writes with GZIP compression, of the
+//! whole file (a CCR) or per variable (CVVRs), as the manual's example is.
 //!
 //! TT2000 counts SI nanoseconds from 2000-01-01T12:00:00 TT, leap seconds included:
 //! `tt2000 = (unix − 2000-01-01T12:00:00Z) + ΔAT + 32.184 s`, ΔAT = TAI − UTC from the table
@@ -420,13 +421,115 @@ pub fn write(file: &ImagCdf) -> Result<Vec<u8>, FormatError> {
     Ok(out)
 }
 
-/// Reads an uncompressed CDF version 3 file with little-endian values (what [`write`] writes,
-/// and what the CDF library writes uncompressed): the global attributes, `DataTimes` and the
-/// `GeomagneticField<E>` variables.
+/// The record bytes of a big-endian field (`None` past the end).
+fn be_i32(bytes: &[u8], at: usize) -> Option<i32> {
+    Some(i32::from_be_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
+}
+
+fn be_i64(bytes: &[u8], at: usize) -> Option<i64> {
+    Some(i64::from_be_bytes(bytes.get(at..at + 8)?.try_into().ok()?))
+}
+
+fn gunzip(data: &[u8], what: &str) -> Result<Vec<u8>, FormatError> {
+    use std::io::Read;
+    let mut out = Vec::new();
+    flate2::read::GzDecoder::new(data)
+        .read_to_end(&mut out)
+        .map_err(|e| FormatError::at(0, None, format!("{what}: GZIP: {e}")))?;
+    Ok(out)
+}
+
+/// A whole-file compressed CDF (CCR after the magic numbers) as the uncompressed file.
+fn uncompressed_file(bytes: &[u8]) -> Result<Vec<u8>, FormatError> {
+    let ends = || FormatError::at(0, None, "the compressed file ends early");
+    let size = usize::try_from(be_i64(bytes, 8).ok_or_else(ends)?).map_err(|_| ends())?;
+    if be_i32(bytes, 16) != Some(10) {
+        return Err(FormatError::at(0, None, "a compressed CDF without its CCR"));
+    }
+    let cpr = usize::try_from(be_i64(bytes, 20).ok_or_else(ends)?).map_err(|_| ends())?;
+    let method = be_i32(bytes, cpr + 12).ok_or_else(ends)?;
+    if method != 5 {
+        return Err(FormatError::at(
+            0,
+            None,
+            format!("CDF compression {method}: only GZIP (5) is read"),
+        ));
+    }
+    let data = bytes.get(8 + 32..8 + size).ok_or_else(ends)?;
+    let mut file = Vec::with_capacity(data.len() * 4);
+    file.extend_from_slice(&0xCDF3_0001u32.to_be_bytes());
+    file.extend_from_slice(&0x0000_FFFFu32.to_be_bytes());
+    file.extend(gunzip(data, "the compressed file")?);
+    Ok(file)
+}
+
+/// Appends the values the VXR chain at `vxr` points to: VVRs as they are, CVVRs inflated,
+/// nested VXRs followed.
+fn values_of(bytes: &[u8], mut vxr: i64, name: &str, out: &mut Vec<u8>) -> Result<(), FormatError> {
+    let ends = || FormatError::at(0, None, format!("{name}: its values end early"));
+    let at = |v: i64| {
+        usize::try_from(v)
+            .ok()
+            .filter(|v| *v < bytes.len())
+            .ok_or_else(ends)
+    };
+    let mut guard = 0;
+    while vxr != 0 {
+        guard += 1;
+        if guard > 1_000_000 {
+            return Err(FormatError::at(
+                0,
+                None,
+                format!("{name}: a VXR chain loops"),
+            ));
+        }
+        let x = at(vxr)?;
+        let n = be_i32(bytes, x + 20).ok_or_else(ends)?.max(0) as usize;
+        let used = be_i32(bytes, x + 24).ok_or_else(ends)?.max(0) as usize;
+        for k in 0..used.min(n) {
+            let first = be_i32(bytes, x + 28 + 4 * k).ok_or_else(ends)?.max(0) as usize;
+            let last = be_i32(bytes, x + 28 + 4 * n + 4 * k)
+                .ok_or_else(ends)?
+                .max(0) as usize;
+            let record = at(be_i64(bytes, x + 28 + 8 * n + 8 * k).ok_or_else(ends)?)?;
+            let count = (last + 1).saturating_sub(first);
+            match be_i32(bytes, record + 8).ok_or_else(ends)? {
+                7 => out.extend_from_slice(
+                    bytes
+                        .get(record + 12..record + 12 + 8 * count)
+                        .ok_or_else(ends)?,
+                ),
+                13 => {
+                    let size = usize::try_from(be_i64(bytes, record + 16).ok_or_else(ends)?)
+                        .map_err(|_| ends())?;
+                    let data = bytes
+                        .get(record + 24..record + 24 + size)
+                        .ok_or_else(ends)?;
+                    let block = gunzip(data, name)?;
+                    out.extend_from_slice(block.get(..8 * count).ok_or_else(ends)?);
+                }
+                6 => values_of(bytes, record as i64, name, out)?,
+                other => {
+                    return Err(FormatError::at(
+                        0,
+                        None,
+                        format!("{name}: a value record of type {other}"),
+                    ))
+                }
+            }
+        }
+        vxr = be_i64(bytes, x + 12).ok_or_else(ends)?;
+    }
+    Ok(())
+}
+
+/// Reads a CDF version 3 file with little-endian values (what [`write`] writes, and what the
+/// CDF library writes, uncompressed or GZIP-compressed): the global attributes, `DataTimes`
+/// and the `GeomagneticField<E>` variables.
 ///
 /// # Errors
-/// Not a CDF, a compressed or big-endian CDF, or a record that does not parse, with the
-/// offset.
+/// Not a CDF, a big-endian CDF, another compression than GZIP, or a record that does not
+/// parse, with the offset.
 pub fn read(bytes: &[u8]) -> Result<ImagCdf, FormatError> {
     let err = |m: String| FormatError::at(0, None, m);
     let i32_at = |at: usize| -> Result<i32, FormatError> {
@@ -450,9 +553,12 @@ pub fn read(bytes: &[u8]) -> Result<ImagCdf, FormatError> {
     if bytes.len() < 8 || bytes[..4] != 0xCDF3_0001u32.to_be_bytes() {
         return Err(err("not a CDF version 3 file".into()));
     }
+    if bytes[4..8] == 0xCCCC_0001u32.to_be_bytes() {
+        return read(&uncompressed_file(bytes)?);
+    }
     if bytes[4..8] != 0x0000_FFFFu32.to_be_bytes() {
         return Err(err(
-            "a compressed CDF (whole-file compression): not read by this build".into(),
+            "not a CDF version 3 file (unknown second magic number)".into(),
         ));
     }
     let encoding = i32_at(8 + 12 + 8 + 8)?;
@@ -519,30 +625,10 @@ pub fn read(bytes: &[u8]) -> Result<ImagCdf, FormatError> {
         let vdr = offset(next)?;
         let data_type = i32_at(vdr + 20)?;
         let records = (i32_at(vdr + 24)? + 1).max(0) as usize;
-        let flags = i32_at(vdr + 44)?;
-        if flags & 4 != 0 {
-            return Err(err("a compressed variable: not read by this build".into()));
-        }
         let name = text(bytes.get(vdr + 84..vdr + 340).unwrap_or_default());
-        // The values, from every VXR entry.
+        // The values, from every VXR entry (VVR, GZIP-compressed CVVR, or a nested VXR).
         let mut raw = Vec::with_capacity(records * 8);
-        let mut vxr = i64_at(vdr + 28)?;
-        while vxr != 0 {
-            let x = offset(vxr)?;
-            let n = i32_at(x + 20)?.max(0) as usize;
-            let used = i32_at(x + 24)?.max(0) as usize;
-            for k in 0..used.min(n) {
-                let first = i32_at(x + 28 + 4 * k)?.max(0) as usize;
-                let last = i32_at(x + 28 + 4 * n + 4 * k)?.max(0) as usize;
-                let vvr = offset(i64_at(x + 28 + 8 * n + 8 * k)?)?;
-                let count = last + 1 - first.min(last + 1);
-                let data = bytes
-                    .get(vvr + 12..vvr + 12 + 8 * count)
-                    .ok_or_else(|| err(format!("{name}: its values end early")))?;
-                raw.extend_from_slice(data);
-            }
-            vxr = i64_at(x + 12)?;
-        }
+        values_of(bytes, i64_at(vdr + 28)?, &name, &mut raw)?;
         let values: Vec<[u8; 8]> = raw
             .chunks(8)
             .take(records)

@@ -221,12 +221,7 @@ fn a_file_that_is_not_a_cdf_is_refused_and_nothing_is_written() {
 #[test]
 fn correct_writes_the_corrected_field_as_imagcdf_too() {
     let dir = tempfile::tempdir().unwrap();
-    let calibration = dir.path().join("cal.json");
-    std::fs::write(
-        &calibration,
-        r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#,
-    )
-    .unwrap();
+    let calibration = crate::util::small_calibration(dir.path());
     let out = dir.path().join("out");
     let output = Command::new(geomag_binary())
         .args([

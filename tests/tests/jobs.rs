@@ -461,7 +461,7 @@ fn assert_corrected_by_formula(input: &Path, corrected: &iaga2002::IagaFile, cal
 
 #[test]
 fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
-    let calibration = r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#;
+    let calibration = crate::util::SMALL_CALIBRATION;
     for name in [
         "usgs/bou20141101vmin.min",
         "usgs/BOU20200101vsec.sec",

@@ -210,12 +210,7 @@ fn a_one_minute_input_is_refused_and_nothing_is_written() {
 #[test]
 fn corrected_minute_is_the_filter_of_corrected() {
     let dir = tempfile::tempdir().unwrap();
-    let calibration = dir.path().join("cal.json");
-    std::fs::write(
-        &calibration,
-        r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#,
-    )
-    .unwrap();
+    let calibration = crate::util::small_calibration(dir.path());
     let out = dir.path().join("out");
     let flags: CorrectFlags = crate::util::flags([
         "--variometer",

@@ -281,6 +281,16 @@ where
     (seen, report)
 }
 
+/// A calibration.json of a slightly rotated matrix and offsets, for `correct`.
+pub const SMALL_CALIBRATION: &str = r#"{"matrix": [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]], "offset": [10.0, -5.0, 2.0]}"#;
+
+/// Writes [`SMALL_CALIBRATION`] as `DIR/cal.json`; its path.
+pub fn small_calibration(dir: &Path) -> PathBuf {
+    let path = dir.join("cal.json");
+    std::fs::write(&path, SMALL_CALIBRATION).unwrap();
+    path
+}
+
 /// The files of `DIR/corrected/`, sorted by name: `(name, bytes)`.
 pub fn corrected_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("corrected"))

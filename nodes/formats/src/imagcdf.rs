@@ -421,7 +421,7 @@ pub fn write(file: &ImagCdf) -> Result<Vec<u8>, FormatError> {
     Ok(out)
 }
 
-/// The record bytes of a big-endian field (`None` past the end).
+/// A big-endian field of a record (`None` past the end of the file).
 fn be_i32(bytes: &[u8], at: usize) -> Option<i32> {
     Some(i32::from_be_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
 }
@@ -532,18 +532,9 @@ fn values_of(bytes: &[u8], mut vxr: i64, name: &str, out: &mut Vec<u8>) -> Resul
 /// parse, with the offset.
 pub fn read(bytes: &[u8]) -> Result<ImagCdf, FormatError> {
     let err = |m: String| FormatError::at(0, None, m);
-    let i32_at = |at: usize| -> Result<i32, FormatError> {
-        bytes
-            .get(at..at + 4)
-            .map(|b| i32::from_be_bytes(b.try_into().expect("4 bytes")))
-            .ok_or_else(|| err(format!("offset {at}: the file ends early")))
-    };
-    let i64_at = |at: usize| -> Result<i64, FormatError> {
-        bytes
-            .get(at..at + 8)
-            .map(|b| i64::from_be_bytes(b.try_into().expect("8 bytes")))
-            .ok_or_else(|| err(format!("offset {at}: the file ends early")))
-    };
+    let early = |at: usize| err(format!("offset {at}: the file ends early"));
+    let i32_at = |at: usize| be_i32(bytes, at).ok_or_else(|| early(at));
+    let i64_at = |at: usize| be_i64(bytes, at).ok_or_else(|| early(at));
     let offset = |v: i64| -> Result<usize, FormatError> {
         usize::try_from(v)
             .ok()

@@ -212,21 +212,16 @@ async fn calibrate_on_embedded_bus(
 }
 
 fn compare_with_reference(
-    series: &VariometerSeries,
-    calibration: &AppliedCalibration,
+    record: &corrected::Corrected,
     reference: &[VariometerSample],
 ) -> Option<ReferenceComparison> {
     let by_time: HashMap<i64, [f64; 3]> = reference.iter().map(|s| (s.t_ns, s.uvw)).collect();
     let (mut sq, mut max, mut n) = ([0.0f64; 3], [0.0f64; 3], 0usize);
-    for s in &series.samples {
-        let Some(r) = by_time.get(&s.t_ns) else {
+    for (t, v) in record.times_ns.iter().zip(&record.values) {
+        let Some(r) = by_time.get(t) else {
             continue;
         };
-        let x = geomag_calibration::apply(
-            &calibration.matrix,
-            &calibration.baseline_at(s.t_ns),
-            &s.uvw,
-        );
+        let x = [v[0], v[1], v[2]];
         if x.iter().chain(r).any(|v| !v.is_finite()) {
             continue;
         }
@@ -442,7 +437,7 @@ pub async fn run(
         sensor: Some(series.sensor.clone()),
     };
     // ΔF of the corrected record, per day with spots.
-    let corrected_field = corrected::field(series, &applied);
+    let corrected_field = corrected::field(series, &applied, &settings.station_info);
     let delta_f_nt: Vec<f64> = corrected_field
         .values
         .iter()
@@ -468,7 +463,7 @@ pub async fn run(
         Some(_) => plot::delta_f_series(rows_xyzf()),
         None => Vec::new(),
     };
-    let reference = reference.and_then(|r| compare_with_reference(series, &applied, r));
+    let reference = reference.and_then(|r| compare_with_reference(&corrected_field, r));
     let observed: Vec<blv::Observed> = times_used
         .iter()
         .zip(&values_used)
@@ -515,25 +510,11 @@ pub async fn run(
         .collect();
     staging.write(BASELINES_CSV, &baselines_csv::to_csv(&rows))?;
     staging.write(QUALITY_CSV, &quality_csv::to_csv(&quality))?;
-    let corrected = corrected::write_daily(
-        &staging.path(CORRECTED_DIR),
-        series,
-        &applied,
-        &settings.station_info,
-    )?;
-    let corrected_minute = corrected::write_minutes(
-        &staging.path(CORRECTED_MINUTE_DIR),
-        series,
-        &applied,
-        &settings.station_info,
-    )?;
+    let corrected = corrected::write_daily(&staging.path(CORRECTED_DIR), &corrected_field)?;
+    let corrected_minute =
+        corrected::write_minutes(&staging.path(CORRECTED_MINUTE_DIR), &corrected_field)?;
     let imagcdf_files = if settings.imagcdf {
-        corrected::write_imagcdf(
-            &staging.path(IMAGCDF_DIR),
-            series,
-            &applied,
-            &settings.station_info,
-        )?
+        corrected::write_imagcdf(&staging.path(IMAGCDF_DIR), &corrected_field)?
     } else {
         Vec::new()
     };
@@ -624,20 +605,16 @@ pub fn correct(
 ) -> Result<CorrectOutcome> {
     check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
-    let mut written =
-        corrected::write_daily(&staging.path(CORRECTED_DIR), series, calibration, info)?;
+    let record = corrected::field(series, calibration, info);
+    let mut written = corrected::write_daily(&staging.path(CORRECTED_DIR), &record)?;
     written.extend(corrected::write_minutes(
         &staging.path(CORRECTED_MINUTE_DIR),
-        series,
-        calibration,
-        info,
+        &record,
     )?);
     if imagcdf {
         written.extend(corrected::write_imagcdf(
             &staging.path(IMAGCDF_DIR),
-            series,
-            calibration,
-            info,
+            &record,
         )?);
     }
     let written = written.iter().map(|p| staging.final_path(p)).collect();

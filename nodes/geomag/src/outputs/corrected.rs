@@ -89,8 +89,11 @@ fn header(
     }
 }
 
-/// The corrected record, as `corrected/` writes it.
+/// The corrected record, as `corrected/` writes it: computed once, written as `corrected/`,
+/// `corrected-minute/` and `imagcdf/`, and read for ΔF and the difference figure.
 pub struct Corrected {
+    /// The header of `corrected/`.
+    pub header: IagaHeader,
     /// Sample times (ns).
     pub times_ns: Vec<i64>,
     /// X, Y, Z (the calibration applied) and F (plus the pier correction), nT.
@@ -103,7 +106,11 @@ pub struct Corrected {
 
 /// The corrected record of `series`: F is the input's F plus the pier correction, or not
 /// recorded when the input has no F.
-pub fn field(series: &VariometerSeries, calibration: &AppliedCalibration) -> Corrected {
+pub fn field(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+) -> Corrected {
     let interval_ns =
         geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
     let has_f = series.samples.iter().any(|s| s.f.is_finite());
@@ -131,6 +138,7 @@ pub fn field(series: &VariometerSeries, calibration: &AppliedCalibration) -> Cor
         })
         .collect();
     Corrected {
+        header: header(series, info, interval_ns, calibration),
         times_ns: series.samples.iter().map(|s| s.t_ns).collect(),
         values,
         fills,
@@ -143,19 +151,12 @@ pub fn field(series: &VariometerSeries, calibration: &AppliedCalibration) -> Cor
 ///
 /// # Errors
 /// I/O errors, naming the file.
-pub fn write_daily(
-    dir: &Path,
-    series: &VariometerSeries,
-    calibration: &AppliedCalibration,
-    info: &StationInfo,
-) -> Result<Vec<PathBuf>> {
+pub fn write_daily(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let record = field(series, calibration);
-    let header = header(series, info, record.interval_ns, calibration);
     let mut written = Vec::new();
     for (day_start, range) in iaga2002::utc_days(&record.times_ns) {
         let path = dir.join(iaga2002::daily_file_name(
-            &series.station,
+            &record.header.station,
             day_start,
             'p',
             record.interval_ns,
@@ -163,7 +164,7 @@ pub fn write_daily(
         std::fs::write(
             &path,
             iaga2002::write(
-                &header,
+                &record.header,
                 &record.times_ns[range.clone()],
                 &record.values[range],
                 record.fills,
@@ -181,20 +182,13 @@ pub fn write_daily(
 ///
 /// # Errors
 /// I/O errors, naming the file.
-pub fn write_minutes(
-    dir: &Path,
-    series: &VariometerSeries,
-    calibration: &AppliedCalibration,
-    info: &StationInfo,
-) -> Result<Vec<PathBuf>> {
-    let record = field(series, calibration);
+pub fn write_minutes(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
     if !super::minute::is_one_second(record.interval_ns) {
         return Ok(Vec::new());
     }
-    let header = header(series, info, record.interval_ns, calibration);
     super::minute::write_daily(
         dir,
-        &header,
+        &record.header,
         'p',
         &record.times_ns,
         &record.values,
@@ -207,15 +201,9 @@ pub fn write_minutes(
 ///
 /// # Errors
 /// A time before 1972 (TT2000), or an I/O error naming the file.
-pub fn write_imagcdf(
-    dir: &Path,
-    series: &VariometerSeries,
-    calibration: &AppliedCalibration,
-    info: &StationInfo,
-) -> Result<Vec<PathBuf>> {
+pub fn write_imagcdf(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let record = field(series, calibration);
-    let header = header(series, info, record.interval_ns, calibration);
+    let header = &record.header;
     let mut written = Vec::new();
     for (_, range) in iaga2002::utc_days(&record.times_ns) {
         let day = iaga2002::IagaFile {

@@ -10,6 +10,8 @@
 //! - [`decompose`]: scale factors, rotation angles and non-orthogonality of a matrix.
 //! - [`baseline`]: baselines before and after (Eq. 2), the corrected field, adopted baselines.
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
+//! - [`di`]: DI-flux readings evaluated by the residual method (D, I, F, baselines,
+//!   scale value, collimation).
 //! - [`feed`]: input streams merged in data-time order.
 //! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
 //! - [`minute`]: INTERMAGNET one-minute values from 1-s samples (the Gaussian filter).
@@ -37,6 +39,7 @@ pub mod baseline;
 pub mod calibrator;
 pub mod decompose;
 pub mod detection;
+pub mod di;
 pub mod feed;
 pub mod fit;
 mod kept;

@@ -218,6 +218,15 @@ fn parse_column_header(line: &str, number: usize) -> Result<(String, [String; 4]
         .collect();
     let is = |label: &str, word: &str| label.eq_ignore_ascii_case(word);
     match labels.as_slice() {
+        // MagPy writes files without a station code: the columns are the bare elements.
+        [date, time, doy, a, b, c, d]
+            if is(date, "DATE")
+                && is(time, "TIME")
+                && is(doy, "DOY")
+                && [a, b, c, d].iter().all(|l| l.len() == 1) =>
+        {
+            Ok((String::new(), [a, b, c, d].map(|l| l.to_ascii_uppercase())))
+        }
         [date, time, doy, a, b, c, d] if is(date, "DATE") && is(time, "TIME") && is(doy, "DOY") => {
             let station: String = a.chars().take(3).collect::<String>().to_ascii_uppercase();
             let element = |label: &str| -> Result<String, FormatError> {

@@ -30,6 +30,7 @@ pub mod node;
 pub mod outputs;
 pub mod plot;
 pub mod progress;
+pub mod readings;
 pub mod recording;
 pub mod settings;
 pub mod sources;

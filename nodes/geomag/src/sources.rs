@@ -219,7 +219,13 @@ pub fn load_variometer_file(
         let code = file
             .header_value("IAGA Code")
             .map(str::to_ascii_uppercase)
+            .filter(|c| !c.is_empty())
             .unwrap_or_else(|| file.station.clone());
+        let code = if code.is_empty() {
+            UNKNOWN_STATION.to_string()
+        } else {
+            code
+        };
         let station = station.map(str::to_string).unwrap_or(code);
         validate_id("station", &station)?;
         Ok(VariometerSeries {

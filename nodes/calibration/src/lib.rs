@@ -19,7 +19,8 @@
 //!   `kept`: the spots a station keeps for sensors that appear later.
 //! - [`alerts`]: every alert's wording, from findings, silence, lateness, gaps and losses.
 //! - [`state`]: the node's persisted state (`--state DIR`): bytes in, bytes out, no I/O.
-//! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF.
+//! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF;
+//!   [`theodolite`]: DI-flux readings made from the geometry of a theodolite and fluxgate.
 //!
 //! # Example
 //! ```
@@ -50,6 +51,7 @@ pub mod pairing;
 pub mod robust;
 pub mod simulate;
 pub mod state;
+pub mod theodolite;
 
 pub use baseline::{
     apply, daily_delta_f, daily_quality, delta_f, AdoptedBaseline, AdoptionModel, BaselinePiece,

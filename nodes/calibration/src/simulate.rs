@@ -31,7 +31,7 @@ fn uniform(seed: u64, stream: u64, index: u64) -> f64 {
 }
 
 /// A standard normal draw that depends only on `(seed, stream, index)` (Box–Muller).
-fn normal(seed: u64, stream: u64, index: u64) -> f64 {
+pub(crate) fn normal(seed: u64, stream: u64, index: u64) -> f64 {
     let u1 = uniform(seed, stream, 2 * index).max(f64::MIN_POSITIVE);
     let u2 = uniform(seed, stream, 2 * index + 1);
     (-2.0 * u1.ln()).sqrt() * (TAU * u2).cos()

@@ -17,7 +17,7 @@
 //! null and the residual is read.
 
 use crate::di::{Mark, Ordinates, Pointing, Position, Reading, ScalarReading};
-use geomag_messages::time::NANOS_PER_SECOND;
+use geomag_messages::time::{NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use nalgebra::Vector3;
 
 /// The instrument.
@@ -257,4 +257,67 @@ pub fn reading(
         scalar,
         collimation: true,
     }
+}
+
+/// The readings of a simulated session: one every spot interval, from the scenario's first
+/// set on. They are reduced, as an observatory reduces them, with its main HEZ variometer: a
+/// well-installed one, oriented in the mean magnetic meridian, its baselines near the mean
+/// field (the misoriented sensor under calibration would carry its errors into the spots, in
+/// proportion to the field's change during the reading). F comes from a scalar magnetometer
+/// with 0.05 nT of noise, the DI pier 0.8 nT below it. `noise` is the observer's.
+pub fn scenario_readings(
+    scenario: &crate::simulate::Scenario,
+    theodolite: &Theodolite,
+    technique: Technique,
+    noise: ReadingNoise,
+) -> Vec<Reading> {
+    use crate::simulate::normal;
+    const STREAM_READING: u64 = 7;
+    const STREAM_SCALAR: u64 = 8;
+    const PIER_NT: f64 = 0.8;
+    let field = |t: i64| scenario.true_field(t);
+    let [x0, y0, z0] = scenario.field.main_nt;
+    let (sin_d, cos_d) = y0.atan2(x0).sin_cos();
+    let h0 = x0.hypot(y0);
+    let ordinates = |t: i64| {
+        let [x, y, z] = scenario.true_field(t);
+        Ordinates {
+            h: x * cos_d + y * sin_d - h0,
+            e: -x * sin_d + y * cos_d,
+            z: z - z0,
+        }
+    };
+    let scalar = |t: i64| {
+        let [x, y, z] = scenario.true_field(t);
+        let k = ((t - scenario.start_ns) / NANOS_PER_SECOND) as u64;
+        (x * x + y * y + z * z).sqrt() - PIER_NT + 0.05 * normal(scenario.seed, STREAM_SCALAR, k)
+    };
+    let site = Site {
+        field: &field,
+        ordinates: &ordinates,
+        scalar: &scalar,
+        pier_correction_nt: PIER_NT,
+    };
+    // Marks, 16 pointings and the scale pointing take under 15 minutes.
+    let length_ns = 15 * NANOS_PER_MINUTE;
+    let end_ns = scenario.start_ns + scenario.duration_ns - scenario.sample_interval_ns;
+    let mut draw = 0u64;
+    (0..)
+        .map(|k| scenario.start_ns + scenario.spots.first_ns + k * scenario.spots.interval_ns)
+        .take_while(|start| start + length_ns < end_ns)
+        .map(|start| {
+            reading(
+                theodolite,
+                technique,
+                &site,
+                start,
+                true,
+                noise,
+                &mut || {
+                    draw += 1;
+                    normal(scenario.seed, STREAM_READING, draw)
+                },
+            )
+        })
+        .collect()
 }

@@ -508,3 +508,83 @@ fn bad_readings_name_the_field() {
     no_marks.marks.retain(|(m, _)| m.is_up());
     assert_eq!(evaluate(&no_marks), Err(DiError::MissingMark("down")));
 }
+
+/// Readings every 30 min of a simulated session: the spots they give, against the true field.
+#[test]
+fn scenario_readings_give_spots_near_the_truth() {
+    use geomag_calibration::simulate::Scenario;
+    use geomag_calibration::theodolite::scenario_readings;
+    let mut scenario = Scenario::paper_case(3);
+    scenario.duration_ns = geomag_messages::time::NANOS_PER_DAY;
+    let readings = scenario_readings(&scenario, &Theodolite::default(), Technique::Null, NOISE);
+    assert_eq!(readings.len(), 48);
+    let mut worst = [0.0f64; 3];
+    let mut sum = [0.0f64; 3];
+    for r in &readings {
+        let e = evaluate(r).unwrap();
+        let truth = scenario.true_field(e.spot_ns);
+        for (c, got) in [e.spot.x_nt, e.spot.y_nt, e.spot.z_nt]
+            .into_iter()
+            .enumerate()
+        {
+            worst[c] = worst[c].max((got - truth[c]).abs());
+            sum[c] += (got - truth[c]).powi(2);
+        }
+    }
+    let rms = sum.map(|s| (s / readings.len() as f64).sqrt());
+    // The observer's noise (4e-4° per angle, 0.1 nT per residual) gives about 0.1 nT.
+    assert!(
+        rms.iter().all(|r| *r < 0.25),
+        "rms {rms:?}, worst {worst:?}"
+    );
+}
+
+const NOISE: ReadingNoise = ReadingNoise {
+    angle_deg: 4e-4,
+    residual_nt: 0.1,
+};
+
+/// Four days of readings every 30 min (six sessions), paired with the misoriented variometer
+/// at their instants: the fitted matrix is the true one within 4 standard errors.
+#[test]
+fn four_days_of_readings_calibrate_the_variometer() {
+    use geomag_calibration::simulate::Scenario;
+    use geomag_calibration::theodolite::scenario_readings;
+    use geomag_calibration::{fit, FitSettings, SpotPair};
+    for seed in 1..=6 {
+        let scenario = Scenario::paper_case(seed);
+        let readings = scenario_readings(
+            &scenario,
+            &Theodolite::default(),
+            Technique::Residual { off_deg: 0.03 },
+            NOISE,
+        );
+        let pairs: Vec<SpotPair> = readings
+            .iter()
+            .map(|r| {
+                let e = evaluate(r).unwrap();
+                let k = ((e.spot_ns - scenario.start_ns) / scenario.sample_interval_ns) as u64;
+                SpotPair {
+                    t_ns: e.spot_ns,
+                    spot: [e.spot.x_nt, e.spot.y_nt, e.spot.z_nt],
+                    variometer: scenario.variometer_sample(k).uvw,
+                    sigma: None,
+                }
+            })
+            .collect();
+        let fitted = fit(&pairs, None, &FitSettings::new()).unwrap();
+        let truth = scenario.variometer.matrix;
+        for i in 0..3 {
+            for j in 0..3 {
+                let se = fitted.std_error_matrix[i][j];
+                let off = (fitted.matrix[i][j] - truth[i][j]).abs();
+                assert!(
+                    off < 4.0 * se,
+                    "m[{i}][{j}] {} vs {} (SE {se})",
+                    fitted.matrix[i][j],
+                    truth[i][j]
+                );
+            }
+        }
+    }
+}

@@ -553,8 +553,22 @@ pub fn write_variometer(samples: &[VariometerSample]) -> String {
 
 /// Writes a spot CSV (the inverse of [`read_spots`]): `time,x,y,z,f,pier` and sigmas if any.
 pub fn write_spots(spots: &[AbsoluteSpot]) -> String {
+    write_spot_rows(spots, false)
+}
+
+/// Writes a spot CSV naming each spot's instrument: `time,x,y,z,f,instrument,pier` (and
+/// sigmas if any).
+pub fn write_spots_with_instrument(spots: &[AbsoluteSpot]) -> String {
+    write_spot_rows(spots, true)
+}
+
+fn write_spot_rows(spots: &[AbsoluteSpot], with_instrument: bool) -> String {
     let with_sigma = spots.iter().any(|s| s.sigma.is_some());
-    let mut header = vec!["time", "x", "y", "z", "f", "pier"];
+    let mut header = vec!["time", "x", "y", "z", "f"];
+    if with_instrument {
+        header.push("instrument");
+    }
+    header.push("pier");
     if with_sigma {
         header.extend(["sigma_x", "sigma_y", "sigma_z"]);
     }
@@ -567,8 +581,11 @@ pub fn write_spots(spots: &[AbsoluteSpot]) -> String {
                 format!("{}", s.xyz[1]),
                 format!("{}", s.xyz[2]),
                 value_text(s.f),
-                s.pier.clone(),
             ];
+            if with_instrument {
+                row.push(s.instrument.clone());
+            }
+            row.push(s.pier.clone());
             if with_sigma {
                 let sigma = s.sigma.unwrap_or([1.0; 3]);
                 row.extend(sigma.map(|v| format!("{v}")));

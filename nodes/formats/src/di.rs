@@ -51,7 +51,7 @@ impl DiFile {
     /// Neither format, or JSON that does not parse.
     pub fn parse(text: &str) -> Result<DiFile, FormatError> {
         let start = text.trim_start_matches('\u{feff}').trim_start();
-        if start.starts_with('[') || start.starts_with('{') {
+        if looks_like_json(text) {
             return parse_usgs(start).map(DiFile::Usgs);
         }
         if looks_like_magpy(text) {
@@ -63,6 +63,17 @@ impl DiFile {
             "not a DI reading file (expected USGS reading JSON or MagPy DI text with Miren: and Positions:)",
         ))
     }
+}
+
+/// Whether the text is JSON (a USGS reading file, or not a DI file at all).
+pub fn looks_like_json(text: &str) -> bool {
+    let start = text.trim_start_matches('\u{feff}').trim_start();
+    start.starts_with('[') || start.starts_with('{')
+}
+
+/// Whether the text is a DI reading file of either format.
+pub fn looks_like_di(text: &str) -> bool {
+    looks_like_json(text) || looks_like_magpy(text)
 }
 
 /// Whether the text is a MagPy DI file.

@@ -3,6 +3,7 @@
 //! `export`, `inspect`); the bus flags only on the commands that open a bus.
 
 use crate::convert::ConvertFlags;
+use crate::di::DiFlags;
 use crate::export::ExportFlags;
 use crate::inspect::InspectFlags;
 use crate::jobs::{CorrectFlags, DemoFlags, RunFlags};
@@ -80,6 +81,12 @@ pub enum Command {
         after_help = "Examples:\n  geomag minute bou20200101vsec.sec --out minute/\n  geomag minute dou2020080*vsec.sec --out minute/   # consecutive days, filtered across midnight"
     )]
     Minute(MinuteFlags),
+    /// Evaluate DI-flux readings (USGS reading JSON, MagPy DI text) into readings.json and
+    /// spots.csv.
+    #[command(
+        after_help = "Examples:\n  geomag di BOU20190702.json --out di-out/\n  geomag di 2015-02-04_19-02-00_2_NXY.txt --variometer NXY20150204vsec-18-21.sec --out di-out/\n  geomag di readings/ --variometer vario/ --scalar scalar.sec --pier-correction -1.2 --out di-out/"
+    )]
+    Di(DiFlags),
     /// IAGA-2002 files to ImagCDF 1.3, or ImagCDF files to IAGA-2002.
     #[command(
         after_help = "Examples:\n  geomag convert bou20200101vsec.sec --to imagcdf --out cdf/\n  geomag convert cdf/bou_20200101_pt1s_1.cdf --to iaga2002 --out iaga/"
@@ -208,6 +215,12 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Minute(flags) => {
             print_written(&crate::minute::minute(&flags)?);
+            Ok(())
+        }
+        Command::Di(flags) => {
+            let (written, warnings) = crate::di::di(&flags)?;
+            print_written(&written);
+            print_warnings(&warnings);
             Ok(())
         }
         Command::Convert(flags) => {

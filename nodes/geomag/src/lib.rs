@@ -8,7 +8,8 @@
 //! - [`node`]: one module per node (`variometer`, `absolute`, `calibrate`, `record`, `replay`,
 //!   `router`), each with its flags, its validated configuration and `run`; [`embedded`]: a
 //!   node run as a task of this process.
-//! - [`sources`]: simulator, IAGA-2002 and CSV inputs.
+//! - [`sources`]: simulator, IAGA-2002 and CSV inputs; [`readings`]: DI-flux reading files
+//!   made into readings and evaluated; [`di`]: `geomag di`.
 //! - [`jobs`]: `run`, `demo`, `correct` (every node in one process on the embedded bus);
 //!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
 //! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
@@ -20,6 +21,7 @@
 
 pub mod cli;
 pub mod convert;
+pub mod di;
 pub mod embedded;
 pub mod export;
 pub mod flag;

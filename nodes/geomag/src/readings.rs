@@ -3,8 +3,8 @@
 //! its variometer ordinates and its F, from the file where it has them, else from the
 //! station's records (`--variometer`, `--scalar`).
 
-use crate::sources::{self, VariometerSeries, UNKNOWN_STATION};
-use anyhow::{anyhow, Result};
+use crate::sources::{self, SpotSeries, Strictness, VariometerSeries, UNKNOWN_STATION};
+use anyhow::{anyhow, bail, Context, Result};
 use geomag_calibration::di::{
     evaluate, Evaluation, Mark, Ordinates, Pointing, Position, Reading, ScalarReading,
 };
@@ -78,7 +78,9 @@ impl Evaluated {
     }
 
     /// The spot the calibration takes: the field restated at the first WestDown pointing,
-    /// with the variometer values it was reduced with when they are the station variometer's.
+    /// with the variometer values it was reduced with when they are the station variometer's
+    /// (a file's own h, e, z may be another instrument's: the calibration then pairs the spot
+    /// with its own record).
     pub fn spot(&self, instrument: &str) -> Option<AbsoluteSpot> {
         let e = self.outcome.as_ref().ok()?;
         let mut spot = AbsoluteSpot::new(
@@ -91,7 +93,7 @@ impl Evaluated {
         spot.f = e.spot.f_nt;
         spot.d_deg = e.spot.d_deg;
         spot.i_deg = e.spot.i_deg;
-        spot.variometer = Some(e.spot_ordinates.to_array());
+        spot.variometer = (self.frame == Frame::Variometer).then(|| e.spot_ordinates.to_array());
         Some(spot)
     }
 }
@@ -122,6 +124,47 @@ pub fn evaluate_files(inputs: &[PathBuf], with: &Reductions) -> Result<Vec<Evalu
         }
     }
     Ok(evaluated)
+}
+
+/// The absolutes of `run`: spot CSVs and DI reading files (told apart by content), the
+/// readings reduced with the run's variometer record; readings not evaluated are warnings.
+///
+/// # Errors
+/// A file that cannot be read, a spot CSV without spots, a DI file without an evaluated
+/// reading, or (strict) a reading not evaluated.
+pub fn load_absolutes(
+    inputs: &[PathBuf],
+    variometer: &VariometerSeries,
+    instrument: &str,
+    strictness: Strictness,
+) -> Result<SpotSeries> {
+    let mut extensions = sources::SPOT_EXTENSIONS.to_vec();
+    extensions.extend(DI_EXTENSIONS);
+    sources::load_spots_with(inputs, &extensions, |path| {
+        if !geomag_formats::di::looks_like_di(&sources::read_text(path)?) {
+            return sources::load_spot_file(path, &variometer.station, instrument, strictness);
+        }
+        let with = Reductions {
+            variometer: Some(variometer),
+            station: Some(&variometer.station),
+            ..Reductions::default()
+        };
+        let evaluated = evaluate_files(&[path.to_path_buf()], &with)?;
+        let warnings =
+            crate::di::check(&evaluated).with_context(|| format!("{}", path.display()))?;
+        if strictness == Strictness::Strict {
+            if let Some(first) = warnings.first() {
+                bail!("{first} (--strict)");
+            }
+        }
+        Ok(SpotSeries {
+            spots: evaluated
+                .iter()
+                .filter_map(|e| e.spot(crate::di::DI_INSTRUMENT))
+                .collect(),
+            warnings,
+        })
+    })
 }
 
 fn unreadable(path: &Path, index: usize, with: &Reductions, why: String) -> Evaluated {
@@ -286,6 +329,7 @@ fn from_usgs(path: &Path, index: usize, r: &UsgsReading, with: &Reductions) -> E
         r.pier.clone().unwrap_or_default(),
         reading,
         frame,
+        with.variometer.is_some(),
     )
 }
 
@@ -394,6 +438,7 @@ fn from_magpy(path: &Path, r: &MagPyReading, with: &Reductions) -> Evaluated {
         r.pier.clone().unwrap_or_default(),
         reading,
         Frame::Variometer,
+        with.variometer.is_some(),
     )
 }
 
@@ -404,11 +449,16 @@ fn finish(
     pier: String,
     reading: Reading,
     frame: Frame,
+    has_variometer: bool,
 ) -> Evaluated {
     let outcome = evaluate(&reading).map_err(|e| {
         let hint = match (&e, frame) {
             (geomag_calibration::di::DiError::MissingOrdinates { .. }, Frame::Variometer) => {
-                " (the variometer record does not cover it: give --variometer with a record of that time)"
+                if has_variometer {
+                    " (the variometer record does not cover it)"
+                } else {
+                    " (the file has none: give --variometer)"
+                }
             }
             (geomag_calibration::di::DiError::NoScalar, _) => {
                 " (the file has no F: give --scalar, or a --variometer record with F)"

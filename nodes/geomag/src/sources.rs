@@ -454,11 +454,26 @@ pub fn load_spots(
     instrument: &str,
     strictness: Strictness,
 ) -> Result<SpotSeries> {
+    load_spots_with(inputs, &SPOT_EXTENSIONS, |path| {
+        load_spot_file(path, station, instrument, strictness)
+    })
+}
+
+/// [`load_spots`] with each file read by `load` (a directory contributing the files ending in
+/// one of `extensions`).
+///
+/// # Errors
+/// An input names nothing, or `load` fails.
+pub fn load_spots_with(
+    inputs: &[PathBuf],
+    extensions: &[&str],
+    mut load: impl FnMut(&Path) -> Result<SpotSeries>,
+) -> Result<SpotSeries> {
     let mut spots: Vec<AbsoluteSpot> = Vec::new();
     let mut warnings = Vec::new();
     let mut seen = std::collections::HashSet::new();
-    for path in expand_inputs(inputs, &SPOT_EXTENSIONS)? {
-        let loaded = load_spot_file(&path, station, instrument, strictness)?;
+    for path in expand_inputs(inputs, extensions)? {
+        let loaded = load(&path)?;
         warnings.extend(loaded.warnings);
         let before = loaded.spots.len();
         let fresh: Vec<AbsoluteSpot> = loaded

@@ -45,7 +45,8 @@ pub struct RunFlags {
     /// .csv) or a quoted glob; repeatable. The files are joined by time into one record.
     #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
     pub variometer: Vec<PathBuf>,
-    /// Spot-value CSV files, a directory of them or a quoted glob; repeatable.
+    /// Spot-value CSV files or DI-flux reading files (USGS JSON, MagPy DI text: evaluated
+    /// with the variometer record), a directory of them or a quoted glob; repeatable.
     #[arg(long, required = true, value_name = "FILE|DIR|GLOB")]
     pub absolutes: Vec<PathBuf>,
     /// Reference: definitive X, Y, Z of a correctly installed variometer (IAGA-2002 or CSV).
@@ -167,7 +168,7 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
         &flags.sensor,
         strictness,
     )?;
-    let spots = sources::load_spots(&flags.absolutes, &series.station, "absolute", strictness)?;
+    let spots = crate::readings::load_absolutes(&flags.absolutes, &series, "absolute", strictness)?;
     let reference = match &flags.reference {
         Some(path) => Some(
             sources::load_variometer_file(path, Some(&series.station), "reference", strictness)?

@@ -8,7 +8,8 @@
 //!   `corrected-minute/` (their one-minute values);
 //! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record;
 //! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00);
-//! - [`imagcdf`]: ImagCDF files of an IAGA-2002 record (`imagcdf/`, `geomag convert`).
+//! - [`imagcdf`]: ImagCDF files of an IAGA-2002 record (`imagcdf/`, `geomag convert`);
+//! - [`readings`]: `readings.json` and `spots.csv` of DI-flux readings (`geomag di`).
 
 pub mod baselines_csv;
 pub mod blv;
@@ -17,6 +18,7 @@ pub mod corrected;
 pub mod imagcdf;
 pub mod minute;
 pub mod quality_csv;
+pub mod readings;
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};

@@ -306,6 +306,63 @@ fn usgs_reading(reading: &Value) -> Result<UsgsReading, ReadingError> {
     })
 }
 
+impl UsgsKind {
+    /// The file's name of the type.
+    pub fn name(self) -> &'static str {
+        match self {
+            UsgsKind::Mark { first: true, up: true } => "FirstMarkUp",
+            UsgsKind::Mark { first: true, up: false } => "FirstMarkDown",
+            UsgsKind::Mark { first: false, up: true } => "SecondMarkUp",
+            UsgsKind::Mark { first: false, up: false } => "SecondMarkDown",
+            UsgsKind::Position(name) => name,
+            UsgsKind::NorthDownScale => "NorthDownScale",
+        }
+    }
+}
+
+/// Writes USGS reading JSON (the inverse of the reader): what `geomag di` and `run` read back
+/// to the same readings. The published `absolutes` are written as the readings hold them.
+pub fn write_usgs(readings: &[UsgsReading]) -> String {
+    let number = |x: f64| serde_json::Number::from_f64(x).map_or(Value::Null, Value::Number);
+    let list: Vec<Value> = readings
+        .iter()
+        .map(|r| {
+            let measurements: Vec<Value> = r
+                .measurements
+                .iter()
+                .map(|m| {
+                    let [h, e, z] = m.hez.map_or([Value::Null, Value::Null, Value::Null], |v| v.map(number));
+                    serde_json::json!({
+                        "measurement_type": m.kind.name(),
+                        "angle": number(m.angle_deg),
+                        "residual": number(m.residual_nt),
+                        "time": m.t_ns.map(geomag_messages::time::format_iso),
+                        "h": h,
+                        "e": e,
+                        "z": z,
+                        "f": m.f_nt.map_or(Value::Null, number),
+                    })
+                })
+                .collect();
+            let absolutes: Vec<Value> = r
+                .published
+                .iter()
+                .map(|a| serde_json::json!({"element": a.element, "absolute": number(a.absolute), "baseline": number(a.baseline)}))
+                .collect();
+            serde_json::json!({
+                "absolutes": absolutes,
+                "azimuth": number(r.azimuth_deg),
+                "measurements": measurements,
+                "metadata": {"station": r.station, "pier_name": r.pier, "pier_correction": number(r.pier_correction_nt)},
+                "pier_correction": number(r.pier_correction_nt),
+            })
+        })
+        .collect();
+    let mut text = serde_json::to_string_pretty(&Value::Array(list)).expect("JSON values serialise");
+    text.push('\n');
+    text
+}
+
 // ---------------------------------------------------------------------------------------
 // MagPy
 
@@ -575,6 +632,24 @@ mod tests {
         assert_eq!(r.measurements[0].kind, UsgsKind::Position("WestDown"));
         assert_eq!(r.measurements[0].hez, Some([1.0, 2.0, 3.0]));
         assert_eq!(r.measurements[0].f_nt, Some(4.0));
+    }
+
+    #[test]
+    fn usgs_json_reads_back_as_written() {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../../shared/data/usgs/residual/BOU20200422.json",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
+        let DiFile::Usgs(readings) = DiFile::parse(&text).unwrap() else {
+            panic!("a USGS file");
+        };
+        let readings: Vec<UsgsReading> = readings.into_iter().map(Result::unwrap).collect();
+        let DiFile::Usgs(again) = DiFile::parse(&write_usgs(&readings)).unwrap() else {
+            panic!("a USGS file");
+        };
+        let again: Vec<UsgsReading> = again.into_iter().map(Result::unwrap).collect();
+        assert_eq!(again, readings);
     }
 
     #[test]

@@ -9,7 +9,7 @@ use geomag_calibration::di::{
     evaluate, Evaluation, Mark, Ordinates, Pointing, Position, Reading, ScalarReading,
 };
 use geomag_calibration::pairing::interpolate;
-use geomag_formats::di::{DiFile, MagPyReading, UsgsKind, UsgsReading};
+use geomag_formats::di::{DiFile, MagPyReading, UsgsKind, UsgsMeasurement, UsgsReading};
 use geomag_messages::time::median_step_ns;
 use geomag_messages::AbsoluteSpot;
 use std::path::{Path, PathBuf};
@@ -322,7 +322,7 @@ fn from_usgs(path: &Path, index: usize, r: &UsgsReading, with: &Reductions) -> E
         scalar,
         collimation: false,
     };
-    finish(
+    evaluate_reading(
         path,
         index,
         station_of(with, r.station.as_deref()),
@@ -431,7 +431,7 @@ fn from_magpy(path: &Path, r: &MagPyReading, with: &Reductions) -> Evaluated {
         scalar,
         collimation: true,
     };
-    finish(
+    evaluate_reading(
         path,
         1,
         station_of(with, magpy_station(path)),
@@ -442,7 +442,9 @@ fn from_magpy(path: &Path, r: &MagPyReading, with: &Reductions) -> Evaluated {
     )
 }
 
-fn finish(
+/// Evaluates a reading of `path` (its `index`-th), naming what is missing in the terms of
+/// the command line.
+pub fn evaluate_reading(
     path: &Path,
     index: usize,
     station: String,
@@ -475,5 +477,54 @@ fn finish(
         reading: Some(reading),
         frame,
         outcome,
+    }
+}
+
+/// A reading as USGS reading JSON holds it (the simulator's readings written to a file): F
+/// at each inclination pointing from the scalar reading of its instant, the scale pair as
+/// two `NorthDownScale` measurements.
+pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
+    let f_at = |t_ns: i64| reading.scalar.iter().find(|s| s.t_ns == t_ns).map(|s| s.f_nt);
+    let measurement = |kind: UsgsKind, p: &Pointing, f_nt: Option<f64>| UsgsMeasurement {
+        kind,
+        angle_deg: p.angle_deg,
+        residual_nt: p.residual_nt,
+        t_ns: Some(p.t_ns),
+        hez: p.ordinates.map(Ordinates::to_array),
+        f_nt,
+    };
+    let mut measurements: Vec<UsgsMeasurement> = reading
+        .marks
+        .iter()
+        .map(|(m, angle_deg)| UsgsMeasurement {
+            kind: UsgsKind::Mark {
+                first: matches!(m, Mark::FirstUp | Mark::FirstDown),
+                up: m.is_up(),
+            },
+            angle_deg: *angle_deg,
+            residual_nt: 0.0,
+            t_ns: None,
+            hez: None,
+            f_nt: None,
+        })
+        .collect();
+    for p in &reading.pointings {
+        let name = geomag_formats::di::USGS_POSITIONS
+            .into_iter()
+            .find(|n| *n == p.position.name())
+            .expect("every position has a USGS name");
+        let f = (!p.position.is_declination()).then(|| f_at(p.t_ns)).flatten();
+        measurements.push(measurement(UsgsKind::Position(name), p, f));
+    }
+    for p in reading.scale.iter().flatten() {
+        measurements.push(measurement(UsgsKind::NorthDownScale, p, None));
+    }
+    UsgsReading {
+        measurements,
+        azimuth_deg: reading.azimuth_deg,
+        pier_correction_nt: reading.pier_correction_nt,
+        station: Some(station.to_string()),
+        pier: Some(pier.to_string()),
+        published: Vec::new(),
     }
 }

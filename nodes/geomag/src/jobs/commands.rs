@@ -8,7 +8,10 @@ use anyhow::Result;
 use clap::Args;
 use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
-use std::path::PathBuf;
+use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
+use geomag_calibration::simulate::Scenario;
+use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
+use std::path::{Path, PathBuf};
 
 /// Station metadata flags for the corrected files' headers.
 #[derive(Debug, Clone, Args)]
@@ -144,6 +147,11 @@ pub struct DemoFlags {
     /// The session recording (default DIR/session.mcap).
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// The absolute measurements: `autodif` (spot values with AutoDIF scatter) or `di`
+    /// (DI-flux readings simulated from a theodolite's geometry every 30 min, evaluated by
+    /// the residual method; DIR gets di-readings.json, readings.json and spots.csv).
+    #[arg(long, default_value = "autodif", value_parser = ["autodif", "di"])]
+    pub absolutes: String,
 }
 
 /// The strictness a `--strict` flag asks for.
@@ -241,18 +249,81 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         strictness: Strictness::Tolerant,
         imagcdf: false,
     };
+    let readings = (flags.absolutes == "di").then(|| simulated_readings(&scenario, &flags.out));
     let spots = sources::SpotSeries {
-        spots: scenario.spots(),
+        spots: match &readings {
+            Some(evaluated) => crate::outputs::readings::spots(evaluated, crate::di::DI_INSTRUMENT),
+            None => scenario.spots(),
+        },
         warnings: Vec::new(),
     };
-    let outcome = super::run(&series, &spots, Some(&reference), &settings, &flags.out).await?;
+    let mut outcome = super::run(&series, &spots, Some(&reference), &settings, &flags.out).await?;
+    if let Some(evaluated) = &readings {
+        outcome
+            .written
+            .extend(write_simulated_readings(&scenario, evaluated, &flags.out)?);
+    }
     let truth = geomag_calibration::decompose::decompose(&scenario.variometer.matrix);
+    let absolutes = match &readings {
+        Some(_) => "DI-flux readings every 30 min (simulated theodolite, evaluated by the residual method)",
+        None => "AutoDIF spots every 30 min",
+    };
     let mut text = format!(
-        "geomag demo: {} days of {} Hz samples from a misoriented LEMI-025-like variometer at {}, AutoDIF spots every 30 min, a reference variometer beside it; all nodes on the embedded bus\n",
+        "geomag demo: {} days of {} Hz samples from a misoriented LEMI-025-like variometer at {}, {absolutes}, a reference variometer beside it; all nodes on the embedded bus\n",
         scenario.duration_ns / NANOS_PER_DAY,
         NANOS_PER_SECOND / scenario.sample_interval_ns,
         scenario.station
     );
     text.push_str(&crate::jobs::report::render(&outcome, Some(&truth)));
     Ok((outcome, text))
+}
+
+/// The file the demo's simulated readings are written to (USGS reading JSON).
+pub const DI_READINGS_INPUT: &str = "di-readings.json";
+
+/// The demo's DI readings: a null-technique reading every 30 min with an AutoDIF's angle
+/// noise, reduced with the station's HEZ variometer (`theodolite::scenario_readings`).
+fn simulated_readings(scenario: &Scenario, out: &Path) -> Vec<Evaluated> {
+    let noise = ReadingNoise {
+        angle_deg: 4e-4,
+        residual_nt: 0.1,
+    };
+    scenario_readings(scenario, &Theodolite::default(), Technique::Null, noise)
+        .into_iter()
+        .enumerate()
+        .map(|(k, reading)| {
+            evaluate_reading(
+                &out.join(DI_READINGS_INPUT),
+                k + 1,
+                scenario.station.clone(),
+                "A".to_string(),
+                reading,
+                Frame::File,
+                false,
+            )
+        })
+        .collect()
+}
+
+/// Writes the readings (as USGS JSON), their evaluation and their spots beside the run's
+/// outputs; returns the files written.
+fn write_simulated_readings(
+    scenario: &Scenario,
+    evaluated: &[Evaluated],
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    use crate::outputs::readings::{readings_json, spots, spots_csv, READINGS_JSON, SPOTS_CSV};
+    let usgs: Vec<_> = evaluated
+        .iter()
+        .filter_map(|e| e.reading.as_ref().map(|r| to_usgs(r, &scenario.station, &e.pier)))
+        .collect();
+    let staging = crate::outputs::Staging::new(out)?;
+    staging.write(DI_READINGS_INPUT, &geomag_formats::di::write_usgs(&usgs))?;
+    staging.write(READINGS_JSON, &readings_json(evaluated))?;
+    staging.write(SPOTS_CSV, &spots_csv(&spots(evaluated, crate::di::DI_INSTRUMENT)))?;
+    let written = [DI_READINGS_INPUT, READINGS_JSON, SPOTS_CSV]
+        .map(|name| out.join(name))
+        .to_vec();
+    staging.commit()?;
+    Ok(written)
 }

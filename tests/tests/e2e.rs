@@ -20,6 +20,9 @@ mod records;
 // One-minute values: `geomag minute` and `corrected-minute/`.
 mod minute;
 
+// DI-flux readings: `geomag di`, `run` on reading files, `demo --absolutes di`.
+mod di;
+
 // ImagCDF: `geomag convert`, checked with the reference Python reader.
 mod imagcdf;
 

@@ -368,6 +368,7 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
         seed: 1,
         days: 4,
         record: None,
+        absolutes: "autodif".to_string(),
     })
     .await
     .unwrap();

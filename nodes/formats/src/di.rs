@@ -310,10 +310,22 @@ impl UsgsKind {
     /// The file's name of the type.
     pub fn name(self) -> &'static str {
         match self {
-            UsgsKind::Mark { first: true, up: true } => "FirstMarkUp",
-            UsgsKind::Mark { first: true, up: false } => "FirstMarkDown",
-            UsgsKind::Mark { first: false, up: true } => "SecondMarkUp",
-            UsgsKind::Mark { first: false, up: false } => "SecondMarkDown",
+            UsgsKind::Mark {
+                first: true,
+                up: true,
+            } => "FirstMarkUp",
+            UsgsKind::Mark {
+                first: true,
+                up: false,
+            } => "FirstMarkDown",
+            UsgsKind::Mark {
+                first: false,
+                up: true,
+            } => "SecondMarkUp",
+            UsgsKind::Mark {
+                first: false,
+                up: false,
+            } => "SecondMarkDown",
             UsgsKind::Position(name) => name,
             UsgsKind::NorthDownScale => "NorthDownScale",
         }
@@ -358,7 +370,8 @@ pub fn write_usgs(readings: &[UsgsReading]) -> String {
             })
         })
         .collect();
-    let mut text = serde_json::to_string_pretty(&Value::Array(list)).expect("JSON values serialise");
+    let mut text =
+        serde_json::to_string_pretty(&Value::Array(list)).expect("JSON values serialise");
     text.push('\n');
     text
 }

@@ -484,7 +484,13 @@ pub fn evaluate_reading(
 /// at each inclination pointing from the scalar reading of its instant, the scale pair as
 /// two `NorthDownScale` measurements.
 pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
-    let f_at = |t_ns: i64| reading.scalar.iter().find(|s| s.t_ns == t_ns).map(|s| s.f_nt);
+    let f_at = |t_ns: i64| {
+        reading
+            .scalar
+            .iter()
+            .find(|s| s.t_ns == t_ns)
+            .map(|s| s.f_nt)
+    };
     let measurement = |kind: UsgsKind, p: &Pointing, f_nt: Option<f64>| UsgsMeasurement {
         kind,
         angle_deg: p.angle_deg,
@@ -513,7 +519,9 @@ pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
             .into_iter()
             .find(|n| *n == p.position.name())
             .expect("every position has a USGS name");
-        let f = (!p.position.is_declination()).then(|| f_at(p.t_ns)).flatten();
+        let f = (!p.position.is_declination())
+            .then(|| f_at(p.t_ns))
+            .flatten();
         measurements.push(measurement(UsgsKind::Position(name), p, f));
     }
     for p in reading.scale.iter().flatten() {

@@ -3,14 +3,14 @@
 use super::{RunOutcome, RunSettings};
 use crate::node::calibrate::FitFlags;
 use crate::outputs::corrected::StationInfo;
+use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
 use crate::sources::{self, Strictness};
 use anyhow::Result;
 use clap::Args;
-use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
-use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
-use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
+use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
 use std::path::{Path, PathBuf};
 
 /// Station metadata flags for the corrected files' headers.
@@ -265,7 +265,9 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
     }
     let truth = geomag_calibration::decompose::decompose(&scenario.variometer.matrix);
     let absolutes = match &readings {
-        Some(_) => "DI-flux readings every 30 min (simulated theodolite, evaluated by the residual method)",
+        Some(_) => {
+            "DI-flux readings every 30 min (simulated theodolite, evaluated by the residual method)"
+        }
         None => "AutoDIF spots every 30 min",
     };
     let mut text = format!(
@@ -315,12 +317,19 @@ fn write_simulated_readings(
     use crate::outputs::readings::{readings_json, spots, spots_csv, READINGS_JSON, SPOTS_CSV};
     let usgs: Vec<_> = evaluated
         .iter()
-        .filter_map(|e| e.reading.as_ref().map(|r| to_usgs(r, &scenario.station, &e.pier)))
+        .filter_map(|e| {
+            e.reading
+                .as_ref()
+                .map(|r| to_usgs(r, &scenario.station, &e.pier))
+        })
         .collect();
     let staging = crate::outputs::Staging::new(out)?;
     staging.write(DI_READINGS_INPUT, &geomag_formats::di::write_usgs(&usgs))?;
     staging.write(READINGS_JSON, &readings_json(evaluated))?;
-    staging.write(SPOTS_CSV, &spots_csv(&spots(evaluated, crate::di::DI_INSTRUMENT)))?;
+    staging.write(
+        SPOTS_CSV,
+        &spots_csv(&spots(evaluated, crate::di::DI_INSTRUMENT)),
+    )?;
     let written = [DI_READINGS_INPUT, READINGS_JSON, SPOTS_CSV]
         .map(|name| out.join(name))
         .to_vec();

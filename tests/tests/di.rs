@@ -1,0 +1,328 @@
+//! DI-flux readings from the command line: `geomag di` on USGS and MagPy files, bad readings,
+//! `run` on reading files, `demo --absolutes di`.
+
+use crate::util::geomag_binary;
+use geomag::readings::to_usgs;
+use geomag_calibration::simulate::Scenario;
+use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
+use geomag_formats::csv::write_variometer;
+use geomag_formats::di::write_usgs;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn shared(path: &str) -> PathBuf {
+    PathBuf::from(format!(
+        "{}/../../shared/data/{path}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+}
+
+fn geomag(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(geomag_binary()).args(args).output().unwrap()
+}
+
+fn di(files: &[&Path], extra: &[&str], out: &Path) -> Output {
+    let mut args: Vec<&std::ffi::OsStr> = vec!["di".as_ref()];
+    args.extend(files.iter().map(|p| p.as_os_str()));
+    args.extend(extra.iter().map(|a| std::ffi::OsStr::new(a)));
+    args.extend(["--out".as_ref(), out.as_os_str()]);
+    geomag(&args)
+}
+
+fn readings(out: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(out.join("readings.json")).unwrap();
+    serde_json::from_str::<Value>(&text)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn spots_csv(out: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(out.join("spots.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn usgs_readings_become_readings_json_and_spots_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let file = shared("usgs/residual/BOU20200422.json");
+    let output = di(&[&file], &[], &out);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let list = readings(&out);
+    assert_eq!(list.len(), 4);
+    let fixture: Vec<Value> =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let west_down = fixture[0]["measurements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["measurement_type"] == "WestDown")
+        .unwrap()["time"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let first = &list[0];
+    assert_eq!(first["time"], format!("{west_down}Z"));
+    assert_eq!(first["station"], "BOU");
+    assert_eq!(first["collimation"], Value::Null);
+    assert_eq!(first["scale_value"], Value::Null);
+    let elements: Vec<&str> = first["absolutes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["element"].as_str().unwrap())
+        .collect();
+    assert_eq!(elements, ["D", "H", "Z"]);
+    let d = first["absolutes"][0]["absolute"].as_f64().unwrap();
+    let published = fixture[0]["absolutes"][0]["absolute"].as_f64().unwrap();
+    assert!((d - published).abs() < 1e-4, "{d} vs {published}");
+    let rows = spots_csv(&out);
+    assert_eq!(rows[0], ["time", "x", "y", "z", "f", "instrument", "pier"]);
+    assert_eq!(rows.len(), 5);
+    for (row, reading) in rows[1..].iter().zip(&list) {
+        assert_eq!(row[0], reading["spot"]["time"].as_str().unwrap());
+        let v: Vec<f64> = row[1..5].iter().map(|x| x.parse().unwrap()).collect();
+        // f is the magnitude of x, y, z: the spot reader's consistency check holds.
+        assert!(((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() - v[3]).abs() < 1e-6);
+        assert_eq!(row[5..], ["di", "MainPCDCP"]);
+    }
+}
+
+#[test]
+fn magpy_readings_take_the_variometer_and_the_pier_correction() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = shared("magpy/di/2015-02-04_19-02-00_2_NXY.txt");
+    let variometer = shared("magpy/di/NXY20150204vsec-18-21.sec");
+    let v = variometer.to_str().unwrap();
+    let out = dir.path().join("out");
+    let output = di(&[&file], &["--variometer", v], &out);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let reading = &readings(&out)[0];
+    assert_eq!(reading["station"], "NXY");
+    assert_eq!(reading["pier"], "2");
+    assert_eq!(reading["pier_correction_nt"], -0.8);
+    assert_eq!(reading["frame"], "variometer u, v, w as h, e, z");
+    let dec_s0 = reading["collimation"]["dec_s0"].as_f64().unwrap();
+    assert!((dec_s0 - 16.815).abs() < 0.01, "{dec_s0}");
+    let f = reading["f_nt"].as_f64().unwrap();
+
+    let again = dir.path().join("again");
+    let output = di(
+        &[&file],
+        &["--variometer", v, "--pier-correction", "1.2"],
+        &again,
+    );
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let overridden = &readings(&again)[0];
+    assert_eq!(overridden["pier_correction_nt"], 1.2);
+    let shifted = overridden["f_nt"].as_f64().unwrap() - f;
+    assert!((shifted - 2.0).abs() < 1e-6, "F moved by {shifted}");
+
+    // Without the variometer the reading has no ordinates: an error naming the position.
+    let blind = dir.path().join("blind");
+    let output = di(&[&file], &[], &blind);
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("reading 1: WestDown pointing at 2015-02-04T19:03:30Z: no variometer ordinates (the file has none: give --variometer)"), "{stderr}");
+    assert!(!blind.exists(), "nothing written");
+}
+
+/// A USGS file with three bad readings out of four, and MagPy files with 15 positions and an
+/// unknown unit: each reported with file, reading and field; the good one still evaluated.
+#[test]
+fn bad_readings_are_named_and_the_others_evaluated() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(shared("usgs/residual/BOU20190702.json")).unwrap();
+    let mut list: Vec<Value> = serde_json::from_str(&text).unwrap();
+    let measurements = |r: &mut Value| r["measurements"].as_array_mut().unwrap().clone();
+    // Reading 2: no EastUp. Reading 3: a pointing without ordinates. Reading 4: a residual
+    // larger than the field.
+    let m = measurements(&mut list[1]);
+    list[1]["measurements"] = Value::Array(
+        m.into_iter()
+            .filter(|m| m["measurement_type"] != "EastUp")
+            .collect(),
+    );
+    assert_eq!(list[2]["measurements"][6]["measurement_type"], "WestUp");
+    list[2]["measurements"][6]["h"] = Value::Null;
+    list[3]["measurements"][9]["residual"] = serde_json::json!(60000.0);
+    let usgs = dir.path().join("BOU-bad.json");
+    std::fs::write(&usgs, serde_json::to_string(&list).unwrap()).unwrap();
+
+    let magpy = std::fs::read_to_string(shared("magpy/di/2015-02-04_19-02-00_2_NXY.txt")).unwrap();
+    let fifteen: String = {
+        let mut lines: Vec<&str> = magpy.lines().collect();
+        let at = lines.iter().position(|l| *l == "Positions:").unwrap();
+        lines.drain(at + 15..at + 17);
+        lines.join("\n") + "\n"
+    };
+    let short = dir.path().join("2015-02-04_19-02-00_2_NXY-short.txt");
+    std::fs::write(&short, fifteen).unwrap();
+    let mil = dir.path().join("2015-02-04_19-02-00_2_NXY-mil.txt");
+    std::fs::write(
+        &mil,
+        magpy.replace("Abs-TheoUnit: gon", "Abs-TheoUnit: mil"),
+    )
+    .unwrap();
+
+    let out = dir.path().join("out");
+    let output = di(&[&usgs, &short, &mil], &[], &out);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("WARNING: "))
+        .collect();
+    let u = usgs.display().to_string();
+    assert_eq!(warnings.len(), 5, "{stderr}");
+    assert!(
+        warnings[0].starts_with(&format!("WARNING: {u}: reading 2: no EastUp pointing")),
+        "{stderr}"
+    );
+    let west_up = list[2]["measurements"][6]["time"].as_str().unwrap();
+    assert!(
+        warnings[1].starts_with(&format!(
+            "WARNING: {u}: reading 3: WestUp pointing at {west_up}Z: no variometer ordinates"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        warnings[2].starts_with(&format!(
+            "WARNING: {u}: reading 4: NorthUp residual 60000 nT is not smaller than the field"
+        )),
+        "{stderr}"
+    );
+    assert!(
+        warnings[3].contains("reading 1: field Positions: 15 position lines"),
+        "{stderr}"
+    );
+    assert!(
+        warnings[4].contains("reading 1: field # Abs-TheoUnit: unknown angle unit \"mil\""),
+        "{stderr}"
+    );
+    let evaluated = readings(&out);
+    assert_eq!(evaluated.len(), 6);
+    assert!(evaluated[0].get("error").is_none());
+    assert!(evaluated[1]["error"]
+        .as_str()
+        .unwrap()
+        .contains("no EastUp pointing"));
+    assert_eq!(spots_csv(&out).len(), 2, "one spot: the good reading's");
+
+    // A file of bad readings alone: exit 1, nothing written.
+    let none = dir.path().join("none");
+    let output = di(&[&short], &[], &none);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("no reading could be evaluated"));
+    assert!(!none.exists());
+}
+
+/// Four days of simulated readings every 30 min, written as USGS reading JSON beside the
+/// misoriented variometer's record: `run` on them fits the true matrix within 4 SE.
+#[test]
+fn run_on_four_days_of_readings_finds_the_true_matrix() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = Scenario::paper_case(11);
+    let noise = ReadingNoise {
+        angle_deg: 4e-4,
+        residual_nt: 0.1,
+    };
+    let readings = scenario_readings(
+        &scenario,
+        &Theodolite::default(),
+        Technique::Residual { off_deg: 0.02 },
+        noise,
+    );
+    let usgs: Vec<_> = readings.iter().map(|r| to_usgs(r, "SIM", "A")).collect();
+    let file = dir.path().join("SIM-readings.json");
+    std::fs::write(&file, write_usgs(&usgs)).unwrap();
+    let variometer = dir.path().join("vario.csv");
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    std::fs::write(&variometer, write_variometer(&samples)).unwrap();
+    let out = dir.path().join("out");
+    let output = geomag(&[
+        "run".as_ref(),
+        "--variometer".as_ref(),
+        variometer.as_os_str(),
+        "--absolutes".as_ref(),
+        file.as_os_str(),
+        "--station".as_ref(),
+        "SIM".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["model"], "full");
+    assert_eq!(
+        json["spots_used"].as_u64().unwrap() as usize,
+        readings.len()
+    );
+    for i in 0..3 {
+        for j in 0..3 {
+            let fitted = json["matrix"][i][j].as_f64().unwrap();
+            let se = json["std_error"]["matrix"][i][j].as_f64().unwrap();
+            let z = (fitted - scenario.variometer.matrix[i][j]) / se;
+            assert!(
+                z.abs() < 4.0,
+                "matrix[{i}][{j}] is {z:.2} SE from the truth"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_demo_runs_on_di_readings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let output = geomag(&[
+        "demo".as_ref(),
+        "--absolutes".as_ref(),
+        "di".as_ref(),
+        "--days".as_ref(),
+        "1".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("DI-flux readings every 30 min"), "{stdout}");
+    assert!(stdout.contains("48 used"), "{stdout}");
+    // The simulated readings read back through `geomag di` to the same spots.
+    let again = dir.path().join("again");
+    let output = di(&[&out.join("di-readings.json")], &[], &again);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(spots_csv(&again), spots_csv(&out));
+}

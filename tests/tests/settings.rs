@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 14] = [
+    const CANDIDATES: [&str; 16] = [
         "7",
         "2.5",
         "7s",
@@ -182,6 +182,8 @@ fn sample_value(arg: &clap::Arg) -> String {
         "XYZG",
         "imagcdf",
         "x",
+        "x=7s",
+        "di",
     ];
     let long = arg.get_long().unwrap();
     let default: Vec<String> = arg

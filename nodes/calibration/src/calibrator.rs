@@ -4,10 +4,11 @@
 //! absolute spots in any interleaving; it returns the messages to publish. Its semantics
 //! (docs/contracts.md, "Determinism"):
 //! - the *event time* of a sensor is the time of its newest variometer sample;
-//! - a spot is *due* for a sensor when a sample later than `t_spot + lateness` arrives; due
-//!   spots are processed in spot-time order, one at a time: paired with the variometer
-//!   interpolated at the spot's instant (or declared uncovered), then one fit runs over the
-//!   window `(t_spot − W, t_spot]`;
+//! - a spot is *due* for a sensor when a sample later than `t_spot + lateness` arrives (the
+//!   lateness of its instrument: `lateness_for`, else `lateness`); due spots are processed in
+//!   the order they become due, one at a time: paired with the variometer values the spot
+//!   carries, else the variometer interpolated at its instant (or declared uncovered), then
+//!   one fit runs over the window's spots so far;
 //! - a spot that arrives after it was due is *late*: reported, never fitted;
 //! - each sample is corrected with the newest matrix published before it (batches are split at
 //!   matrix changes), so the corrected field does not depend on how samples were batched;
@@ -79,6 +80,9 @@ pub struct CalibratorSettings {
     pub window: Window,
     /// How long after its instant a spot may still arrive (default 15 min).
     pub lateness_ns: i64,
+    /// Instruments whose spots may arrive later than that, with their own lateness (readings
+    /// typed in hours or days after they were made; they carry their variometer values).
+    pub lateness_for: BTreeMap<String, i64>,
     /// The fit's settings.
     pub fit: FitSettings,
     /// A spot is covered when its bracketing samples are at most this many nominal sample
@@ -99,11 +103,30 @@ pub struct CalibratorSettings {
     pub monitor: MonitorSettings,
 }
 
+impl CalibratorSettings {
+    /// How long after its instant a spot of `instrument` may still arrive.
+    pub fn lateness_of(&self, instrument: &str) -> i64 {
+        self.lateness_for
+            .get(instrument)
+            .copied()
+            .unwrap_or(self.lateness_ns)
+    }
+
+    /// The longest lateness of any instrument.
+    fn longest_lateness(&self) -> i64 {
+        self.lateness_for
+            .values()
+            .copied()
+            .fold(self.lateness_ns, i64::max)
+    }
+}
+
 impl Default for CalibratorSettings {
     fn default() -> Self {
         CalibratorSettings {
             window: Window::Span(4 * NANOS_PER_DAY),
             lateness_ns: 15 * NANOS_PER_MINUTE,
+            lateness_for: BTreeMap::new(),
             fit: FitSettings::default(),
             gap_tolerance_samples: 2.0,
             gap_alert_ns: 60 * NANOS_PER_SECOND,
@@ -192,7 +215,9 @@ struct SensorState {
     /// The newest sample with U, V and W all present: where a hole in the record begins.
     last_complete_ns: Option<i64>,
     event_time_ns: Option<i64>,
-    pending: BTreeMap<SpotKey, AbsoluteSpot>,
+    /// Spots waiting to be due, by the instant they become due (their time plus their
+    /// instrument's lateness).
+    pending: BTreeMap<(i64, SpotKey), AbsoluteSpot>,
     pairs: VecDeque<SpotPair>,
     uncovered_ns: VecDeque<i64>,
     seq: u64,
@@ -451,14 +476,13 @@ impl Calibrator {
                     spot.t_ns,
                 )));
             }
-            let late = sensor
-                .event_time_ns
-                .is_some_and(|now| spot.t_ns + self.settings.lateness_ns < now);
+            let due_ns = spot.t_ns + self.settings.lateness_of(&spot.instrument);
+            let late = sensor.event_time_ns.is_some_and(|now| due_ns < now);
             if late {
                 self.stats.spots_late += 1;
                 out.extend(late_outputs(&self.settings, &spot, sensor_id, sensor));
             } else {
-                sensor.pending.insert(key, spot.clone());
+                sensor.pending.insert((due_ns, key.clone()), spot.clone());
             }
         }
         station.spots.insert(&spot);
@@ -466,7 +490,7 @@ impl Calibrator {
             let newest = station.spots.newest_ns().unwrap_or(i64::MIN);
             station
                 .spots
-                .drop_until(newest.saturating_sub(w + self.settings.lateness_ns));
+                .drop_until(newest.saturating_sub(w + self.settings.longest_lateness()));
         }
     }
 
@@ -483,7 +507,17 @@ impl Calibrator {
             .expect("inserted above");
         if !station.sensors.contains_key(&batch.sensor) {
             let sensor = SensorState {
-                pending: station.spots.to_messages(&batch.station),
+                pending: station
+                    .spots
+                    .to_messages(&batch.station)
+                    .into_iter()
+                    .map(|(key, spot)| {
+                        (
+                            (spot.t_ns + settings.lateness_of(&spot.instrument), key),
+                            spot,
+                        )
+                    })
+                    .collect(),
                 ..SensorState::default()
             };
             station
@@ -535,8 +569,8 @@ impl Calibrator {
             // sample already brackets them: a spot in a hole it closes is in a gap, not
             // outside the record.
             sensor.samples.push_back(sample);
-            while let Some((key, _)) = sensor.pending.first_key_value() {
-                if key.0 + settings.lateness_ns >= sample.t_ns {
+            while let Some(((due_ns, _), _)) = sensor.pending.first_key_value() {
+                if *due_ns >= sample.t_ns {
                     break;
                 }
                 let (_, spot) = sensor.pending.pop_first().expect("non-empty");
@@ -735,20 +769,33 @@ fn process_due_spot(
     spot: &AbsoluteSpot,
     out: &mut Vec<Output>,
 ) {
+    // The window ends at the newest spot processed: a spot of a later instrument, due after
+    // newer ones, joins the window it falls in, and the matrix keeps the window's time.
+    let window_end_ns = sensor
+        .pairs
+        .back()
+        .map_or(spot.t_ns, |p| p.t_ns.max(spot.t_ns));
     if let Window::Span(w) = settings.window {
-        let start = spot.t_ns - w;
+        let start = window_end_ns - w;
         while sensor.pairs.front().is_some_and(|p| p.t_ns <= start) {
             sensor.pairs.pop_front();
         }
         while sensor.uncovered_ns.front().is_some_and(|t| *t <= start) {
             sensor.uncovered_ns.pop_front();
         }
+        if spot.t_ns <= start {
+            // Older than the window by the time it became due: reported, not used.
+            stats.spots_late += 1;
+            out.extend(late_outputs(settings, spot, sensor_id, sensor));
+            return;
+        }
     }
     let variometer = match pair_spot(settings, sensor, spot) {
         Ok(v) => v,
         Err(why) => {
             stats.spots_uncovered += 1;
-            sensor.uncovered_ns.push_back(spot.t_ns);
+            let at = sensor.uncovered_ns.partition_point(|t| *t <= spot.t_ns);
+            sensor.uncovered_ns.insert(at, spot.t_ns);
             out.push(Output::Baseline(BaselinePoint {
                 station: station.to_string(),
                 sensor: sensor_id.to_string(),
@@ -821,7 +868,8 @@ fn process_due_spot(
             sensor.pairs.pop_front();
         }
     }
-    sensor.pairs.push_back(pair);
+    let at = sensor.pairs.partition_point(|p| p.t_ns <= pair.t_ns);
+    sensor.pairs.insert(at, pair);
     let pairs: Vec<SpotPair> = sensor.pairs.iter().copied().collect();
     let in_use = sensor.last_full.as_ref().map(|m| InUse {
         protected: !sensor.protection_lifted,
@@ -831,7 +879,7 @@ fn process_due_spot(
         return;
     };
     if drifting && fitted.model == Model::OffsetsOnly {
-        follow_drift(&mut fitted, &pairs, spot.t_ns);
+        follow_drift(&mut fitted, &pairs, window_end_ns);
     }
     sensor.seq += 1;
     stats.matrices += 1;
@@ -839,7 +887,7 @@ fn process_due_spot(
         station,
         sensor_id,
         sensor.seq,
-        spot.t_ns,
+        window_end_ns,
         sensor.uncovered_ns.iter().copied().collect(),
     );
     if matrix.model == Model::Full {

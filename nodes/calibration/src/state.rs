@@ -14,7 +14,7 @@ use serde::{de::DeserializeOwned, Serialize};
 /// First bytes of every state.
 const MAGIC: &[u8] = b"geomag-calibrator-state\n";
 /// Bumped whenever the layout of the state changes.
-pub const FORMAT_VERSION: u16 = 6;
+pub const FORMAT_VERSION: u16 = 7;
 
 /// Why a state could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -106,6 +106,7 @@ mod tests {
     struct Renamed {
         fit_window: Window,
         spot_lateness_ns: i64,
+        lateness_by_instrument: std::collections::BTreeMap<String, i64>,
         fit_settings: FitSettings,
         gap_tolerance: f64,
         gap_alert_after_ns: i64,
@@ -121,6 +122,7 @@ mod tests {
         let renamed = Renamed {
             fit_window: s.window,
             spot_lateness_ns: s.lateness_ns,
+            lateness_by_instrument: s.lateness_for.clone(),
             fit_settings: s.fit,
             gap_tolerance: s.gap_tolerance_samples,
             gap_alert_after_ns: s.gap_alert_ns,

@@ -43,6 +43,29 @@ impl FromStr for Span {
     }
 }
 
+/// An instrument's own lateness: `INSTRUMENT=DURATION` (`di=4d`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InstrumentLateness {
+    /// The instrument id.
+    pub instrument: String,
+    /// Its lateness.
+    pub lateness: Span,
+}
+
+impl FromStr for InstrumentLateness {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let (instrument, duration) = text
+            .split_once('=')
+            .ok_or_else(|| format!("expected INSTRUMENT=DURATION (di=4d), got {text:?}"))?;
+        geomag_messages::keys::validate_id("instrument", instrument).map_err(|e| e.to_string())?;
+        Ok(InstrumentLateness {
+            instrument: instrument.to_string(),
+            lateness: duration.parse()?,
+        })
+    }
+}
+
 /// A size in bytes given as `1000`, `512KB`, `512KiB`, `64MB`, `64MiB`, `2GB` or `2GiB`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Size(pub u64);

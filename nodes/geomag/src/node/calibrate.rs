@@ -8,7 +8,7 @@ mod watch;
 
 use super::gaps::GapTracker;
 use super::{log_refused, signal, Ready, STATUS_EVERY};
-use crate::flag::{Period, Span};
+use crate::flag::{InstrumentLateness, Period, Span};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use geomag_bus::{BusArgs, Inbox, Overflow, Publishers, Received, Retention};
@@ -107,6 +107,11 @@ pub struct FitFlags {
     /// forward clock jump) raises a `gap` alert.
     #[arg(long, default_value = "60s", value_name = "DURATION")]
     pub gap_alert: Span,
+    /// An instrument whose spots may arrive this late (readings typed in days later), fitted
+    /// when the variometer passes their time plus it; repeatable. Such spots are paired with
+    /// the variometer values they carry (DI readings reduced with the station variometer).
+    #[arg(long, value_name = "INSTRUMENT=DURATION")]
+    pub lateness_for: Vec<InstrumentLateness>,
 }
 
 impl Default for FitFlags {
@@ -153,11 +158,21 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
             silent_after_ns: flags.absolute_silent_after.ns(),
             ..MonitorSettings::default()
         };
+        let mut lateness_for = std::collections::BTreeMap::new();
+        for l in &flags.lateness_for {
+            if lateness_for
+                .insert(l.instrument.clone(), l.lateness.ns())
+                .is_some()
+            {
+                bail!("--lateness-for names {} twice", l.instrument);
+            }
+        }
         Ok(CalibratorSettings {
             fit,
             f_pier_correction_nt: flags.pier_correction,
             monitor,
             gap_alert_ns: flags.gap_alert.ns(),
+            lateness_for,
             ..CalibratorSettings::default()
         })
     }

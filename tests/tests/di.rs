@@ -25,7 +25,7 @@ fn geomag(args: &[&std::ffi::OsStr]) -> Output {
 fn di(files: &[&Path], extra: &[&str], out: &Path) -> Output {
     let mut args: Vec<&std::ffi::OsStr> = vec!["di".as_ref()];
     args.extend(files.iter().map(|p| p.as_os_str()));
-    args.extend(extra.iter().map(|a| std::ffi::OsStr::new(a)));
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
     args.extend(["--out".as_ref(), out.as_os_str()]);
     geomag(&args)
 }
@@ -325,4 +325,207 @@ fn the_demo_runs_on_di_readings() {
         String::from_utf8_lossy(&output.stderr)
     );
     assert_eq!(spots_csv(&again), spots_csv(&out));
+}
+
+/// The processes of a session: a calibration node giving the DI instrument 3.5 days of
+/// lateness, a recorder, and the sources in the order of the story: AutoDIF spots, the
+/// variometer up to day 3.3, a DI reading of day 0.2 typed in then (3.1 days late), the rest
+/// of the variometer. The reading is fitted; replaying the recording into a fresh node gives
+/// the same matrices.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
+    use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
+    use geomag_formats::csv::write_spots;
+    use geomag_messages::time::NANOS_PER_DAY;
+    use geomag_messages::{
+        codec, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
+    };
+
+    const LOG: &str = "warn";
+    let dir = tempfile::tempdir().unwrap();
+    let mut scenario = Scenario::paper_case(17);
+    scenario.sample_interval_ns = 10 * 1_000_000_000;
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let split = scenario.start_ns + 3 * NANOS_PER_DAY + 3 * NANOS_PER_DAY / 10;
+    let at = samples.partition_point(|s| s.t_ns < split);
+    let part = |name: &str, s: &[geomag_messages::VariometerSample]| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, write_variometer(s)).unwrap();
+        path
+    };
+    let first = part("part1.csv", &samples[..at]);
+    let second = part("part2.csv", &samples[at..]);
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    // A reading of day 0.2 without ordinates: the absolute node reduces it with the record.
+    let reading = scenario_readings(
+        &scenario,
+        &Theodolite::default(),
+        Technique::Null,
+        ReadingNoise::default(),
+    )
+    .swap_remove(10);
+    let spot_ns = reading
+        .pointings
+        .iter()
+        .filter(|p| p.position == geomag_calibration::di::Position::WestDown)
+        .map(|p| p.t_ns)
+        .min()
+        .unwrap();
+    let mut usgs = to_usgs(&reading, "SIM", "A");
+    for m in &mut usgs.measurements {
+        m.hez = None;
+    }
+    let di_file = dir.path().join("typed-in.json");
+    std::fs::write(&di_file, write_usgs(&[usgs])).unwrap();
+    let last_t = samples.last().unwrap().t_ns;
+
+    let calibrate = |port: u16| {
+        Process::geomag(
+            "calibrate process",
+            LOG,
+            &[
+                "calibrate",
+                "--overflow",
+                "block",
+                "--lateness-for",
+                "di=84h",
+                "-l",
+                &endpoint(port),
+                "--no-multicast-scouting",
+            ],
+        )
+    };
+    let collect = |session: zenoh::Session| async move {
+        let probe = probe(
+            &session,
+            &["geomag/SIM/calibration/*/*", "geomag/SIM/corrected/*"],
+        )
+        .await;
+        (session, probe)
+    };
+    let port = free_port();
+    let node = calibrate(port);
+    wait_listening(port).await;
+    let (session, outputs) = collect(connected(port).await).await;
+    let recording = dir.path().join("session.mcap");
+    let recorder = Process::geomag(
+        "record process",
+        LOG,
+        &[
+            "record",
+            "--out",
+            recording.to_str().unwrap(),
+            "-e",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+    );
+    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    let source = |what: &str, args: &[&str]| {
+        let mut all: Vec<&str> = args.to_vec();
+        all.extend(["--station", "SIM", "--pace", "max", "-e"]);
+        let e = endpoint(port);
+        let mut all: Vec<String> = all.iter().map(|s| s.to_string()).collect();
+        all.extend([e, "--no-multicast-scouting".to_string()]);
+        Process::geomag(what, LOG, &all)
+    };
+    let wait_for_end = |outputs: geomag_bus::Inbox| async move {
+        let mut matrices: Vec<CalibrationMatrix> = Vec::new();
+        let mut di_status = None;
+        bounded("the corrected field of the last sample", async {
+            loop {
+                let received = outputs.recv().await.unwrap();
+                if received.key.ends_with("/matrix") {
+                    matrices.push(codec::decode(&received.payload).unwrap());
+                } else if received.key.ends_with("/baseline") {
+                    let b: BaselinePoint = codec::decode(&received.payload).unwrap();
+                    if b.t_ns == spot_ns {
+                        di_status = Some(b.status);
+                    }
+                } else if received.key.contains("/corrected/") {
+                    let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                    if batch.samples.last().map(|s| s.t_ns) == Some(last_t) {
+                        break;
+                    }
+                }
+            }
+        })
+        .await;
+        (matrices, di_status)
+    };
+    // Drained while the sources publish: the probe's queue is bounded.
+    let live = tokio::spawn(wait_for_end(outputs));
+    let spots_arg = format!("csv:{}", spots.display());
+    let first_arg = format!("csv:{}", first.display());
+    let second_arg = format!("csv:{}", second.display());
+    let di_arg = format!("di:{}", di_file.display());
+    for (what, args) in [
+        ("autodif spots", vec!["absolute", "--source", &spots_arg]),
+        (
+            "variometer to day 3.3",
+            vec!["variometer", "--source", &first_arg, "--sensor", "LEMI025"],
+        ),
+        (
+            "the reading typed in",
+            vec![
+                "absolute",
+                "--source",
+                &di_arg,
+                "--variometer",
+                first.to_str().unwrap(),
+            ],
+        ),
+        (
+            "variometer to the end",
+            vec!["variometer", "--source", &second_arg, "--sensor", "LEMI025"],
+        ),
+    ] {
+        let mut p = source(what, &args);
+        assert!(p.wait().await.success(), "{what}");
+    }
+    let (live, di_status) = live.await.unwrap();
+    assert_eq!(
+        di_status,
+        Some(BaselineStatus::Used),
+        "the reading typed in is fitted"
+    );
+    recorder.stop().await;
+    node.stop().await;
+    let _ = session.close().await;
+
+    // Replay the recorded inputs into a fresh node.
+    let port = free_port();
+    let node = calibrate(port);
+    wait_listening(port).await;
+    let (session, outputs) = collect(connected(port).await).await;
+    let mut replay = Process::geomag(
+        "replay process",
+        LOG,
+        &[
+            "replay",
+            recording.to_str().unwrap(),
+            "--rate",
+            "max",
+            "--keys",
+            "geomag/*/variometer/*",
+            "--keys",
+            "geomag/*/absolute/*",
+            "-e",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+    );
+    let (replayed, di_status) = wait_for_end(outputs).await;
+    assert!(replay.wait().await.success());
+    assert_eq!(di_status, Some(BaselineStatus::Used));
+    node.stop().await;
+    let _ = session.close().await;
+    let text = |m: &[CalibrationMatrix]| m.iter().map(|m| format!("{m:?}")).collect::<Vec<_>>();
+    assert!(live.len() > 100, "{} matrices", live.len());
+    assert_eq!(
+        text(&live),
+        text(&replayed),
+        "the replay gives the same matrices"
+    );
 }

@@ -482,7 +482,7 @@ impl Calibrator {
                 self.stats.spots_late += 1;
                 out.extend(late_outputs(&self.settings, &spot, sensor_id, sensor));
             } else {
-                sensor.pending.insert((due_ns, key.clone()), spot.clone());
+                sensor.pending.insert((due_ns, key), spot.clone());
             }
         }
         station.spots.insert(&spot);

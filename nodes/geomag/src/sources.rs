@@ -34,6 +34,8 @@ pub enum AbsoluteSource {
     Sim(u64),
     /// A spot CSV (`csv:FILE`).
     Csv(PathBuf),
+    /// DI-flux reading files (`di:FILE` or `di:DIR`), evaluated.
+    Di(PathBuf),
 }
 
 fn parse_sim(s: &str) -> Option<Result<u64, String>> {
@@ -73,8 +75,11 @@ impl FromStr for AbsoluteSource {
         if let Some(path) = s.strip_prefix("csv:") {
             return Ok(AbsoluteSource::Csv(path.into()));
         }
+        if let Some(path) = s.strip_prefix("di:") {
+            return Ok(AbsoluteSource::Di(path.into()));
+        }
         Err(format!(
-            "unknown source {s:?} (expected sim, sim:SEED or csv:FILE)"
+            "unknown source {s:?} (expected sim, sim:SEED, csv:FILE or di:FILE|DIR)"
         ))
     }
 }

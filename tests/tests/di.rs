@@ -18,6 +18,17 @@ fn shared(path: &str) -> PathBuf {
     ))
 }
 
+/// The instant of a reading's spot: its first WestDown pointing.
+fn first_west_down(reading: &geomag_calibration::di::Reading) -> i64 {
+    reading
+        .pointings
+        .iter()
+        .filter(|p| p.position == geomag_calibration::di::Position::WestDown)
+        .map(|p| p.t_ns)
+        .min()
+        .unwrap()
+}
+
 fn geomag(args: &[&std::ffi::OsStr]) -> Output {
     Command::new(geomag_binary()).args(args).output().unwrap()
 }
@@ -282,17 +293,7 @@ fn run_on_four_days_of_readings_finds_the_true_matrix() {
         json["spots_used"].as_u64().unwrap() as usize,
         readings.len()
     );
-    for i in 0..3 {
-        for j in 0..3 {
-            let fitted = json["matrix"][i][j].as_f64().unwrap();
-            let se = json["std_error"]["matrix"][i][j].as_f64().unwrap();
-            let z = (fitted - scenario.variometer.matrix[i][j]) / se;
-            assert!(
-                z.abs() < 4.0,
-                "matrix[{i}][{j}] is {z:.2} SE from the truth"
-            );
-        }
-    }
+    crate::jobs::assert_matches_truth(&json, &scenario);
 }
 
 #[test]
@@ -365,13 +366,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         ReadingNoise::default(),
     )
     .swap_remove(10);
-    let spot_ns = reading
-        .pointings
-        .iter()
-        .filter(|p| p.position == geomag_calibration::di::Position::WestDown)
-        .map(|p| p.t_ns)
-        .min()
-        .unwrap();
+    let spot_ns = first_west_down(&reading);
     let mut usgs = to_usgs(&reading, "SIM", "A");
     for m in &mut usgs.measurements {
         m.hez = None;
@@ -414,6 +409,8 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         LOG,
         &[
             "record",
+            "--overflow",
+            "block",
             "--out",
             recording.to_str().unwrap(),
             "-e",
@@ -490,9 +487,27 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         Some(BaselineStatus::Used),
         "the reading typed in is fitted"
     );
+    // The recorder drains what is in flight, then every input sample must be in the file.
+    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
     recorder.stop().await;
     node.stop().await;
     let _ = session.close().await;
+    let recorded_samples: usize = geomag::recording::read(&recording)
+        .unwrap()
+        .iter()
+        .filter(|m| m.key.contains("/variometer/"))
+        .map(|m| {
+            codec::decode::<geomag_messages::VariometerBatch>(&m.payload)
+                .unwrap()
+                .samples
+                .len()
+        })
+        .sum();
+    assert_eq!(
+        recorded_samples,
+        samples.len(),
+        "the recording holds every sample"
+    );
 
     // Replay the recorded inputs into a fresh node.
     let port = free_port();
@@ -528,4 +543,99 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         text(&replayed),
         "the replay gives the same matrices"
     );
+}
+
+/// A reading without ordinates published by `absolute --source di:` with no `--variometer`:
+/// the node waits for the station's variometer stream to cover it, then publishes its spot
+/// with the variometer values it was reduced with.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_reading_without_ordinates_waits_for_the_variometer_stream() {
+    use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
+    use geomag_messages::time::NANOS_PER_DAY;
+    use geomag_messages::{codec, AbsoluteSpot};
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut scenario = Scenario::paper_case(23);
+    scenario.sample_interval_ns = 10 * 1_000_000_000;
+    scenario.duration_ns = NANOS_PER_DAY / 4;
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let variometer = dir.path().join("vario.csv");
+    std::fs::write(&variometer, write_variometer(&samples)).unwrap();
+    let reading = scenario_readings(
+        &scenario,
+        &Theodolite::default(),
+        Technique::Null,
+        ReadingNoise::default(),
+    )
+    .swap_remove(2);
+    let mut usgs = to_usgs(&reading, "SIM", "A");
+    for m in &mut usgs.measurements {
+        m.hez = None;
+    }
+    let file = dir.path().join("reading.json");
+    std::fs::write(&file, write_usgs(&[usgs])).unwrap();
+
+    let port = free_port();
+    let source = format!("di:{}", file.display());
+    let mut absolute = Process::geomag(
+        "absolute process",
+        "warn",
+        &[
+            "absolute",
+            "--source",
+            &source,
+            "--station",
+            "SIM",
+            "--pace",
+            "max",
+            "-l",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+    );
+    wait_listening(port).await;
+    let session = connected(port).await;
+    let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
+    let csv = format!("csv:{}", variometer.display());
+    let mut vario = Process::geomag(
+        "variometer process",
+        "warn",
+        &[
+            "variometer",
+            "--source",
+            &csv,
+            "--station",
+            "SIM",
+            "--sensor",
+            "LEMI025",
+            "--pace",
+            "max",
+            "-e",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+    );
+    let received = bounded("the DI spot", spots.recv()).await.unwrap();
+    let spot: AbsoluteSpot = codec::decode(&received.payload).unwrap();
+    assert!(vario.wait().await.success());
+    assert!(absolute.wait().await.success());
+    assert_eq!(spot.instrument, "di");
+    assert_eq!(spot.t_ns, first_west_down(&reading));
+    // The stream's values at the spot: 10 s samples, the spot on one of them or between two.
+    let k = samples.partition_point(|s| s.t_ns < spot.t_ns);
+    let (a, b) = (samples[k - 1], samples[k]);
+    let w = (spot.t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+    let expected: Vec<f64> = (0..3)
+        .map(|c| a.uvw[c] + w * (b.uvw[c] - a.uvw[c]))
+        .collect();
+    let got = spot
+        .variometer
+        .expect("the variometer values the reading was reduced with");
+    for c in 0..3 {
+        assert!(
+            (got[c] - expected[c]).abs() < 1e-9,
+            "{got:?} vs {expected:?}"
+        );
+    }
+    let _ = session.close().await;
 }

@@ -51,7 +51,7 @@ fn read_json(path: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-fn assert_matches_truth(json: &Value, scenario: &Scenario) {
+pub(crate) fn assert_matches_truth(json: &Value, scenario: &Scenario) {
     for i in 0..3 {
         for j in 0..3 {
             let fitted = json["matrix"][i][j].as_f64().unwrap();

@@ -3,14 +3,10 @@
 
 use crate::outputs::readings::{readings_json, spots, spots_csv, READINGS_JSON, SPOTS_CSV};
 use crate::outputs::Staging;
-use crate::readings::{evaluate_files, Evaluated, Reductions};
-use crate::sources::{self, Strictness, VariometerSeries};
+use crate::readings::{check, evaluate_files, Records, DI_INSTRUMENT};
 use anyhow::{bail, Result};
 use geomag_messages::keys::validate_id;
 use std::path::PathBuf;
-
-/// The instrument id DI spots carry unless told otherwise.
-pub const DI_INSTRUMENT: &str = "di";
 
 /// Flags of `geomag di`.
 #[derive(Debug, Clone, clap::Args)]
@@ -39,67 +35,6 @@ pub struct DiFlags {
     /// Instrument id of the spots.
     #[arg(long, default_value = DI_INSTRUMENT)]
     pub instrument: String,
-}
-
-/// The records named by `--variometer` and `--scalar`, loaded.
-pub struct Records {
-    /// The variometer.
-    pub variometer: Option<VariometerSeries>,
-    /// The scalar magnetometer.
-    pub scalar: Option<VariometerSeries>,
-}
-
-impl Records {
-    /// Loads the records (none for an empty list).
-    ///
-    /// # Errors
-    /// A record that cannot be read.
-    pub fn load(
-        variometer: &[PathBuf],
-        scalar: &[PathBuf],
-        station: Option<&str>,
-    ) -> Result<Records> {
-        let load = |inputs: &[PathBuf], sensor: &str| {
-            (!inputs.is_empty())
-                .then(|| sources::load_variometer(inputs, station, sensor, Strictness::Tolerant))
-                .transpose()
-        };
-        Ok(Records {
-            variometer: load(variometer, "variometer")?,
-            scalar: load(scalar, "scalar")?,
-        })
-    }
-
-    /// The reductions these records give.
-    pub fn reductions<'a>(
-        &'a self,
-        pier_correction_nt: Option<f64>,
-        station: Option<&'a str>,
-    ) -> Reductions<'a> {
-        Reductions {
-            variometer: self.variometer.as_ref(),
-            scalar: self.scalar.as_ref(),
-            pier_correction_nt,
-            station,
-        }
-    }
-}
-
-/// The readings that were not evaluated, as warnings naming file, reading and field; an
-/// error when none was.
-///
-/// # Errors
-/// No reading was evaluated.
-pub fn check(evaluated: &[Evaluated]) -> Result<Vec<String>> {
-    let warnings: Vec<String> = evaluated.iter().filter_map(Evaluated::error).collect();
-    if evaluated.iter().all(|e| e.outcome.is_err()) {
-        bail!(
-            "no reading could be evaluated{}{}",
-            if warnings.is_empty() { "" } else { ":\n  " },
-            warnings.join("\n  ")
-        );
-    }
-    Ok(warnings)
 }
 
 /// Runs `geomag di`: returns the files written and the warnings (readings not evaluated).

@@ -14,6 +14,9 @@ use geomag_messages::time::median_step_ns;
 use geomag_messages::AbsoluteSpot;
 use std::path::{Path, PathBuf};
 
+/// The instrument id DI spots carry unless told otherwise.
+pub const DI_INSTRUMENT: &str = "di";
+
 /// File name endings a directory given as DI input contributes.
 pub const DI_EXTENSIONS: [&str; 2] = ["json", "txt"];
 
@@ -28,6 +31,67 @@ pub struct Reductions<'a> {
     pub pier_correction_nt: Option<f64>,
     /// The station id, over the files' own.
     pub station: Option<&'a str>,
+}
+
+/// The records named by `--variometer` and `--scalar`, loaded.
+pub struct Records {
+    /// The variometer.
+    pub variometer: Option<VariometerSeries>,
+    /// The scalar magnetometer.
+    pub scalar: Option<VariometerSeries>,
+}
+
+impl Records {
+    /// Loads the records (none for an empty list).
+    ///
+    /// # Errors
+    /// A record that cannot be read.
+    pub fn load(
+        variometer: &[PathBuf],
+        scalar: &[PathBuf],
+        station: Option<&str>,
+    ) -> Result<Records> {
+        let load = |inputs: &[PathBuf], sensor: &str| {
+            (!inputs.is_empty())
+                .then(|| sources::load_variometer(inputs, station, sensor, Strictness::Tolerant))
+                .transpose()
+        };
+        Ok(Records {
+            variometer: load(variometer, "variometer")?,
+            scalar: load(scalar, "scalar")?,
+        })
+    }
+
+    /// The reductions these records give.
+    pub fn reductions<'a>(
+        &'a self,
+        pier_correction_nt: Option<f64>,
+        station: Option<&'a str>,
+    ) -> Reductions<'a> {
+        Reductions {
+            variometer: self.variometer.as_ref(),
+            scalar: self.scalar.as_ref(),
+            pier_correction_nt,
+            station,
+        }
+    }
+}
+
+/// The readings that were not evaluated, as warnings naming file, reading and field; an
+/// error when none was.
+///
+/// # Errors
+/// No reading was evaluated.
+pub fn check(evaluated: &[Evaluated]) -> Result<Vec<String>> {
+    let warnings: Vec<String> = evaluated.iter().filter_map(Evaluated::error).collect();
+    if evaluated.iter().all(|e| e.outcome.is_err()) {
+        bail!(
+            "no reading could be evaluated{}{}",
+            if warnings.is_empty() { "" } else { ":\n  " },
+            warnings.join("\n  ")
+        );
+    }
+    Ok(warnings)
 }
 
 /// Where a reading's ordinates came from.
@@ -150,8 +214,7 @@ pub fn load_absolutes(
             ..Reductions::default()
         };
         let evaluated = evaluate_files(&[path.to_path_buf()], &with)?;
-        let warnings =
-            crate::di::check(&evaluated).with_context(|| format!("{}", path.display()))?;
+        let warnings = check(&evaluated).with_context(|| format!("{}", path.display()))?;
         if strictness == Strictness::Strict {
             if let Some(first) = warnings.first() {
                 bail!("{first} (--strict)");
@@ -160,7 +223,7 @@ pub fn load_absolutes(
         Ok(SpotSeries {
             spots: evaluated
                 .iter()
-                .filter_map(|e| e.spot(crate::di::DI_INSTRUMENT))
+                .filter_map(|e| e.spot(DI_INSTRUMENT))
                 .collect(),
             warnings,
         })

@@ -252,7 +252,9 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
     let readings = (flags.absolutes == "di").then(|| simulated_readings(&scenario, &flags.out));
     let spots = sources::SpotSeries {
         spots: match &readings {
-            Some(evaluated) => crate::outputs::readings::spots(evaluated, crate::di::DI_INSTRUMENT),
+            Some(evaluated) => {
+                crate::outputs::readings::spots(evaluated, crate::readings::DI_INSTRUMENT)
+            }
             None => scenario.spots(),
         },
         warnings: Vec::new(),
@@ -328,7 +330,7 @@ fn write_simulated_readings(
     staging.write(READINGS_JSON, &readings_json(evaluated))?;
     staging.write(
         SPOTS_CSV,
-        &spots_csv(&spots(evaluated, crate::di::DI_INSTRUMENT)),
+        &spots_csv(&spots(evaluated, crate::readings::DI_INSTRUMENT)),
     )?;
     let written = [DI_READINGS_INPUT, READINGS_JSON, SPOTS_CSV]
         .map(|name| out.join(name))

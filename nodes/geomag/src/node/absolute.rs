@@ -5,8 +5,8 @@
 use super::feeder::{self, Pace, Published};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
-use crate::di::Records;
 use crate::flag::Period;
+use crate::readings::Records;
 use crate::readings::{evaluate_files, Evaluated, Reductions};
 use crate::sources::{self, AbsoluteSource, Strictness, VariometerSeries};
 use anyhow::Result;
@@ -79,7 +79,7 @@ impl TryFrom<&AbsoluteFlags> for AbsoluteConfig {
         validate_id("--station", &flags.station)?;
         let instrument = flags.instrument.clone().unwrap_or_else(|| {
             match flags.source {
-                AbsoluteSource::Di(_) => crate::di::DI_INSTRUMENT,
+                AbsoluteSource::Di(_) => crate::readings::DI_INSTRUMENT,
                 _ => "autodif",
             }
             .to_string()
@@ -196,7 +196,7 @@ async fn di_spots(
         let stream = variometer_stream(session, config, until, shutdown).await?;
         evaluated = evaluate(Some(&stream))?;
     }
-    for warning in crate::di::check(&evaluated)? {
+    for warning in crate::readings::check(&evaluated)? {
         tracing::warn!("{warning}");
     }
     Ok(evaluated

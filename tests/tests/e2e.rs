@@ -11,6 +11,9 @@ mod processes;
 // Two sites linked by routers: every sample arrives, faults lose nothing the caches hold.
 mod sites;
 
+// Following a logger's growing files: `variometer --follow`.
+mod follow;
+
 // The jobs observatory staff run: run, correct, demo.
 mod jobs;
 

@@ -210,6 +210,99 @@ impl IagaFile {
     }
 }
 
+/// A growing IAGA-2002 file read as its logger writes it: each call takes the bytes appended
+/// since the last one and returns the samples of the lines they complete. A partial last line
+/// waits for its newline; a complete line that does not parse is returned as an error beside
+/// the samples (the file goes on).
+#[derive(Debug, Default)]
+pub struct Tail {
+    /// Bytes after the last newline.
+    partial: Vec<u8>,
+    /// Lines read so far.
+    lines: usize,
+    /// The header lines up to the column header.
+    header: String,
+    /// Known once the column header is read.
+    columns: Option<TailColumns>,
+}
+
+#[derive(Debug)]
+struct TailColumns {
+    frame: VectorFrame,
+    scalar: ScalarColumn,
+    code: String,
+}
+
+impl Tail {
+    /// A tail at the start of a file.
+    pub fn new() -> Tail {
+        Tail::default()
+    }
+
+    /// The station code (the `IAGA Code` header, else the columns'), once the header is read.
+    pub fn station(&self) -> Option<&str> {
+        self.columns.as_ref().map(|c| c.code.as_str())
+    }
+
+    /// Takes appended bytes; returns the samples of the lines completed and the errors of the
+    /// complete lines that did not parse.
+    ///
+    /// # Errors
+    /// The header (everything before the first data line) is not IAGA-2002.
+    pub fn push(
+        &mut self,
+        appended: &[u8],
+    ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
+        self.partial.extend_from_slice(appended);
+        let Some(end) = self.partial.iter().rposition(|b| *b == b'\n') else {
+            return Ok((Vec::new(), Vec::new()));
+        };
+        let complete: Vec<u8> = self.partial.drain(..=end).collect();
+        let text = String::from_utf8_lossy(&complete);
+        let mut samples = Vec::new();
+        let mut errors = Vec::new();
+        for raw in text.split_terminator('\n') {
+            self.lines += 1;
+            let line = raw.strip_suffix('\r').unwrap_or(raw);
+            let Some(columns) = &self.columns else {
+                self.header.push_str(line);
+                self.header.push('\n');
+                if line
+                    .get(..4)
+                    .is_some_and(|w| w.eq_ignore_ascii_case("DATE"))
+                {
+                    let file = IagaFile::parse(&self.header)?;
+                    let code = file
+                        .header_value("IAGA Code")
+                        .map(str::to_ascii_uppercase)
+                        .filter(|c| !c.is_empty())
+                        .unwrap_or_else(|| file.station.clone());
+                    self.columns = Some(TailColumns {
+                        frame: VectorFrame::from_elements(&file.elements),
+                        scalar: file.scalar(),
+                        code,
+                    });
+                }
+                continue;
+            };
+            if line.trim().is_empty() {
+                continue;
+            }
+            match parse_data_line(line, self.lines) {
+                Ok(DataLine::Sample(t_ns, row)) => samples.push(VariometerSample {
+                    t_ns,
+                    uvw: columns.frame.uvw(&row),
+                    f: columns.scalar.f(&row),
+                    temperature_c: f64::NAN,
+                }),
+                Ok(DataLine::LeapSecond(_)) => {}
+                Err(e) => errors.push(e),
+            }
+        }
+        Ok((samples, errors))
+    }
+}
+
 fn parse_column_header(line: &str, number: usize) -> Result<(String, [String; 4]), FormatError> {
     let labels: Vec<&str> = line
         .trim_end()
@@ -690,6 +783,37 @@ pub fn interval_text(interval_ns: i64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tail_publishes_complete_lines_only() {
+        let text = std::fs::read_to_string(format!(
+            "{}/../../../shared/data/magpy/example5.sec",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
+        let whole = IagaFile::parse(&text).unwrap();
+        let (expected, _) = whole.to_variometer_samples();
+        // Fed in odd-sized pieces, a line cut anywhere: the same samples, none half.
+        let mut tail = Tail::new();
+        let mut got = Vec::new();
+        for piece in text.as_bytes()[..200_000].chunks(997) {
+            let (samples, errors) = tail.push(piece).unwrap();
+            assert!(errors.is_empty());
+            got.extend(samples);
+        }
+        let n = got.len();
+        assert!(n > 100);
+        for (a, b) in got.iter().zip(&expected[..n]) {
+            assert_eq!(a.t_ns, b.t_ns);
+            assert_eq!(a.uvw.map(f64::to_bits), b.uvw.map(f64::to_bits));
+        }
+        assert_eq!(tail.station(), Some("WIC"));
+        // The rest of a cut line completes it.
+        let at = 200_000 + text[200_000..].find('\n').unwrap() + 1;
+        let (samples, _) = tail.push(&text.as_bytes()[200_000..at]).unwrap();
+        assert_eq!(samples.len(), 1);
+        assert_eq!(samples[0].t_ns, expected[n].t_ns);
+    }
 
     /// The data-line writer as it was before the fast paths: the reference the output must
     /// equal byte for byte.

@@ -11,6 +11,7 @@
 pub mod absolute;
 pub mod calibrate;
 pub mod feeder;
+pub mod follow;
 pub mod gaps;
 pub mod record;
 pub mod replay;

@@ -1,6 +1,7 @@
 //! `geomag variometer`: publishes variometer samples from the simulator or a file.
 
 use super::feeder::{self, Pace, Published};
+use super::follow::{self, DailyPattern, Followed};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
@@ -11,12 +12,13 @@ use geomag_bus::{BusArgs, Retention};
 use geomag_calibration::feed::{batches, Record};
 use geomag_messages::VariometerSample;
 use std::future::Future;
+use std::path::PathBuf;
 use std::time::Duration;
 
 /// Flags of `geomag variometer`.
 #[derive(Debug, Clone, Args)]
 pub struct VariometerFlags {
-    /// sim, sim:SEED, iaga2002:FILE or csv:FILE.
+    /// sim, sim:SEED, iaga2002:FILE, iaga2002:DIR (with --follow) or csv:FILE.
     #[arg(long, default_value = "sim")]
     pub source: VariometerSource,
     /// Station id (default: the IAGA Code of the file, else SIM for the simulator, else XXX).
@@ -31,6 +33,18 @@ pub struct VariometerFlags {
     /// Samples per message.
     #[arg(long, default_value_t = 60)]
     pub batch: usize,
+    /// Follow a logger: publish what an `iaga2002:FILE` (or a directory of daily files,
+    /// `iaga2002:DIR`) gains as it is written, until stopped; a batch per poll (200 ms).
+    #[arg(long)]
+    pub follow: bool,
+    /// With `--follow` on a directory: the daily file names, `%Y %m %d` and `{code}` fields,
+    /// `*` for the rest (default: IAGA-2002 names, `{code}%Y%m%d*`, any case).
+    #[arg(long, value_name = "PATTERN")]
+    pub pattern: Option<DailyPattern>,
+    /// With `--follow`: keep the last instant published in DIR/variometer.state and resume
+    /// after it on a restart.
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
     /// Period of the one-line status log (`30s`, `5m`; `off` for none).
     #[arg(long, default_value = STATUS_EVERY, value_name = "DURATION|off")]
     pub status_every: Period,
@@ -52,6 +66,8 @@ pub struct VariometerConfig {
     pub pace: Pace,
     /// Samples per message (at least 1).
     pub batch: usize,
+    /// Following a logger's file(s) (`--follow`), with its state directory.
+    pub follow: Option<(Followed, Option<PathBuf>)>,
     /// Period of the status line (none: no status line).
     pub status_every: Option<Duration>,
     /// What the publishers keep for subscribers that recover.
@@ -64,7 +80,29 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
         if flags.batch == 0 {
             bail!("--batch must be at least 1 sample");
         }
+        let follow = match (&flags.source, flags.follow) {
+            (_, false) => {
+                if flags.pattern.is_some() || flags.state.is_some() {
+                    bail!("--pattern and --state go with --follow");
+                }
+                None
+            }
+            (VariometerSource::Iaga2002(path), true) if path.is_dir() => Some((
+                Followed::Daily(path.clone(), flags.pattern.clone().unwrap_or_default()),
+                flags.state.clone(),
+            )),
+            (VariometerSource::Iaga2002(path), true) => {
+                if flags.pattern.is_some() {
+                    bail!("--pattern names the daily files of a directory: give iaga2002:DIR");
+                }
+                Some((Followed::File(path.clone()), flags.state.clone()))
+            }
+            (other, true) => bail!(
+                "--follow reads a logger's IAGA-2002 file or directory (iaga2002:FILE|DIR), not {other:?}"
+            ),
+        };
         Ok(VariometerConfig {
+            follow,
             source: flags.source.clone(),
             station: flags.station.clone(),
             sensor: flags.sensor.clone(),
@@ -86,6 +124,19 @@ pub async fn run(
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
+    if let Some((followed, state)) = &config.follow {
+        return follow::run(
+            session,
+            followed.clone(),
+            config.station.as_deref(),
+            &config.sensor,
+            state.as_deref(),
+            config.retention,
+            ready,
+            shutdown,
+        )
+        .await;
+    }
     // The simulation generates its samples as they are published; a file is read whole.
     let (samples, station, sensor): (Box<dyn Iterator<Item = VariometerSample> + Send>, _, _) =
         match &config.source {

@@ -1,0 +1,365 @@
+//! `geomag variometer --follow`: a logger's growing IAGA-2002 file (or its directory of daily
+//! files) published as it is written.
+//!
+//! Every poll reads what was appended since the last one ([`Tail`]: complete lines only) and
+//! publishes it as one batch, so a line reaches the bus within a poll period. A file that
+//! shrinks or is replaced (another inode) is read again from its start, its samples already
+//! published skipped by time. In a directory the next UTC day's file takes over once it
+//! exists and the current one has nothing more. With `--state DIR` the last instant
+//! published is kept in `DIR/variometer.state`, and a restart resumes after it.
+
+use super::feeder::Published;
+use super::{signal, Ready};
+use anyhow::{anyhow, bail, Context, Result};
+use geomag_bus::{Publishers, Retention};
+use geomag_formats::iaga2002::Tail;
+use geomag_messages::keys::validate_id;
+use geomag_messages::time::{format_iso, parse_iso};
+use geomag_messages::{VariometerBatch, VariometerSample};
+use std::future::Future;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// How often the file is looked at.
+pub const POLL: Duration = Duration::from_millis(200);
+
+/// The name of the state file in `--state DIR`.
+pub const STATE_FILE: &str = "variometer.state";
+
+/// The names of daily files: `%Y`, `%m`, `%d` and `{code}` fields, other characters literal
+/// (any case). The default is IAGA-2002's: `{code}%Y%m%d` then anything (`dou20200801vsec.sec`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DailyPattern(String);
+
+impl Default for DailyPattern {
+    fn default() -> Self {
+        DailyPattern("{code}%Y%m%d*".to_string())
+    }
+}
+
+impl std::str::FromStr for DailyPattern {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if !(text.contains("%Y") && text.contains("%m") && text.contains("%d")) {
+            return Err(format!(
+                "a daily file pattern needs %Y, %m and %d, got {text:?}"
+            ));
+        }
+        Ok(DailyPattern(text.to_string()))
+    }
+}
+
+impl DailyPattern {
+    /// The UTC day a file name stands for (`YYYY-MM-DD`), if it matches. `*` matches the rest.
+    pub fn day_of(&self, name: &str) -> Option<String> {
+        let name = name.as_bytes();
+        let pattern = self.0.as_bytes();
+        let (mut i, mut k) = (0, 0);
+        let (mut year, mut month, mut day) = (None, None, None);
+        let digits = |at: usize, n: usize| -> Option<&str> {
+            let s = name.get(at..at + n)?;
+            s.iter()
+                .all(u8::is_ascii_digit)
+                .then(|| std::str::from_utf8(s).ok())
+                .flatten()
+        };
+        while k < pattern.len() {
+            if pattern[k..].starts_with(b"{code}") {
+                let code = name.get(i..i + 3)?;
+                if !code.iter().all(u8::is_ascii_alphanumeric) {
+                    return None;
+                }
+                i += 3;
+                k += 6;
+            } else if pattern[k] == b'%' && k + 1 < pattern.len() {
+                let (n, slot) = match pattern[k + 1] {
+                    b'Y' => (4, &mut year),
+                    b'm' => (2, &mut month),
+                    b'd' => (2, &mut day),
+                    _ => return None,
+                };
+                *slot = Some(digits(i, n)?.to_string());
+                i += n;
+                k += 2;
+            } else if pattern[k] == b'*' {
+                i = name.len();
+                k += 1;
+            } else {
+                if !name.get(i)?.eq_ignore_ascii_case(&pattern[k]) {
+                    return None;
+                }
+                i += 1;
+                k += 1;
+            }
+        }
+        if i != name.len() {
+            return None;
+        }
+        let day = format!("{}-{}-{}", year?, month?, day?);
+        parse_iso(&format!("{day}T00:00:00Z")).ok().map(|_| day)
+    }
+}
+
+/// What is followed: one file, or a directory of daily files.
+#[derive(Debug, Clone)]
+pub enum Followed {
+    /// One file.
+    File(PathBuf),
+    /// A directory of daily files named by the pattern.
+    Daily(PathBuf, DailyPattern),
+}
+
+impl Followed {
+    /// The daily files of the directory, by day.
+    fn days(dir: &Path, pattern: &DailyPattern) -> Result<Vec<(String, PathBuf)>> {
+        let mut days: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file())
+            .filter_map(|p| {
+                let day = pattern.day_of(p.file_name()?.to_str()?)?;
+                Some((day, p))
+            })
+            .collect();
+        days.sort();
+        Ok(days)
+    }
+}
+
+/// The last instant published, kept across restarts.
+fn read_state(dir: &Path) -> Result<Option<i64>> {
+    let path = dir.join(STATE_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(anyhow!(e).context(format!("cannot read {}", path.display()))),
+    };
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix("last_published_ns "))
+        .ok_or_else(|| anyhow!("{}: no `last_published_ns` line", path.display()))?;
+    line.trim()
+        .parse()
+        .map(Some)
+        .with_context(|| format!("{}: not a number of nanoseconds: {line:?}", path.display()))
+}
+
+fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
+    let path = dir.join(STATE_FILE);
+    let temporary = dir.join(format!("{STATE_FILE}.tmp"));
+    std::fs::write(
+        &temporary,
+        format!(
+            "# the last sample published ({})\nlast_published_ns {t_ns}\n",
+            format_iso(t_ns)
+        ),
+    )
+    .with_context(|| format!("cannot write {}", temporary.display()))?;
+    std::fs::rename(&temporary, &path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The file being read: where, how far, and what identifies it.
+struct Reading {
+    path: PathBuf,
+    day: Option<String>,
+    offset: u64,
+    identity: Option<(u64, u64)>,
+    tail: Tail,
+}
+
+impl Reading {
+    fn new(path: PathBuf, day: Option<String>) -> Reading {
+        Reading {
+            path,
+            day,
+            offset: 0,
+            identity: None,
+            tail: Tail::new(),
+        }
+    }
+
+    /// The bytes appended since the last call; from the start again when the file was
+    /// truncated or replaced.
+    fn appended(&mut self) -> Result<Vec<u8>> {
+        let mut file = match std::fs::File::open(&self.path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => {
+                return Err(anyhow!(e).context(format!("cannot read {}", self.path.display())))
+            }
+        };
+        let meta = file.metadata()?;
+        let identity = identity(&meta);
+        if meta.len() < self.offset || self.identity.is_some_and(|i| Some(i) != identity) {
+            tracing::info!(file = %self.path.display(), "the file was truncated or replaced: read again from its start");
+            self.offset = 0;
+            self.tail = Tail::new();
+        }
+        self.identity = identity;
+        file.seek(SeekFrom::Start(self.offset))?;
+        let mut bytes = Vec::new();
+        file.read_to_end(&mut bytes)?;
+        self.offset += bytes.len() as u64;
+        Ok(bytes)
+    }
+}
+
+#[cfg(unix)]
+fn identity(meta: &std::fs::Metadata) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    Some((meta.dev(), meta.ino()))
+}
+
+#[cfg(not(unix))]
+fn identity(_: &std::fs::Metadata) -> Option<(u64, u64)> {
+    None
+}
+
+/// Follows the logger's file(s) and publishes what they gain until `shutdown` completes.
+///
+/// # Errors
+/// The file or directory cannot be read, its header is not IAGA-2002, the state cannot be
+/// read or written, or a put fails.
+#[allow(clippy::too_many_arguments)]
+pub async fn run(
+    session: &zenoh::Session,
+    followed: Followed,
+    station: Option<&str>,
+    sensor: &str,
+    state: Option<&Path>,
+    retention: Retention,
+    ready: Ready,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Published> {
+    if let Some(dir) = state {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut last = match state {
+        Some(dir) => read_state(dir)?,
+        None => None,
+    };
+    let mut reading = match &followed {
+        Followed::File(path) => Reading::new(path.clone(), None),
+        Followed::Daily(dir, pattern) => {
+            let days = Followed::days(dir, pattern)?;
+            // Resume in the file of the last day published, else start at the newest.
+            let resume = last.map(|t| format_iso(t)[..10].to_string());
+            let (day, path) = match &resume {
+                Some(r) => days.iter().find(|(d, _)| d >= r).or(days.last()),
+                None => days.last(),
+            }
+            .cloned()
+            .ok_or_else(|| {
+                anyhow!(
+                    "{}: no daily file named like {:?}",
+                    dir.display(),
+                    pattern.0
+                )
+            })?;
+            Reading::new(path, Some(day))
+        }
+    };
+    let mut publishers: Publishers<VariometerBatch> = Publishers::new(session, retention);
+    let mut published = Published::default();
+    let mut interval = tokio::time::interval(POLL);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    tokio::pin!(shutdown);
+    signal(ready);
+    tracing::info!(file = %reading.path.display(), "following");
+    loop {
+        tokio::select! {
+            _ = interval.tick() => {}
+            _ = &mut shutdown => break,
+        }
+        let bytes = reading.appended()?;
+        let (samples, errors) = reading
+            .tail
+            .push(&bytes)
+            .map_err(|e| anyhow!(e.in_file(&reading.path)))?;
+        for e in errors {
+            tracing::warn!("{}", e.in_file(&reading.path));
+        }
+        let fresh: Vec<VariometerSample> = samples
+            .into_iter()
+            .filter(|s| last.is_none_or(|t| s.t_ns > t))
+            .collect();
+        if let Some(newest) = fresh.last().map(|s| s.t_ns) {
+            let station = station
+                .map(str::to_string)
+                .or_else(|| reading.tail.station().map(str::to_string))
+                .unwrap_or_else(|| crate::sources::UNKNOWN_STATION.to_string());
+            validate_id("station", &station)?;
+            published.batches += 1;
+            published.samples += fresh.len() as u64;
+            publishers
+                .put(&VariometerBatch {
+                    station,
+                    sensor: sensor.to_string(),
+                    samples: fresh,
+                })
+                .await?;
+            last = Some(newest);
+            if let Some(dir) = state {
+                write_state(dir, newest)?;
+            }
+        } else if let Followed::Daily(dir, pattern) = &followed {
+            // Nothing new here: the next day's file takes over once it exists.
+            let next = Followed::days(dir, pattern)?
+                .into_iter()
+                .find(|(d, _)| reading.day.as_ref().is_some_and(|current| d > current));
+            if let Some((day, path)) = next {
+                tracing::info!(file = %path.display(), "the next day's file");
+                reading = Reading::new(path, Some(day));
+            }
+        }
+    }
+    if published.batches == 0 && !reading.path.exists() {
+        bail!("{}: no such file", reading.path.display());
+    }
+    Ok(published)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn daily_names_give_their_day() {
+        let iaga = DailyPattern::default();
+        assert_eq!(
+            iaga.day_of("dou20200801vsec.sec").as_deref(),
+            Some("2020-08-01")
+        );
+        assert_eq!(
+            iaga.day_of("DOU20200801VSEC.SEC").as_deref(),
+            Some("2020-08-01")
+        );
+        assert_eq!(iaga.day_of("dou20201301vsec.sec"), None, "no 13th month");
+        assert_eq!(iaga.day_of("notes.txt"), None);
+        let logger: DailyPattern = "{code}_%Y-%m-%d.sec".parse().unwrap();
+        assert_eq!(
+            logger.day_of("dou_2020-08-01.sec").as_deref(),
+            Some("2020-08-01")
+        );
+        assert_eq!(logger.day_of("dou_2020-08-01.min"), None);
+        assert!("%Y%m.sec".parse::<DailyPattern>().is_err());
+    }
+
+    #[test]
+    fn the_state_keeps_the_last_instant() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(read_state(dir.path()).unwrap(), None);
+        write_state(dir.path(), 1_750_000_000_123_000_000).unwrap();
+        assert_eq!(
+            read_state(dir.path()).unwrap(),
+            Some(1_750_000_000_123_000_000)
+        );
+        std::fs::write(dir.path().join(STATE_FILE), "garbage\n").unwrap();
+        let e = read_state(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("variometer.state: no `last_published_ns` line"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,212 @@
+//! Following a logger: `geomag variometer --follow` on daily IAGA-2002 files as a logger writes
+//! them, across midnight, a SIGKILL and a restart, a half-written line and a rewritten file.
+
+use crate::util::{bounded, endpoint, free_port, listening, probe, Process};
+use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
+use geomag_messages::time::{parse_iso, NANOS_PER_SECOND};
+use geomag_messages::{codec, VariometerBatch};
+use std::io::Write;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// A day's file as a logger writes it.
+struct Day {
+    /// The header, through the column line.
+    header: String,
+    /// One line per second.
+    lines: Vec<String>,
+    /// Each line's instant and X, Y, Z.
+    expected: Vec<(i64, [f64; 3])>,
+}
+
+/// A day's file of `seconds` lines from `start`.
+fn day(start: &str, seconds: i64) -> Day {
+    let t0 = parse_iso(start).unwrap();
+    let header = IagaHeader {
+        fields: iaga2002::MANDATORY_KEYS
+            .iter()
+            .map(|k| {
+                let value = match *k {
+                    "Format" => "IAGA-2002",
+                    "IAGA Code" => "LOG",
+                    "Reported" => "XYZF",
+                    _ => "test",
+                };
+                (k.to_string(), value.to_string())
+            })
+            .collect(),
+        comments: vec![],
+        station: "LOG".to_string(),
+        elements: ["X", "Y", "Z", "F"].map(String::from),
+    };
+    let times: Vec<i64> = (0..seconds).map(|k| t0 + k * NANOS_PER_SECOND).collect();
+    let values: Vec<[f64; 4]> = (0..seconds)
+        .map(|k| {
+            let k = k as f64;
+            [
+                20_100.0 + 0.01 * k,
+                600.0 - 0.02 * k,
+                44_300.0 + 0.03 * k,
+                MISSING,
+            ]
+        })
+        .collect();
+    let text = iaga2002::write(&header, &times, &values, [MISSING; 4]);
+    let mut lines: Vec<&str> = text.lines().collect();
+    let first_data = lines.iter().position(|l| l.starts_with("20")).unwrap();
+    let data: Vec<String> = lines
+        .split_off(first_data)
+        .iter()
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let header: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    let expected = times
+        .iter()
+        .zip(&values)
+        .map(|(t, v)| (*t, [v[0], v[1], v[2]]))
+        .collect();
+    Day {
+        header,
+        lines: data,
+        expected,
+    }
+}
+
+fn append(path: &Path, text: &str) {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .unwrap();
+    file.write_all(text.as_bytes()).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrite() {
+    let dir = tempfile::tempdir().unwrap();
+    let logger = dir.path().join("logger");
+    let state = dir.path().join("state");
+    std::fs::create_dir(&logger).unwrap();
+    let Day {
+        header: header1,
+        lines: lines1,
+        expected: expected1,
+    } = day("2026-06-30T23:59:00Z", 60);
+    let Day {
+        header: header2,
+        lines: lines2,
+        expected: expected2,
+    } = day("2026-07-01T00:00:00Z", 60);
+    let file1 = logger.join("log20260630vsec.sec");
+    let file2 = logger.join("log20260701vsec.sec");
+    append(&file1, &header1);
+
+    let port = free_port();
+    let session = listening(port).await;
+    let batches = probe(&session, &["geomag/LOG/variometer/*"]).await;
+    let source = format!("iaga2002:{}", logger.display());
+    let state_arg = state.to_str().unwrap().to_string();
+    let follower = || {
+        Process::geomag(
+            "follower",
+            "warn",
+            &[
+                "variometer",
+                "--source",
+                &source,
+                "--follow",
+                "--state",
+                &state_arg,
+                "--sensor",
+                "L1",
+                "-e",
+                &endpoint(port),
+                "--no-multicast-scouting",
+            ],
+        )
+    };
+    let mut follower_process = follower();
+    let received = tokio::spawn(async move {
+        let mut samples = Vec::new();
+        let mut arrivals = Vec::new();
+        bounded("every sample of both days", async {
+            while samples.len() < 120 {
+                let r = batches.recv().await.unwrap();
+                let batch: VariometerBatch = codec::decode(&r.payload).unwrap();
+                for s in batch.samples {
+                    arrivals.push((s.t_ns, Instant::now()));
+                    samples.push(s);
+                }
+                if samples
+                    .last()
+                    .is_some_and(|s| s.t_ns == parse_iso("2026-07-01T00:00:59Z").unwrap())
+                {
+                    break;
+                }
+            }
+        })
+        .await;
+        (samples, arrivals)
+    });
+    // The logger writes a line every 20 ms; line 31 is written in two halves 0.5 s apart; the
+    // follower is killed after line 40 and started again.
+    let mut appended = Vec::new();
+    for (k, line) in lines1.iter().enumerate() {
+        if k == 30 {
+            let (a, b) = line.split_at(30);
+            append(&file1, a);
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            append(&file1, b);
+        } else {
+            append(&file1, line);
+        }
+        appended.push(Instant::now());
+        if k == 40 {
+            tokio::time::sleep(Duration::from_millis(600)).await;
+            follower_process.kill().await;
+            follower_process = follower();
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Midnight: the next day's file; half-way, the logger rewrites it whole (a replaced file).
+    append(&file2, &header2);
+    for (k, line) in lines2.iter().enumerate() {
+        append(&file2, line);
+        appended.push(Instant::now());
+        if k == 29 {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            let rewritten = logger.join("rewrite.tmp");
+            append(&rewritten, &header2);
+            for l in &lines2[..=k] {
+                append(&rewritten, l);
+            }
+            std::fs::rename(&rewritten, &file2).unwrap();
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let (samples, arrivals) = received.await.unwrap();
+    follower_process.stop().await;
+    let expected: Vec<(i64, [f64; 3])> = expected1.into_iter().chain(expected2).collect();
+    let got: Vec<i64> = samples.iter().map(|s| s.t_ns).collect();
+    let want: Vec<i64> = expected.iter().map(|(t, _)| *t).collect();
+    assert_eq!(got, want, "every sample once, in order");
+    for (s, (_, v)) in samples.iter().zip(&expected) {
+        for c in 0..3 {
+            assert!((s.uvw[c] - v[c]).abs() < 1e-6, "{:?} vs {v:?}", s.uvw);
+        }
+    }
+    // Append to publish, for the lines not held up by the kill or the halves.
+    let mut latencies: Vec<Duration> = arrivals
+        .iter()
+        .zip(&appended)
+        .map(|((_, at), written)| at.saturating_duration_since(*written))
+        .collect();
+    latencies.sort();
+    eprintln!(
+        "append-to-publish latency over {} lines: median {:?}, 90th percentile {:?}",
+        latencies.len(),
+        latencies[latencies.len() / 2],
+        latencies[latencies.len() * 9 / 10]
+    );
+    let _ = session.close().await;
+}

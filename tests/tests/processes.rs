@@ -148,3 +148,65 @@ async fn the_router_carries_samples_between_clients() {
     let _ = subscriber.close().await;
     router.stop().await;
 }
+
+/// Runs the binary under test to its end (off the async workers); its output.
+async fn output_of(args: &[&str]) -> std::process::Output {
+    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    tokio::task::spawn_blocking(move || {
+        std::process::Command::new(crate::util::geomag_binary())
+            .args(args)
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap()
+}
+
+/// A node pointed at an endpoint that never answers gives up within its `--connect-timeout`
+/// with an error naming it; a source whose samples no subscriber ever matched exits non-zero.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_silent_endpoint_and_an_unheard_source_exit_non_zero() {
+    let silent = endpoint(free_port());
+    let started = std::time::Instant::now();
+    let output = bounded(
+        "the node to give up",
+        output_of(&[
+            "absolute",
+            "--source",
+            "sim",
+            "-e",
+            &silent,
+            "--connect-timeout",
+            "2s",
+            "--no-multicast-scouting",
+        ]),
+    )
+    .await;
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("no answer from {silent} within 2s")),
+        "{stderr}"
+    );
+    eprintln!("gave up after {:?}", started.elapsed());
+
+    // Listening, but nobody comes: published to no one is an error, not a count.
+    let output = bounded(
+        "the source to finish",
+        output_of(&[
+            "absolute",
+            "--source",
+            "sim",
+            "-l",
+            &endpoint(free_port()),
+            "--no-multicast-scouting",
+        ]),
+    )
+    .await;
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("no subscriber ever matched what was published"),
+        "{stderr}"
+    );
+}

@@ -37,6 +37,26 @@ pub struct BusArgs {
     /// new is published (`off`: none) [default: 1s].
     #[arg(long = "heartbeat", value_name = "DURATION|off")]
     pub heartbeat: Option<Period>,
+    /// With `-e`: how long to wait for an endpoint to answer before giving up with an error
+    /// (`off`: wait forever) [default: 30s].
+    #[arg(long = "connect-timeout", value_name = "DURATION|off")]
+    pub connect_timeout: Option<Period>,
+}
+
+/// How long a node waits for its `-e` endpoints by default.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+
+impl BusArgs {
+    /// How long to wait for a connect endpoint to answer (none: `-e` not given, or `off`).
+    pub fn connect_wait(&self) -> Option<Duration> {
+        if self.connect.is_empty() {
+            return None;
+        }
+        match self.connect_timeout {
+            Some(Period(wait)) => wait,
+            None => Some(CONNECT_TIMEOUT),
+        }
+    }
 }
 
 /// A period given as a duration (`1s`, `5m`), or `off` (also `0`) for none: the value of

@@ -20,6 +20,14 @@ pub enum BusError {
         /// zenoh's reason.
         reason: String,
     },
+    /// None of the connect endpoints answered in time.
+    #[error("no answer from {endpoints} within {waited:?}: check the address, the port and whether the other side speaks this transport (tls/ where only TLS is accepted)")]
+    NoAnswer {
+        /// The endpoints tried.
+        endpoints: String,
+        /// How long it waited.
+        waited: std::time::Duration,
+    },
     /// A message could not be encoded.
     #[error(transparent)]
     Codec(#[from] geomag_messages::CodecError),

@@ -28,3 +28,28 @@ pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, BusError> {
         .await
         .map_err(|e| BusError::Open(e.to_string()))
 }
+
+/// Waits until the session is connected to a peer or a router, at most `wait`.
+///
+/// # Errors
+/// [`BusError::NoAnswer`] naming `endpoints`.
+pub async fn wait_connected(
+    session: &zenoh::Session,
+    endpoints: &[String],
+    wait: std::time::Duration,
+) -> Result<(), BusError> {
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        let info = session.info();
+        if info.peers_zid().await.next().is_some() || info.routers_zid().await.next().is_some() {
+            return Ok(());
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return Err(BusError::NoAnswer {
+                endpoints: endpoints.join(", "),
+                waited: wait,
+            });
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}

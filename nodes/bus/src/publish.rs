@@ -175,6 +175,14 @@ impl<M: Message> TypedPublisher<M> {
     pub async fn wait_for_subscriber(&self, timeout: std::time::Duration) -> bool {
         wait_for_matching(&self.inner, timeout).await
     }
+
+    /// Whether a subscriber matches now.
+    pub async fn is_matched(&self) -> bool {
+        self.inner
+            .matching_status()
+            .await
+            .is_ok_and(|s| s.matching())
+    }
 }
 
 /// Publishers of one type on many keys, declared on first use.
@@ -183,6 +191,8 @@ pub struct Publishers<M> {
     retention: Retention,
     by_key: HashMap<String, TypedPublisher<M>>,
     wait_for_subscriber: Option<std::time::Duration>,
+    /// Whether a subscriber matched one of the keys when it was first published.
+    matched: bool,
 }
 
 impl<M: Message> Publishers<M> {
@@ -193,7 +203,22 @@ impl<M: Message> Publishers<M> {
             retention,
             by_key: HashMap::new(),
             wait_for_subscriber: None,
+            matched: false,
         }
+    }
+
+    /// Whether a subscriber ever matched one of the keys published: when it was first
+    /// published (with [`Publishers::waiting_for_subscriber`]) or now.
+    pub async fn ever_matched(&self) -> bool {
+        if self.matched {
+            return true;
+        }
+        for publisher in self.by_key.values() {
+            if publisher.is_matched().await {
+                return true;
+            }
+        }
+        false
     }
 
     /// Before the first put on a new key, wait up to `timeout` for a subscriber to match.
@@ -220,7 +245,9 @@ impl<M: Message> Publishers<M> {
             let publisher =
                 TypedPublisher::declare(&self.session, key.clone(), self.retention).await?;
             if let Some(timeout) = self.wait_for_subscriber {
-                if !publisher.wait_for_subscriber(timeout).await {
+                if publisher.wait_for_subscriber(timeout).await {
+                    self.matched = true;
+                } else {
                     tracing::warn!(key = %key, "no subscriber after {timeout:?}; publishing anyway");
                 }
             }

@@ -132,33 +132,41 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
     match command {
         Command::Variometer(flags) => {
             let config = VariometerConfig::try_from(&flags)?;
-            on_bus(flags.bus.to_config()?, async move |session| {
-                node::variometer::run(session, config, None, shutdown).await
-            })
+            on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::variometer::run(session, config, None, shutdown).await,
+            )
             .await
             .map(drop)
         }
         Command::Absolute(flags) => {
             let config = AbsoluteConfig::try_from(&flags)?;
-            on_bus(flags.bus.to_config()?, async move |session| {
-                node::absolute::run(session, config, None, shutdown).await
-            })
+            on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::absolute::run(session, config, None, shutdown).await,
+            )
             .await
             .map(drop)
         }
         Command::Calibrate(flags) => {
             let config = CalibrateConfig::try_from(&flags)?;
-            on_bus(flags.bus.to_config()?, async move |session| {
-                node::calibrate::run(session, config, None, shutdown).await
-            })
+            on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::calibrate::run(session, config, None, shutdown).await,
+            )
             .await
             .map(drop)
         }
         Command::Record(flags) => {
             let config = RecordConfig::try_from(&flags)?;
-            let report = on_bus(flags.bus.to_config()?, async move |session| {
-                node::record::run(session, config, None, shutdown).await
-            })
+            let report = on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::record::run(session, config, None, shutdown).await,
+            )
             .await?;
             println!(
                 "Recorded {} messages into {:?} ({} dropped, {} refused)",
@@ -168,9 +176,11 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Replay(flags) => {
             let config = ReplayConfig::try_from(&flags)?;
-            let published = on_bus(flags.bus.to_config()?, async move |session| {
-                node::replay::run(session, config, None, shutdown).await
-            })
+            let published = on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::replay::run(session, config, None, shutdown).await,
+            )
             .await?;
             tracing::info!(published, "replay done");
             println!("Replayed {published} messages");
@@ -178,7 +188,7 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         }
         Command::Router(flags) => {
             let RouterConfig(config) = RouterConfig::try_from(&flags)?;
-            on_bus(config, async move |session| {
+            on_bus(config, None, async move |session| {
                 node::router::run(session, None, shutdown).await
             })
             .await
@@ -234,13 +244,28 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
     }
 }
 
-/// Opens a session with `config`, runs a node on it, and closes the session whatever the
-/// node's outcome.
+/// The endpoints a node must reach, and how long it waits for them (`--connect-timeout`).
+type ConnectCheck = Option<(Vec<String>, std::time::Duration)>;
+
+fn connect_check(bus: &geomag_bus::BusArgs) -> ConnectCheck {
+    bus.connect_wait().map(|wait| (bus.connect.clone(), wait))
+}
+
+/// Opens a session with `config`, waits for its connect endpoints to answer (a node; a
+/// router keeps trying), runs a node on it, and closes the session whatever the node's
+/// outcome.
 async fn on_bus<T>(
     config: zenoh::Config,
+    connect: ConnectCheck,
     body: impl AsyncFnOnce(&zenoh::Session) -> Result<T>,
 ) -> Result<T> {
     let session = geomag_bus::open(config).await?;
+    if let Some((endpoints, wait)) = connect {
+        if let Err(e) = geomag_bus::wait_connected(&session, &endpoints, wait).await {
+            node::close(session).await;
+            return Err(e.into());
+        }
+    }
     let outcome = body(&session).await;
     node::close(session).await;
     outcome

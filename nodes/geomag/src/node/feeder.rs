@@ -111,6 +111,14 @@ pub async fn publish(
             }
         }
     }
+    let anything = published.batches + published.spots > 0;
+    if anything && !batches.ever_matched().await && !spots.ever_matched().await {
+        anyhow::bail!(
+            "no subscriber ever matched what was published ({} batches, {} spots): nothing was received (is a calibration node or a recorder on the bus, and do the endpoints meet?)",
+            published.batches,
+            published.spots
+        );
+    }
     Ok(published)
 }
 

@@ -402,7 +402,17 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     let port = free_port();
     let node = calibrate(port);
     wait_listening(port).await;
-    let (session, outputs) = collect(connected(port).await).await;
+    // The test's session listens too, so that the recorder connects to it directly and its
+    // subscription can be seen (peers do not route for each other).
+    let test_port = free_port();
+    let test_session = geomag_bus::open(
+        geomag_bus::BusArgs::peer(&[endpoint(test_port)], &[endpoint(port)])
+            .to_config()
+            .unwrap(),
+    )
+    .await
+    .unwrap();
+    let (session, outputs) = collect(test_session).await;
     let recording = dir.path().join("session.mcap");
     let recorder = Process::geomag(
         "record process",
@@ -415,10 +425,22 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
             recording.to_str().unwrap(),
             "-e",
             &endpoint(port),
+            "-e",
+            &endpoint(test_port),
             "--no-multicast-scouting",
         ],
     );
-    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    // Sources start once the recorder listens: a key only it subscribes to is matched.
+    let marker = session
+        .declare_publisher("geomag/SIM/marker/recorder")
+        .await
+        .unwrap();
+    bounded("the recorder's subscription", async {
+        while !marker.matching_status().await.unwrap().matching() {
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    })
+    .await;
     let source = |what: &str, args: &[&str]| {
         let mut all: Vec<&str> = args.to_vec();
         all.extend(["--station", "SIM", "--pace", "max", "-e"]);

@@ -268,6 +268,8 @@ pub struct RawPublishers {
     retention: Retention,
     by_key: HashMap<String, AdvancedPublisher<'static>>,
     wait_for_subscriber: Option<std::time::Duration>,
+    /// Whether a subscriber matched one of the keys when it was first published.
+    matched: bool,
 }
 
 impl RawPublishers {
@@ -278,7 +280,26 @@ impl RawPublishers {
             retention,
             by_key: HashMap::new(),
             wait_for_subscriber: None,
+            matched: false,
         }
+    }
+
+    /// Whether a subscriber ever matched one of the keys published: when it was first
+    /// published (with [`RawPublishers::waiting_for_subscriber`]) or now.
+    pub async fn ever_matched(&self) -> bool {
+        if self.matched {
+            return true;
+        }
+        for publisher in self.by_key.values() {
+            if publisher
+                .matching_status()
+                .await
+                .is_ok_and(|s| s.matching())
+            {
+                return true;
+            }
+        }
+        false
     }
 
     /// Before the first put on a new key, wait up to `timeout` for a subscriber to match: a
@@ -299,7 +320,9 @@ impl RawPublishers {
             let encoding = Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
             let publisher = declare_advanced(&self.session, key, encoding, self.retention).await?;
             if let Some(timeout) = self.wait_for_subscriber {
-                if !wait_for_matching(&publisher, timeout).await {
+                if wait_for_matching(&publisher, timeout).await {
+                    self.matched = true;
+                } else {
                     tracing::warn!(key, "no subscriber after {timeout:?}; publishing anyway");
                 }
             }

@@ -188,6 +188,11 @@ pub async fn run(
         }
         if !config.looped {
             bar.finish_and_clear();
+            if !publishers.ever_matched().await {
+                bail!(
+                    "no subscriber ever matched the {published} messages replayed: nothing was received (is a node or a recorder on the bus, and do the endpoints meet?)"
+                );
+            }
             return Ok(published);
         }
     }

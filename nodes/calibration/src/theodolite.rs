@@ -121,6 +121,22 @@ fn null(reading: impl Fn(f64) -> f64, start: f64) -> f64 {
     angle
 }
 
+/// Where the observer sets the circle (at the null, or off it with the residual technique)
+/// and the residual written down there.
+fn observe(
+    technique: Technique,
+    at_null: f64,
+    read: impl Fn(f64) -> f64,
+    noise: ReadingNoise,
+    normal: &mut dyn FnMut() -> f64,
+) -> (f64, f64) {
+    let (angle, residual) = match technique {
+        Technique::Null => (at_null, 0.0),
+        Technique::Residual { off_deg } => (at_null + off_deg, read(at_null + off_deg)),
+    };
+    (angle, residual + noise.residual_nt * normal())
+}
+
 /// One simulated reading starting at `start_ns`. `noise` draws one standard normal number per
 /// call (the caller's generator).
 pub fn reading(
@@ -159,20 +175,13 @@ pub fn reading(
             // The transited face looks half a turn from where its circle reads.
             let flip = if v_deg > 180.0 { 180.0 } else { 0.0 };
             let nominal = declination_of(b) + from_meridian - flip - t.circle_zero_deg;
-            let at_null = null(|a| fluxgate(t, &field, a, v_deg), nominal);
-            let a = match technique {
-                Technique::Null => at_null,
-                Technique::Residual { off_deg } => at_null + off_deg,
-            };
-            let residual = fluxgate(t, &field, a, v_deg) + noise.residual_nt * normal();
+            let read = |a| fluxgate(t, &field, a, v_deg);
+            let (a, residual_nt) = observe(technique, null(read, nominal), read, noise, normal);
             pointings.push(Pointing {
                 position,
                 t_ns: clock,
                 angle_deg: (a + angle_noise(normal)).rem_euclid(360.0),
-                residual_nt: match technique {
-                    Technique::Null => noise.residual_nt * normal(),
-                    Technique::Residual { .. } => residual,
-                },
+                residual_nt,
                 ordinates: Some((site.ordinates)(clock)),
             });
             clock += 30 * NANOS_PER_SECOND;
@@ -200,21 +209,14 @@ pub fn reading(
                 Position::NorthDown => 360.0 - i,
                 _ => 180.0 - i,
             };
-            let at_null = null(|v| fluxgate(t, &field, a, v), nominal);
-            let v = match technique {
-                Technique::Null => at_null,
-                Technique::Residual { off_deg } => at_null + off_deg,
-            };
-            let residual = fluxgate(t, &field, a, v) + noise.residual_nt * normal();
+            let read = |v| fluxgate(t, &field, a, v);
+            let (v, residual_nt) = observe(technique, null(read, nominal), read, noise, normal);
             let ordinates = (site.ordinates)(clock);
             pointings.push(Pointing {
                 position,
                 t_ns: clock,
                 angle_deg: (v + angle_noise(normal)).rem_euclid(360.0),
-                residual_nt: match technique {
-                    Technique::Null => noise.residual_nt * normal(),
-                    Technique::Residual { .. } => residual,
-                },
+                residual_nt,
                 ordinates: Some(ordinates),
             });
             scalar.push(ScalarReading {

@@ -210,3 +210,121 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
     );
     let _ = session.close().await;
 }
+
+/// `absolute --follow` on a spot CSV an AutoDIF appends to (killed and restarted with its
+/// state) and on a directory observers drop DI reading files into (one written in two goes):
+/// every spot published once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn followed_spots_and_readings_are_published_once() {
+    use geomag_messages::AbsoluteSpot;
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let session = listening(port).await;
+    let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
+    let received = tokio::spawn(async move {
+        let mut got: Vec<(i64, String)> = Vec::new();
+        bounded("12 spots", async {
+            while got.len() < 12 {
+                let r = spots.recv().await.unwrap();
+                let spot: AbsoluteSpot = codec::decode(&r.payload).unwrap();
+                got.push((spot.t_ns, spot.instrument));
+            }
+        })
+        .await;
+        // Anything more within a second is a duplicate.
+        let extra = tokio::time::timeout(Duration::from_secs(1), spots.recv()).await;
+        (got, extra.is_ok())
+    });
+
+    // The AutoDIF's CSV: 4 spots, a kill, 4 more (the last written in two halves).
+    let csv = dir.path().join("autodif.csv");
+    let state = dir.path().join("state");
+    let csv_arg = format!("csv:{}", csv.display());
+    let state_arg = state.to_str().unwrap().to_string();
+    let follower = || {
+        Process::geomag(
+            "spot follower",
+            "warn",
+            &[
+                "absolute",
+                "--source",
+                &csv_arg,
+                "--follow",
+                "--state",
+                &state_arg,
+                "-e",
+                &endpoint(port),
+                "--no-multicast-scouting",
+            ],
+        )
+    };
+    append(&csv, "time,x,y,z\n");
+    let line = |k: i64| {
+        format!(
+            "2026-07-01T00:{:02}:13Z,20170.5,590.25,44390.{k}\n",
+            30 * k / 60 + k
+        )
+    };
+    let mut process = follower();
+    for k in 0..4 {
+        append(&csv, &line(k));
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    process.kill().await;
+    let mut process = follower();
+    for k in 4..8 {
+        let l = line(k);
+        if k == 7 {
+            append(&csv, &l[..12]);
+            tokio::time::sleep(Duration::from_millis(1500)).await;
+            append(&csv, &l[12..]);
+        } else {
+            append(&csv, &l);
+        }
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+
+    // Observers' DI readings: a USGS file of 4 readings, written in two goes.
+    let readings = dir.path().join("readings");
+    std::fs::create_dir(&readings).unwrap();
+    let di_arg = format!("di:{}", readings.display());
+    let mut di = Process::geomag(
+        "reading follower",
+        "warn",
+        &[
+            "absolute",
+            "--source",
+            &di_arg,
+            "--follow",
+            "-e",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+    );
+    let fixture = std::fs::read_to_string(format!(
+        "{}/../../shared/data/usgs/residual/BOU20190702.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let file = readings.join("BOU20190702.json");
+    append(&file, &fixture[..fixture.len() / 2]);
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    append(&file, &fixture[fixture.len() / 2..]);
+
+    let (got, duplicate) = received.await.unwrap();
+    process.stop().await;
+    di.stop().await;
+    assert!(!duplicate, "a spot published twice");
+    let autodif: Vec<i64> = got
+        .iter()
+        .filter(|(_, i)| i == "autodif")
+        .map(|(t, _)| *t)
+        .collect();
+    let mut sorted = autodif.clone();
+    sorted.sort();
+    sorted.dedup();
+    assert_eq!(sorted.len(), 8, "{autodif:?}");
+    assert_eq!(got.iter().filter(|(_, i)| i == "di").count(), 4);
+    let _ = session.close().await;
+}

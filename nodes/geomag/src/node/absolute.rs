@@ -3,6 +3,7 @@
 //! from the station's variometer stream on the bus: it is published once the stream covers it.
 
 use super::feeder::{self, Pace, Published};
+use super::follow_spots::{self, FollowedSpots};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
@@ -41,6 +42,14 @@ pub struct AbsoluteFlags {
     /// Pier correction (nT) replacing the DI files' own.
     #[arg(long, value_name = "NT", allow_hyphen_values = true)]
     pub pier_correction: Option<f64>,
+    /// Follow: publish the spots a `csv:FILE` gains, or the readings a `di:DIR` gains, as they
+    /// are written, until stopped (a poll a second).
+    #[arg(long)]
+    pub follow: bool,
+    /// With `--follow`: keep the spots published in DIR/absolute.state, so that a restart
+    /// publishes none twice.
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
     /// realtime, max, or a speed factor.
     #[arg(long, default_value = "max")]
     pub pace: Pace,
@@ -65,6 +74,8 @@ pub struct AbsoluteConfig {
     pub variometer: Vec<PathBuf>,
     /// Replaces the DI files' pier corrections (nT).
     pub pier_correction_nt: Option<f64>,
+    /// Following the source as it grows (`--follow`), with its state directory.
+    pub follow: Option<(FollowedSpots, Option<PathBuf>)>,
     /// How fast spots are published.
     pub pace: Pace,
     /// Period of the status line (none: no status line).
@@ -88,7 +99,30 @@ impl TryFrom<&AbsoluteFlags> for AbsoluteConfig {
         if let Some(p) = flags.pier_correction.filter(|p| !p.is_finite()) {
             anyhow::bail!("--pier-correction {p}: not a finite number");
         }
+        let follow = match (&flags.source, flags.follow) {
+            (_, false) => {
+                if flags.state.is_some() {
+                    anyhow::bail!("--state goes with --follow");
+                }
+                None
+            }
+            (AbsoluteSource::Csv(path), true) => {
+                Some((FollowedSpots::Csv(path.clone()), flags.state.clone()))
+            }
+            (AbsoluteSource::Di(dir), true) if dir.is_dir() => Some((
+                FollowedSpots::Di {
+                    dir: dir.clone(),
+                    variometer: flags.variometer.clone(),
+                    pier_correction_nt: flags.pier_correction,
+                },
+                flags.state.clone(),
+            )),
+            (other, true) => anyhow::bail!(
+                "--follow reads a spot CSV that grows (csv:FILE) or a directory of DI readings (di:DIR), not {other:?}"
+            ),
+        };
         Ok(AbsoluteConfig {
+            follow,
             source: flags.source.clone(),
             station: flags.station.clone(),
             instrument,
@@ -111,6 +145,19 @@ pub async fn run(
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
+    if let Some((followed, state)) = &config.follow {
+        return follow_spots::run(
+            session,
+            followed.clone(),
+            &config.station,
+            &config.instrument,
+            state.as_deref(),
+            config.retention,
+            ready,
+            shutdown,
+        )
+        .await;
+    }
     let spots = match &config.source {
         AbsoluteSource::Sim(seed) => {
             let live = config.pace.is_live();

@@ -12,6 +12,7 @@ pub mod absolute;
 pub mod calibrate;
 pub mod feeder;
 pub mod follow;
+pub mod follow_spots;
 pub mod gaps;
 pub mod record;
 pub mod replay;

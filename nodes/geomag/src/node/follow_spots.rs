@@ -1,0 +1,246 @@
+//! `geomag absolute --follow`: a spot CSV an AutoDIF appends to, or a directory observers add
+//! DI reading files to, published as they grow.
+//!
+//! Every poll (1 s) reads the CSV's complete lines, or the reading files that are new or have
+//! changed, and publishes the spots not published yet. A reading whose pointings the
+//! `--variometer` record does not cover yet is tried again a minute later (the record is read
+//! again then). With `--state DIR` the instants published are kept in
+//! `DIR/absolute.state`, and a restart publishes none twice.
+
+use super::feeder::Published;
+use super::{signal, Ready};
+use crate::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
+use crate::sources;
+use anyhow::{anyhow, Context, Result};
+use geomag_bus::{Publishers, Retention};
+use geomag_formats::csv::read_spots;
+use geomag_messages::AbsoluteSpot;
+use std::collections::{BTreeMap, BTreeSet};
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime};
+
+/// How often the file or directory is looked at.
+pub const POLL: Duration = Duration::from_secs(1);
+
+/// How often readings the record does not cover yet are tried again.
+pub const RETRY: Duration = Duration::from_secs(60);
+
+/// The name of the state file in `--state DIR`.
+pub const STATE_FILE: &str = "absolute.state";
+
+/// What is followed.
+#[derive(Debug, Clone)]
+pub enum FollowedSpots {
+    /// A spot CSV.
+    Csv(PathBuf),
+    /// A directory of DI reading files, reduced with these variometer inputs.
+    Di {
+        /// The directory.
+        dir: PathBuf,
+        /// The variometer record (files, directories, globs), read again at each poll that
+        /// has a reading to evaluate.
+        variometer: Vec<PathBuf>,
+        /// Replaces the files' pier corrections (nT).
+        pier_correction_nt: Option<f64>,
+    },
+}
+
+/// The spots published so far, by (instant, instrument).
+#[derive(Debug, Default)]
+struct PublishedSpots {
+    keys: BTreeSet<(i64, String)>,
+}
+
+impl PublishedSpots {
+    fn read(dir: &Path) -> Result<PublishedSpots> {
+        let path = dir.join(STATE_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(PublishedSpots::default())
+            }
+            Err(e) => return Err(anyhow!(e).context(format!("cannot read {}", path.display()))),
+        };
+        let mut keys = BTreeSet::new();
+        for (k, line) in text.lines().enumerate() {
+            if line.starts_with('#') || line.trim().is_empty() {
+                continue;
+            }
+            let (t, instrument) = line.split_once(' ').ok_or_else(|| {
+                anyhow!(
+                    "{}:{}: expected `NANOSECONDS INSTRUMENT`",
+                    path.display(),
+                    k + 1
+                )
+            })?;
+            let t: i64 = t.parse().with_context(|| {
+                format!("{}:{}: not a number of nanoseconds", path.display(), k + 1)
+            })?;
+            keys.insert((t, instrument.to_string()));
+        }
+        Ok(PublishedSpots { keys })
+    }
+
+    fn write(&self, dir: &Path) -> Result<()> {
+        let mut text = String::from("# the spots published: instant (ns) and instrument\n");
+        for (t, instrument) in &self.keys {
+            text.push_str(&format!("{t} {instrument}\n"));
+        }
+        let temporary = dir.join(format!("{STATE_FILE}.tmp"));
+        std::fs::write(&temporary, text)
+            .with_context(|| format!("cannot write {}", temporary.display()))?;
+        let path = dir.join(STATE_FILE);
+        std::fs::rename(&temporary, &path)
+            .with_context(|| format!("cannot write {}", path.display()))
+    }
+}
+
+/// A spot CSV's spots, from its complete lines (a line being written waits).
+fn csv_spots(path: &Path, station: &str, instrument: &str) -> Result<Vec<AbsoluteSpot>> {
+    let text = match sources::read_text(path) {
+        Ok(text) => text,
+        Err(_) if !path.exists() => return Ok(Vec::new()),
+        Err(e) => return Err(e),
+    };
+    let complete = &text[..text.rfind('\n').map_or(0, |k| k + 1)];
+    if complete.trim().is_empty() {
+        return Ok(Vec::new());
+    }
+    let parsed = read_spots(complete, station, instrument).map_err(|e| anyhow!(e.in_file(path)))?;
+    for row in &parsed.skipped {
+        tracing::debug!(file = %path.display(), line = row.line, "{}", row.describe());
+    }
+    Ok(parsed.records)
+}
+
+/// The reading files of a directory with their size and modification time.
+fn reading_files(dir: &Path) -> Result<BTreeMap<PathBuf, (u64, Option<SystemTime>)>> {
+    let mut files = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
+        let path = entry?.path();
+        let wanted = path
+            .extension()
+            .and_then(|x| x.to_str())
+            .is_some_and(|x| DI_EXTENSIONS.iter().any(|e| x.eq_ignore_ascii_case(e)));
+        if wanted && path.is_file() {
+            let meta = path.metadata()?;
+            files.insert(path, (meta.len(), meta.modified().ok()));
+        }
+    }
+    Ok(files)
+}
+
+/// Whether a reading may yet be evaluated: it lacks ordinates the record may come to cover.
+fn waits_for_the_record(e: &Evaluated) -> bool {
+    e.outcome.is_err()
+        && e.reading
+            .as_ref()
+            .is_some_and(|r| r.pointings.iter().any(|p| p.ordinates.is_none()))
+}
+
+/// Follows the CSV or the directory and publishes what it gains until `shutdown` completes.
+///
+/// # Errors
+/// The directory cannot be read, the state cannot be read or written, or a put fails.
+#[allow(clippy::too_many_arguments)]
+pub async fn run(
+    session: &zenoh::Session,
+    followed: FollowedSpots,
+    station: &str,
+    instrument: &str,
+    state: Option<&Path>,
+    retention: Retention,
+    ready: Ready,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Published> {
+    if let Some(dir) = state {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut done = match state {
+        Some(dir) => PublishedSpots::read(dir)?,
+        None => PublishedSpots::default(),
+    };
+    let mut publishers: Publishers<AbsoluteSpot> = Publishers::new(session, retention);
+    let mut published = Published::default();
+    // DI files as last seen, and those whose readings wait for the record.
+    let mut seen: BTreeMap<PathBuf, (u64, Option<SystemTime>)> = BTreeMap::new();
+    let mut waiting: BTreeSet<PathBuf> = BTreeSet::new();
+    let mut retried = tokio::time::Instant::now();
+    let mut interval = tokio::time::interval(POLL);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    tokio::pin!(shutdown);
+    signal(ready);
+    loop {
+        tokio::select! {
+            _ = interval.tick() => {}
+            _ = &mut shutdown => break,
+        }
+        let spots: Vec<AbsoluteSpot> = match &followed {
+            FollowedSpots::Csv(path) => csv_spots(path, station, instrument)?,
+            FollowedSpots::Di {
+                dir,
+                variometer,
+                pier_correction_nt,
+            } => {
+                let files = reading_files(dir)?;
+                // Readings waiting for the record are tried again once a minute (the record
+                // is read again for them).
+                let retry = retried.elapsed() >= RETRY;
+                if retry {
+                    retried = tokio::time::Instant::now();
+                }
+                let changed: Vec<PathBuf> = files
+                    .iter()
+                    .filter(|(p, m)| seen.get(*p) != Some(m) || (retry && waiting.contains(*p)))
+                    .map(|(p, _)| p.clone())
+                    .collect();
+                seen = files;
+                if changed.is_empty() {
+                    continue;
+                }
+                let records = Records::load(variometer, &[], Some(station))?;
+                let reductions = records.reductions(*pier_correction_nt, Some(station));
+                let mut spots = Vec::new();
+                for path in changed {
+                    let evaluated = match evaluate_files(std::slice::from_ref(&path), &reductions) {
+                        Ok(e) => e,
+                        Err(e) => {
+                            // A file being written may not parse yet: tried again when it changes.
+                            tracing::warn!("{e:#}");
+                            continue;
+                        }
+                    };
+                    if evaluated.iter().any(waits_for_the_record) {
+                        waiting.insert(path.clone());
+                    } else {
+                        waiting.remove(&path);
+                    }
+                    for e in &evaluated {
+                        if let Some(why) = e.error().filter(|_| !waits_for_the_record(e)) {
+                            tracing::warn!("{why}");
+                        }
+                    }
+                    spots.extend(evaluated.iter().filter_map(|e| e.spot(instrument)));
+                }
+                spots
+            }
+        };
+        let spots: Vec<AbsoluteSpot> = spots
+            .into_iter()
+            .filter(|s| !done.keys.contains(&(s.t_ns, s.instrument.clone())))
+            .collect();
+        if spots.is_empty() {
+            continue;
+        }
+        for spot in &spots {
+            publishers.put(spot).await?;
+            published.spots += 1;
+            done.keys.insert((spot.t_ns, spot.instrument.clone()));
+        }
+        if let Some(dir) = state {
+            done.write(dir)?;
+        }
+    }
+    Ok(published)
+}

@@ -265,14 +265,14 @@ async fn followed_spots_and_readings_are_published_once() {
             30 * k / 60 + k
         )
     };
-    let mut process = follower();
+    let process = follower();
     for k in 0..4 {
         append(&csv, &line(k));
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
     tokio::time::sleep(Duration::from_millis(1500)).await;
     process.kill().await;
-    let mut process = follower();
+    let process = follower();
     for k in 4..8 {
         let l = line(k);
         if k == 7 {
@@ -289,7 +289,7 @@ async fn followed_spots_and_readings_are_published_once() {
     let readings = dir.path().join("readings");
     std::fs::create_dir(&readings).unwrap();
     let di_arg = format!("di:{}", readings.display());
-    let mut di = Process::geomag(
+    let di = Process::geomag(
         "reading follower",
         "warn",
         &[

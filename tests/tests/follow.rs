@@ -328,3 +328,78 @@ async fn followed_spots_and_readings_are_published_once() {
     assert_eq!(got.iter().filter(|(_, i)| i == "di").count(), 4);
     let _ = session.close().await;
 }
+
+/// A variometer CSV followed as its logger writes it: a half line completed later, a kill and
+/// a restart from the state; every sample once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_followed_csv_is_published_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("vario.csv");
+    let state = dir.path().join("state");
+    let port = free_port();
+    let session = listening(port).await;
+    let batches = probe(&session, &["geomag/CSV/variometer/*"]).await;
+    let t0 = parse_iso("2026-07-01T00:00:00Z").unwrap();
+    let received = tokio::spawn(async move {
+        let mut times = Vec::new();
+        bounded("60 samples", async {
+            while times.len() < 60 {
+                let r = batches.recv().await.unwrap();
+                let batch: VariometerBatch = codec::decode(&r.payload).unwrap();
+                times.extend(batch.samples.iter().map(|s| s.t_ns));
+            }
+        })
+        .await;
+        times
+    });
+    let source = format!("csv:{}", file.display());
+    let state_arg = state.to_str().unwrap().to_string();
+    let follower = || {
+        Process::geomag(
+            "csv follower",
+            "warn",
+            &[
+                "variometer",
+                "--source",
+                &source,
+                "--follow",
+                "--state",
+                &state_arg,
+                "--station",
+                "CSV",
+                "-e",
+                &endpoint(port),
+                "--no-multicast-scouting",
+            ],
+        )
+    };
+    append(&file, "time,u,v,w\n");
+    let mut process = follower();
+    for k in 0..60i64 {
+        let line = format!(
+            "{},{},{},{}\n",
+            geomag_messages::time::format_iso(t0 + k * NANOS_PER_SECOND),
+            k,
+            -k,
+            2 * k
+        );
+        if k == 20 {
+            append(&file, &line[..10]);
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            append(&file, &line[10..]);
+        } else {
+            append(&file, &line);
+        }
+        if k == 35 {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            process.kill().await;
+            process = follower();
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let times = received.await.unwrap();
+    process.stop().await;
+    let want: Vec<i64> = (0..60).map(|k| t0 + k * NANOS_PER_SECOND).collect();
+    assert_eq!(times, want, "every sample once, in order");
+    let _ = session.close().await;
+}

@@ -227,6 +227,59 @@ pub struct Parsed<T> {
     pub skipped: Vec<SkippedRow>,
 }
 
+/// A growing variometer CSV read as its logger writes it: each call takes the bytes appended
+/// since the last one and returns the samples of the lines they complete (a partial last line
+/// waits). A complete line that does not parse is returned as an error beside the samples.
+#[derive(Debug, Default)]
+pub struct VariometerTail {
+    partial: Vec<u8>,
+    /// The header line, once read.
+    header: Option<String>,
+}
+
+impl VariometerTail {
+    /// A tail at the start of a file.
+    pub fn new() -> VariometerTail {
+        VariometerTail::default()
+    }
+
+    /// Takes appended bytes; the samples of the lines completed, and the errors of those that
+    /// did not parse.
+    ///
+    /// # Errors
+    /// The header lacks a column the samples need.
+    pub fn push(
+        &mut self,
+        appended: &[u8],
+    ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
+        self.partial.extend_from_slice(appended);
+        let Some(end) = self.partial.iter().rposition(|b| *b == b'\n') else {
+            return Ok((Vec::new(), Vec::new()));
+        };
+        let complete: Vec<u8> = self.partial.drain(..=end).collect();
+        let text = crate::text::decode(&complete).text;
+        let mut samples = Vec::new();
+        let mut errors = Vec::new();
+        for line in text.lines() {
+            let trimmed = line.trim();
+            if trimmed.is_empty() || trimmed.starts_with('#') {
+                continue;
+            }
+            let Some(header) = &self.header else {
+                // The header alone must name the columns.
+                read_variometer(&format!("{line}\n"))?;
+                self.header = Some(line.to_string());
+                continue;
+            };
+            match read_variometer(&format!("{header}\n{line}\n")) {
+                Ok(parsed) => samples.extend(parsed.records),
+                Err(e) => errors.push(e),
+            }
+        }
+        Ok((samples, errors))
+    }
+}
+
 /// Reads a variometer CSV.
 ///
 /// # Errors
@@ -598,6 +651,21 @@ fn write_spot_rows(spots: &[AbsoluteSpot], with_instrument: bool) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_variometer_tail_takes_complete_lines() {
+        let mut tail = VariometerTail::new();
+        let (s, e) = tail
+            .push(b"# logger\ntime,u,v,w\n2026-07-01T00:00:00Z,1,2,3\n2026-07-01T00:00:01Z,4,")
+            .unwrap();
+        assert_eq!((s.len(), e.len()), (1, 0));
+        assert_eq!(s[0].uvw, [1.0, 2.0, 3.0]);
+        let (s, e) = tail.push(b"5,6\n2026-07-01T00:00:02Z,x,5,6\n").unwrap();
+        assert_eq!(s.len(), 1);
+        assert_eq!(s[0].uvw, [4.0, 5.0, 6.0]);
+        assert_eq!(e.len(), 1, "the bad line is an error, the file goes on");
+        assert!(VariometerTail::new().push(b"when,a,b\n").is_err());
+    }
 
     #[test]
     fn reads_what_spreadsheets_write() {

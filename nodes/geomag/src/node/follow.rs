@@ -1,7 +1,7 @@
-//! `geomag variometer --follow`: a logger's growing IAGA-2002 file (or its directory of daily
-//! files) published as it is written.
+//! `geomag variometer --follow`: a logger's growing IAGA-2002 or CSV file (or its directory of
+//! daily files) published as it is written.
 //!
-//! Every poll reads what was appended since the last one ([`Tail`]: complete lines only) and
+//! Every poll reads what was appended since the last one (complete lines only) and
 //! publishes it as one batch, so a line reaches the bus within a poll period. A file that
 //! shrinks or is replaced (another inode) is read again from its start, its samples already
 //! published skipped by time. In a directory the next UTC day's file takes over once it
@@ -12,7 +12,9 @@ use super::feeder::Published;
 use super::{signal, Ready};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_bus::{Publishers, Retention};
+use geomag_formats::csv::VariometerTail;
 use geomag_formats::iaga2002::Tail;
+use geomag_formats::FormatError;
 use geomag_messages::keys::validate_id;
 use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{VariometerBatch, VariometerSample};
@@ -159,23 +161,67 @@ fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
     std::fs::rename(&temporary, &path).with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// The format of the lines followed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LineFormat {
+    /// IAGA-2002.
+    Iaga2002,
+    /// Variometer CSV.
+    Csv,
+}
+
+/// A file's lines read as they are completed, in its format.
+enum LineTail {
+    Iaga2002(Tail),
+    Csv(VariometerTail),
+}
+
+impl LineTail {
+    fn new(format: LineFormat) -> LineTail {
+        match format {
+            LineFormat::Iaga2002 => LineTail::Iaga2002(Tail::new()),
+            LineFormat::Csv => LineTail::Csv(VariometerTail::new()),
+        }
+    }
+
+    fn push(
+        &mut self,
+        bytes: &[u8],
+    ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
+        match self {
+            LineTail::Iaga2002(t) => t.push(bytes),
+            LineTail::Csv(t) => t.push(bytes),
+        }
+    }
+
+    /// The station the file names (IAGA-2002's header).
+    fn station(&self) -> Option<&str> {
+        match self {
+            LineTail::Iaga2002(t) => t.station(),
+            LineTail::Csv(_) => None,
+        }
+    }
+}
+
 /// The file being read: where, how far, and what identifies it.
 struct Reading {
     path: PathBuf,
     day: Option<String>,
     offset: u64,
     identity: Option<(u64, u64)>,
-    tail: Tail,
+    format: LineFormat,
+    tail: LineTail,
 }
 
 impl Reading {
-    fn new(path: PathBuf, day: Option<String>) -> Reading {
+    fn new(path: PathBuf, day: Option<String>, format: LineFormat) -> Reading {
         Reading {
             path,
             day,
             offset: 0,
             identity: None,
-            tail: Tail::new(),
+            format,
+            tail: LineTail::new(format),
         }
     }
 
@@ -194,7 +240,7 @@ impl Reading {
         if meta.len() < self.offset || self.identity.is_some_and(|i| Some(i) != identity) {
             tracing::info!(file = %self.path.display(), "the file was truncated or replaced: read again from its start");
             self.offset = 0;
-            self.tail = Tail::new();
+            self.tail = LineTail::new(self.format);
         }
         self.identity = identity;
         file.seek(SeekFrom::Start(self.offset))?;
@@ -225,6 +271,7 @@ fn identity(_: &std::fs::Metadata) -> Option<(u64, u64)> {
 pub async fn run(
     session: &zenoh::Session,
     followed: Followed,
+    format: LineFormat,
     station: Option<&str>,
     sensor: &str,
     state: Option<&Path>,
@@ -240,7 +287,7 @@ pub async fn run(
         None => None,
     };
     let mut reading = match &followed {
-        Followed::File(path) => Reading::new(path.clone(), None),
+        Followed::File(path) => Reading::new(path.clone(), None, format),
         Followed::Daily(dir, pattern) => {
             let days = Followed::days(dir, pattern)?;
             // Resume in the file of the last day published, else start at the newest.
@@ -257,7 +304,7 @@ pub async fn run(
                     pattern.0
                 )
             })?;
-            Reading::new(path, Some(day))
+            Reading::new(path, Some(day), format)
         }
     };
     let mut publishers: Publishers<VariometerBatch> = Publishers::new(session, retention);
@@ -310,7 +357,7 @@ pub async fn run(
                 .find(|(d, _)| reading.day.as_ref().is_some_and(|current| d > current));
             if let Some((day, path)) = next {
                 tracing::info!(file = %path.display(), "the next day's file");
-                reading = Reading::new(path, Some(day));
+                reading = Reading::new(path, Some(day), format);
             }
         }
     }

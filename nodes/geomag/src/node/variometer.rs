@@ -1,7 +1,7 @@
 //! `geomag variometer`: publishes variometer samples from the simulator or a file.
 
 use super::feeder::{self, Pace, Published};
-use super::follow::{self, DailyPattern, Followed};
+use super::follow::{self, DailyPattern, Followed, LineFormat};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
@@ -18,7 +18,7 @@ use std::time::Duration;
 /// Flags of `geomag variometer`.
 #[derive(Debug, Clone, Args)]
 pub struct VariometerFlags {
-    /// sim, sim:SEED, iaga2002:FILE, iaga2002:DIR (with --follow) or csv:FILE.
+    /// sim, sim:SEED, iaga2002:FILE or csv:FILE (a directory of daily files with --follow).
     #[arg(long, default_value = "sim")]
     pub source: VariometerSource,
     /// Station id (default: the IAGA Code of the file, else SIM for the simulator, else XXX).
@@ -33,8 +33,9 @@ pub struct VariometerFlags {
     /// Samples per message.
     #[arg(long, default_value_t = 60)]
     pub batch: usize,
-    /// Follow a logger: publish what an `iaga2002:FILE` (or a directory of daily files,
-    /// `iaga2002:DIR`) gains as it is written, until stopped; a batch per poll (200 ms).
+    /// Follow a logger: publish what an `iaga2002:FILE` or `csv:FILE` (or a directory of daily
+    /// files, `iaga2002:DIR`, `csv:DIR`) gains as it is written, until stopped; a batch per
+    /// poll (200 ms).
     #[arg(long)]
     pub follow: bool,
     /// With `--follow` on a directory: the daily file names, `%Y %m %d` and `{code}` fields,
@@ -66,8 +67,9 @@ pub struct VariometerConfig {
     pub pace: Pace,
     /// Samples per message (at least 1).
     pub batch: usize,
-    /// Following a logger's file(s) (`--follow`), with its state directory.
-    pub follow: Option<(Followed, Option<PathBuf>)>,
+    /// Following a logger's file(s) (`--follow`): what, in which format, with its state
+    /// directory.
+    pub follow: Option<(Followed, LineFormat, Option<PathBuf>)>,
     /// Period of the status line (none: no status line).
     pub status_every: Option<Duration>,
     /// What the publishers keep for subscribers that recover.
@@ -87,18 +89,23 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
                 }
                 None
             }
-            (VariometerSource::Iaga2002(path), true) if path.is_dir() => Some((
-                Followed::Daily(path.clone(), flags.pattern.clone().unwrap_or_default()),
-                flags.state.clone(),
-            )),
-            (VariometerSource::Iaga2002(path), true) => {
-                if flags.pattern.is_some() {
-                    bail!("--pattern names the daily files of a directory: give iaga2002:DIR");
-                }
-                Some((Followed::File(path.clone()), flags.state.clone()))
+            (VariometerSource::Iaga2002(path) | VariometerSource::Csv(path), true) => {
+                let format = match flags.source {
+                    VariometerSource::Csv(_) => LineFormat::Csv,
+                    _ => LineFormat::Iaga2002,
+                };
+                let followed = if path.is_dir() {
+                    Followed::Daily(path.clone(), flags.pattern.clone().unwrap_or_default())
+                } else {
+                    if flags.pattern.is_some() {
+                        bail!("--pattern names the daily files of a directory: give a directory");
+                    }
+                    Followed::File(path.clone())
+                };
+                Some((followed, format, flags.state.clone()))
             }
             (other, true) => bail!(
-                "--follow reads a logger's IAGA-2002 file or directory (iaga2002:FILE|DIR), not {other:?}"
+                "--follow reads a logger's file or directory (iaga2002:FILE|DIR, csv:FILE|DIR), not {other:?}"
             ),
         };
         Ok(VariometerConfig {
@@ -124,10 +131,11 @@ pub async fn run(
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    if let Some((followed, state)) = &config.follow {
+    if let Some((followed, format, state)) = &config.follow {
         return follow::run(
             session,
             followed.clone(),
+            *format,
             config.station.as_deref(),
             &config.sensor,
             state.as_deref(),

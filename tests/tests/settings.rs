@@ -495,3 +495,55 @@ fn unknown_keys_and_refused_values_name_line_and_column() {
     let err = expand_with("[calibrate\n", &["geomag", "calibrate"]).unwrap_err();
     assert!(err.contains("line 1"), "{err}");
 }
+
+/// The observatory's systemd units (deploy/observatory/) start commands that parse, with the
+/// flags they name, and validate into node configurations.
+#[test]
+fn the_observatory_units_start_valid_commands() {
+    let dir = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/observatory"
+    ));
+    let mut units = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let station = text
+            .lines()
+            .find_map(|l| l.strip_prefix("Environment=STATION="))
+            .unwrap_or("XXX");
+        let exec = text
+            .lines()
+            .find_map(|l| l.strip_prefix("ExecStart=/usr/local/bin/geomag "))
+            .unwrap_or_else(|| panic!("{}: no ExecStart of geomag", path.display()));
+        let words: Vec<String> = exec
+            .replace("${STATION}", station)
+            .split_whitespace()
+            .map(|w| w.trim_matches('\'').to_string())
+            .collect();
+        let mut args = vec![OsString::from("geomag")];
+        args.extend(words.iter().map(OsString::from));
+        let cli = cli::parse(args).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+        match cli.command {
+            Command::Variometer(flags) => {
+                let config = geomag::node::variometer::VariometerConfig::try_from(&flags);
+                // The logger's directory does not exist here: a file is followed then.
+                assert!(config.is_ok(), "{}: {:?}", path.display(), config.err());
+                assert!(flags.follow);
+            }
+            Command::Absolute(flags) => {
+                assert!(flags.follow, "{}", path.display());
+                assert!(flags.state.is_some());
+            }
+            Command::Calibrate(flags) => {
+                let config = CalibrateConfig::try_from(&flags).unwrap();
+                assert_eq!(config.calibrator.lateness_of("di"), 7 * 86_400_000_000_000);
+                assert!(config.state_dir.is_some());
+            }
+            Command::Record(_) | Command::Router(_) => {}
+            other => panic!("{}: unexpected command {other:?}", path.display()),
+        }
+        units += 1;
+    }
+    assert_eq!(units, 6);
+}

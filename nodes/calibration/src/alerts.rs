@@ -199,6 +199,41 @@ pub fn record_gap(
     }
 }
 
+/// The `gap` alert of a node restarted from its state whose first sample since is later than
+/// the next one it expected: the span `[last + interval, first)` never reached it (it was no
+/// longer in the publishers' caches).
+pub fn restart_gap(
+    station: &str,
+    sensor: &str,
+    stream: &str,
+    last_ns: i64,
+    first_ns: i64,
+    interval_ns: i64,
+) -> Alert {
+    let start = last_ns + interval_ns;
+    let missing = ((first_ns - start) as f64 / interval_ns as f64).round();
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: Some("calibrate".to_string()),
+        stream: Some(stream.to_string()),
+        t_ns: first_ns,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: missing,
+        span_ns: Some([start, first_ns]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "{stream}: restarted from its state at {}, the node received {} next: data from {} to {} ({missing} samples) never reached it (no longer in the publishers' caches)",
+            Iso(last_ns),
+            Iso(first_ns),
+            Iso(start),
+            Iso(first_ns)
+        ),
+    }
+}
+
 const COMPONENTS: [&str; 3] = ["X", "Y", "Z"];
 
 /// The alert that tells an operator about a finding of the monitor, at event time `t_ns`.

@@ -236,6 +236,10 @@ struct SensorState {
     absolute_silent_since_ns: Option<i64>,
     /// A restored node skips batches up to here: its state already holds them.
     repeats_until_ns: Option<i64>,
+    /// A restored node's last sample, until its first new one: a hole between them is a
+    /// `gap` (not saved: set by [`Calibrator::restore`]).
+    #[serde(skip)]
+    resumed_after_ns: Option<i64>,
     /// The full matrix in use is known wrong or stale (a scale or orientation alert, a
     /// window restart): a worse-determined full fit may replace it.
     protection_lifted: bool,
@@ -372,6 +376,7 @@ impl Calibrator {
             station.repeats_until_by_instrument = station.newest_by_instrument.clone();
             for sensor in station.sensors.values_mut() {
                 sensor.repeats_until_ns = sensor.event_time_ns;
+                sensor.resumed_after_ns = sensor.event_time_ns;
             }
         }
         Ok(Calibrator {
@@ -549,8 +554,26 @@ impl Calibrator {
                     sensor.recent_steps.pop_front();
                 }
             }
+            // The first sample after a restart: what lies between it and the state's last one
+            // never arrived. Said once, as exactly that span.
+            let mut hole_reported = false;
+            if let Some(last) = sensor.resumed_after_ns.take() {
+                let interval = nominal_interval_ns(sensor);
+                if interval > 0 && sample.t_ns - last > interval + interval / 2 {
+                    self.stats.alerts += 1;
+                    hole_reported = true;
+                    out.push(Output::Alert(alerts::restart_gap(
+                        &batch.station,
+                        &batch.sensor,
+                        &stream,
+                        last,
+                        sample.t_ns,
+                        interval,
+                    )));
+                }
+            }
             if sample.uvw.iter().all(|x| x.is_finite()) {
-                if let Some(since) = sensor.last_complete_ns {
+                if let Some(since) = sensor.last_complete_ns.filter(|_| !hole_reported) {
                     if sample.t_ns - since > settings.gap_alert_ns {
                         self.stats.alerts += 1;
                         out.push(Output::Alert(alerts::record_gap(

@@ -335,7 +335,7 @@ fn the_demo_runs_on_di_readings() {
 /// the same matrices.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
-    use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
+    use crate::util::{bounded, endpoint, free_port, probe, wait_listening, Process};
     use geomag_formats::csv::write_spots;
     use geomag_messages::time::NANOS_PER_DAY;
     use geomag_messages::{
@@ -375,80 +375,72 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     std::fs::write(&di_file, write_usgs(&[usgs])).unwrap();
     let last_t = samples.last().unwrap().t_ns;
 
-    let calibrate = |port: u16| {
+    // Every process meets at one router, which knows every subscription.
+    let port = free_port();
+    let router = Process::geomag(
+        "router",
+        LOG,
+        &["router", "-l", &endpoint(port), "--no-multicast-scouting"],
+    );
+    wait_listening(port).await;
+    let at_router = |args: &[&str]| {
+        let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        all.extend([
+            "-e".to_string(),
+            endpoint(port),
+            "--no-multicast-scouting".to_string(),
+        ]);
+        all
+    };
+    let calibrate = || {
         Process::geomag(
             "calibrate process",
             LOG,
-            &[
+            &at_router(&[
                 "calibrate",
                 "--overflow",
                 "block",
                 "--lateness-for",
                 "di=84h",
-                "-l",
-                &endpoint(port),
-                "--no-multicast-scouting",
-            ],
+            ]),
         )
     };
-    let collect = |session: zenoh::Session| async move {
-        let probe = probe(
-            &session,
-            &["geomag/SIM/calibration/*/*", "geomag/SIM/corrected/*"],
-        )
-        .await;
-        (session, probe)
-    };
-    let port = free_port();
-    let node = calibrate(port);
-    wait_listening(port).await;
-    // The test's session listens too, so that the recorder connects to it directly and its
-    // subscription can be seen (peers do not route for each other).
-    let test_port = free_port();
-    let test_session = geomag_bus::open(
-        geomag_bus::BusArgs::peer(&[endpoint(test_port)], &[endpoint(port)])
-            .to_config()
-            .unwrap(),
+    // A client of the router, as a node of a site is: its liveliness queries see the
+    // router's subscribers.
+    let session = geomag_bus::open(
+        geomag_bus::BusArgs {
+            mode: Some("client".into()),
+            connect: vec![endpoint(port)],
+            no_multicast_scouting: true,
+            ..geomag_bus::BusArgs::default()
+        }
+        .to_config()
+        .unwrap(),
     )
     .await
     .unwrap();
-    let (session, outputs) = collect(test_session).await;
+    let outputs = || {
+        probe(
+            &session,
+            &["geomag/SIM/calibration/*/*", "geomag/SIM/corrected/*"],
+        )
+    };
+    let node = calibrate();
     let recording = dir.path().join("session.mcap");
     let recorder = Process::geomag(
         "record process",
         LOG,
-        &[
+        &at_router(&[
             "record",
             "--overflow",
             "block",
             "--out",
             recording.to_str().unwrap(),
-            "-e",
-            &endpoint(port),
-            "-e",
-            &endpoint(test_port),
-            "--no-multicast-scouting",
-        ],
+        ]),
     );
-    // Sources start once the recorder listens: a key only it subscribes to is matched.
-    let marker = session
-        .declare_publisher("geomag/SIM/marker/recorder")
-        .await
-        .unwrap();
-    bounded("the recorder's subscription", async {
-        while !marker.matching_status().await.unwrap().matching() {
-            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-        }
-    })
-    .await;
-    let source = |what: &str, args: &[&str]| {
-        let mut all: Vec<&str> = args.to_vec();
-        all.extend(["--station", "SIM", "--pace", "max", "-e"]);
-        let e = endpoint(port);
-        let mut all: Vec<String> = all.iter().map(|s| s.to_string()).collect();
-        all.extend([e, "--no-multicast-scouting".to_string()]);
-        Process::geomag(what, LOG, &all)
-    };
+    // Sources start once the node and the recorder subscribe (their subscribers' liveliness
+    // tokens at the router): what is published before would reach neither.
+    subscribed(&session, true).await;
     let wait_for_end = |outputs: geomag_bus::Inbox| async move {
         let mut matrices: Vec<CalibrationMatrix> = Vec::new();
         let mut di_status = None;
@@ -474,7 +466,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         (matrices, di_status)
     };
     // Drained while the sources publish: the probe's queue is bounded.
-    let live = tokio::spawn(wait_for_end(outputs));
+    let live = tokio::spawn(wait_for_end(outputs().await));
     let spots_arg = format!("csv:{}", spots.display());
     let first_arg = format!("csv:{}", first.display());
     let second_arg = format!("csv:{}", second.display());
@@ -500,7 +492,9 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
             vec!["variometer", "--source", &second_arg, "--sensor", "LEMI025"],
         ),
     ] {
-        let mut p = source(what, &args);
+        let mut all = args.clone();
+        all.extend(["--station", "SIM", "--pace", "max"]);
+        let mut p = Process::geomag(what, LOG, &at_router(&all));
         assert!(p.wait().await.success(), "{what}");
     }
     let (live, di_status) = live.await.unwrap();
@@ -509,13 +503,12 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         Some(BaselineStatus::Used),
         "the reading typed in is fitted"
     );
-    // The recorder drains what is in flight, then every input sample must be in the file.
+    // The recorder drains what is in flight, then every input must be in the file.
     tokio::time::sleep(std::time::Duration::from_secs(1)).await;
     recorder.stop().await;
     node.stop().await;
-    let _ = session.close().await;
-    let recorded_samples: usize = geomag::recording::read(&recording)
-        .unwrap()
+    let recorded = geomag::recording::read(&recording).unwrap();
+    let recorded_samples: usize = recorded
         .iter()
         .filter(|m| m.key.contains("/variometer/"))
         .map(|m| {
@@ -530,16 +523,20 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         samples.len(),
         "the recording holds every sample"
     );
+    let recorded_spots = recorded
+        .iter()
+        .filter(|m| m.key.contains("/absolute/"))
+        .count();
+    assert_eq!(recorded_spots, scenario.spots().len() + 1, "and every spot");
 
     // Replay the recorded inputs into a fresh node.
-    let port = free_port();
-    let node = calibrate(port);
-    wait_listening(port).await;
-    let (session, outputs) = collect(connected(port).await).await;
+    let node = calibrate();
+    subscribed(&session, false).await;
+    let outputs = outputs().await;
     let mut replay = Process::geomag(
         "replay process",
         LOG,
-        &[
+        &at_router(&[
             "replay",
             recording.to_str().unwrap(),
             "--rate",
@@ -548,15 +545,13 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
             "geomag/*/variometer/*",
             "--keys",
             "geomag/*/absolute/*",
-            "-e",
-            &endpoint(port),
-            "--no-multicast-scouting",
-        ],
+        ]),
     );
     let (replayed, di_status) = wait_for_end(outputs).await;
     assert!(replay.wait().await.success());
     assert_eq!(di_status, Some(BaselineStatus::Used));
     node.stop().await;
+    router.stop().await;
     let _ = session.close().await;
     let text = |m: &[CalibrationMatrix]| m.iter().map(|m| format!("{m:?}")).collect::<Vec<_>>();
     assert!(live.len() > 100, "{} matrices", live.len());
@@ -565,6 +560,35 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         text(&replayed),
         "the replay gives the same matrices"
     );
+}
+
+/// Waits until the router knows a calibration node's subscriptions to the variometer and
+/// absolute keys (and, with `recorder`, the recorder's to `geomag/**`): the liveliness tokens
+/// zenoh-ext declares for them.
+async fn subscribed(session: &zenoh::Session, recorder: bool) {
+    crate::util::bounded("the subscribers at the router", async {
+        loop {
+            let replies = session
+                .liveliness()
+                .get("geomag/**/@adv/sub/**")
+                .await
+                .unwrap();
+            let (mut variometer, mut absolute, mut all) = (false, false, false);
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    let key = sample.key_expr().as_str();
+                    variometer |= key.starts_with("geomag/*/variometer/*/@adv/sub/");
+                    absolute |= key.starts_with("geomag/*/absolute/*/@adv/sub/");
+                    all |= key.starts_with("geomag/**/@adv/sub/");
+                }
+            }
+            if variometer && absolute && (all || !recorder) {
+                return;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    })
+    .await;
 }
 
 /// A reading without ordinates published by `absolute --source di:` with no `--variometer`:

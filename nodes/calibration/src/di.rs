@@ -496,7 +496,7 @@ fn inclination_estimates(
     scalar: &ScalarMean,
     inclination_deg: f64,
 ) -> Result<(Vec<f64>, Vec<f64>), DiError> {
-    let hemisphere = if inclination_deg < 0.0 { -1.0 } else { 1.0 };
+    let hemisphere = hemisphere_of(inclination_deg);
     let mut estimates = Vec::with_capacity(groups.len());
     let mut fields = Vec::with_capacity(groups.len());
     for g in groups {
@@ -514,6 +514,15 @@ fn inclination_estimates(
         estimates.push(mean_angle(per_pointing, 360.0));
     }
     Ok((estimates, fields))
+}
+
+/// +1 north of the magnetic equator (I ≥ 0), −1 south.
+fn hemisphere_of(i_deg: f64) -> f64 {
+    if i_deg < 0.0 {
+        -1.0
+    } else {
+        1.0
+    }
 }
 
 /// I from the positions' estimates, in [−90°, 90°].
@@ -624,8 +633,11 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
     let mut f_nt = f64::NAN;
     let mut change_deg = f64::INFINITY;
     let mut settled = false;
+    // Each inclination position's estimate of I at the last iteration (the collimation's).
+    let mut estimates = Vec::new();
     for _ in 0..MAX_ITERATIONS {
-        let (estimates, fields) = inclination_estimates(&inclination, &scalar, i_deg)?;
+        let (next_estimates, fields) = inclination_estimates(&inclination, &scalar, i_deg)?;
+        estimates = next_estimates;
         let next_i = inclination_of(&estimates);
         f_nt = mean(fields);
         let h = f_nt * next_i.to_radians().cos();
@@ -683,7 +695,7 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
         .min_by_key(|(p, _)| p.t_ns)
         .map(|(p, o)| (**p, *o))
         .expect("non-empty");
-    let hemisphere = if i_deg < 0.0 { -1.0 } else { 1.0 };
+    let hemisphere = hemisphere_of(i_deg);
     let spot = baselines.restate(spot_ordinates);
     // MagPy scales the declination terms by H at the reading's first pointing.
     let first_ordinates = declination
@@ -697,13 +709,12 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
             &axes,
             &declination,
             &inclination,
-            &scalar,
+            &estimates,
             i_deg,
             f_nt,
             baselines.restate(first_ordinates).h_nt,
         )
     });
-    let collimation = collimation.transpose()?;
     Ok(Evaluation {
         declination: Absolute {
             absolute: d_deg,
@@ -753,11 +764,11 @@ fn collimation(
     axes: &[f64],
     declination: &[Group],
     inclination: &[Group],
-    scalar: &ScalarMean,
+    estimates: &[f64],
     i_deg: f64,
     f_nt: f64,
     h_nt: f64,
-) -> Result<Collimation, DiError> {
+) -> Collimation {
     let d = |p: Position| {
         let k = declination
             .iter()
@@ -772,7 +783,6 @@ fn collimation(
         d(Position::EastDown),
         d(Position::WestUp),
     );
-    let (estimates, _) = inclination_estimates(inclination, scalar, i_deg)?;
     let of = |p: Position| {
         inclination
             .iter()
@@ -792,17 +802,17 @@ fn collimation(
     let h_of = |k: usize| ordinates[k].h;
     let z_of = |k: usize| ordinates[k].z;
     let (sin_i, cos_i) = i_deg.to_radians().sin_cos();
-    let hemisphere = if i_deg < 0.0 { -1.0 } else { 1.0 };
+    let hemisphere = hemisphere_of(i_deg);
     let inc_s0 = -hemisphere * offset_sum(&angle) / 4.0 * f_nt
         - (offset_sum(&h_of) * sin_i - offset_sum(&z_of) * cos_i) / 4.0;
     let inc_epsilon_z = (-tilt_sum(&angle) / 4.0
         - (tilt_sum(&h_of) * sin_i - tilt_sum(&z_of) * cos_i) / (4.0 * f_nt))
         * (f_nt * sin_i);
-    Ok(Collimation {
+    Collimation {
         dec_s0: combine([eu, -wd, ed, -wu]),
         dec_delta_h: combine([-eu, -wd, ed, wu]),
         dec_epsilon_z: combine([eu, -wd, -ed, wu]),
         inc_s0,
         inc_epsilon_z,
-    })
+    }
 }

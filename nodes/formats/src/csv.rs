@@ -232,7 +232,7 @@ pub struct Parsed<T> {
 /// waits). A complete line that does not parse is returned as an error beside the samples.
 #[derive(Debug, Default)]
 pub struct VariometerTail {
-    partial: Vec<u8>,
+    lines_so_far: crate::text::CompleteLines,
     /// The header line, once read.
     header: Option<String>,
 }
@@ -252,12 +252,7 @@ impl VariometerTail {
         &mut self,
         appended: &[u8],
     ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
-        self.partial.extend_from_slice(appended);
-        let Some(end) = self.partial.iter().rposition(|b| *b == b'\n') else {
-            return Ok((Vec::new(), Vec::new()));
-        };
-        let complete: Vec<u8> = self.partial.drain(..=end).collect();
-        let text = crate::text::decode(&complete).text;
+        let text = self.lines_so_far.push(appended);
         let mut samples = Vec::new();
         let mut errors = Vec::new();
         for line in text.lines() {

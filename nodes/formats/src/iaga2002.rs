@@ -216,8 +216,7 @@ impl IagaFile {
 /// the samples (the file goes on).
 #[derive(Debug, Default)]
 pub struct Tail {
-    /// Bytes after the last newline.
-    partial: Vec<u8>,
+    lines_so_far: crate::text::CompleteLines,
     /// Lines read so far.
     lines: usize,
     /// The header lines up to the column header.
@@ -253,12 +252,7 @@ impl Tail {
         &mut self,
         appended: &[u8],
     ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
-        self.partial.extend_from_slice(appended);
-        let Some(end) = self.partial.iter().rposition(|b| *b == b'\n') else {
-            return Ok((Vec::new(), Vec::new()));
-        };
-        let complete: Vec<u8> = self.partial.drain(..=end).collect();
-        let text = String::from_utf8_lossy(&complete);
+        let text = self.lines_so_far.push(appended);
         let mut samples = Vec::new();
         let mut errors = Vec::new();
         for raw in text.split_terminator('\n') {

@@ -52,3 +52,25 @@ mod tests {
         assert!(latin.note.unwrap().contains("line 1"));
     }
 }
+
+/// The lines a growing file completes: bytes are appended as they come, and each call gives
+/// back the text of the lines ended since the last one (a partial last line waits for its
+/// newline), decoded as [`decode`] does.
+#[derive(Debug, Default)]
+pub struct CompleteLines {
+    partial: Vec<u8>,
+}
+
+impl CompleteLines {
+    /// Appends `bytes`; the text of the lines they complete (empty when none).
+    pub fn push(&mut self, bytes: &[u8]) -> String {
+        self.partial.extend_from_slice(bytes);
+        match self.partial.iter().rposition(|b| *b == b'\n') {
+            Some(end) => {
+                let complete: Vec<u8> = self.partial.drain(..=end).collect();
+                decode(&complete).text
+            }
+            None => String::new(),
+        }
+    }
+}

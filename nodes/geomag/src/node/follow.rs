@@ -148,16 +148,20 @@ fn read_state(dir: &Path) -> Result<Option<i64>> {
 }
 
 fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
-    let path = dir.join(STATE_FILE);
-    let temporary = dir.join(format!("{STATE_FILE}.tmp"));
-    std::fs::write(
-        &temporary,
-        format!(
-            "# the last sample published ({})\nlast_published_ns {t_ns}\n",
-            format_iso(t_ns)
-        ),
-    )
-    .with_context(|| format!("cannot write {}", temporary.display()))?;
+    let text = format!(
+        "# the last sample published ({})\nlast_published_ns {t_ns}\n",
+        format_iso(t_ns)
+    );
+    write_state_file(dir, STATE_FILE, &text)
+}
+
+/// Writes a follower's state file `DIR/name` whole or not at all (a temporary file renamed
+/// over it), so that a kill leaves the previous state.
+pub(super) fn write_state_file(dir: &Path, name: &str, text: &str) -> Result<()> {
+    let path = dir.join(name);
+    let temporary = dir.join(format!("{name}.tmp"));
+    std::fs::write(&temporary, text)
+        .with_context(|| format!("cannot write {}", temporary.display()))?;
     std::fs::rename(&temporary, &path).with_context(|| format!("cannot write {}", path.display()))
 }
 

@@ -87,12 +87,7 @@ impl PublishedSpots {
         for (t, instrument) in &self.keys {
             text.push_str(&format!("{t} {instrument}\n"));
         }
-        let temporary = dir.join(format!("{STATE_FILE}.tmp"));
-        std::fs::write(&temporary, text)
-            .with_context(|| format!("cannot write {}", temporary.display()))?;
-        let path = dir.join(STATE_FILE);
-        std::fs::rename(&temporary, &path)
-            .with_context(|| format!("cannot write {}", path.display()))
+        super::follow::write_state_file(dir, STATE_FILE, &text)
     }
 }
 

@@ -29,6 +29,9 @@ mod di;
 // ImagCDF: `geomag convert`, checked with the reference Python reader.
 mod imagcdf;
 
+// INTERMAGNET real-time delivery: `geomag mqtt` against Mosquitto with TLS and passwords.
+mod mqtt;
+
 // Record and replay: the determinism contract.
 mod replay;
 

@@ -5,13 +5,9 @@
 //! directory `/etc/geomag/tls/` becomes the test's directory and, where a test uses another
 //! station, `DOU`/`dou` become that station's name. Endpoints are given with `-l`/`-e`.
 
-use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening, Process};
+use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening, Authority, Process};
 use geomag_bus::BusArgs;
 use geomag_messages::{codec, AbsoluteSpot, VariometerBatch};
-use rcgen::{
-    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
-    KeyUsagePurpose,
-};
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -97,54 +93,6 @@ impl Pki {
         let out = self.path(name);
         std::fs::write(&out, text).unwrap();
         out
-    }
-}
-
-/// A certificate authority that writes PEM files.
-struct Authority {
-    issuer: Issuer<'static, KeyPair>,
-    pem: String,
-}
-
-impl Authority {
-    fn new(name: &str) -> Authority {
-        let mut params = CertificateParams::new(Vec::<String>::new()).unwrap();
-        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-        params.distinguished_name.push(DnType::CommonName, name);
-        params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
-        let key = KeyPair::generate().unwrap();
-        let pem = params.self_signed(&key).unwrap().pem();
-        Authority {
-            issuer: Issuer::new(params, key),
-            pem,
-        }
-    }
-
-    fn write_ca(&self, dir: &Path, name: &str) {
-        std::fs::write(dir.join(format!("{name}.pem")), &self.pem).unwrap();
-    }
-
-    /// `<cn>.pem` and `<cn>-key.pem`, with the common name `cn` (a foreign certificate's file
-    /// name has a `foreign-` prefix, its CN not). A router's certificate serves both ends of
-    /// a link.
-    fn issue(&self, dir: &Path, file: &str, names: Vec<String>, router: bool) {
-        let cn = file.strip_prefix("foreign-").unwrap_or(file);
-        let mut params = CertificateParams::new(names).unwrap();
-        params.distinguished_name.push(DnType::CommonName, cn);
-        params.use_authority_key_identifier_extension = true;
-        params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
-        params.extended_key_usages = if router {
-            vec![
-                ExtendedKeyUsagePurpose::ServerAuth,
-                ExtendedKeyUsagePurpose::ClientAuth,
-            ]
-        } else {
-            vec![ExtendedKeyUsagePurpose::ClientAuth]
-        };
-        let key = KeyPair::generate().unwrap();
-        let cert = params.signed_by(&key, &self.issuer).unwrap();
-        std::fs::write(dir.join(format!("{file}.pem")), cert.pem()).unwrap();
-        std::fs::write(dir.join(format!("{file}-key.pem")), key.serialize_pem()).unwrap();
     }
 }
 

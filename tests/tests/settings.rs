@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 17] = [
+    const CANDIDATES: [&str; 19] = [
         "7",
         "2.5",
         "7s",
@@ -185,6 +185,8 @@ fn sample_value(arg: &clap::Arg) -> String {
         "x=7s",
         "di",
         "x%Y%m%d",
+        "3",
+        "mqtts://x",
     ];
     let long = arg.get_long().unwrap();
     let default: Vec<String> = arg
@@ -305,6 +307,7 @@ fn bus_flags_belong_to_the_commands_that_open_a_bus() {
             "record",
             "replay",
             "router",
+            "mqtt",
         ]
         .contains(&command.get_name());
         for flag in bus {
@@ -540,10 +543,16 @@ fn the_observatory_units_start_valid_commands() {
                 assert_eq!(config.calibrator.lateness_of("di"), 7 * 86_400_000_000_000);
                 assert!(config.state_dir.is_some());
             }
+            Command::Mqtt(flags) => {
+                // The password file and station header are the host's; the rest validates.
+                assert!(flags.broker.tls, "{}: INTERMAGNET takes TLS only", path.display());
+                assert!(flags.state.is_some());
+                assert!(flags.seconds);
+            }
             Command::Record(_) | Command::Router(_) => {}
             other => panic!("{}: unexpected command {other:?}", path.display()),
         }
         units += 1;
     }
-    assert_eq!(units, 6);
+    assert_eq!(units, 7);
 }

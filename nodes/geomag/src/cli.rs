@@ -11,6 +11,7 @@ use crate::minute::MinuteFlags;
 use crate::node;
 use crate::node::absolute::{AbsoluteConfig, AbsoluteFlags};
 use crate::node::calibrate::{CalibrateConfig, CalibrateFlags};
+use crate::node::mqtt::{MqttConfig, MqttFlags};
 use crate::node::record::{RecordConfig, RecordFlags};
 use crate::node::replay::{ReplayConfig, ReplayFlags};
 use crate::node::router::{RouterConfig, RouterFlags};
@@ -106,6 +107,12 @@ pub enum Command {
         after_help = "Examples:\n  geomag plot recordings/demo-1day.mcap --out plots/\n  geomag plot demo-out --out demo-plots/\n  geomag plot run-out/session.mcap --reference ref.sec --out plots/"
     )]
     Plot(PlotFlags),
+    /// Deliver a station's one-minute (and one-second) corrected field to INTERMAGNET over
+    /// MQTT (ImagMQTT JSON, QoS 1).
+    #[command(
+        after_help = "Examples:\n  geomag mqtt --station DOU --broker mqtts://gin-mqtt.bgs.ac.uk:8883 --username dou-pub --password-file /etc/geomag/mqtt.password --state /var/lib/geomag/mqtt -e tcp/127.0.0.1:7447\n  geomag mqtt --station DOU --seconds --broker mqtts://broker:8883 --ca ca.pem --username dou --password-file pw --station-header dou20250601vsec.sec"
+    )]
+    Mqtt(MqttFlags),
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
@@ -184,6 +191,21 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             .await?;
             tracing::info!(published, "replay done");
             println!("Replayed {published} messages");
+            Ok(())
+        }
+        Command::Mqtt(flags) => {
+            let config = MqttConfig::try_from(&flags)?;
+            let broker = config.broker.clone();
+            let report = on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::mqtt::run(session, config, None, shutdown).await,
+            )
+            .await?;
+            println!(
+                "Delivered {} messages to {broker} ({} pending, {} dropped, {} payloads refused)",
+                report.delivered, report.pending, report.dropped, report.refused
+            );
             Ok(())
         }
         Command::Router(flags) => {

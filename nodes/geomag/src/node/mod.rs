@@ -6,6 +6,7 @@
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`record`], [`replay`]: MCAP recording and replay on the bus.
 //! - [`router`]: zenoh's router mode.
+//! - [`mqtt`]: INTERMAGNET real-time delivery of the minute (and second) streams to a broker.
 //! - [`gaps`]: losses the bus could not recover, as `gap` alerts (calibrate and record).
 
 pub mod absolute;
@@ -14,6 +15,7 @@ pub mod feeder;
 pub mod follow;
 pub mod follow_spots;
 pub mod gaps;
+pub mod mqtt;
 pub mod record;
 pub mod replay;
 pub mod router;

@@ -39,6 +39,24 @@ pub struct VariometerBatch {
     pub samples: Vec<VariometerSample>,
 }
 
+impl VariometerBatch {
+    /// The time the batch covers: its samples times their median step (ns); `None` under two
+    /// samples.
+    pub fn span_ns(&self) -> Option<i64> {
+        covered_ns(self.samples.iter().map(|s| s.t_ns))
+    }
+}
+
+/// The time consecutive instants cover: their count times their median step; `None` under
+/// two instants or for instants that do not increase.
+fn covered_ns(times: impl Iterator<Item = i64>) -> Option<i64> {
+    let times: Vec<i64> = times.collect();
+    let mut steps: Vec<i64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    crate::time::median_step_ns(&mut steps)
+        .filter(|step| *step > 0)
+        .map(|step| step * times.len() as i64)
+}
+
 /// An absolute spot value: the full field in the geodetic frame at one instant, from one
 /// complete DI set (DIflux or AutoDIF) and a scalar magnetometer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -475,6 +493,14 @@ pub struct CorrectedBatch {
     pub stale: bool,
     /// Samples in increasing time.
     pub samples: Vec<CorrectedSample>,
+}
+
+impl CorrectedBatch {
+    /// The time the batch covers: its samples times their median step (ns); `None` under two
+    /// samples.
+    pub fn span_ns(&self) -> Option<i64> {
+        covered_ns(self.samples.iter().map(|s| s.t_ns))
+    }
 }
 
 /// What an alert is about.

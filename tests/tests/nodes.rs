@@ -413,6 +413,7 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
         &source,
         batch(0).topic().key(),
         Retention::default(),
+        None,
     )
     .await
     .unwrap();

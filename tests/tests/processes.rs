@@ -124,6 +124,7 @@ async fn the_router_carries_samples_between_clients() {
         &publisher_session,
         "geomag/DOU/absolute/autodif".to_string(),
         geomag_bus::Retention::default(),
+        None,
     )
     .await
     .unwrap();

@@ -545,7 +545,11 @@ fn the_observatory_units_start_valid_commands() {
             }
             Command::Mqtt(flags) => {
                 // The password file and station header are the host's; the rest validates.
-                assert!(flags.broker.tls, "{}: INTERMAGNET takes TLS only", path.display());
+                assert!(
+                    flags.broker.tls,
+                    "{}: INTERMAGNET takes TLS only",
+                    path.display()
+                );
                 assert!(flags.state.is_some());
                 assert!(flags.seconds);
             }

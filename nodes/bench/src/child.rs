@@ -264,11 +264,12 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
                 overflow: Overflow::Block,
                 ..CalibrateConfig::default()
             };
-            // The node's publisher cache (samples per key) instead of the default, to show
-            // its share of the node's memory.
-            if let Ok(samples) = std::env::var("GEOMAG_BENCH_NODE_CACHE") {
-                config.retention.cache_samples =
-                    samples.parse().context("GEOMAG_BENCH_NODE_CACHE")?;
+            // The node's publisher cache (samples per key, or a span: `1h`) instead of the
+            // default, to show its share of the node's memory.
+            if let Ok(cache) = std::env::var("GEOMAG_BENCH_NODE_CACHE") {
+                config.retention.cache = cache
+                    .parse()
+                    .map_err(|e: String| anyhow::anyhow!("GEOMAG_BENCH_NODE_CACHE: {e}"))?;
             }
             if let Some(days) = args.get(1) {
                 let days: i64 = days.parse().context("window in days")?;

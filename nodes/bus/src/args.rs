@@ -1,7 +1,7 @@
 //! Session configuration from the command line.
 
 use crate::error::BusError;
-use crate::publish::Retention;
+use crate::publish::{Cache, Retention};
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -29,10 +29,12 @@ pub struct BusArgs {
     /// Any zenoh setting as KEY:JSON5 (repeatable), e.g. --cfg 'scouting/gossip/enabled:false'.
     #[arg(long = "cfg", value_name = "KEY:JSON5")]
     pub cfg: Vec<String>,
-    /// Samples each publisher keeps per key, for subscribers that join late or recover after a
-    /// cut link or a router restart (0: none) [default: 3600].
-    #[arg(long = "cache", value_name = "SAMPLES")]
-    pub cache: Option<usize>,
+    /// What each publisher keeps per key, for subscribers that join late or recover after a
+    /// cut link or a router restart: a number of samples (0: none), or a span of the stream
+    /// (`1h`) that each publisher turns into a count from its stream's period (60 batches of a
+    /// minute; a few matrices) [default: 3600].
+    #[arg(long = "cache", value_name = "SAMPLES|DURATION")]
+    pub cache: Option<Cache>,
     /// Period of each publisher's heartbeat, which lets subscribers notice a loss when nothing
     /// new is published (`off`: none) [default: 1s].
     #[arg(long = "heartbeat", value_name = "DURATION|off")]
@@ -95,7 +97,7 @@ impl BusArgs {
     pub fn retention(&self) -> Retention {
         let default = Retention::default();
         Retention {
-            cache_samples: self.cache.unwrap_or(default.cache_samples),
+            cache: self.cache.unwrap_or(default.cache),
             heartbeat: self.heartbeat.map_or(default.heartbeat, |h| h.0),
         }
     }

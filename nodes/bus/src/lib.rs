@@ -17,7 +17,9 @@ pub mod shutdown;
 pub use args::{BusArgs, Period};
 pub use error::BusError;
 pub use inbox::{Inbox, Overflow, Received};
-pub use publish::{wait_until, Publishers, RawPublishers, Retention, TypedPublisher};
+pub use publish::{
+    wait_until, Cache, PeriodOf, Publishers, RawPublishers, Retention, TypedPublisher,
+};
 
 /// Opens a zenoh session.
 ///

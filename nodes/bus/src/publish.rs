@@ -14,12 +14,38 @@ use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 use zenoh_ext::{AdvancedPublisher, AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
+/// How much of its stream each publisher keeps for subscribers that recover: a number of
+/// samples per key, or a span of the stream's time that each publisher turns into its own
+/// count from its stream's period (an hour is 60 batches of a minute, a few matrices).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cache {
+    /// Samples per key (0: no cache, nothing can be recovered).
+    Samples(usize),
+    /// At least this span of each stream.
+    Span(Duration),
+}
+
+impl std::str::FromStr for Cache {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        if let Ok(samples) = text.parse::<usize>() {
+            return Ok(Cache::Samples(samples));
+        }
+        match geomag_messages::time::parse_duration(text) {
+            Ok(ns) if ns > 0 => Ok(Cache::Span(Duration::from_nanos(ns as u64))),
+            _ => Err(format!(
+                "expected a number of samples (3600) or a duration (1h, 90m), got {text:?}"
+            )),
+        }
+    }
+}
+
 /// What a publisher keeps so that subscribers can recover what a router restart or a cut link
 /// lost.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Retention {
-    /// Samples kept per key (0: no cache, nothing can be recovered).
-    pub cache_samples: usize,
+    /// The cache of each key.
+    pub cache: Cache,
     /// Period of the heartbeat announcing the newest sequence number (`None`: no heartbeat; a
     /// loss is then noticed only when the next sample arrives).
     pub heartbeat: Option<Duration>,
@@ -27,15 +53,35 @@ pub struct Retention {
 
 impl Retention {
     /// The default cache: an hour of 1 Hz samples per key.
-    pub const DEFAULT_CACHE_SAMPLES: usize = 3600;
+    pub const DEFAULT_CACHE: Cache = Cache::Samples(3600);
     /// The default heartbeat period.
     pub const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(1);
+    /// The fewest samples a span keeps on a key: a slow stream's last few (matrices, alerts),
+    /// and any stream whose period is not known.
+    pub const FEWEST_SAMPLES: usize = 4;
+
+    /// The samples to keep on a key whose messages come every `period` (`None`: not known):
+    /// a count as given, or enough for the span (at least [`Retention::FEWEST_SAMPLES`]).
+    pub fn samples_for(&self, period: Option<Duration>) -> usize {
+        match self.cache {
+            Cache::Samples(samples) => samples,
+            Cache::Span(span) => match period {
+                Some(period) if !period.is_zero() => {
+                    let samples = span.as_nanos().div_ceil(period.as_nanos());
+                    usize::try_from(samples)
+                        .unwrap_or(usize::MAX)
+                        .max(Retention::FEWEST_SAMPLES)
+                }
+                _ => Retention::FEWEST_SAMPLES,
+            },
+        }
+    }
 }
 
 impl Default for Retention {
     fn default() -> Self {
         Retention {
-            cache_samples: Retention::DEFAULT_CACHE_SAMPLES,
+            cache: Retention::DEFAULT_CACHE,
             heartbeat: Some(Retention::DEFAULT_HEARTBEAT),
         }
     }
@@ -79,22 +125,24 @@ async fn wait_for_matching(publisher: &AdvancedPublisher<'static>, timeout: Dura
     .await
 }
 
-/// Declares an advanced publisher on `key` with blocking congestion control.
+/// Declares an advanced publisher on `key` with blocking congestion control, caching
+/// `cache_samples` samples.
 async fn declare_advanced(
     session: &zenoh::Session,
     key: &str,
     encoding: Encoding,
-    retention: Retention,
+    cache_samples: usize,
+    heartbeat: Option<Duration>,
 ) -> Result<AdvancedPublisher<'static>, BusError> {
     let mut builder = session
         .declare_publisher(key.to_string())
         .congestion_control(CongestionControl::Block)
         .encoding(encoding)
         .publisher_detection();
-    if retention.cache_samples > 0 {
-        builder = builder.cache(CacheConfig::default().max_samples(retention.cache_samples));
+    if cache_samples > 0 {
+        builder = builder.cache(CacheConfig::default().max_samples(cache_samples));
     }
-    let miss_detection = match retention.heartbeat {
+    let miss_detection = match heartbeat {
         Some(period) => MissDetectionConfig::default().heartbeat(period),
         None => MissDetectionConfig::default(),
     };
@@ -123,7 +171,8 @@ pub struct TypedPublisher<M> {
 }
 
 impl<M: Message> TypedPublisher<M> {
-    /// Declares a publisher on `key`.
+    /// Declares a publisher on `key` whose messages come every `period` (`None`: not known),
+    /// keeping what `retention` says of such a stream.
     ///
     /// # Errors
     /// [`BusError::Zenoh`] when the declaration fails.
@@ -131,8 +180,17 @@ impl<M: Message> TypedPublisher<M> {
         session: &zenoh::Session,
         key: String,
         retention: Retention,
+        period: Option<Duration>,
     ) -> Result<Self, BusError> {
-        let inner = declare_advanced(session, &key, encoding_of::<M>(), retention).await?;
+        let cache = retention.samples_for(period);
+        let inner = declare_advanced(
+            session,
+            &key,
+            encoding_of::<M>(),
+            cache,
+            retention.heartbeat,
+        )
+        .await?;
         Ok(TypedPublisher {
             key,
             inner,
@@ -185,10 +243,15 @@ impl<M: Message> TypedPublisher<M> {
     }
 }
 
+/// The period of a stream, told by one of its messages (the time a batch covers).
+pub type PeriodOf<M> = fn(&M) -> Option<Duration>;
+
 /// Publishers of one type on many keys, declared on first use.
 pub struct Publishers<M> {
     session: zenoh::Session,
     retention: Retention,
+    /// The period of each key's stream, from its first message (none: not known).
+    period_of: Option<PeriodOf<M>>,
     by_key: HashMap<String, TypedPublisher<M>>,
     wait_for_subscriber: Option<std::time::Duration>,
     /// Whether a subscriber matched one of the keys when it was first published.
@@ -201,6 +264,7 @@ impl<M: Message> Publishers<M> {
         Publishers {
             session: session.clone(),
             retention,
+            period_of: None,
             by_key: HashMap::new(),
             wait_for_subscriber: None,
             matched: false,
@@ -227,6 +291,13 @@ impl<M: Message> Publishers<M> {
         self
     }
 
+    /// Each key's stream period, from its first message: a cache given as a span keeps that
+    /// many of its messages (without it, [`Retention::FEWEST_SAMPLES`]).
+    pub fn with_period(mut self, period_of: PeriodOf<M>) -> Self {
+        self.period_of = Some(period_of);
+        self
+    }
+
     /// Publishes a message on the key derived from its ids.
     ///
     /// # Errors
@@ -242,8 +313,9 @@ impl<M: Message> Publishers<M> {
     /// [`BusError`] when the declaration, encoding or put fails.
     pub async fn put_on(&mut self, key: String, message: &M) -> Result<(), BusError> {
         if !self.by_key.contains_key(&key) {
+            let period = self.period_of.and_then(|period_of| period_of(message));
             let publisher =
-                TypedPublisher::declare(&self.session, key.clone(), self.retention).await?;
+                TypedPublisher::declare(&self.session, key.clone(), self.retention, period).await?;
             if let Some(timeout) = self.wait_for_subscriber {
                 if publisher.wait_for_subscriber(timeout).await {
                     self.matched = true;
@@ -266,6 +338,8 @@ impl<M: Message> Publishers<M> {
 pub struct RawPublishers {
     session: zenoh::Session,
     retention: Retention,
+    /// The period of each key's stream (a key not listed: not known).
+    periods: HashMap<String, Duration>,
     by_key: HashMap<String, AdvancedPublisher<'static>>,
     wait_for_subscriber: Option<std::time::Duration>,
     /// Whether a subscriber matched one of the keys when it was first published.
@@ -278,6 +352,7 @@ impl RawPublishers {
         RawPublishers {
             session: session.clone(),
             retention,
+            periods: HashMap::new(),
             by_key: HashMap::new(),
             wait_for_subscriber: None,
             matched: false,
@@ -311,6 +386,13 @@ impl RawPublishers {
         self
     }
 
+    /// The period of each key's stream: a cache given as a span keeps that many of its
+    /// messages (a key not listed: [`Retention::FEWEST_SAMPLES`]).
+    pub fn with_periods(mut self, periods: HashMap<String, Duration>) -> Self {
+        self.periods = periods;
+        self
+    }
+
     /// Publishes `payload` on `key` with encoding `application/octet-stream;<schema>`.
     ///
     /// # Errors
@@ -318,7 +400,15 @@ impl RawPublishers {
     pub async fn put(&mut self, key: &str, schema: &str, payload: Vec<u8>) -> Result<(), BusError> {
         if !self.by_key.contains_key(key) {
             let encoding = Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
-            let publisher = declare_advanced(&self.session, key, encoding, self.retention).await?;
+            let cache = self.retention.samples_for(self.periods.get(key).copied());
+            let publisher = declare_advanced(
+                &self.session,
+                key,
+                encoding,
+                cache,
+                self.retention.heartbeat,
+            )
+            .await?;
             if let Some(timeout) = self.wait_for_subscriber {
                 if wait_for_matching(&publisher, timeout).await {
                     self.matched = true;
@@ -336,5 +426,49 @@ impl RawPublishers {
         })?;
         let_woken_consumers_run().await;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bare_number_is_a_sample_count_and_a_duration_a_span() {
+        assert_eq!("0".parse::<Cache>(), Ok(Cache::Samples(0)));
+        assert_eq!("3600".parse::<Cache>(), Ok(Cache::Samples(3600)));
+        assert_eq!(
+            "1h".parse::<Cache>(),
+            Ok(Cache::Span(Duration::from_secs(3600)))
+        );
+        assert!("0s".parse::<Cache>().is_err());
+        assert!("an hour".parse::<Cache>().is_err());
+    }
+
+    #[test]
+    fn each_publisher_turns_a_span_into_its_own_count() {
+        let hour = Retention {
+            cache: Cache::Span(Duration::from_secs(3600)),
+            ..Retention::default()
+        };
+        let minute = Duration::from_secs(60);
+        assert_eq!(hour.samples_for(Some(minute)), 60, "batches of a minute");
+        assert_eq!(
+            hour.samples_for(Some(Duration::from_secs(7))),
+            515,
+            "rounded up"
+        );
+        assert_eq!(
+            hour.samples_for(Some(Duration::from_secs(1800))),
+            Retention::FEWEST_SAMPLES,
+            "a few of a slow stream"
+        );
+        assert_eq!(hour.samples_for(None), Retention::FEWEST_SAMPLES);
+        let count = Retention::default();
+        assert_eq!(
+            count.samples_for(Some(minute)),
+            3600,
+            "a count stays a count"
+        );
     }
 }

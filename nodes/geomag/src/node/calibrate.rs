@@ -7,7 +7,7 @@
 mod watch;
 
 use super::gaps::GapTracker;
-use super::{log_refused, signal, Ready, STATUS_EVERY};
+use super::{log_refused, period, signal, Ready, STATUS_EVERY};
 use crate::flag::{InstrumentLateness, Period, Span};
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -335,6 +335,7 @@ struct Outputs {
     baselines: Publishers<BaselinePoint>,
     diagnostics: Publishers<Diagnostic>,
     corrected: Publishers<CorrectedBatch>,
+    minutes: Publishers<CorrectedBatch>,
     alerts: Publishers<Alert>,
     /// Spots paired with the variometer (baselines published as used or rejected).
     paired: u64,
@@ -345,10 +346,12 @@ struct Outputs {
 impl Outputs {
     fn new(session: &zenoh::Session, retention: Retention) -> Outputs {
         Outputs {
-            matrices: Publishers::new(session, retention),
-            baselines: Publishers::new(session, retention),
-            diagnostics: Publishers::new(session, retention),
-            corrected: Publishers::new(session, retention),
+            matrices: Publishers::new(session, retention).with_period(period::per_spot),
+            baselines: Publishers::new(session, retention).with_period(period::per_spot),
+            diagnostics: Publishers::new(session, retention).with_period(period::per_spot),
+            corrected: Publishers::new(session, retention).with_period(period::corrected),
+            minutes: Publishers::new(session, retention).with_period(period::minute),
+            // Alerts are rare: a span keeps the last few.
             alerts: Publishers::new(session, retention),
             paired: 0,
             gaps: 0,
@@ -370,7 +373,7 @@ impl Outputs {
                 }
                 Output::Diagnostic(d) => self.diagnostics.put(&d).await?,
                 Output::Corrected(c) => self.corrected.put(&c).await?,
-                Output::Minute(ref m) => self.corrected.put_on(output.topic().key(), m).await?,
+                Output::Minute(ref m) => self.minutes.put_on(output.topic().key(), m).await?,
                 Output::Alert(a) => {
                     if a.kind == AlertKind::Gap {
                         self.gaps += 1;

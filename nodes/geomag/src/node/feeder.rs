@@ -76,10 +76,12 @@ pub async fn publish(
     wait_for_subscriber: Option<Duration>,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    let mut batches: Publishers<VariometerBatch> =
-        Publishers::new(session, retention).waiting_for_subscriber(wait_for_subscriber);
-    let mut spots: Publishers<AbsoluteSpot> =
-        Publishers::new(session, retention).waiting_for_subscriber(wait_for_subscriber);
+    let mut batches: Publishers<VariometerBatch> = Publishers::new(session, retention)
+        .with_period(super::period::variometer)
+        .waiting_for_subscriber(wait_for_subscriber);
+    let mut spots: Publishers<AbsoluteSpot> = Publishers::new(session, retention)
+        .with_period(super::period::per_spot)
+        .waiting_for_subscriber(wait_for_subscriber);
     let mut published = Published::default();
     let mut clock: Option<(tokio::time::Instant, i64)> = None;
     tokio::pin!(shutdown);

@@ -311,7 +311,8 @@ pub async fn run(
             Reading::new(path, Some(day), format)
         }
     };
-    let mut publishers: Publishers<VariometerBatch> = Publishers::new(session, retention);
+    let mut publishers: Publishers<VariometerBatch> =
+        Publishers::new(session, retention).with_period(super::period::logger_poll);
     let mut published = Published::default();
     let mut interval = tokio::time::interval(POLL);
     interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);

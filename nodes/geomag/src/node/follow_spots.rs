@@ -156,7 +156,8 @@ pub async fn run(
         Some(dir) => PublishedSpots::read(dir)?,
         None => PublishedSpots::default(),
     };
-    let mut publishers: Publishers<AbsoluteSpot> = Publishers::new(session, retention);
+    let mut publishers: Publishers<AbsoluteSpot> =
+        Publishers::new(session, retention).with_period(super::period::per_spot);
     let mut published = Published::default();
     // DI files as last seen, and those whose readings wait for the record.
     let mut seen: BTreeMap<PathBuf, (u64, Option<SystemTime>)> = BTreeMap::new();

@@ -58,6 +58,54 @@ pub(crate) fn log_refused(count: u64, key: &str, reason: &str) {
     }
 }
 
+/// The stream periods a cache given as a span (`--cache 1h`) is counted in: each publisher
+/// keeps span / period of its stream's messages (at least a few).
+pub(crate) mod period {
+    use geomag_messages::{CorrectedBatch, VariometerBatch};
+    use std::time::Duration;
+
+    /// A sample of a 1 Hz record: the period of a batch of one.
+    const SECOND: Duration = Duration::from_secs(1);
+
+    /// Spots, and what each spot makes (matrices, baselines, diagnostics): an AutoDIF's fastest
+    /// cadence, so that a span keeps at least its spots.
+    const SPOT: Duration = Duration::from_secs(600);
+
+    /// A variometer batch: the time it covers.
+    pub fn variometer(batch: &VariometerBatch) -> Option<Duration> {
+        Some(
+            batch
+                .span_ns()
+                .map_or(SECOND, |ns| Duration::from_nanos(ns as u64)),
+        )
+    }
+
+    /// A corrected batch: the time it covers.
+    pub fn corrected(batch: &CorrectedBatch) -> Option<Duration> {
+        Some(
+            batch
+                .span_ns()
+                .map_or(SECOND, |ns| Duration::from_nanos(ns as u64)),
+        )
+    }
+
+    /// A one-minute value.
+    pub fn minute(_: &CorrectedBatch) -> Option<Duration> {
+        Some(Duration::from_secs(60))
+    }
+
+    /// A followed logger's batch: what a poll found, a line a second at 1 Hz (a catch-up
+    /// batch after a restart does not set the cache of the lines that follow).
+    pub fn logger_poll(_: &VariometerBatch) -> Option<Duration> {
+        Some(SECOND)
+    }
+
+    /// A spot, or an output made per spot.
+    pub fn per_spot<M>(_: &M) -> Option<Duration> {
+        Some(SPOT)
+    }
+}
+
 /// The simulated session for a live (`realtime`) source: today's, from now on.
 fn live_scenario(
     seed: u64,

@@ -10,6 +10,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use geomag_bus::{BusArgs, RawPublishers, Retention};
 use geomag_messages::time::format_iso;
+use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -141,6 +142,23 @@ pub fn selection(config: &ReplayConfig) -> Result<Vec<Recorded>> {
     Ok(selected)
 }
 
+/// Each key's period in the selection: the median step of its log times (a key with one
+/// message has none).
+fn periods(messages: &[Recorded]) -> HashMap<String, Duration> {
+    let mut times: HashMap<&str, Vec<i64>> = HashMap::new();
+    for m in messages {
+        times.entry(&m.key).or_default().push(m.log_time_ns);
+    }
+    times
+        .into_iter()
+        .filter_map(|(key, times)| {
+            let mut steps: Vec<i64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+            let step = geomag_messages::time::median_step_ns(&mut steps).filter(|s| *s > 0)?;
+            Some((key.to_string(), Duration::from_nanos(step as u64)))
+        })
+        .collect()
+}
+
 /// Replays until the selection is exhausted (or, with `looped`, until `shutdown`). Returns the
 /// number of messages published.
 ///
@@ -161,6 +179,7 @@ pub async fn run(
     }
     // Paced or not, the first sample of each key waits (a little) for its subscribers.
     let mut publishers = RawPublishers::new(session, config.retention)
+        .with_periods(periods(&messages))
         .waiting_for_subscriber(Some(WAIT_FOR_SUBSCRIBER));
     let mut published = 0;
     let bar = crate::progress::bar(messages.len() as u64, "replay", "messages");

@@ -98,12 +98,28 @@ impl Pki {
 
 /// `geomag router -c <config> -l tls/…:<port> [-e tls/…:<upstream>]`, once it listens.
 async fn router(config: &Path, port: u16, upstream: Option<u16>) -> Process {
+    router_with(config, port, upstream, Acl::AsCommitted).await
+}
+
+/// A router's access control: as its configuration says, or opened (to test the other
+/// router's rules alone).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Acl {
+    AsCommitted,
+    Opened,
+}
+
+/// `router`, its access control as `acl` says.
+async fn router_with(config: &Path, port: u16, upstream: Option<u16>, acl: Acl) -> Process {
     let config = config.to_str().unwrap().to_string();
     let listen = tls(port);
     let mut args = vec!["router", "-c", &config, "-l", &listen];
     let connect = upstream.map(tls);
     if let Some(connect) = &connect {
         args.extend(["-e", connect.as_str()]);
+    }
+    if acl == Acl::Opened {
+        args.extend(["--cfg", "access_control/enabled:false"]);
     }
     let process = Process::geomag(format!("router on {port}"), SECURITY_LOG, &args);
     wait_listening(port).await;
@@ -121,14 +137,21 @@ struct Sites {
 
 impl Sites {
     async fn start(station: &str) -> Sites {
+        Sites::start_with(station, Acl::AsCommitted, Acl::AsCommitted).await
+    }
+
+    /// The two sites, each router's access control as given.
+    async fn start_with(station: &str, site_acl: Acl, central_acl: Acl) -> Sites {
         let pki = Pki::new(station);
         let central_port = free_port();
-        let central = router(&pki.config("central-router.json5"), central_port, None).await;
+        let central_config = pki.config("central-router.json5");
+        let central = router_with(&central_config, central_port, None, central_acl).await;
         let site_port = free_port();
-        let site = router(
+        let site = router_with(
             &pki.config("site-router.json5"),
             site_port,
             Some(central_port),
+            site_acl,
         )
         .await;
         Sites {
@@ -252,7 +275,49 @@ async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_site_puts_only_its_own_stations_raw_streams() {
-    let sites = Sites::start(TEMPLATE_STATION).await;
+    a_site_puts_only_its_own_raw_streams_through(Acl::AsCommitted, Acl::AsCommitted).await;
+}
+
+/// Each router's rules alone (the other's opened): either one, broken, would let the
+/// forbidden puts through.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn each_routers_access_control_alone_keeps_a_site_to_its_own_raw_streams() {
+    a_site_puts_only_its_own_raw_streams_through(Acl::AsCommitted, Acl::Opened).await;
+    a_site_puts_only_its_own_raw_streams_through(Acl::Opened, Acl::AsCommitted).await;
+}
+
+/// A TLS-only router given a `tcp/` listener besides refuses to start (exit non-zero), rather
+/// than open a plain port.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_tls_only_router_refuses_a_tcp_listener_at_start() {
+    let pki = Pki::new(TEMPLATE_STATION);
+    let config = pki.config("central-router.json5");
+    let (tls_port, tcp_port) = (free_port(), free_port());
+    let mut router = Process::start(
+        "router with a tcp/ listener",
+        &geomag_binary(),
+        SECURITY_LOG,
+        &[
+            "router".to_string(),
+            "-c".to_string(),
+            config.display().to_string(),
+            "-l".to_string(),
+            tls(tls_port),
+            "-l".to_string(),
+            crate::util::endpoint(tcp_port),
+        ],
+        Stdio::null(),
+    );
+    let status = router.wait().await;
+    assert!(!status.success(), "the router started with a tcp/ listener");
+    assert!(
+        std::net::TcpStream::connect(("127.0.0.1", tcp_port)).is_err(),
+        "nothing listens on the tcp/ port"
+    );
+}
+
+async fn a_site_puts_only_its_own_raw_streams_through(site_acl: Acl, central_acl: Acl) {
+    let sites = Sites::start_with(TEMPLATE_STATION, site_acl, central_acl).await;
     // On the far side, the recorder's identity, which may receive everything about DOU.
     let far = open_client(&sites.pki.config("recorder-node.json5"), sites.central_port).await;
     let inbox = probe(&far, &["geomag/**"]).await;

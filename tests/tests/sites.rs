@@ -164,7 +164,7 @@ struct Sites {
     dir: tempfile::TempDir,
     port_a: u16,
     port_b: u16,
-    router_b: Process,
+    router_b: Option<Process>,
     router_a: Option<Process>,
     calibrate: Option<Process>,
     recorder: Process,
@@ -197,7 +197,7 @@ impl Sites {
             dir,
             port_a,
             port_b,
-            router_b,
+            router_b: Some(router_b),
             router_a: Some(router_a),
             calibrate: Some(calibrate),
             recorder,
@@ -254,7 +254,7 @@ impl Sites {
         if let Some(router_a) = self.router_a.take() {
             router_a.stop().await;
         }
-        self.router_b.stop().await;
+        self.router_b.take().unwrap().stop().await;
         recording::read(&self.dir.path().join("b.mcap")).unwrap()
     }
 }
@@ -355,14 +355,53 @@ async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
     wait_listening(sites.port_a).await;
 }
 
-/// Replays at site A, with site A's router restarted mid-stream when `outage` says so (after,
+/// Site B's router (the subscribers' side) killed `after` into the replay and started again
+/// `down` later; returns the variometer samples site A published meanwhile (seen by a client
+/// of router A).
+async fn restart_router_b(sites: &mut Sites, after: Duration, down: Duration) -> usize {
+    let site_a = client_of(sites.port_a).await;
+    let published = probe(&site_a, &[VARIOMETER]).await;
+    tokio::time::sleep(after).await;
+    let count = |published: &geomag_bus::Inbox| {
+        let mut samples = 0;
+        while let Some(r) = published.try_recv() {
+            samples += codec::decode::<VariometerBatch>(&r.payload)
+                .unwrap()
+                .samples
+                .len();
+        }
+        samples
+    };
+    count(&published);
+    sites.router_b.take().unwrap().kill().await;
+    tokio::time::sleep(down).await;
+    let during = count(&published);
+    sites.router_b = Some(router_b(sites.port_b));
+    wait_listening(sites.port_b).await;
+    let _ = site_a.close().await;
+    during
+}
+
+/// Which router a test restarts mid-stream.
+enum Outage {
+    RouterA,
+    RouterB,
+}
+
+/// Replays at site A, with a router restarted mid-stream when `outage` says so (which, after,
 /// down), and checks that site B recorded every input and the uninterrupted run's matrices,
 /// with no gap.
-async fn replay_and_check_nothing_lost(outage: Option<(Duration, Duration)>) {
+async fn replay_and_check_nothing_lost(outage: Option<(Outage, Duration, Duration)>) {
     let mut sites = Sites::start(false).await;
     let mut replay = replay(sites.port_a, None);
-    if let Some((after, down)) = outage {
-        restart_router_a(&mut sites, after, down).await;
+    match outage {
+        Some((Outage::RouterA, after, down)) => restart_router_a(&mut sites, after, down).await,
+        Some((Outage::RouterB, after, down)) => {
+            let during = restart_router_b(&mut sites, after, down).await;
+            println!("router B down {down:?}: {during} samples published at site A meanwhile");
+            assert!(during > 0, "the outage overlapped publishing");
+        }
+        None => {}
     }
     sites.until_last_sample_corrected(&mut Vec::new()).await;
     assert!(replay.wait().await.success(), "replay ends by itself");
@@ -382,7 +421,15 @@ async fn site_b_records_every_sample_published_at_site_a() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_router_restart_within_the_cache_loses_nothing() {
     // 2 s down at 1 000×: half an hour of data published while site A has no router.
-    replay_and_check_nothing_lost(Some((Duration::from_secs(15), Duration::from_secs(2)))).await;
+    let (after, down) = (Duration::from_secs(15), Duration::from_secs(2));
+    replay_and_check_nothing_lost(Some((Outage::RouterA, after, down))).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_restart_of_the_subscribers_router_loses_nothing() {
+    // Site B's router down 2 s at 1 000×: its nodes reconnect and recover from site A's caches.
+    let (after, down) = (Duration::from_secs(15), Duration::from_secs(2));
+    replay_and_check_nothing_lost(Some((Outage::RouterB, after, down))).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
@@ -483,5 +530,69 @@ async fn a_killed_calibration_node_restarts_from_its_state_and_continues_the_seq
         new,
         (killed_at + 1..=last_before).collect::<Vec<_>>(),
         "the sequence continues without a hole or a restart at 1"
+    );
+}
+
+/// The calibration node stopped mid-session and restarted from its state after the
+/// publishers' caches (20 minutes of data, `--cache 20m`) moved past it: the samples it never
+/// received are reported by one `gap` alert naming exactly their span, the hole in its
+/// corrected field.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_restart_from_a_state_older_than_the_caches_is_reported_as_exactly_its_gap() {
+    let mut sites = Sites::start(true).await;
+    let mut replay = replay(sites.port_a, Some("20m"));
+    let mut corrected: Vec<i64> = Vec::new();
+    let take = |received: geomag_bus::Received, corrected: &mut Vec<i64>| {
+        if !received.key.ends_with("/matrix") {
+            let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+            corrected.extend(batch.samples.iter().map(|s| s.t_ns));
+        }
+    };
+    // Two hours of data corrected (7 s at 1 000×), then the node stops; its state ends at the
+    // last sample it received.
+    let start = parse_iso("2025-06-01T00:00:00Z").unwrap();
+    bounded("two hours corrected before the stop", async {
+        while corrected
+            .last()
+            .is_none_or(|t| *t < start + 2 * 3_600_000_000_000)
+        {
+            take(sites.probe.recv().await.unwrap(), &mut corrected);
+        }
+    })
+    .await;
+    sites.calibrate.take().unwrap().stop().await;
+    while let Some(received) = sites.probe.try_recv() {
+        take(received, &mut corrected);
+    }
+    // 5 s down: over 80 minutes of data, beyond the 20 the caches hold.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    sites.calibrate = Some(calibrate(sites.port_b, Some(&sites.state_dir())));
+    let last = end_ns() - 1_000_000_000;
+    bounded("the last sample corrected after the restart", async {
+        while corrected.last().is_none_or(|t| *t < last) {
+            take(sites.probe.recv().await.unwrap(), &mut corrected);
+        }
+    })
+    .await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let recorded = sites.finish(None).await;
+
+    let holes: Vec<[i64; 2]> = corrected
+        .windows(2)
+        .filter(|w| w[1] - w[0] != 1_000_000_000)
+        .map(|w| [w[0] + 1_000_000_000, w[1]])
+        .collect();
+    assert_eq!(holes.len(), 1, "one hole in the corrected field: {holes:?}");
+    let hole = holes[0];
+    assert!(
+        hole[1] - hole[0] > 20 * 60_000_000_000,
+        "the hole is longer than the cache: {hole:?}"
+    );
+    let gaps = gap_alerts(&recorded, "calibrate");
+    assert_eq!(gaps.len(), 1, "one gap alert: {gaps:?}");
+    assert_eq!(gaps[0].span_ns, Some(hole), "the span is exactly the hole");
+    assert!(
+        gap_alerts(&recorded, "recorder").is_empty(),
+        "the recorder, never stopped, lost nothing"
     );
 }

@@ -1,7 +1,10 @@
 //! DI-flux readings from the command line: `geomag di` on USGS and MagPy files, bad readings,
 //! `run` on reading files, `demo --absolutes di`.
 
-use crate::util::geomag_binary;
+use crate::util::{geomag_binary, until_subscribed};
+
+/// The calibration node's input keys, as it subscribes to them.
+const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
 use geomag::readings::to_usgs;
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
@@ -405,20 +408,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
             ]),
         )
     };
-    // A client of the router, as a node of a site is: its liveliness queries see the
-    // router's subscribers.
-    let session = geomag_bus::open(
-        geomag_bus::BusArgs {
-            mode: Some("client".into()),
-            connect: vec![endpoint(port)],
-            no_multicast_scouting: true,
-            ..geomag_bus::BusArgs::default()
-        }
-        .to_config()
-        .unwrap(),
-    )
-    .await
-    .unwrap();
+    let session = crate::util::router_client(port).await;
     let outputs = || {
         probe(
             &session,
@@ -440,7 +430,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     );
     // Sources start once the node and the recorder subscribe (their subscribers' liveliness
     // tokens at the router): what is published before would reach neither.
-    subscribed(&session, true).await;
+    until_subscribed(&session, &[INPUTS[0], INPUTS[1], "geomag/**"]).await;
     let wait_for_end = |outputs: geomag_bus::Inbox| async move {
         let mut matrices: Vec<CalibrationMatrix> = Vec::new();
         let mut di_status = None;
@@ -531,7 +521,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
 
     // Replay the recorded inputs into a fresh node.
     let node = calibrate();
-    subscribed(&session, false).await;
+    until_subscribed(&session, &INPUTS).await;
     let outputs = outputs().await;
     let mut replay = Process::geomag(
         "replay process",
@@ -560,35 +550,6 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         text(&replayed),
         "the replay gives the same matrices"
     );
-}
-
-/// Waits until the router knows a calibration node's subscriptions to the variometer and
-/// absolute keys (and, with `recorder`, the recorder's to `geomag/**`): the liveliness tokens
-/// zenoh-ext declares for them.
-async fn subscribed(session: &zenoh::Session, recorder: bool) {
-    crate::util::bounded("the subscribers at the router", async {
-        loop {
-            let replies = session
-                .liveliness()
-                .get("geomag/**/@adv/sub/**")
-                .await
-                .unwrap();
-            let (mut variometer, mut absolute, mut all) = (false, false, false);
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    let key = sample.key_expr().as_str();
-                    variometer |= key.starts_with("geomag/*/variometer/*/@adv/sub/");
-                    absolute |= key.starts_with("geomag/*/absolute/*/@adv/sub/");
-                    all |= key.starts_with("geomag/**/@adv/sub/");
-                }
-            }
-            if variometer && absolute && (all || !recorder) {
-                return;
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-        }
-    })
-    .await;
 }
 
 /// A reading without ordinates published by `absolute --source di:` with no `--variometer`:

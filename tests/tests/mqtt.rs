@@ -4,7 +4,8 @@
 //! below, across a broker stop mid-session; a wrong password is refused, exit 1.
 
 use crate::util::{
-    bounded, endpoint, free_port, geomag_binary, probe, wait_listening, Authority, Process,
+    bounded, endpoint, free_port, geomag_binary, probe, router_client, until_subscribed,
+    wait_listening, Authority, Process,
 };
 use geomag_messages::{codec, CorrectedBatch};
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS, TlsConfiguration, Transport};
@@ -262,34 +263,6 @@ fn delivered(messages: &[(String, String)]) -> Delivered {
     out
 }
 
-async fn subscribed(session: &zenoh::Session) {
-    bounded(
-        "the calibration and mqtt subscribers at the router",
-        async {
-            loop {
-                let replies = session
-                    .liveliness()
-                    .get("geomag/**/@adv/sub/**")
-                    .await
-                    .unwrap();
-                let (mut calibrate, mut mqtt) = (false, false);
-                while let Ok(reply) = replies.recv_async().await {
-                    if let Ok(sample) = reply.result() {
-                        let key = sample.key_expr().as_str();
-                        calibrate |= key.starts_with("geomag/*/variometer/*/@adv/sub/");
-                        mqtt |= key.starts_with("geomag/SIM/minute/*/@adv/sub/");
-                    }
-                }
-                if calibrate && mqtt {
-                    return;
-                }
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        },
-    )
-    .await;
-}
-
 fn recording() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -356,21 +329,9 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
         "--no-multicast-scouting",
     ];
     let mqtt = Process::geomag("mqtt", LOG, &mqtt_args);
-    // A client of the router: its liveliness queries see the router's subscribers.
-    let session = geomag_bus::open(
-        geomag_bus::BusArgs {
-            mode: Some("client".into()),
-            connect: vec![e.clone()],
-            no_multicast_scouting: true,
-            ..geomag_bus::BusArgs::default()
-        }
-        .to_config()
-        .unwrap(),
-    )
-    .await
-    .unwrap();
+    let session = router_client(port).await;
     let outputs = probe(&session, &["geomag/SIM/minute/*", "geomag/SIM/corrected/*"]).await;
-    subscribed(&session).await;
+    until_subscribed(&session, &["geomag/*/variometer/*", "geomag/SIM/minute/*"]).await;
 
     let replay = Process::geomag(
         "replay",

@@ -4,7 +4,7 @@
 //! faults: site A's router restarted, a cut longer than the publishers' cache, the calibration
 //! node killed and restarted from its state.
 
-use crate::util::{bounded, endpoint, free_port, probe, wait_listening, Process};
+use crate::util::{bounded, endpoint, free_port, probe, until_subscribed, wait_listening, Process};
 use geomag::recording::{self, Recorded};
 use geomag_messages::time::parse_iso;
 use geomag_messages::{
@@ -131,34 +131,6 @@ async fn client_of(port: u16) -> zenoh::Session {
     geomag_bus::open(args.to_config().unwrap()).await.unwrap()
 }
 
-/// Waits until site A sees the subscriptions of site B's calibration node (on the variometer
-/// keys) and recorder (on `geomag/**`): zenoh-ext's liveliness tokens of their subscribers.
-async fn wait_for_site_b(site_a: &zenoh::Session) {
-    bounded("site B's subscribers seen from site A", async {
-        loop {
-            let replies = site_a
-                .liveliness()
-                .get("geomag/**/@adv/sub/**")
-                .await
-                .unwrap();
-            let mut calibrate = false;
-            let mut recorder = false;
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    let key = sample.key_expr().as_str();
-                    calibrate |= key.starts_with("geomag/*/variometer/*/@adv/sub/");
-                    recorder |= key.starts_with("geomag/**/@adv/sub/");
-                }
-            }
-            if calibrate && recorder {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    })
-    .await;
-}
-
 /// The two sites, up and linked, site B's nodes subscribed.
 struct Sites {
     dir: tempfile::TempDir,
@@ -191,7 +163,8 @@ impl Sites {
         )
         .await;
         let site_a = client_of(port_a).await;
-        wait_for_site_b(&site_a).await;
+        // Site B's calibration node (the variometer keys) and recorder (`geomag/**`).
+        until_subscribed(&site_a, &["geomag/*/variometer/*", "geomag/**"]).await;
         let _ = site_a.close().await;
         Sites {
             dir,

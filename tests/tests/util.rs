@@ -358,3 +358,45 @@ impl Authority {
         std::fs::write(dir.join(format!("{file}-key.pem")), key.serialize_pem()).unwrap();
     }
 }
+
+/// A client of the loopback router on `port`, scouting off: its liveliness queries see the
+/// router's subscribers (a peer's would not: peers do not route for each other).
+pub async fn router_client(port: u16) -> zenoh::Session {
+    let args = BusArgs {
+        mode: Some("client".into()),
+        connect: vec![endpoint(port)],
+        no_multicast_scouting: true,
+        ..BusArgs::default()
+    };
+    geomag_bus::open(args.to_config().unwrap()).await.unwrap()
+}
+
+/// Waits until `session` sees an advanced subscriber (its liveliness token) on each of
+/// `keys`, the key expressions the subscribers declared (`geomag/*/variometer/*`): sources
+/// started before that would publish to no one.
+pub async fn until_subscribed(session: &zenoh::Session, keys: &[&str]) {
+    let prefixes: Vec<String> = keys.iter().map(|k| format!("{k}/@adv/sub/")).collect();
+    bounded("the subscribers' liveliness tokens", async {
+        loop {
+            let replies = session
+                .liveliness()
+                .get("geomag/**/@adv/sub/**")
+                .await
+                .unwrap();
+            let mut seen = vec![false; prefixes.len()];
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    let key = sample.key_expr().as_str();
+                    for (prefix, seen) in prefixes.iter().zip(&mut seen) {
+                        *seen |= key.starts_with(prefix.as_str());
+                    }
+                }
+            }
+            if seen.iter().all(|s| *s) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+}

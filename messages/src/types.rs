@@ -522,11 +522,13 @@ pub enum AlertKind {
     Silent,
     /// Data arrived too late to be used.
     Late,
+    /// A calibration node yielded a station to another, or took one over (scale-out).
+    Claim,
 }
 
 impl AlertKind {
     /// The name alerts are known by (README, "Automatic control"): `gap`, `jump`, `drift`, `scale`, `orientation`,
-    /// `residuals`, `silent`, `late`.
+    /// `residuals`, `silent`, `late`, `claim`.
     pub fn as_str(self) -> &'static str {
         match self {
             AlertKind::Gap => "gap",
@@ -537,6 +539,7 @@ impl AlertKind {
             AlertKind::Residuals => "residuals",
             AlertKind::Silent => "silent",
             AlertKind::Late => "late",
+            AlertKind::Claim => "claim",
         }
     }
 }
@@ -688,8 +691,8 @@ impl Message for CorrectedBatch {
 
 impl Message for Alert {
     const TYPE: &'static str = "Alert";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station: string, sensor, node, stream: option<string>, t_ns: i64, kind: enum { Gap, Jump, Drift, Scale, Orientation, Residuals, Silent, Late }, severity: enum { Info, Warning, Critical }, size: f64, span_ns: option<[i64; 2]>, confidence: f64, cleared: bool, text: string";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station: string, sensor, node, stream: option<string>, t_ns: i64, kind: enum { Gap, Jump, Drift, Scale, Orientation, Residuals, Silent, Late, Claim }, severity: enum { Info, Warning, Critical }, size: f64, span_ns: option<[i64; 2]>, confidence: f64, cleared: bool, text: string";
     fn topic(&self) -> Topic {
         match (&self.sensor, &self.node) {
             (Some(sensor), None) => Topic::Calibration {
@@ -702,6 +705,10 @@ impl Message for Alert {
                 node: node.clone().unwrap_or_else(|| "unknown".to_string()),
             },
         }
+    }
+    // Version 2 added the kind `Claim` after the others: a version 1 body is a version 2 one.
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        (version == 1).then(|| crate::codec::decode_body(Self::TYPE, body))
     }
     fn log_time_ns(&self) -> i64 {
         self.t_ns

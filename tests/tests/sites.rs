@@ -71,6 +71,11 @@ fn router_a(port_a: u16, port_b: u16) -> Process {
 }
 
 fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
+    calibrate_as(port_b, state, &[])
+}
+
+/// The calibration node at site B with `extra` flags (`--node-id`, `--standby`).
+fn calibrate_as(port_b: u16, state: Option<&Path>, extra: &[&str]) -> Process {
     let mut args = vec![
         "calibrate",
         "--overflow",
@@ -86,6 +91,7 @@ fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
     if let Some(state) = &state {
         args.extend(["--state", state]);
     }
+    args.extend(extra);
     Process::geomag("calibrate at B", "warn", &at_site(port_b, &args))
 }
 
@@ -568,4 +574,188 @@ async fn a_restart_from_a_state_older_than_the_caches_is_reported_as_exactly_its
         gap_alerts(&recorded, "recorder").is_empty(),
         "the recorder, never stopped, lost nothing"
     );
+}
+
+const CORRECTED: &str = "geomag/SIM/corrected/LEMI025";
+
+/// `geomag status` at site B: its table.
+fn status_at(port_b: u16) -> String {
+    let output = std::process::Command::new(crate::util::geomag_binary())
+        .args(at_site(port_b, &["status"]))
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "geomag status exits 0");
+    String::from_utf8(output.stdout).unwrap()
+}
+
+/// A primary and a `--standby` node at site B; the primary SIGKILLed mid-session: the recording
+/// holds every matrix exactly once, the uninterrupted run's bytes, the seq continuing, and
+/// every sample corrected exactly once; the takeover time is printed; `geomag status` shows
+/// the standby as primary.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
+    let mut sites = Sites::start(false).await;
+    let standby = calibrate_as(sites.port_b, None, &["--node-id", "standby-b", "--standby"]);
+    let site_b = client_of(sites.port_b).await;
+    bounded("the standby's status queryable", async {
+        loop {
+            let replies = site_b
+                .get("geomag/@status/calibrate/standby-b")
+                .await
+                .unwrap();
+            if replies.recv_async().await.is_ok_and(|r| r.result().is_ok()) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+    let mut replay = replay(sites.port_a, None);
+    let mut before = 0;
+    bounded("three matrices before the kill", async {
+        while before < 3 {
+            let received = sites.probe.recv().await.unwrap();
+            before += usize::from(received.key.ends_with("/matrix"));
+        }
+    })
+    .await;
+    let primary_table = status_at(sites.port_b);
+    let primary = primary_table
+        .lines()
+        .find(|l| l.starts_with("SIM") && l.contains(" primary "))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .unwrap_or_else(|| panic!("a primary for SIM:\n{primary_table}"))
+        .to_string();
+    // The first corrected batch from another publisher than the primary's session.
+    let (first_tx, first_rx) = tokio::sync::oneshot::channel();
+    let first_tx = std::sync::Mutex::new(Some(first_tx));
+    let _watch = site_b
+        .declare_subscriber(CORRECTED)
+        .callback(move |sample| {
+            let from = sample
+                .source_info()
+                .map(|i| i.source_id().zid().to_string());
+            if from.is_some_and(|zid| zid != primary) {
+                if let Some(tx) = first_tx.lock().unwrap().take() {
+                    let _ = tx.send(std::time::Instant::now());
+                }
+            }
+        })
+        .await
+        .unwrap();
+    let killed = std::time::Instant::now();
+    sites.calibrate.take().unwrap().kill().await;
+    sites.calibrate = Some(standby);
+    let first = bounded("the standby's first output", first_rx)
+        .await
+        .unwrap();
+    println!(
+        "takeover: {:.1} ms from the kill to the standby's first corrected batch",
+        (first - killed).as_secs_f64() * 1e3
+    );
+    sites.until_last_sample_corrected(&mut Vec::new()).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    let table = status_at(sites.port_b);
+    let recorded = sites.finish(None).await;
+
+    assert!(
+        primary_table
+            .lines()
+            .any(|l| l.starts_with("SIM") && l.contains("standby-b") && l.contains("standby")),
+        "before the kill the standby stands by:\n{primary_table}"
+    );
+    assert!(
+        table
+            .lines()
+            .any(|l| l.starts_with("SIM") && l.contains("standby-b") && l.contains("primary")),
+        "after the kill it is the primary:\n{table}"
+    );
+    assert_matrices_are_the_uninterrupted_runs(&recorded);
+    // Every variometer sample from the first one corrected is corrected exactly once: no
+    // gap at the takeover, no duplicate.
+    let mut corrected: Vec<i64> = recorded
+        .iter()
+        .filter(|m| m.key == CORRECTED)
+        .flat_map(|m| {
+            let batch: CorrectedBatch = codec::decode(&m.payload).unwrap();
+            batch.samples.into_iter().map(|s| s.t_ns)
+        })
+        .collect();
+    let count = corrected.len();
+    corrected.sort_unstable();
+    corrected.dedup();
+    assert_eq!(corrected.len(), count, "a corrected sample recorded twice");
+    let expected: Vec<i64> = sample_times(&reference(VARIOMETER))
+        .into_iter()
+        .filter(|t| *t >= corrected[0])
+        .collect();
+    assert_eq!(corrected, expected, "every sample corrected once, no gap");
+    let claims: Vec<Alert> = recorded
+        .iter()
+        .filter(|m| m.key == "geomag/SIM/alert/calibrate")
+        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
+        .filter(|a| a.kind == AlertKind::Claim)
+        .collect();
+    assert_eq!(claims.len(), 1, "one claim alert, the takeover: {claims:?}");
+    assert!(
+        claims[0].text.contains("takes it over"),
+        "{}",
+        claims[0].text
+    );
+}
+
+/// A second primary started while the station is served stands by: it says so, naming the
+/// station and the node that serves it, in its log and with a `claim` alert, and publishes
+/// none of the station's outputs (every matrix recorded once).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_second_primary_claiming_a_served_station_is_refused_with_the_station_named() {
+    let sites = Sites::start(false).await;
+    let mut replay = replay(sites.port_a, None);
+    bounded("a matrix from the first primary", async {
+        while !sites.probe.recv().await.unwrap().key.ends_with("/matrix") {}
+    })
+    .await;
+    // Node ids are compared as text: a zenoh session id (hex) is below `zz-second`.
+    let second = calibrate_as(sites.port_b, None, &["--node-id", "zz-second"]);
+    let table = bounded("the second node standing by", async {
+        loop {
+            let table = status_at(sites.port_b);
+            if table
+                .lines()
+                .any(|l| l.starts_with("SIM") && l.contains("zz-second") && l.contains("standby"))
+            {
+                return table;
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    })
+    .await;
+    sites.until_last_sample_corrected(&mut Vec::new()).await;
+    assert!(replay.wait().await.success(), "replay ends by itself");
+    // The second node goes first: stopped after the primary it would take the station over.
+    second.stop().await;
+    let recorded = sites.finish(None).await;
+
+    let primary = table
+        .lines()
+        .find(|l| l.starts_with("SIM") && l.contains(" primary "))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .unwrap_or_else(|| panic!("a primary for SIM:\n{table}"))
+        .to_string();
+    let claims: Vec<Alert> = recorded
+        .iter()
+        .filter(|m| m.key == "geomag/SIM/alert/calibrate")
+        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
+        .filter(|a| a.kind == AlertKind::Claim)
+        .collect();
+    assert_eq!(claims.len(), 1, "one claim alert: {claims:?}");
+    let text = &claims[0].text;
+    assert!(
+        text.contains("SIM is served by node")
+            && text.contains(&primary)
+            && text.contains("zz-second"),
+        "{text}"
+    );
+    assert_matrices_are_the_uninterrupted_runs(&recorded);
 }

@@ -2,6 +2,7 @@
 //! the dispatch. Each command's flags live with what it runs (`node::*`, `jobs`, `plot`,
 //! `export`, `inspect`); the bus flags only on the commands that open a bus.
 
+use crate::cluster::StatusFlags;
 use crate::convert::ConvertFlags;
 use crate::di::DiFlags;
 use crate::export::ExportFlags;
@@ -113,6 +114,10 @@ pub enum Command {
         after_help = "Examples:\n  geomag mqtt --station DOU --broker mqtts://gin-mqtt.bgs.ac.uk:8883 --username dou-pub --password-file /etc/geomag/mqtt.password --state /var/lib/geomag/mqtt -e tcp/127.0.0.1:7447\n  geomag mqtt --station DOU --seconds --broker mqtts://broker:8883 --ca ca.pem --username dou --password-file pw --station-header dou20250601vsec.sec"
     )]
     Mqtt(MqttFlags),
+    /// The live calibration nodes: the stations each serves, primary or standby, each
+    /// station's last matrix seq and corrected time.
+    #[command(after_help = "Examples:\n  geomag status -e tcp/127.0.0.1:7447")]
+    Status(StatusFlags),
     /// Run a zenoh router (default listen tcp/[::]:7447).
     #[command(
         after_help = "Examples:\n  geomag router\n  geomag router -l tcp/0.0.0.0:7447 -e tcp/other-site:7447"
@@ -206,6 +211,17 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
                 "Delivered {} messages to {broker} ({} pending, {} dropped, {} payloads refused)",
                 report.delivered, report.pending, report.dropped, report.refused
             );
+            Ok(())
+        }
+        Command::Status(flags) => {
+            let timeout = flags.timeout.duration();
+            let rows = on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| crate::cluster::rows(session, timeout).await,
+            )
+            .await?;
+            print!("{}", crate::cluster::render(&rows));
             Ok(())
         }
         Command::Router(flags) => {

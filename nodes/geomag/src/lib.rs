@@ -6,8 +6,9 @@
 //!   derived from the commands' flags; [`flag`]: typed flag values (durations, sizes,
 //!   instants, periods).
 //! - [`node`]: one module per node (`variometer`, `absolute`, `calibrate`, `record`, `replay`,
-//!   `router`), each with its flags, its validated configuration and `run`; [`embedded`]: a
-//!   node run as a task of this process.
+//!   `router`, `mqtt`), each with its flags, its validated configuration and `run`;
+//!   [`embedded`]: a node run as a task of this process; [`cluster`]: `geomag status`, the
+//!   calibration nodes of a deployment and their stations.
 //! - [`sources`]: simulator, IAGA-2002 and CSV inputs; [`readings`]: DI-flux reading files
 //!   made into readings and evaluated; [`di`]: `geomag di`.
 //! - [`jobs`]: `run`, `demo`, `correct` (every node in one process on the embedded bus);
@@ -20,6 +21,7 @@
 //! - [`progress`]: progress bars (on a terminal) and the nodes' status ticker.
 
 pub mod cli;
+pub mod cluster;
 pub mod convert;
 pub mod di;
 pub mod embedded;

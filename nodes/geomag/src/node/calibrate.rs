@@ -4,12 +4,15 @@
 //! it stops) and starts from it: a restarted node continues its window, its monitor and its
 //! matrix `seq`, and skips what the publishers' caches deliver again.
 
+pub mod claims;
+pub mod partition;
 mod watch;
 
 use super::gaps::GapTracker;
 use super::{log_refused, period, signal, Ready, STATUS_EVERY};
 use crate::flag::{InstrumentLateness, Period, Span};
 use anyhow::{bail, Context, Result};
+use claims::{Claims, Role};
 use clap::Args;
 use geomag_bus::{BusArgs, Inbox, Overflow, Publishers, Received, Retention};
 use geomag_calibration::{
@@ -20,6 +23,7 @@ use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
     CorrectedBatch, Diagnostic, Message, Topic, VariometerBatch,
 };
+use partition::Partition;
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
@@ -57,6 +61,16 @@ pub struct CalibrateFlags {
     /// window, monitor and matrix `seq` (default: a fresh node, nothing persisted).
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
+    /// This node's id among the calibration nodes of a deployment: of two nodes claiming one
+    /// station, the lower id keeps it, and of the standbys the lowest takes a station over
+    /// (default: the zenoh session id).
+    #[arg(long, value_name = "ID")]
+    pub node_id: Option<String>,
+    /// Stand by: compute every station's outputs without publishing them, and take a
+    /// station over when its primary's token goes, publishing from the first output the
+    /// primary did not publish.
+    #[arg(long)]
+    pub standby: bool,
     /// The bus.
     #[command(flatten)]
     pub bus: BusArgs,
@@ -183,6 +197,9 @@ impl TryFrom<&CalibrateFlags> for CalibrateConfig {
     fn try_from(flags: &CalibrateFlags) -> Result<Self> {
         geomag_messages::keys::validate_id("station pattern", &flags.stations.replace('*', "x"))
             .context("--stations")?;
+        if let Some(id) = &flags.node_id {
+            geomag_messages::keys::validate_id("node id", id).context("--node-id")?;
+        }
         Ok(CalibrateConfig {
             stations: flags.stations.clone(),
             calibrator: CalibratorSettings {
@@ -196,6 +213,8 @@ impl TryFrom<&CalibrateFlags> for CalibrateConfig {
             status_every: flags.status_every.0,
             retention: flags.bus.retention(),
             state_dir: flags.state.clone(),
+            node_id: flags.node_id.clone(),
+            standby: flags.standby,
             ..CalibrateConfig::default()
         })
     }
@@ -221,6 +240,10 @@ pub struct CalibrateConfig {
     pub retention: Retention,
     /// Where the node persists its state (none: a fresh node, nothing persisted).
     pub state_dir: Option<PathBuf>,
+    /// The node's id among calibration nodes (none: the zenoh session id).
+    pub node_id: Option<String>,
+    /// Stands by for every station (`--standby`).
+    pub standby: bool,
 }
 
 /// The state file in a state directory.
@@ -279,6 +302,8 @@ impl Default for CalibrateConfig {
             status_every: None,
             retention: Retention::default(),
             state_dir: None,
+            node_id: None,
+            standby: false,
         }
     }
 }
@@ -402,6 +427,62 @@ fn take(
     }
 }
 
+/// The first input of a station: the node claims it, or stands by for it (naming the node
+/// that serves it, with an alert).
+async fn claim_on_first_input(
+    claims: &mut Claims<Output>,
+    partition: &mut Partition,
+    key: &str,
+    out: &mut Vec<Output>,
+) -> Result<()> {
+    let Some(station) = partition::station_of(key) else {
+        return Ok(());
+    };
+    if claims.role(&station).is_some() {
+        return Ok(());
+    }
+    let live = partition.live_tokens(&station).await?;
+    if let Some(change) = claims.first_seen(&station, &live) {
+        // A node that would serve the station but finds it served says so; a `--standby`
+        // node standing by does what it was started for.
+        let refused = matches!(
+            &change,
+            claims::Change::Serve {
+                role: Role::Standby,
+                ..
+            }
+        ) && !claims.standby();
+        out.extend(partition.apply(&change, refused).await?.map(Output::Alert));
+    }
+    Ok(())
+}
+
+/// Keeps in `out` what this node publishes: everything of the stations it serves; of those
+/// it stands by for, its claim alerts only (their outputs kept until the primary publishes
+/// them, other alerts dropped: the primary raises its own).
+fn gate(claims: &mut Claims<Output>, partition: &Partition, out: &mut Vec<Output>) {
+    let computed = std::mem::take(out);
+    for output in computed {
+        let station = output.topic().station().to_string();
+        if claims.role(&station) == Some(Role::Standby) {
+            partition.computed(&output, claims.kept(&station));
+            match &output {
+                Output::Alert(a) if a.kind == AlertKind::Claim => out.push(output),
+                Output::Alert(_) => {}
+                _ => {
+                    let (key, hash) = partition::hash_of(&output);
+                    if let Some(output) = claims.gate(&station, &key, hash, output) {
+                        out.push(output);
+                    }
+                }
+            }
+            continue;
+        }
+        partition.computed(&output, 0);
+        out.push(output);
+    }
+}
+
 /// Decodes a received sample and hands it to the state machine; the reason if it was refused.
 fn handle(
     node: &mut Calibrator,
@@ -510,7 +591,14 @@ pub async fn run(
     ];
     let mut node = load_state(&config)?;
     let mut inbox = Inbox::subscribe(session, &keys, config.queue, config.overflow).await?;
-    tracing::info!(keys = ?keys, "calibration node subscribed");
+    let node_id = config
+        .node_id
+        .clone()
+        .unwrap_or_else(|| session.zid().to_string());
+    let mut claims: Claims<Output> = Claims::new(node_id.clone(), config.standby);
+    let mut partition =
+        Partition::declare(session, &config.stations, &node_id, config.standby).await?;
+    tracing::info!(keys = ?keys, node = %node_id, standby = config.standby, "calibration node subscribed");
     signal(ready);
     let mut saver = config.state_dir.clone().map(StateSaver::new);
     let mut gaps = GapTracker::new();
@@ -545,10 +633,27 @@ pub async fn run(
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
+                claim_on_first_input(&mut claims, &mut partition, &received.key, &mut out).await?;
                 take(&mut node, &mut watch, &mut gaps, &received, &mut out, &mut report);
+                gate(&mut claims, &partition, &mut out);
                 outputs.publish(&mut out).await?;
                 if let Some(saver) = saver.as_mut() {
                     saver.changed(&node)?;
+                }
+            }
+            token = partition.next_token() => {
+                let Some((station, other, role, alive)) = token else { continue };
+                let (change, kept) = claims.token(&station, &other, role, alive);
+                if let Some(change) = change {
+                    out.extend(partition.apply(&change, true).await?.map(Output::Alert));
+                    out.extend(kept);
+                    outputs.publish(&mut out).await?;
+                }
+            }
+            published = partition.next_published() => {
+                let Some((key, hash)) = published else { continue };
+                if let Some(station) = partition::station_of(&key) {
+                    claims.published_by_primary(&station, &key, hash);
                 }
             }
             _ = &mut shutdown => break,
@@ -564,6 +669,7 @@ pub async fn run(
             &mut out,
             &mut report,
         );
+        gate(&mut claims, &partition, &mut out);
         outputs.publish(&mut out).await?;
         if let Some(saver) = saver.as_mut() {
             saver.unsaved = true;
@@ -573,6 +679,7 @@ pub async fn run(
         Some(saver) => saver.save_if_unsaved(&node)?,
         None => {
             node.flush(&mut out);
+            gate(&mut claims, &partition, &mut out);
             outputs.publish(&mut out).await?;
         }
     }

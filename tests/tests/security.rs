@@ -563,3 +563,83 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
         assert_eq!(&got[key], times, "{key}: sample times");
     }
 }
+
+/// The tokens a node with `key` sees within a few seconds (retried until `expected` is among
+/// them, or 5 s pass).
+async fn tokens_seen(session: &zenoh::Session, key: &str, expected: &str) -> Vec<String> {
+    let mut seen = Vec::new();
+    for _ in 0..50 {
+        seen.clear();
+        let replies = session.liveliness().get(key).await.unwrap();
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                seen.push(sample.key_expr().as_str().to_string());
+            }
+        }
+        if seen.iter().any(|k| k == expected) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    seen
+}
+
+/// Scale-out through the secure central router: a calibration node's claim token and status
+/// queryable (the calibration service's identity) reach another calibration node and
+/// `geomag status` run with the recorder's identity; a token a site's identity declares does
+/// not pass.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn calibration_claims_pass_the_central_router_and_a_site_cannot_claim() {
+    use zenoh::Wait;
+    let sites = Sites::start(TEMPLATE_STATION).await;
+    let calibration = sites.pki.config("calibration-node.json5");
+    let primary = open_client(&calibration, sites.central_port).await;
+    let _token = primary
+        .liveliness()
+        .declare_token("geomag/DOU/@calibrate/a-central")
+        .await
+        .unwrap();
+    let _status = primary
+        .declare_queryable("geomag/@status/calibrate/a-central")
+        .callback(|query| {
+            let _ = query
+                .reply(query.key_expr().clone(), "{\"node\":\"a-central\"}")
+                .wait();
+        })
+        .await
+        .unwrap();
+    let site = open_client(&sites.pki.config("site-node.json5"), sites.site_port).await;
+    let _forged = site
+        .liveliness()
+        .declare_token("geomag/DOU/@calibrate/0-forged")
+        .await
+        .unwrap();
+
+    let standby = open_client(&calibration, sites.central_port).await;
+    let expected = "geomag/DOU/@calibrate/a-central";
+    let seen = tokens_seen(&standby, "geomag/*/@calibrate/*", expected).await;
+    assert_eq!(
+        seen,
+        [expected],
+        "another calibration node sees the primary only"
+    );
+
+    let recorder = open_client(&sites.pki.config("recorder-node.json5"), sites.central_port).await;
+    let seen = tokens_seen(&recorder, "geomag/*/@calibrate/*", expected).await;
+    assert_eq!(seen, [expected], "geomag status sees the primary only");
+    let replies = recorder.get("geomag/@status/calibrate/*").await.unwrap();
+    let reply = bounded("the status reply", replies.recv_async())
+        .await
+        .unwrap();
+    let text = reply
+        .result()
+        .unwrap()
+        .payload()
+        .try_to_string()
+        .unwrap()
+        .into_owned();
+    assert_eq!(text, "{\"node\":\"a-central\"}");
+    for session in [primary, site, standby, recorder] {
+        let _ = session.close().await;
+    }
+}

@@ -308,6 +308,7 @@ fn bus_flags_belong_to_the_commands_that_open_a_bus() {
             "replay",
             "router",
             "mqtt",
+            "status",
         ]
         .contains(&command.get_name());
         for flag in bus {

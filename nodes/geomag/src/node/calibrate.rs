@@ -428,7 +428,8 @@ fn take(
 }
 
 /// The first input of a station: the node claims it, or stands by for it (naming the node
-/// that serves it, with an alert).
+/// that serves it, with an alert). No round trip: the tokens are those the liveliness
+/// subscription has delivered (a query here would wait on the link the full inbox holds).
 async fn claim_on_first_input(
     claims: &mut Claims<Output>,
     partition: &mut Partition,
@@ -441,8 +442,7 @@ async fn claim_on_first_input(
     if claims.role(&station).is_some() {
         return Ok(());
     }
-    let live = partition.live_tokens(&station).await?;
-    if let Some(change) = claims.first_seen(&station, &live) {
+    if let Some(change) = claims.first_seen(&station) {
         // A node that would serve the station but finds it served says so; a `--standby`
         // node standing by does what it was started for.
         let refused = matches!(

@@ -91,8 +91,6 @@ struct Kept<O> {
 #[derive(Debug)]
 struct Station<O> {
     role: Role,
-    /// Other nodes' live tokens on the station: (node id, role).
-    others: BTreeSet<(String, RoleOrder)>,
     /// While standing by: outputs computed that the primary has not published, in order.
     kept: VecDeque<Kept<O>>,
     /// Hashes of the primary's outputs not (yet) computed here, per key.
@@ -123,6 +121,8 @@ pub struct Claims<O> {
     /// until one has served it and gone.
     standby: bool,
     stations: BTreeMap<String, Station<O>>,
+    /// Other nodes' live tokens per station, seen or not yet: (node id, role).
+    tokens: BTreeMap<String, BTreeSet<(String, RoleOrder)>>,
 }
 
 /// The hash outputs are compared by (the key and the encoded bytes).
@@ -140,6 +140,7 @@ impl<O> Claims<O> {
             node: node.into(),
             standby,
             stations: BTreeMap::new(),
+            tokens: BTreeMap::new(),
         }
     }
 
@@ -163,17 +164,14 @@ impl<O> Claims<O> {
         self.stations.iter().map(|(s, c)| (s.as_str(), c.role))
     }
 
-    /// The first input of `station`, with the tokens live on it now (node id, role): the node
-    /// claims it, or stands by.
-    pub fn first_seen(&mut self, station: &str, live: &[(String, Role)]) -> Option<Change> {
+    /// The first input of `station`: the node claims it, or stands by, from the tokens it
+    /// has seen (the liveliness subscription's history and changes; two nodes that claim at
+    /// once meet through their tokens a moment later, and the higher id yields).
+    pub fn first_seen(&mut self, station: &str) -> Option<Change> {
         if self.stations.contains_key(station) {
             return None;
         }
-        let others: BTreeSet<(String, RoleOrder)> = live
-            .iter()
-            .filter(|(node, _)| *node != self.node)
-            .map(|(node, role)| (node.clone(), RoleOrder::from(*role)))
-            .collect();
+        let others = self.tokens.get(station).cloned().unwrap_or_default();
         let lower_primary = others
             .iter()
             .find(|(node, role)| *role == RoleOrder::Primary && (self.standby || *node < self.node))
@@ -199,7 +197,6 @@ impl<O> Claims<O> {
             station.to_string(),
             Station {
                 role,
-                others,
                 kept: VecDeque::new(),
                 published: HashMap::new(),
             },
@@ -222,18 +219,19 @@ impl<O> Claims<O> {
     ) -> (Option<Change>, Vec<O>) {
         let me = self.node.clone();
         let standby_flag = self.standby;
-        let Some(claim) = self.stations.get_mut(station) else {
-            return (None, Vec::new());
-        };
         if node == me {
             return (None, Vec::new());
         }
+        let others = self.tokens.entry(station.to_string()).or_default();
         let entry = (node.to_string(), RoleOrder::from(role));
         if alive {
-            claim.others.insert(entry);
+            others.insert(entry);
         } else {
-            claim.others.remove(&entry);
+            others.remove(&entry);
         }
+        let Some(claim) = self.stations.get_mut(station) else {
+            return (None, Vec::new());
+        };
         match claim.role {
             Role::Primary if alive && role == Role::Primary && *node < *me.as_str() => {
                 claim.role = Role::Standby;
@@ -247,9 +245,8 @@ impl<O> Claims<O> {
                 (Some(change), Vec::new())
             }
             Role::Standby if !alive => {
-                let primaries = claim.others.iter().any(|(_, r)| *r == RoleOrder::Primary);
-                let lower_standby = claim
-                    .others
+                let primaries = others.iter().any(|(_, r)| *r == RoleOrder::Primary);
+                let lower_standby = others
                     .iter()
                     .any(|(n, r)| *r == RoleOrder::Standby && *n < me);
                 // A --standby node takes over only from a primary that went.
@@ -344,8 +341,12 @@ impl<O> Claims<O> {
 mod tests {
     use super::*;
 
-    fn live(tokens: &[(&str, Role)]) -> Vec<(String, Role)> {
-        tokens.iter().map(|(n, r)| (n.to_string(), *r)).collect()
+    /// `claims` has seen `tokens` on DOU, then DOU's first input.
+    fn first_seen_with<O>(claims: &mut Claims<O>, tokens: &[(&str, Role)]) -> Option<Change> {
+        for (node, role) in tokens {
+            claims.token("DOU", node, *role, true);
+        }
+        claims.first_seen("DOU")
     }
 
     fn role_of(change: Option<Change>) -> Role {
@@ -358,7 +359,7 @@ mod tests {
     #[test]
     fn the_lower_node_id_keeps_a_station_the_other_yields() {
         let mut b: Claims<u32> = Claims::new("b", false);
-        assert_eq!(role_of(b.first_seen("DOU", &live(&[]))), Role::Primary);
+        assert_eq!(role_of(first_seen_with(&mut b, &[])), Role::Primary);
         // Node a claims DOU too: b yields, naming the station.
         let (change, kept) = b.token("DOU", "a", Role::Primary, true);
         let Some(Change::Serve { role, reason, .. }) = change else {
@@ -372,13 +373,13 @@ mod tests {
         assert!(kept.is_empty());
         // A higher id claiming does not move a.
         let mut a: Claims<u32> = Claims::new("a", false);
-        a.first_seen("DOU", &live(&[("b", Role::Primary)]));
+        first_seen_with(&mut a, &[("b", Role::Primary)]);
         assert_eq!(a.role("DOU"), Some(Role::Primary));
         assert_eq!(a.token("DOU", "b", Role::Primary, true).0, None);
         // A node seeing a lower primary first stands by from the start.
         let mut c: Claims<u32> = Claims::new("c", false);
         assert_eq!(
-            role_of(c.first_seen("DOU", &live(&[("a", Role::Primary)]))),
+            role_of(first_seen_with(&mut c, &[("a", Role::Primary)])),
             Role::Standby
         );
     }
@@ -386,7 +387,7 @@ mod tests {
     #[test]
     fn a_standby_publishes_from_the_first_output_the_primary_did_not() {
         let mut s: Claims<&str> = Claims::new("s", true);
-        s.first_seen("DOU", &live(&[("p", Role::Primary)]));
+        first_seen_with(&mut s, &[("p", Role::Primary)]);
         let key = "geomag/DOU/corrected/X";
         // Outputs 1 and 2 published by the primary (2 before the standby computed it).
         assert_eq!(s.gate("DOU", key, 1, "one"), None);
@@ -412,7 +413,7 @@ mod tests {
     #[test]
     fn only_the_lowest_standby_takes_over() {
         let mut s2: Claims<u8> = Claims::new("s2", true);
-        s2.first_seen("DOU", &live(&[("p", Role::Primary), ("s1", Role::Standby)]));
+        first_seen_with(&mut s2, &[("p", Role::Primary), ("s1", Role::Standby)]);
         assert_eq!(s2.token("DOU", "p", Role::Primary, false).0, None);
         // s1 took over; then s1 goes too.
         s2.token("DOU", "s1", Role::Primary, true);

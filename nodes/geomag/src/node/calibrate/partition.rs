@@ -142,33 +142,6 @@ impl Partition {
         })
     }
 
-    /// The tokens live on `station` now (node id, role).
-    ///
-    /// # Errors
-    /// The liveliness query could not be sent.
-    pub async fn live_tokens(&self, station: &str) -> Result<Vec<(String, Role)>> {
-        let mut live = Vec::new();
-        for role in [Role::Primary, Role::Standby] {
-            let key = format!("geomag/{station}/{}/*", role.token_chunk());
-            let replies = self
-                .session
-                .liveliness()
-                .get(key.clone())
-                .await
-                .map_err(zenoh_error("liveliness query", &key))?;
-            while let Ok(reply) = replies.recv_async().await {
-                if let Some((_, role, node)) = reply
-                    .result()
-                    .ok()
-                    .and_then(|s| claims::parse_token(s.key_expr().as_str()))
-                {
-                    live.push((node, role));
-                }
-            }
-        }
-        Ok(live)
-    }
-
     /// The next change of another node's token: (station, node, role, alive).
     pub async fn next_token(&self) -> Option<(String, String, Role, bool)> {
         loop {

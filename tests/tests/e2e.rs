@@ -41,5 +41,8 @@ mod plots;
 // `--settings FILE.toml`.
 mod settings;
 
+// Scale-out: several calibration nodes sharing the stations.
+mod scaleout;
+
 // Security across sites: TLS-only routers, identities, access control (deploy/secure/).
 mod security;

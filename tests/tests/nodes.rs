@@ -112,7 +112,7 @@ async fn through_the_bus(records: Vec<Record>, garbage: Garbage) -> (Seen, Repor
 }
 
 /// The state machine alone on the same records: what the bus must reproduce.
-fn pure(records: &[Record]) -> Vec<Vec<u8>> {
+pub(crate) fn pure(records: &[Record]) -> Vec<Vec<u8>> {
     let mut node = Calibrator::new(CalibratorSettings::default());
     let mut out = Vec::new();
     for r in records.iter().cloned() {

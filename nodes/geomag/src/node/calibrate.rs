@@ -32,7 +32,8 @@ use watch::SilenceWatch;
 /// Flags of `geomag calibrate`.
 #[derive(Debug, Clone, Args)]
 pub struct CalibrateFlags {
-    /// Stations served: a key chunk pattern (`*`, `DOU`).
+    /// Stations served: a key chunk pattern (`*`, `DOU`), or several separated by commas
+    /// (`DOU,MAB,BEL`): the node's share of a deployment's stations.
     #[arg(long, default_value = "*")]
     pub stations: String,
     /// Fit window: a duration (4d, 36h) or `all`.
@@ -195,8 +196,10 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
 impl TryFrom<&CalibrateFlags> for CalibrateConfig {
     type Error = anyhow::Error;
     fn try_from(flags: &CalibrateFlags) -> Result<Self> {
-        geomag_messages::keys::validate_id("station pattern", &flags.stations.replace('*', "x"))
-            .context("--stations")?;
+        for pattern in flags.stations.split(',') {
+            geomag_messages::keys::validate_id("station pattern", &pattern.replace('*', "x"))
+                .context("--stations")?;
+        }
         if let Some(id) = &flags.node_id {
             geomag_messages::keys::validate_id("node id", id).context("--node-id")?;
         }
@@ -223,7 +226,7 @@ impl TryFrom<&CalibrateFlags> for CalibrateConfig {
 /// Settings of the node's shell.
 #[derive(Debug, Clone)]
 pub struct CalibrateConfig {
-    /// Station pattern served (a key chunk: `*`, `DOU`, …).
+    /// Station patterns served, separated by commas (key chunks: `*`, `DOU`, …).
     pub stations: String,
     /// The state machine's settings.
     pub calibrator: CalibratorSettings,
@@ -585,10 +588,11 @@ pub async fn run(
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Report> {
-    let keys = [
-        variometers_of(&config.stations),
-        absolutes_of(&config.stations),
-    ];
+    let patterns: Vec<&str> = config.stations.split(',').collect();
+    let keys: Vec<String> = patterns
+        .iter()
+        .flat_map(|p| [variometers_of(p), absolutes_of(p)])
+        .collect();
     let mut node = load_state(&config)?;
     let mut inbox = Inbox::subscribe(session, &keys, config.queue, config.overflow).await?;
     let node_id = config
@@ -596,8 +600,7 @@ pub async fn run(
         .clone()
         .unwrap_or_else(|| session.zid().to_string());
     let mut claims: Claims<Output> = Claims::new(node_id.clone(), config.standby);
-    let mut partition =
-        Partition::declare(session, &config.stations, &node_id, config.standby).await?;
+    let mut partition = Partition::declare(session, &patterns, &node_id, config.standby).await?;
     tracing::info!(keys = ?keys, node = %node_id, standby = config.standby, "calibration node subscribed");
     signal(ready);
     let mut saver = config.state_dir.clone().map(StateSaver::new);

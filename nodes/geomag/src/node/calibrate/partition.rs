@@ -61,21 +61,23 @@ fn zenoh_error(what: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> an
 }
 
 impl Partition {
-    /// Watches the tokens and outputs of the stations `stations` (a key chunk pattern) and
+    /// Watches the tokens and outputs of the stations `stations` (key chunk patterns) and
     /// answers status queries for node `node`.
     ///
     /// # Errors
     /// A declaration failed.
     pub async fn declare(
         session: &zenoh::Session,
-        stations: &str,
+        stations: &[&str],
         node: &str,
         standby: bool,
     ) -> Result<Partition> {
         let (sender, token_events) = tokio::sync::mpsc::unbounded_channel();
         let mut subscribers = Vec::new();
-        for role in [Role::Primary, Role::Standby] {
-            let key = format!("geomag/{stations}/{}/*", role.token_chunk());
+        let token_keys = stations.iter().flat_map(|s| {
+            [Role::Primary, Role::Standby].map(|r| format!("geomag/{s}/{}/*", r.token_chunk()))
+        });
+        for key in token_keys {
             let sender = sender.clone();
             let subscriber = session
                 .liveliness()
@@ -93,11 +95,13 @@ impl Partition {
         // hashes, all a standby needs to know what not to publish again.
         let (published_sender, published) = tokio::sync::mpsc::unbounded_channel();
         let mut output_subscribers = Vec::new();
-        for key in [
-            format!("geomag/{stations}/calibration/*/*"),
-            format!("geomag/{stations}/corrected/*"),
-            format!("geomag/{stations}/minute/*"),
-        ] {
+        for key in stations.iter().flat_map(|s| {
+            [
+                format!("geomag/{s}/calibration/*/*"),
+                format!("geomag/{s}/corrected/*"),
+                format!("geomag/{s}/minute/*"),
+            ]
+        }) {
             let sender = published_sender.clone();
             let subscriber = session
                 .declare_subscriber(key.clone())

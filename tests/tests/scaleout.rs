@@ -1,0 +1,162 @@
+//! Several calibration nodes sharing a deployment's stations (README "Scaling out"), as
+//! processes at one router on loopback. The standby's takeover and a second primary's refusal
+//! run across the two sites (`sites.rs`).
+
+use crate::nodes::pure;
+use crate::util::{
+    bounded, endpoint, free_port, probe, router_client, until_subscribed, wait_listening, Process,
+};
+use geomag::node::feeder::{self, Pace};
+use geomag_bus::Retention;
+use geomag_calibration::feed::interleaved;
+use geomag_calibration::simulate::Scenario;
+use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
+use geomag_messages::{codec, CalibrationMatrix, CorrectedBatch, Topic};
+use std::collections::{BTreeMap, HashMap};
+use std::time::Duration;
+
+const LOG: &str = "warn,zenoh=error,zenoh_ext=error";
+
+/// Two primaries with disjoint station sets (3 stations each) fed six simulated stations:
+/// each station's matrices arrive once, equal to the state machine's alone (what a single node
+/// publishes), and each of its samples is corrected once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
+    let port = free_port();
+    let router = Process::geomag("router", LOG, &["router", "-l", &endpoint(port)]);
+    wait_listening(port).await;
+    let e = endpoint(port);
+    let node = |id: &str, stations: &str| {
+        Process::geomag(
+            format!("calibrate {id}"),
+            LOG,
+            &[
+                "calibrate",
+                "--node-id",
+                id,
+                "--stations",
+                stations,
+                "--overflow",
+                "block",
+                "--variometer-silent-after",
+                "off",
+                "--status-every",
+                "off",
+                "-e",
+                &e,
+                "--no-multicast-scouting",
+            ],
+        )
+    };
+    let a = node("a", "A1,A2,A3");
+    let b = node("b", "B1,B2,B3");
+    let session = router_client(port).await;
+    let outputs = probe(
+        &session,
+        &["geomag/*/calibration/*/matrix", "geomag/*/corrected/*"],
+    )
+    .await;
+    let stations = ["A1", "A2", "A3", "B1", "B2", "B3"];
+    let subscriptions: Vec<String> = ["A1", "B1"]
+        .iter()
+        .map(|s| format!("geomag/{s}/variometer/*"))
+        .collect();
+    let subscriptions: Vec<&str> = subscriptions.iter().map(String::as_str).collect();
+    until_subscribed(&session, &subscriptions).await;
+
+    let scenarios: Vec<Scenario> = stations
+        .iter()
+        .enumerate()
+        .map(|(k, id)| {
+            let mut s = Scenario::paper_case(60 + k as u64);
+            s.station = id.to_string();
+            s.sample_interval_ns = 10 * NANOS_PER_SECOND;
+            s.duration_ns = NANOS_PER_DAY;
+            s
+        })
+        .collect();
+    let last: HashMap<String, i64> = scenarios
+        .iter()
+        .map(|s| {
+            let t = s.variometer_samples().last().unwrap().t_ns;
+            (s.station.clone(), t)
+        })
+        .collect();
+    let records = interleaved(scenarios.iter().map(|s| s.records(60)));
+    feeder::publish(
+        &session,
+        Retention::default(),
+        records,
+        Pace::Max,
+        Some(Duration::from_secs(10)),
+        std::future::pending(),
+    )
+    .await
+    .unwrap();
+
+    // Each station's last sample corrected; then the nodes stop (their pending spots fitted).
+    let mut matrices: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    let mut corrected: BTreeMap<String, Vec<i64>> = BTreeMap::new();
+    let mut take = |received: geomag_bus::Received| {
+        let station = Topic::parse(&received.key).unwrap().station().to_string();
+        if received.key.ends_with("/matrix") {
+            let m: CalibrationMatrix = codec::decode(&received.payload).unwrap();
+            assert_eq!(m.station, station);
+            matrices.entry(station).or_default().push(received.payload);
+        } else {
+            let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+            let done = batch
+                .samples
+                .last()
+                .is_some_and(|s| s.t_ns >= last[&station]);
+            let times = corrected.entry(station.clone()).or_default();
+            times.extend(batch.samples.iter().map(|s| s.t_ns));
+            if done {
+                return Some(station);
+            }
+        }
+        None
+    };
+    let mut finished = std::collections::BTreeSet::new();
+    bounded("every station's last sample corrected", async {
+        while finished.len() < stations.len() {
+            if let Some(station) = take(outputs.recv().await.unwrap()) {
+                finished.insert(station);
+            }
+        }
+    })
+    .await;
+    a.stop().await;
+    b.stop().await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    while let Some(received) = outputs.try_recv() {
+        take(received);
+    }
+    router.stop().await;
+
+    for s in &scenarios {
+        let expected = pure(&s.records(60));
+        assert!(expected.len() > 10, "{}: a day of matrices", s.station);
+        assert_eq!(
+            matrices.get(&s.station),
+            Some(&expected),
+            "{}: every matrix once, the single node's",
+            s.station
+        );
+        let times = &corrected[&s.station];
+        let mut unique = times.clone();
+        unique.dedup();
+        assert_eq!(
+            &unique, times,
+            "{}: each sample corrected once, in order",
+            s.station
+        );
+        let first = times[0];
+        let samples: Vec<i64> = s
+            .variometer_samples()
+            .map(|v| v.t_ns)
+            .filter(|t| *t >= first)
+            .collect();
+        assert_eq!(times, &samples, "{}: no sample missing", s.station);
+    }
+}

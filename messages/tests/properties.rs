@@ -541,7 +541,30 @@ fn schema_names_carry_type_and_version() {
     assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/2");
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
     assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
-    assert_eq!(Alert::schema(), "geomag/Alert/1");
+    assert_eq!(Alert::schema(), "geomag/Alert/2");
+}
+
+#[test]
+fn a_version_1_alert_decodes_as_version_2() {
+    // Version 2 appended the kind `Claim`: a version 1 body is a version 2 one.
+    let alert = Alert {
+        station: "DOU".into(),
+        sensor: None,
+        node: Some("recorder".into()),
+        stream: Some("geomag/DOU/variometer/LEMI025".into()),
+        t_ns: 1_700_000_000_000_000_000,
+        kind: AlertKind::Gap,
+        severity: Severity::Warning,
+        size: 60.0,
+        span_ns: Some([1, 2]),
+        confidence: 1.0,
+        cleared: false,
+        text: "a gap".into(),
+    };
+    let mut bytes = codec::encode(&alert).unwrap();
+    assert_eq!(bytes[..2], [2, 0]);
+    bytes[..2].copy_from_slice(&1u16.to_le_bytes());
+    assert_eq!(codec::decode::<Alert>(&bytes).unwrap(), alert);
 }
 
 #[test]

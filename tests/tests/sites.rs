@@ -589,13 +589,31 @@ fn status_at(port_b: u16) -> String {
     String::from_utf8(output.stdout).unwrap()
 }
 
-/// A primary and a `--standby` node at site B; the primary SIGKILLed mid-session: the recording
-/// holds every matrix exactly once, the uninterrupted run's bytes, the seq continuing, and
-/// every sample corrected exactly once; the takeover time is printed; `geomag status` shows
-/// the standby as primary.
+/// A primary at site B, and a `--standby` node started after its third matrix (it starts from
+/// the primary's state); the primary SIGKILLed three matrices later: the recording holds every
+/// matrix exactly once, the uninterrupted run's bytes, the seq continuing, and every sample
+/// corrected exactly once; the takeover time is printed; `geomag status` shows the standby as
+/// primary.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
     let mut sites = Sites::start(false).await;
+    // Caches of 20 minutes: a standby starting from them alone would miss the window's start.
+    let mut replay = replay(sites.port_a, Some("20m"));
+    let matrices = |n: usize| {
+        let probe = &sites.probe;
+        async move {
+            let mut seen = 0;
+            bounded("matrices from the primary", async {
+                while seen < n {
+                    let received = probe.recv().await.unwrap();
+                    seen += usize::from(received.key.ends_with("/matrix"));
+                }
+            })
+            .await;
+        }
+    };
+    // The standby joins late: it starts from the primary's state, not from the caches alone.
+    matrices(3).await;
     let standby = calibrate_as(sites.port_b, None, &["--node-id", "standby-b", "--standby"]);
     let site_b = client_of(sites.port_b).await;
     bounded("the standby's status queryable", async {
@@ -611,15 +629,7 @@ async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
         }
     })
     .await;
-    let mut replay = replay(sites.port_a, None);
-    let mut before = 0;
-    bounded("three matrices before the kill", async {
-        while before < 3 {
-            let received = sites.probe.recv().await.unwrap();
-            before += usize::from(received.key.ends_with("/matrix"));
-        }
-    })
-    .await;
+    matrices(3).await;
     let primary_table = status_at(sites.port_b);
     let primary = primary_table
         .lines()

@@ -69,7 +69,8 @@ pub struct CalibrateFlags {
     pub node_id: Option<String>,
     /// Stand by: compute every station's outputs without publishing them, and take a
     /// station over when its primary's token goes, publishing from the first output the
-    /// primary did not publish.
+    /// primary did not publish. Without a `--state` of its own, it starts from a running
+    /// node's state.
     #[arg(long)]
     pub standby: bool,
     /// The bus.
@@ -430,6 +431,45 @@ fn take(
     }
 }
 
+/// How long a standby waits for a running node's state.
+const CATCH_UP_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A standby's start without a state of its own: the state of a running calibration node
+/// (its answer on `geomag/@state/calibrate/<id>`; a 4-day window is older than any cache).
+/// Asked before the inputs are subscribed, so that the round trip does not wait behind a full
+/// inbox; the inputs since come from the publishers' caches, and the restored node skips what
+/// it has. None when no node answers with a state these settings restore (then: fresh).
+async fn catch_up(session: &zenoh::Session, settings: &CalibratorSettings) -> Option<Calibrator> {
+    let replies = match session.get(partition::STATES).timeout(CATCH_UP_WAIT).await {
+        Ok(replies) => replies,
+        Err(e) => {
+            tracing::warn!("asking for a running node's state: {e}");
+            return None;
+        }
+    };
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        let from = sample
+            .key_expr()
+            .as_str()
+            .rsplit('/')
+            .next()
+            .unwrap_or("?")
+            .to_string();
+        match Calibrator::restore(settings.clone(), &sample.payload().to_bytes()) {
+            Ok(node) => {
+                tracing::info!(from = %from, stats = ?node.stats(), "standby caught up from node {from}'s state");
+                return Some(node);
+            }
+            Err(e) => {
+                tracing::warn!(from = %from, "node {from}'s state does not restore here: {e}")
+            }
+        }
+    }
+    tracing::info!("no running node's state: the standby starts fresh");
+    None
+}
+
 /// The first input of a station: the node claims it, or stands by for it (naming the node
 /// that serves it, with an alert). No round trip: the tokens are those the liveliness
 /// subscription has delivered (a query here would wait on the link the full inbox holds).
@@ -593,7 +633,16 @@ pub async fn run(
         .iter()
         .flat_map(|p| [variometers_of(p), absolutes_of(p)])
         .collect();
+    let own_state = config
+        .state_dir
+        .as_ref()
+        .is_some_and(|dir| dir.join(STATE_FILE).exists());
     let mut node = load_state(&config)?;
+    if config.standby && !own_state {
+        if let Some(caught_up) = catch_up(session, &config.calibrator).await {
+            node = caught_up;
+        }
+    }
     let mut inbox = Inbox::subscribe(session, &keys, config.queue, config.overflow).await?;
     let node_id = config
         .node_id
@@ -652,6 +701,10 @@ pub async fn run(
                     out.extend(kept);
                     outputs.publish(&mut out).await?;
                 }
+            }
+            query = partition.next_state_query() => {
+                let Some(query) = query else { continue };
+                partition.answer_state(query, node.save_state()).await;
             }
             published = partition.next_published() => {
                 let Some((key, hash)) = published else { continue };

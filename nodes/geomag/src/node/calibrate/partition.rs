@@ -17,6 +17,14 @@ pub fn status_key(node: &str) -> String {
     format!("geomag/@status/calibrate/{node}")
 }
 
+/// The key of a node's state queryable: its `--state` bytes, for a standby catching up.
+pub fn state_key(node: &str) -> String {
+    format!("geomag/@state/calibrate/{node}")
+}
+
+/// The state queryables of every calibration node.
+pub const STATES: &str = "geomag/@state/calibrate/*";
+
 /// What `geomag status` is told of one station.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StationStatus {
@@ -53,6 +61,9 @@ pub struct Partition {
     _output_subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     status: Arc<Mutex<NodeStatus>>,
     _queryable: zenoh::query::Queryable<()>,
+    /// Queries for the node's state, answered by the node's loop (which owns the state).
+    state_queries: tokio::sync::Mutex<tokio::sync::mpsc::UnboundedReceiver<zenoh::query::Query>>,
+    _state_queryable: zenoh::query::Queryable<()>,
 }
 
 fn zenoh_error(what: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> anyhow::Error {
@@ -122,6 +133,7 @@ impl Partition {
         }));
         let key = status_key(node);
         let answer = status.clone();
+        let reply_key = key.clone();
         let queryable = session
             .declare_queryable(key.clone())
             .callback(move |query| {
@@ -129,10 +141,19 @@ impl Partition {
                     .lock()
                     .map(|s| serde_json::to_string(&*s).expect("the status serialises"))
                     .unwrap_or_default();
-                let _ = zenoh::Wait::wait(query.reply(query.key_expr().clone(), text));
+                let _ = zenoh::Wait::wait(query.reply(reply_key.clone(), text));
             })
             .await
             .map_err(zenoh_error("status queryable", &key))?;
+        let (state_sender, state_queries) = tokio::sync::mpsc::unbounded_channel();
+        let key = state_key(node);
+        let state_queryable = session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let _ = state_sender.send(query);
+            })
+            .await
+            .map_err(zenoh_error("state queryable", &key))?;
         Ok(Partition {
             session: session.clone(),
             node: node.to_string(),
@@ -143,7 +164,21 @@ impl Partition {
             _output_subscribers: output_subscribers,
             status,
             _queryable: queryable,
+            state_queries: tokio::sync::Mutex::new(state_queries),
+            _state_queryable: state_queryable,
         })
+    }
+
+    /// The next query for this node's state.
+    pub async fn next_state_query(&self) -> Option<zenoh::query::Query> {
+        self.state_queries.lock().await.recv().await
+    }
+
+    /// Answers a state query with `state` (the node's `--state` bytes).
+    pub async fn answer_state(&self, query: zenoh::query::Query, state: Vec<u8>) {
+        if let Err(e) = query.reply(state_key(&self.node), state).await {
+            tracing::warn!(node = %self.node, "answering a state query: {e}");
+        }
     }
 
     /// The next change of another node's token: (station, node, role, alive).

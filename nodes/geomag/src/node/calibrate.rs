@@ -431,6 +431,18 @@ fn take(
     }
 }
 
+/// How long a new claim keeps its outputs before publishing them: long enough for a claim of
+/// a lower node id made at the same moment to reach this node through the router.
+const CLAIM_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Sleeps until the oldest claim waiting is due.
+async fn sleep_until_first(claiming: &std::collections::VecDeque<(tokio::time::Instant, String)>) {
+    match claiming.front() {
+        Some((due, _)) => tokio::time::sleep_until(*due).await,
+        None => std::future::pending().await,
+    }
+}
+
 /// How long a standby waits for a running node's state.
 const CATCH_UP_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
@@ -470,59 +482,63 @@ async fn catch_up(session: &zenoh::Session, settings: &CalibratorSettings) -> Op
     None
 }
 
-/// The first input of a station: the node claims it, or stands by for it (naming the node
-/// that serves it, with an alert). No round trip: the tokens are those the liveliness
-/// subscription has delivered (a query here would wait on the link the full inbox holds).
+/// The first input of a station: the node claims it (the station returned: its claim to be
+/// confirmed after [`CLAIM_WAIT`]), or stands by for it (naming the node that serves it, with
+/// an alert). No round trip: the tokens are those the liveliness subscription has delivered
+/// (a query here would wait on the link the full inbox holds).
 async fn claim_on_first_input(
     claims: &mut Claims<Output>,
     partition: &mut Partition,
     key: &str,
     out: &mut Vec<Output>,
-) -> Result<()> {
+) -> Result<Option<String>> {
     let Some(station) = partition::station_of(key) else {
-        return Ok(());
+        return Ok(None);
     };
     if claims.role(&station).is_some() {
-        return Ok(());
+        return Ok(None);
     }
-    if let Some(change) = claims.first_seen(&station) {
-        // A node that would serve the station but finds it served says so; a `--standby`
-        // node standing by does what it was started for.
-        let refused = matches!(
-            &change,
-            claims::Change::Serve {
-                role: Role::Standby,
-                ..
-            }
-        ) && !claims.standby();
-        out.extend(partition.apply(&change, refused).await?.map(Output::Alert));
-    }
-    Ok(())
+    let Some(change) = claims.first_seen(&station) else {
+        return Ok(None);
+    };
+    let claimed = matches!(
+        &change,
+        claims::Change::Serve {
+            role: Role::Primary,
+            ..
+        }
+    );
+    // A node that would serve the station but finds it served says so; a `--standby` node
+    // standing by does what it was started for.
+    let refused = !claimed && !claims.standby();
+    out.extend(partition.apply(&change, refused).await?.map(Output::Alert));
+    Ok(claimed.then_some(station))
 }
 
-/// Keeps in `out` what this node publishes: everything of the stations it serves; of those
-/// it stands by for, its claim alerts only (their outputs kept until the primary publishes
-/// them, other alerts dropped: the primary raises its own).
+/// Keeps in `out` what this node publishes: everything of the stations it serves; of a new
+/// claim not yet confirmed, its alerts only (the rest kept until the claim stands); of the
+/// stations it stands by for, its claim alerts only (their outputs kept until the primary
+/// publishes them, other alerts dropped: the primary raises its own).
 fn gate(claims: &mut Claims<Output>, partition: &Partition, out: &mut Vec<Output>) {
     let computed = std::mem::take(out);
     for output in computed {
         let station = output.topic().station().to_string();
-        if claims.role(&station) == Some(Role::Standby) {
-            partition.computed(&output, claims.kept(&station));
-            match &output {
-                Output::Alert(a) if a.kind == AlertKind::Claim => out.push(output),
-                Output::Alert(_) => {}
-                _ => {
-                    let (key, hash) = partition::hash_of(&output);
-                    if let Some(output) = claims.gate(&station, &key, hash, output) {
-                        out.push(output);
-                    }
-                }
-            }
+        partition.computed(&output, claims.kept(&station));
+        if claims.publishes(&station) {
+            out.push(output);
             continue;
         }
-        partition.computed(&output, 0);
-        out.push(output);
+        let standby = claims.role(&station) == Some(Role::Standby);
+        match &output {
+            Output::Alert(a) if !standby || a.kind == AlertKind::Claim => out.push(output),
+            Output::Alert(_) => {}
+            _ => {
+                let (key, hash) = partition::hash_of(&output);
+                if let Some(output) = claims.gate(&station, &key, hash, output) {
+                    out.push(output);
+                }
+            }
+        }
     }
 }
 
@@ -666,6 +682,9 @@ pub async fn run(
     );
     let mut status = crate::progress::status_ticker(config.status_every);
     let mut save_tick = tokio::time::interval(STATE_EVERY);
+    // New claims, confirmed after CLAIM_WAIT (oldest first).
+    let mut claiming: std::collections::VecDeque<(tokio::time::Instant, String)> =
+        std::collections::VecDeque::new();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -685,7 +704,11 @@ pub async fn run(
             }
             received = inbox.recv() => {
                 let Some(received) = received else { break };
-                claim_on_first_input(&mut claims, &mut partition, &received.key, &mut out).await?;
+                if let Some(station) =
+                    claim_on_first_input(&mut claims, &mut partition, &received.key, &mut out).await?
+                {
+                    claiming.push_back((tokio::time::Instant::now() + CLAIM_WAIT, station));
+                }
                 take(&mut node, &mut watch, &mut gaps, &received, &mut out, &mut report);
                 gate(&mut claims, &partition, &mut out);
                 outputs.publish(&mut out).await?;
@@ -699,6 +722,12 @@ pub async fn run(
                 if let Some(change) = change {
                     out.extend(partition.apply(&change, true).await?.map(Output::Alert));
                     out.extend(kept);
+                    outputs.publish(&mut out).await?;
+                }
+            }
+            () = sleep_until_first(&claiming), if !claiming.is_empty() => {
+                if let Some((_, station)) = claiming.pop_front() {
+                    out.extend(claims.confirm(&station));
                     outputs.publish(&mut out).await?;
                 }
             }
@@ -716,6 +745,11 @@ pub async fn run(
         }
     }
     inbox.close();
+    // Stopping: claims still waiting are confirmed, so that nothing kept is lost.
+    for (_, station) in claiming.drain(..) {
+        out.extend(claims.confirm(&station));
+    }
+    outputs.publish(&mut out).await?;
     while let Some(received) = inbox.try_recv() {
         take(
             &mut node,

@@ -3,13 +3,14 @@
 //!
 //! A node serves a station as its **primary** (token `geomag/<station>/@calibrate/<node-id>`)
 //! or **stands by** for it (`geomag/<station>/@standby/<node-id>`). Of two primaries of one
-//! station the lower node id keeps it and the other yields, so two primaries never publish for
-//! one station for longer than their tokens take to meet. A node standing by computes the same
-//! outputs as the primary (determinism makes them byte-identical) and keeps those the primary
-//! has not published yet (seen on the bus, compared by their bytes; an output of the primary
-//! also settles every older one kept on its key); when the primary's token
-//! goes and no other primary or lower standby is left, it takes the station over and publishes
-//! what it kept: subscribers see no gap and no duplicate.
+//! station the lower node id keeps it and the other yields; a new claim keeps its outputs until
+//! it is confirmed (the shell waits long enough for the tokens to meet), so two primaries never
+//! both publish for one station. A node standing by computes the same outputs as the primary
+//! (determinism makes them byte-identical) and keeps those the primary has not published yet
+//! (seen on the bus, compared by their bytes; an output of the primary also settles every older
+//! one kept on its key); when the primary's token goes and no other primary or lower standby
+//! is left, it takes the station over and publishes what it kept: subscribers see no gap and no
+//! duplicate.
 
 use std::collections::hash_map::DefaultHasher;
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
@@ -91,6 +92,8 @@ struct Kept<O> {
 #[derive(Debug)]
 struct Station<O> {
     role: Role,
+    /// A primary's claim has stood its wait (see [`Claims::confirm`]): it publishes.
+    confirmed: bool,
     /// While standing by: outputs computed that the primary has not published, in order.
     kept: VecDeque<Kept<O>>,
     /// Hashes of the primary's outputs not (yet) computed here, per key.
@@ -159,6 +162,14 @@ impl<O> Claims<O> {
         self.stations.get(station).map(|s| s.role)
     }
 
+    /// Whether the node publishes `station`'s outputs as they come: a station it serves with
+    /// its claim confirmed, or one it has not seen.
+    pub fn publishes(&self, station: &str) -> bool {
+        self.stations
+            .get(station)
+            .is_none_or(|c| c.role == Role::Primary && c.confirmed)
+    }
+
     /// The stations seen and the role for each.
     pub fn roles(&self) -> impl Iterator<Item = (&str, Role)> {
         self.stations.iter().map(|(s, c)| (s.as_str(), c.role))
@@ -197,6 +208,7 @@ impl<O> Claims<O> {
             station.to_string(),
             Station {
                 role,
+                confirmed: false,
                 kept: VecDeque::new(),
                 published: HashMap::new(),
             },
@@ -255,6 +267,7 @@ impl<O> Claims<O> {
                     return (None, Vec::new());
                 }
                 claim.role = Role::Primary;
+                claim.confirmed = true;
                 claim.published.clear();
                 let kept: Vec<O> = claim.kept.drain(..).map(|k| k.output).collect();
                 let change = Change::Serve {
@@ -278,7 +291,7 @@ impl<O> Claims<O> {
         let Some(claim) = self.stations.get_mut(station) else {
             return Some(output);
         };
-        if claim.role == Role::Primary {
+        if claim.role == Role::Primary && claim.confirmed {
             return Some(output);
         }
         if let Some(published) = claim.published.get_mut(key) {
@@ -295,7 +308,9 @@ impl<O> Claims<O> {
             hash,
             output,
         });
-        if claim.kept.len() > KEPT_PER_STATION {
+        // A standby's bound (the primary is that far ahead or behind); a claim waiting for
+        // its confirmation keeps everything: it publishes it all a moment later.
+        if claim.role == Role::Standby && claim.kept.len() > KEPT_PER_STATION {
             claim.kept.pop_front();
         }
         None
@@ -307,7 +322,7 @@ impl<O> Claims<O> {
         let Some(claim) = self.stations.get_mut(station) else {
             return;
         };
-        if claim.role == Role::Primary {
+        if claim.role == Role::Primary && claim.confirmed {
             return;
         }
         if let Some(position) = claim
@@ -328,6 +343,21 @@ impl<O> Claims<O> {
         published.push_back(hash);
         if published.len() > KEPT_PER_STATION {
             published.pop_front();
+        }
+    }
+
+    /// A new claim of `station` has waited long enough for a lower node's token to reach this
+    /// node: if the node is still its primary, it publishes from now on, starting with what
+    /// it kept meanwhile (returned). Two nodes that claim a station at once thus never both
+    /// publish: each keeps its outputs until the higher id has yielded.
+    pub fn confirm(&mut self, station: &str) -> Vec<O> {
+        match self.stations.get_mut(station) {
+            Some(claim) if claim.role == Role::Primary && !claim.confirmed => {
+                claim.confirmed = true;
+                claim.published.clear();
+                claim.kept.drain(..).map(|k| k.output).collect()
+            }
+            _ => Vec::new(),
         }
     }
 
@@ -360,7 +390,9 @@ mod tests {
     fn the_lower_node_id_keeps_a_station_the_other_yields() {
         let mut b: Claims<u32> = Claims::new("b", false);
         assert_eq!(role_of(first_seen_with(&mut b, &[])), Role::Primary);
-        // Node a claims DOU too: b yields, naming the station.
+        // Until its claim is confirmed, b keeps its outputs.
+        assert_eq!(b.gate("DOU", "k", 1, 1), None);
+        // Node a claims DOU too, before b's claim is confirmed: b yields, naming the station.
         let (change, kept) = b.token("DOU", "a", Role::Primary, true);
         let Some(Change::Serve { role, reason, .. }) = change else {
             panic!()
@@ -371,11 +403,19 @@ mod tests {
             "{reason}"
         );
         assert!(kept.is_empty());
+        assert!(
+            b.confirm("DOU").is_empty(),
+            "a yielded claim is not confirmed"
+        );
+        assert_eq!(b.gate("DOU", "k", 2, 2), None);
         // A higher id claiming does not move a.
         let mut a: Claims<u32> = Claims::new("a", false);
         first_seen_with(&mut a, &[("b", Role::Primary)]);
         assert_eq!(a.role("DOU"), Some(Role::Primary));
         assert_eq!(a.token("DOU", "b", Role::Primary, true).0, None);
+        assert_eq!(a.gate("DOU", "k", 1, 1), None);
+        assert_eq!(a.confirm("DOU"), [1], "confirmed: what it kept, then live");
+        assert_eq!(a.gate("DOU", "k", 2, 2), Some(2));
         // A node seeing a lower primary first stands by from the start.
         let mut c: Claims<u32> = Claims::new("c", false);
         assert_eq!(

@@ -17,9 +17,10 @@ use std::time::Duration;
 
 const LOG: &str = "warn,zenoh=error,zenoh_ext=error";
 
-/// Two primaries with disjoint station sets (3 stations each) fed six simulated stations:
-/// each station's matrices arrive once, equal to the state machine's alone (what a single node
-/// publishes), and each of its samples is corrected once.
+/// Two primaries with disjoint station sets (3 stations each) fed six simulated stations, a
+/// recorder beside them: each station's matrices are recorded once, equal to the state
+/// machine's alone (what a single node publishes), each corrected batch once, and each sample
+/// is corrected once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     let port = free_port();
@@ -50,6 +51,24 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     };
     let a = node("a", "A1,A2,A3");
     let b = node("b", "B1,B2,B3");
+    let dir = tempfile::tempdir().unwrap();
+    let recording = dir.path().join("scale-out.mcap");
+    let recorder = Process::geomag(
+        "record",
+        LOG,
+        &[
+            "record",
+            "--out",
+            recording.to_str().unwrap(),
+            "--overflow",
+            "block",
+            "--status-every",
+            "off",
+            "-e",
+            &e,
+            "--no-multicast-scouting",
+        ],
+    );
     let session = router_client(port).await;
     let outputs = probe(
         &session,
@@ -60,6 +79,7 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     let subscriptions: Vec<String> = ["A1", "B1"]
         .iter()
         .map(|s| format!("geomag/{s}/variometer/*"))
+        .chain(["geomag/**".to_string()])
         .collect();
     let subscriptions: Vec<&str> = subscriptions.iter().map(String::as_str).collect();
     until_subscribed(&session, &subscriptions).await;
@@ -132,7 +152,37 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     while let Some(received) = outputs.try_recv() {
         take(received);
     }
+    recorder.stop().await;
     router.stop().await;
+
+    // The recording holds what the probe saw: each matrix and corrected batch once.
+    let recorded = geomag::recording::read(&recording).unwrap();
+    let mut recorded_matrices: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    let mut recorded_batches = std::collections::BTreeSet::new();
+    for m in &recorded {
+        let station = Topic::parse(&m.key).unwrap().station().to_string();
+        if m.key.contains("/corrected/") {
+            let batch: CorrectedBatch = codec::decode(&m.payload).unwrap();
+            assert!(
+                recorded_batches.insert((station, batch.samples[0].t_ns)),
+                "a corrected batch recorded twice"
+            );
+        } else if m.key.ends_with("/matrix") {
+            recorded_matrices
+                .entry(station)
+                .or_default()
+                .push(m.payload.clone());
+        }
+    }
+    assert_eq!(
+        recorded_matrices, matrices,
+        "the recording holds every matrix once"
+    );
+    let corrected_batches = recorded_batches.len();
+    assert!(
+        corrected_batches >= 6 * 140,
+        "{corrected_batches} corrected batches recorded"
+    );
 
     for s in &scenarios {
         let expected = pure(&s.records(60));

@@ -1,9 +1,12 @@
-//! The live figure: a followed logger's append-to-publish latency (`variometer --follow` on a
+//! The live figures: a followed logger's append-to-publish latency (`variometer --follow` on a
 //! growing IAGA-2002 file, the real Boulder day's lines appended one by one), beside raw zenoh's
-//! one-way latency between the same two sessions measured in the same run.
+//! one-way latency between the same two sessions measured in the same run; and a standby's
+//! takeover: a primary and a `--standby` calibration node as processes at a router, the primary
+//! SIGKILLed mid-session, the time to the standby's first corrected batch.
 //!
-//! `cargo bench -p geomag-bench --bench live` appends 300 lines 50 ms apart; under
-//! `cargo test` it appends 20 (a check that it works, not a measurement).
+//! `cargo bench -p geomag-bench --bench live` appends 300 lines 50 ms apart and measures 5
+//! takeovers; under `cargo test` it appends 20 and measures one (a check that it works, not a
+//! measurement).
 
 use anyhow::{Context, Result};
 use clap::{Args, FromArgMatches};
@@ -19,8 +22,12 @@ use std::time::{Duration, Instant};
 const SPACING: Duration = Duration::from_millis(50);
 
 fn main() {
+    // The takeover figure's processes: this executable again, in a role.
+    if geomag_bench::child::run_role_from_env() {
+        return;
+    }
     let bench = std::env::args().any(|a| a == "--bench");
-    let lines = if bench { 300 } else { 20 };
+    let (lines, takeovers) = if bench { (300, 5) } else { (20, 1) };
     if !bench {
         println!("check run at small sizes (cargo test): the figure works; it measures nothing");
     }
@@ -29,7 +36,11 @@ fn main() {
         .enable_all()
         .build()
         .expect("a tokio runtime");
-    if let Err(e) = runtime.block_on(run(lines)) {
+    let figures = async {
+        run(lines).await?;
+        takeover(takeovers).await
+    };
+    if let Err(e) = runtime.block_on(figures) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
@@ -176,5 +187,90 @@ async fn run(lines: usize) -> Result<()> {
     );
     let _ = probe_session.close().await;
     let _ = node_session.close().await;
+    Ok(())
+}
+
+/// The session ids the takeover figure gives its nodes (zenoh ids are hex).
+const PRIMARY_ZID: &str = "a1a1a1a1";
+const STANDBY_ZID: &str = "b2b2b2b2";
+
+/// `runs` takeovers: each a router, a primary and a standby at it, a simulated day fed at
+/// 8 640× (10 s), the primary SIGKILLed after 5 s; the time from the kill to the standby's
+/// first corrected batch.
+async fn takeover(runs: usize) -> Result<()> {
+    use geomag::node::feeder::{self, Pace};
+    use geomag_bench::child::{client_of, Process};
+    use std::sync::{Arc, Mutex};
+    let mut times = Vec::new();
+    for run in 0..runs {
+        let endpoint = format!("tcp/127.0.0.1:{}", port()?);
+        let start = |role: &str, args: Vec<String>| {
+            tokio::task::block_in_place(|| Process::start(role, &args))
+        };
+        let _router = start("router", vec![endpoint.clone()])?;
+        let node = |zid: &str, standby: bool| {
+            let mut args = vec![endpoint.clone(), "4".to_string(), zid.to_string()];
+            if standby {
+                args.push("standby".to_string());
+            }
+            start("calibrate", args)
+        };
+        let primary = node(PRIMARY_ZID, false)?;
+        let _standby = node(STANDBY_ZID, true)?;
+        let session = geomag_bus::open(client_of(&endpoint).to_config()?).await?;
+        let first: Arc<Mutex<Option<Instant>>> = Arc::default();
+        let seen = first.clone();
+        let _watch = session
+            .declare_subscriber("geomag/*/corrected/*")
+            .callback(move |sample| {
+                let from = sample
+                    .source_info()
+                    .map(|i| i.source_id().zid().to_string());
+                if from.as_deref() == Some(STANDBY_ZID) {
+                    if let Ok(mut first) = seen.lock() {
+                        first.get_or_insert_with(Instant::now);
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut scenario = geomag_calibration::simulate::Scenario::paper_case(70 + run as u64);
+        scenario.duration_ns = geomag_messages::time::NANOS_PER_DAY;
+        let records = scenario.records(60);
+        let feed = {
+            let session = session.clone();
+            tokio::spawn(async move {
+                feeder::publish(
+                    &session,
+                    geomag_bus::Retention::default(),
+                    records,
+                    Pace::Rate(8640.0),
+                    Some(Duration::from_secs(10)),
+                    std::future::pending(),
+                )
+                .await
+            })
+        };
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        let killed = Instant::now();
+        tokio::task::block_in_place(|| primary.kill())?;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let taken = loop {
+            if let Some(at) = *first.lock().expect("not poisoned") {
+                break at;
+            }
+            anyhow::ensure!(Instant::now() < deadline, "no output from the standby");
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        };
+        times.push(ms(taken - killed));
+        feed.abort();
+        let _ = session.close().await;
+    }
+    println!(
+        "takeover, primary SIGKILLed to the standby's first corrected batch, {} runs: median {:.1} ms, max {:.1} ms   (a day fed at 8 640x: a batch every 7 ms)",
+        times.len(),
+        median(&times),
+        times.iter().copied().fold(f64::NAN, f64::max)
+    );
     Ok(())
 }

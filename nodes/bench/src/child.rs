@@ -5,7 +5,7 @@
 //! | role | what it runs | stops on |
 //! |---|---|---|
 //! | `router ENDPOINT` | a zenoh router (`geomag router`'s configuration) | stdin closed |
-//! | `calibrate ENDPOINT [WINDOW_DAYS]` | the calibration node (`geomag calibrate`, window of 4 days unless given), `done` with its counters and peak RSS | a put on [`FENCE`] |
+//! | `calibrate ENDPOINT [WINDOW_DAYS [ZID [standby]]]` | the calibration node (`geomag calibrate`, window of 4 days unless given; session id `ZID`; `--standby`), `done` with its counters and peak RSS | a put on [`FENCE`] |
 //! | `record ENDPOINT FILE` | the recorder (`geomag record`, blocking queue) | a put on [`FENCE`] |
 //! | `sink ENDPOINT N` | a raw zenoh subscriber on `geomag/**` that only counts | N samples |
 //! | `echo ENDPOINT` | raw zenoh: every `bench/ping/X` put back on `bench/pong/X` | stdin closed |
@@ -135,6 +135,16 @@ impl Process {
             .collect())
     }
 
+    /// SIGKILL: no goodbye (the takeover figure's primary).
+    ///
+    /// # Errors
+    /// The child could not be killed.
+    pub fn kill(mut self) -> Result<()> {
+        self.child.kill()?;
+        self.child.wait()?;
+        Ok(())
+    }
+
     /// Closes its stdin (the stop signal of `router` and `echo`) and waits for it to exit.
     ///
     /// # Errors
@@ -256,12 +266,19 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             say("done");
         }
         "calibrate" => {
-            let bus = client_of(arg(args, 0, "router endpoint")?);
+            let mut bus = client_of(arg(args, 0, "router endpoint")?);
+            // A session id of the bench's choosing (the takeover figure tells the primary's
+            // outputs from the standby's by it), and the standby role.
+            if let Some(zid) = args.get(2) {
+                bus.cfg.push(format!("id:{zid:?}"));
+            }
+            let standby = args.get(3).is_some_and(|a| a == "standby");
             let session = geomag_bus::open(bus.to_config()?).await?;
             let stop = fence(&session).await?;
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
             let mut config = CalibrateConfig {
                 overflow: Overflow::Block,
+                standby,
                 ..CalibrateConfig::default()
             };
             // The node's publisher cache (samples per key, or a span: `1h`) instead of the

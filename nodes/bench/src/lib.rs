@@ -1,10 +1,11 @@
 //! Benchmarks of the geomag pipeline, measured beside the raw zenoh bus in the same run.
 //!
-//! `cargo bench -p geomag-bench` runs two targets:
+//! `cargo bench -p geomag-bench` runs three targets:
 //! - `kernels` (criterion): codec, fit, correction, IAGA-2002 parse and write;
 //! - `pipeline` (this library): replay throughput in one process and across processes through a
 //!   router on loopback, latency, memory, and the `geomag correct` job, each figure printed
-//!   beside the ceiling it is compared with (raw zenoh, measured in the same run) and the target.
+//!   beside the ceiling it is compared with (raw zenoh, measured in the same run) and the target;
+//! - `live`: a followed logger's append-to-publish latency beside raw zenoh's.
 //!
 //! Under `cargo test` both run once at small sizes (a check that they work, not a measurement).
 //!

@@ -5,7 +5,8 @@
 //! - `pipeline` (this library): replay throughput in one process and across processes through a
 //!   router on loopback, latency, memory, and the `geomag correct` job, each figure printed
 //!   beside the ceiling it is compared with (raw zenoh, measured in the same run) and the target;
-//! - `live`: a followed logger's append-to-publish latency beside raw zenoh's.
+//! - `live`: a followed logger's append-to-publish latency beside raw zenoh's, and a standby's
+//!   takeover after its primary's SIGKILL.
 //!
 //! Under `cargo test` both run once at small sizes (a check that they work, not a measurement).
 //!

@@ -10,6 +10,7 @@ use geomag::node::feeder::{self, Pace};
 use geomag_bus::Retention;
 use geomag_calibration::feed::interleaved;
 use geomag_calibration::simulate::Scenario;
+use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
 use geomag_messages::{codec, CalibrationMatrix, CorrectedBatch, Topic};
 use std::collections::{BTreeMap, HashMap};
@@ -18,9 +19,9 @@ use std::time::Duration;
 const LOG: &str = "warn,zenoh=error,zenoh_ext=error";
 
 /// Two primaries with disjoint station sets (3 stations each) fed six simulated stations, a
-/// recorder beside them: each station's matrices are recorded once, equal to the state
-/// machine's alone (what a single node publishes), each corrected batch once, and each sample
-/// is corrected once.
+/// recorder beside them: each station's matrices and corrected batches are recorded once,
+/// equal to the state machine's alone (what a single node publishes), and each sample is
+/// corrected once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     let port = free_port();
@@ -183,6 +184,33 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
         corrected_batches >= 6 * 140,
         "{corrected_batches} corrected batches recorded"
     );
+    // Each recorded corrected batch is the single node's (the state machine alone).
+    let mut single: BTreeMap<(String, i64), Vec<u8>> = BTreeMap::new();
+    for s in &scenarios {
+        let mut node = Calibrator::new(CalibratorSettings::default());
+        let mut out = Vec::new();
+        for r in s.records(60) {
+            node.on_record(r, &mut out);
+        }
+        node.flush(&mut out);
+        for o in out {
+            if let Output::Corrected(c) = o {
+                single.insert(
+                    (c.station.clone(), c.samples[0].t_ns),
+                    codec::encode(&c).unwrap(),
+                );
+            }
+        }
+    }
+    for m in recorded.iter().filter(|m| m.key.contains("/corrected/")) {
+        let batch: CorrectedBatch = codec::decode(&m.payload).unwrap();
+        let key = (batch.station.clone(), batch.samples[0].t_ns);
+        assert_eq!(
+            single.get(&key),
+            Some(&m.payload),
+            "the corrected batch {key:?}"
+        );
+    }
 
     for s in &scenarios {
         let expected = pure(&s.records(60));

@@ -591,9 +591,9 @@ fn status_at(port_b: u16) -> String {
 
 /// A primary at site B, and a `--standby` node started after its third matrix (it starts from
 /// the primary's state); the primary SIGKILLed three matrices later: the recording holds every
-/// matrix exactly once, the uninterrupted run's bytes, the seq continuing, and every sample
-/// corrected exactly once; the takeover time is printed; `geomag status` shows the standby as
-/// primary.
+/// matrix and corrected batch exactly once, the uninterrupted run's bytes, the seq continuing,
+/// and every sample corrected exactly once; the takeover time is printed; `geomag status`
+/// shows the standby as primary.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
     let mut sites = Sites::start(false).await;
@@ -701,6 +701,21 @@ async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
         .filter(|t| *t >= corrected[0])
         .collect();
     assert_eq!(corrected, expected, "every sample corrected once, no gap");
+    // And each corrected batch is the uninterrupted run's: the state machine alone, with the
+    // node's settings, on the inputs the recorder holds.
+    let reference = uninterrupted_corrected(&recorded);
+    let mut compared = 0;
+    for m in recorded.iter().filter(|m| m.key == CORRECTED) {
+        let batch: CorrectedBatch = codec::decode(&m.payload).unwrap();
+        let first = batch.samples[0].t_ns;
+        assert_eq!(
+            reference.get(&first),
+            Some(&m.payload),
+            "the corrected batch at {first}"
+        );
+        compared += 1;
+    }
+    assert!(compared > 500, "{compared} corrected batches compared");
     let claims: Vec<Alert> = recorded
         .iter()
         .filter(|m| m.key == "geomag/SIM/alert/calibrate")
@@ -768,4 +783,30 @@ async fn a_second_primary_claiming_a_served_station_is_refused_with_the_station_
         "{text}"
     );
     assert_matrices_are_the_uninterrupted_runs(&recorded);
+}
+
+/// The corrected batches (by first sample) of an uninterrupted calibration node at site B: the
+/// state machine alone, with `calibrate`'s settings here, on the recorded inputs, flushed at the
+/// end as a node without a state is when it stops.
+fn uninterrupted_corrected(recorded: &[Recorded]) -> BTreeMap<i64, Vec<u8>> {
+    use geomag::node::calibrate::{CalibrateConfig, CalibrateFlags};
+    use geomag_calibration::{Calibrator, Output};
+    let flags: CalibrateFlags = crate::util::flags(["--lateness", LATENESS]);
+    let settings = CalibrateConfig::try_from(&flags).unwrap().calibrator;
+    let mut node = Calibrator::new(settings);
+    let mut out = Vec::new();
+    for m in recorded {
+        if m.key == VARIOMETER {
+            node.on_variometer(codec::decode(&m.payload).unwrap(), &mut out);
+        } else if m.key == SPOTS {
+            node.on_spot(codec::decode(&m.payload).unwrap(), &mut out);
+        }
+    }
+    node.flush(&mut out);
+    out.into_iter()
+        .filter_map(|o| match o {
+            Output::Corrected(c) => Some((c.samples[0].t_ns, codec::encode(&c).unwrap())),
+            _ => None,
+        })
+        .collect()
 }

@@ -324,6 +324,16 @@ fn gap_alerts(recorded: &[Recorded], node: &str) -> Vec<Alert> {
         .collect()
 }
 
+/// The `claim` alerts of the calibration nodes in a recording.
+fn claim_alerts(recorded: &[Recorded]) -> Vec<Alert> {
+    recorded
+        .iter()
+        .filter(|m| m.key == "geomag/SIM/alert/calibrate")
+        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
+        .filter(|a| a.kind == AlertKind::Claim)
+        .collect()
+}
+
 /// Site A's router stopped for `down` in the middle of the replay, then started again on
 /// its port.
 async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
@@ -716,12 +726,7 @@ async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
         compared += 1;
     }
     assert!(compared > 500, "{compared} corrected batches compared");
-    let claims: Vec<Alert> = recorded
-        .iter()
-        .filter(|m| m.key == "geomag/SIM/alert/calibrate")
-        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
-        .filter(|a| a.kind == AlertKind::Claim)
-        .collect();
+    let claims = claim_alerts(&recorded);
     assert_eq!(claims.len(), 1, "one claim alert, the takeover: {claims:?}");
     assert!(
         claims[0].text.contains("takes it over"),
@@ -768,12 +773,7 @@ async fn a_second_primary_claiming_a_served_station_is_refused_with_the_station_
         .and_then(|l| l.split_whitespace().nth(1))
         .unwrap_or_else(|| panic!("a primary for SIM:\n{table}"))
         .to_string();
-    let claims: Vec<Alert> = recorded
-        .iter()
-        .filter(|m| m.key == "geomag/SIM/alert/calibrate")
-        .map(|m| codec::decode::<Alert>(&m.payload).unwrap())
-        .filter(|a| a.kind == AlertKind::Claim)
-        .collect();
+    let claims = claim_alerts(&recorded);
     assert_eq!(claims.len(), 1, "one claim alert: {claims:?}");
     let text = &claims[0].text;
     assert!(

@@ -116,14 +116,7 @@ async fn run(lines: usize) -> Result<()> {
         .declare_publisher("bench/raw")
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let matched = geomag_bus::wait_until(Duration::from_secs(10), || async {
-        publisher
-            .matching_status()
-            .await
-            .is_ok_and(|s| s.matching())
-    })
-    .await;
-    anyhow::ensure!(matched, "the raw subscriber never matched");
+    geomag_bench::figures::wait_matching(&publisher).await?;
     let mut raw_latency = Vec::new();
     let mut arrivals = 0;
     for line in &data {
@@ -143,14 +136,7 @@ async fn run(lines: usize) -> Result<()> {
         }
         let deadline = tokio::time::Instant::now() + SPACING;
         while let Ok(Some(received)) = tokio::time::timeout_at(deadline, inbox.recv()).await {
-            let now = Instant::now();
-            let batch: VariometerBatch = codec::decode(&received.payload)?;
-            for s in &batch.samples {
-                if let Some(at) = written.get(&s.t_ns) {
-                    follow_latency.push(ms(now - *at));
-                    arrivals += 1;
-                }
-            }
+            arrivals += arrived(&received.payload, &written, &mut follow_latency)?;
         }
     }
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
@@ -158,14 +144,7 @@ async fn run(lines: usize) -> Result<()> {
         let Ok(Some(received)) = tokio::time::timeout_at(deadline, inbox.recv()).await else {
             break;
         };
-        let now = Instant::now();
-        let batch: VariometerBatch = codec::decode(&received.payload)?;
-        for s in &batch.samples {
-            if let Some(at) = written.get(&s.t_ns) {
-                follow_latency.push(ms(now - *at));
-                arrivals += 1;
-            }
-        }
+        arrivals += arrived(&received.payload, &written, &mut follow_latency)?;
     }
     let _ = stop_tx.send(());
     follower.await??;
@@ -188,6 +167,25 @@ async fn run(lines: usize) -> Result<()> {
     let _ = probe_session.close().await;
     let _ = node_session.close().await;
     Ok(())
+}
+
+/// A batch arrived now: the latency of each of its lines from the instant it was written (in
+/// ms, to `latencies`); how many lines it held.
+fn arrived(
+    payload: &[u8],
+    written: &HashMap<i64, Instant>,
+    latencies: &mut Vec<f64>,
+) -> Result<usize> {
+    let now = Instant::now();
+    let batch: VariometerBatch = codec::decode(payload)?;
+    let mut lines = 0;
+    for s in &batch.samples {
+        if let Some(at) = written.get(&s.t_ns) {
+            latencies.push(ms(now - *at));
+            lines += 1;
+        }
+    }
+    Ok(lines)
 }
 
 /// The session ids the takeover figure gives its nodes (zenoh ids are hex).

@@ -373,7 +373,7 @@ async fn wait_all_matching(
     Ok(())
 }
 
-async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<()> {
+pub async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<()> {
     let matched = geomag_bus::wait_until(Duration::from_secs(10), || async {
         publisher
             .matching_status()

@@ -170,11 +170,6 @@ impl<O> Claims<O> {
             .is_none_or(|c| c.role == Role::Primary && c.confirmed)
     }
 
-    /// The stations seen and the role for each.
-    pub fn roles(&self) -> impl Iterator<Item = (&str, Role)> {
-        self.stations.iter().map(|(s, c)| (s.as_str(), c.role))
-    }
-
     /// The first input of `station`: the node claims it, or stands by, from the tokens it
     /// has seen (the liveliness subscription's history and changes; two nodes that claim at
     /// once meet through their tokens a moment later, and the higher id yields).

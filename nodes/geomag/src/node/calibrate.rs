@@ -495,9 +495,10 @@ async fn claim_on_first_input(
     let Some(station) = partition::station_of(key) else {
         return Ok(None);
     };
-    if claims.role(&station).is_some() {
+    if claims.role(station).is_some() {
         return Ok(None);
     }
+    let station = station.to_string();
     let Some(change) = claims.first_seen(&station) else {
         return Ok(None);
     };
@@ -522,12 +523,13 @@ async fn claim_on_first_input(
 fn gate(claims: &mut Claims<Output>, partition: &Partition, out: &mut Vec<Output>) {
     let computed = std::mem::take(out);
     for output in computed {
-        let station = output.topic().station().to_string();
-        partition.computed(&output, claims.kept(&station));
-        if claims.publishes(&station) {
+        let station = output_station(&output);
+        partition.computed(station, &output, claims.kept(station));
+        if claims.publishes(station) {
             out.push(output);
             continue;
         }
+        let station = station.to_string();
         let standby = claims.role(&station) == Some(Role::Standby);
         match &output {
             Output::Alert(a) if !standby || a.kind == AlertKind::Claim => out.push(output),
@@ -539,6 +541,17 @@ fn gate(claims: &mut Claims<Output>, partition: &Partition, out: &mut Vec<Output
                 }
             }
         }
+    }
+}
+
+/// The station an output is for (its message's own field: no topic built).
+fn output_station(output: &Output) -> &str {
+    match output {
+        Output::Matrix(m) => &m.station,
+        Output::Baseline(b) => &b.station,
+        Output::Diagnostic(d) => &d.station,
+        Output::Corrected(c) | Output::Minute(c) => &c.station,
+        Output::Alert(a) => &a.station,
     }
 }
 
@@ -738,7 +751,7 @@ pub async fn run(
             published = partition.next_published() => {
                 let Some((key, hash)) = published else { continue };
                 if let Some(station) = partition::station_of(&key) {
-                    claims.published_by_primary(&station, &key, hash);
+                    claims.published_by_primary(station, &key, hash);
                 }
             }
             _ = &mut shutdown => break,

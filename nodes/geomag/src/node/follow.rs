@@ -152,17 +152,7 @@ fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
         "# the last sample published ({})\nlast_published_ns {t_ns}\n",
         format_iso(t_ns)
     );
-    write_state_file(dir, STATE_FILE, &text)
-}
-
-/// Writes a follower's state file `DIR/name` whole or not at all (a temporary file renamed
-/// over it), so that a kill leaves the previous state.
-pub(super) fn write_state_file(dir: &Path, name: &str, text: &str) -> Result<()> {
-    let path = dir.join(name);
-    let temporary = dir.join(format!("{name}.tmp"));
-    std::fs::write(&temporary, text)
-        .with_context(|| format!("cannot write {}", temporary.display()))?;
-    std::fs::rename(&temporary, &path).with_context(|| format!("cannot write {}", path.display()))
+    super::write_state_file(dir, STATE_FILE, &text)
 }
 
 /// The format of the lines followed.

@@ -87,7 +87,7 @@ impl PublishedSpots {
         for (t, instrument) in &self.keys {
             text.push_str(&format!("{t} {instrument}\n"));
         }
-        super::follow::write_state_file(dir, STATE_FILE, &text)
+        super::write_state_file(dir, STATE_FILE, &text)
     }
 }
 

@@ -42,6 +42,31 @@ pub async fn close(session: zenoh::Session) {
     }
 }
 
+/// Writes a node's state file `DIR/name` whole or not at all: a temporary file, synced, renamed
+/// over it, so that a kill or a power cut leaves the previous state or the new one (the
+/// followers' `*.state`, the MQTT node's compacted `mqtt.state`).
+///
+/// # Errors
+/// The file cannot be written.
+pub(crate) fn write_state_file(
+    dir: &std::path::Path,
+    name: &str,
+    text: &str,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let path = dir.join(name);
+    let temporary = dir.join(format!("{name}.tmp"));
+    let write = || -> std::io::Result<()> {
+        let mut file = std::fs::File::create(&temporary)?;
+        file.write_all(text.as_bytes())?;
+        file.sync_all()?;
+        std::fs::rename(&temporary, &path)?;
+        std::fs::File::open(dir)?.sync_all()
+    };
+    write().with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// The wall clock in ns since the Unix epoch: only the shells read it (status lines, the live
 /// simulator, a recording's start time), never the state machines.
 pub fn wall_clock_ns() -> i64 {

@@ -75,7 +75,7 @@ pub struct MqttFlags {
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=4))]
     pub publication_level: u8,
     /// Keep the messages the broker has not acknowledged, and where each stream stands, in
-    /// DIR/mqtt.journal: a restart sends them and nothing twice.
+    /// DIR/mqtt.state (a journal): a restart sends them and nothing twice.
     #[arg(long, value_name = "DIR")]
     pub state: Option<PathBuf>,
     /// Messages kept for the broker at most; beyond it the oldest are dropped (counted).

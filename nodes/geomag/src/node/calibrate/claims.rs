@@ -147,11 +147,6 @@ impl<O> Claims<O> {
         }
     }
 
-    /// This node's id.
-    pub fn node(&self) -> &str {
-        &self.node
-    }
-
     /// Started with `--standby`.
     pub fn standby(&self) -> bool {
         self.standby

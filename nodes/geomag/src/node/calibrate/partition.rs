@@ -6,7 +6,7 @@
 use super::claims::{self, output_hash, Change, Role};
 use anyhow::{anyhow, Result};
 use geomag_calibration::Output;
-use geomag_messages::{codec, Alert, AlertKind, Severity, Topic};
+use geomag_messages::{codec, Alert, AlertKind, Severity};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
 use zenoh::liveliness::LivelinessToken;
@@ -239,21 +239,26 @@ impl Partition {
         }))
     }
 
-    /// Notes an output computed for the status (matrix seq, corrected time, kept count).
-    pub fn computed(&self, output: &Output, kept: usize) {
+    /// Notes an output computed for the status: a matrix's seq, a corrected batch's last
+    /// instant, with the outputs kept for the station (other outputs change nothing here).
+    pub fn computed(&self, station: &str, output: &Output, kept: usize) {
+        let (seq, until) = match output {
+            Output::Matrix(m) => (Some(m.seq), None),
+            Output::Corrected(c) => (None, c.samples.last().map(|s| s.t_ns)),
+            _ => return,
+        };
         let Ok(mut status) = self.status.lock() else {
             return;
         };
-        let station = output.topic().station().to_string();
-        let entry = status.stations.entry(station).or_default();
-        match output {
-            Output::Matrix(m) => entry.matrix_seq = Some(m.seq),
-            Output::Corrected(c) => {
-                if let Some(last) = c.samples.last() {
-                    entry.corrected_until_ns = Some(last.t_ns);
-                }
-            }
-            _ => {}
+        let entry = match status.stations.get_mut(station) {
+            Some(entry) => entry,
+            None => status.stations.entry(station.to_string()).or_default(),
+        };
+        if seq.is_some() {
+            entry.matrix_seq = seq;
+        }
+        if until.is_some() {
+            entry.corrected_until_ns = until;
         }
         entry.kept = kept;
     }
@@ -274,7 +279,8 @@ pub fn hash_of(output: &Output) -> (String, u64) {
     (key, hash)
 }
 
-/// The station of a published output's key.
-pub fn station_of(key: &str) -> Option<String> {
-    Topic::parse(key).ok().map(|t| t.station().to_string())
+/// The station chunk of a geomag key (`geomag/<station>/…`), without parsing the rest: read
+/// for every input and every output seen.
+pub fn station_of(key: &str) -> Option<&str> {
+    key.strip_prefix("geomag/")?.split('/').next()
 }

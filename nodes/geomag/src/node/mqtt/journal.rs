@@ -1,4 +1,4 @@
-//! `DIR/mqtt.journal`: the outbox on disk, so that a restart loses nothing the broker has not
+//! `DIR/mqtt.state`: the outbox on disk, so that a restart loses nothing the broker has not
 //! acknowledged and sends nothing again that it has.
 //!
 //! One JSON [`Entry`] per line, appended and synced as the outbox changes: messages queued,
@@ -14,7 +14,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The journal's file name in the state directory.
-pub const FILE: &str = "mqtt.journal";
+pub const FILE: &str = "mqtt.state";
 
 /// Lines appended after which the journal is compacted.
 const COMPACT_AFTER: usize = 4096;
@@ -35,7 +35,7 @@ pub struct Restored {
 }
 
 impl Journal {
-    /// Opens (or creates) `DIR/mqtt.journal`, reads it back, and compacts it.
+    /// Opens (or creates) `DIR/mqtt.state`, reads it back, and compacts it.
     ///
     /// # Errors
     /// The directory or file cannot be read or written, or a line (other than a last line cut
@@ -131,31 +131,25 @@ fn read_back(path: &Path, text: &str) -> Result<Restored> {
     })
 }
 
-/// Writes the cursor and the pending messages to a new file renamed over the journal (whole
-/// or not at all), synced; returns it open for appending.
+/// Writes the cursor and the pending messages over the journal (whole or not at all, synced);
+/// returns it open for appending.
 fn compact<'a>(
     path: &Path,
     cursor: &Cursor,
     pending: impl Iterator<Item = &'a Queued>,
 ) -> Result<File> {
-    let temporary = path.with_extension("journal.tmp");
     let mut text = serde_json::to_string(&Entry::Cursor(cursor.clone())).expect("serialises");
     text.push('\n');
     for message in pending {
         text.push_str(&serde_json::to_string(&Entry::Queued(message.clone())).expect("serialises"));
         text.push('\n');
     }
-    let write = || -> std::io::Result<File> {
-        let mut file = File::create(&temporary)?;
-        file.write_all(text.as_bytes())?;
-        file.sync_all()?;
-        std::fs::rename(&temporary, path)?;
-        if let Some(dir) = path.parent() {
-            File::open(dir)?.sync_all()?;
-        }
-        OpenOptions::new().append(true).open(path)
-    };
-    write().with_context(|| format!("cannot write {}", path.display()))
+    let dir = path.parent().unwrap_or(Path::new("."));
+    crate::node::write_state_file(dir, FILE, &text)?;
+    OpenOptions::new()
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))
 }
 
 #[cfg(test)]
@@ -226,7 +220,7 @@ mod tests {
         .unwrap();
         let error = Journal::open(dir.path()).err().unwrap().to_string();
         assert!(
-            error.contains("mqtt.journal:2: not a journal entry"),
+            error.contains("mqtt.state:2: not a journal entry"),
             "{error}"
         );
     }

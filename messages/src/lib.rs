@@ -32,10 +32,10 @@ pub mod codec;
 mod error;
 pub mod keys;
 mod message;
+mod old;
 mod registry;
 pub mod time;
 pub mod types;
-mod v1;
 
 pub use codec::{CodecError, MAX_PAYLOAD_BYTES};
 pub use keys::{KeyError, Topic};

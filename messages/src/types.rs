@@ -4,16 +4,7 @@
 
 use crate::keys::{CalibrationStream, Topic};
 use crate::message::Message;
-use serde::{de::DeserializeOwned, Deserialize, Serialize};
-
-/// Decodes an earlier version's body as layout `Old` and converts it.
-fn upgrade<Old, New>(body: &[u8]) -> Result<New, crate::CodecError>
-where
-    Old: DeserializeOwned + Into<New>,
-    New: Message,
-{
-    crate::codec::decode_body::<Old>(New::TYPE, body).map(Into::into)
-}
+use serde::{Deserialize, Serialize};
 
 /// One variometer reading: relative components U, V, W (nT) in the sensor's frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -276,7 +267,8 @@ pub struct CalibrationMatrix {
     pub matrix: [[f64; 3]; 3],
     /// X0, Y0, Z0 (nT).
     pub offset: [f64; 3],
-    /// 1-σ standard errors of the matrix coefficients (0 where not fitted).
+    /// 1-σ standard errors of the matrix coefficients, always the square roots of
+    /// `covariance`'s diagonal (an offsets-only matrix: the kept matrix's; NaN on the identity).
     pub std_error_matrix: [[f64; 3]; 3],
     /// 1-σ standard errors of the offsets (nT).
     pub std_error_offset: [f64; 3],
@@ -310,6 +302,15 @@ pub struct CalibrationMatrix {
     /// While a baseline drift lasts, the offsets follow the fitted drift line:
     /// `offset(t) = offset + offset_rate_nt_per_day · (t − t_ns) / 1 day`; zero otherwise.
     pub offset_rate_nt_per_day: [f64; 3],
+    /// The estimator that made it.
+    pub estimator: Estimator,
+    /// The state estimate's `u_ref` (nT): the variometer value its offsets `b` refer to,
+    /// `b = offset + matrix·u_ref`; `None` under the window estimator.
+    pub variometer_reference: Option<[f64; 3]>,
+    /// Per component X, Y, Z, the covariance of the state estimate's whole state (m1, m2, m3,
+    /// b at `variometer_reference`, then any further terms), row by row; empty under the
+    /// window estimator.
+    pub state_covariance: Vec<Vec<Vec<f64>>>,
 }
 
 impl CalibrationMatrix {
@@ -380,6 +381,59 @@ pub struct BaselinePoint {
     pub innovation: [f64; 3],
     /// Why an uncovered spot had no variometer value (`None` otherwise).
     pub uncovered_reason: Option<UncoveredReason>,
+    /// Why a rejected spot was rejected (`None` otherwise).
+    pub rejected_reason: Option<RejectedReason>,
+}
+
+/// Why a spot was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RejectedReason {
+    /// By the robust rule (the window's fit, or the state estimate's start-up).
+    Robust,
+    /// By the state estimate's gate: its standardised innovation exceeded `--gate`.
+    Outlier,
+}
+
+impl RejectedReason {
+    /// The name used in files: `robust`, `outlier`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RejectedReason::Robust => "robust",
+            RejectedReason::Outlier => "outlier",
+        }
+    }
+}
+
+/// How the calibration is estimated through time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Estimator {
+    /// The paper's method: a least-squares fit over a sliding window, refitted at every spot.
+    #[default]
+    Window,
+    /// One recursive state-space estimate: a Kalman filter in real time, a smoother over
+    /// files.
+    State,
+}
+
+impl Estimator {
+    /// The name used on the command line and in files: `window`, `state`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Estimator::Window => "window",
+            Estimator::State => "state",
+        }
+    }
+}
+
+impl std::str::FromStr for Estimator {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        match text {
+            "window" => Ok(Estimator::Window),
+            "state" => Ok(Estimator::State),
+            _ => Err(format!("expected window or state, got {text:?}")),
+        }
+    }
 }
 
 /// Why a spot had no variometer value at its instant.
@@ -604,7 +658,7 @@ impl Message for AbsoluteSpot {
     const VERSION: u16 = 2;
     const FIELDS: &'static str = "station: string, instrument: string, pier: string, t_ns: i64, xyz: [f64; 3] (nT), f: f64 (nT, NaN = none), d_deg: f64, i_deg: f64, sigma: option<[f64; 3]> (nT), variometer: option<[f64; 3]> (nT, raw U, V, W the spot was reduced with)";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        (version == 1).then(|| upgrade::<crate::v1::AbsoluteSpotV1, Self>(body))
+        crate::old::absolute_spot(version, body)
     }
     fn topic(&self) -> Topic {
         Topic::Absolute {
@@ -619,10 +673,10 @@ impl Message for AbsoluteSpot {
 
 impl Message for CalibrationMatrix {
     const TYPE: &'static str = "CalibrationMatrix";
-    const VERSION: u16 = 2;
-    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 }, Undetermined { new, current: [f64; 3] (nT) }, Implausible { scale, non_orthogonality_deg: [f64; 3] } }>, covariance: [[[f64; 4]; 4]; 3] (per X, Y, Z over m1, m2, m3, offset), excursion_nt: f64, excursion_uncertainty: [f64; 3] (nT), offset_rate_nt_per_day: [f64; 3]";
+    const VERSION: u16 = 3;
+    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 }, Undetermined { new, current: [f64; 3] (nT) }, Implausible { scale, non_orthogonality_deg: [f64; 3] } }>, covariance: [[[f64; 4]; 4]; 3] (per X, Y, Z over m1, m2, m3, offset), excursion_nt: f64, excursion_uncertainty: [f64; 3] (nT), offset_rate_nt_per_day: [f64; 3], estimator: enum { Window, State }, variometer_reference: option<[f64; 3]> (nT), state_covariance: [[[f64]]] (per X, Y, Z over m1, m2, m3, b, …)";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        (version == 1).then(|| upgrade::<crate::v1::CalibrationMatrixV1, Self>(body))
+        crate::old::calibration_matrix(version, body)
     }
     fn topic(&self) -> Topic {
         Topic::Calibration {
@@ -638,10 +692,10 @@ impl Message for CalibrationMatrix {
 
 impl Message for BaselinePoint {
     const TYPE: &'static str = "BaselinePoint";
-    const VERSION: u16 = 2;
-    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64, innovation: [f64; 3] (nT, NaN = none), uncovered_reason: option<enum { Gap, Missing, Outside, Spike }>";
+    const VERSION: u16 = 3;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64, innovation: [f64; 3] (nT, NaN = none), uncovered_reason: option<enum { Gap, Missing, Outside, Spike }>, rejected_reason: option<enum { Robust, Outlier }>";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        (version == 1).then(|| upgrade::<crate::v1::BaselinePointV1, Self>(body))
+        crate::old::baseline_point(version, body)
     }
     fn topic(&self) -> Topic {
         Topic::Calibration {
@@ -660,7 +714,7 @@ impl Message for Diagnostic {
     const VERSION: u16 = 2;
     const FIELDS: &'static str = "station, sensor: string, t_ns: i64, matrix_seq: u64, before, after: [ { slopes, std_errors, correlations: [f64; 3], verdict: enum { Ok, Scale, Orientation, Undetermined } }; 3 ], innovations: option<[ { slopes, std_errors, correlations: [f64; 3], verdict }; 3 ]>";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        (version == 1).then(|| upgrade::<crate::v1::DiagnosticV1, Self>(body))
+        crate::old::diagnostic(version, body)
     }
     fn topic(&self) -> Topic {
         Topic::Calibration {
@@ -706,9 +760,8 @@ impl Message for Alert {
             },
         }
     }
-    // Version 2 added the kind `Claim` after the others: a version 1 body is a version 2 one.
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
-        (version == 1).then(|| crate::codec::decode_body(Self::TYPE, body))
+        crate::old::alert(version, body)
     }
     fn log_time_ns(&self) -> i64 {
         self.t_ns

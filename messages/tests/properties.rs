@@ -148,6 +148,11 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
             triple(),
             triple(),
         ),
+        (
+            any::<bool>(),
+            prop::option::of(triple()),
+            prop::collection::vec(prop::collection::vec(any_f64(), 0..6), 0..6),
+        ),
     )
         .prop_map(
             |(
@@ -157,6 +162,7 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                 (spots_rejected_ns, spots_uncovered_ns, variometer_range),
                 (decomposition, refusal),
                 (block, excursion_nt, excursion_uncertainty, offset_rate_nt_per_day),
+                (state, variometer_reference, state_block),
             )| {
                 CalibrationMatrix {
                     station,
@@ -188,6 +194,13 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                     excursion_nt,
                     excursion_uncertainty,
                     offset_rate_nt_per_day,
+                    estimator: if state {
+                        Estimator::State
+                    } else {
+                        Estimator::Window
+                    },
+                    variometer_reference,
+                    state_covariance: vec![state_block.clone(), state_block, Vec::new()],
                 }
             },
         )
@@ -218,6 +231,10 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
             Just(UncoveredReason::Outside),
             Just(UncoveredReason::Spike)
         ]),
+        prop::option::of(prop_oneof![
+            Just(RejectedReason::Robust),
+            Just(RejectedReason::Outlier)
+        ]),
     )
         .prop_map(
             |(
@@ -230,6 +247,7 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
                 matrix_seq,
                 innovation,
                 uncovered_reason,
+                rejected_reason,
             )| BaselinePoint {
                 station,
                 sensor,
@@ -240,6 +258,7 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
                 matrix_seq,
                 innovation,
                 uncovered_reason,
+                rejected_reason,
             },
         )
 }
@@ -537,8 +556,8 @@ fn a_huge_length_prefix_is_refused_without_allocating() {
 #[test]
 fn schema_names_carry_type_and_version() {
     assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/1");
-    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/2");
-    assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/2");
+    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/3");
+    assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/3");
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
     assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
     assert_eq!(Alert::schema(), "geomag/Alert/2");
@@ -709,4 +728,31 @@ fn version_1_payloads_still_decode() {
         codec::encode(&again).unwrap(),
         codec::encode(&spot).unwrap()
     );
+}
+
+/// Version 2 payloads (the last matrix and baseline of `recordings/demo-1day.mcap` before
+/// version 3) decode as the window estimator's, with no state fields.
+#[test]
+fn version_2_payloads_still_decode() {
+    let read = |name: &str| {
+        let path = format!("{}/tests/v2/{name}.bin", env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(codec::version(&bytes).unwrap(), 2, "{path}");
+        bytes
+    };
+    let matrix: CalibrationMatrix = codec::decode(&read("CalibrationMatrix")).unwrap();
+    assert_eq!(matrix.station, "SIM");
+    assert_eq!(matrix.model, Model::Full);
+    assert!(matrix.covariance[0][0][0] > 0.0, "{:?}", matrix.covariance);
+    assert!(matrix.excursion_uncertainty.iter().all(|u| u.is_finite()));
+    assert_eq!(matrix.estimator, Estimator::Window);
+    assert_eq!(matrix.variometer_reference, None);
+    assert!(matrix.state_covariance.is_empty());
+    let baseline: BaselinePoint = codec::decode(&read("BaselinePoint")).unwrap();
+    assert_eq!(baseline.station, "SIM");
+    assert_eq!(
+        baseline.rejected_reason,
+        (baseline.status == BaselineStatus::Rejected).then_some(RejectedReason::Robust)
+    );
+    assert!(baseline.innovation.iter().all(|i| i.is_finite()));
 }

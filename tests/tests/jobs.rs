@@ -8,6 +8,7 @@ use geomag_calibration::AdoptionModel;
 use geomag_formats::csv::{write_spots, write_variometer};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
 use geomag_messages::time::NANOS_PER_DAY;
+use geomag_messages::Estimator;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -173,6 +174,91 @@ async fn run_on_simulated_files_reproduces_the_truth_and_correct_reproduces_its_
             "correct reproduces run's corrected files byte for byte"
         );
     }
+}
+
+/// `run --estimator state` on simulated files: the smoothed estimate is applied, `states.csv`
+/// is written, calibration.json says which estimator and stays self-consistent, and
+/// `correct --states` reproduces `run`'s corrected files byte for byte.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_with_the_state_estimate_writes_its_states_and_correct_reproduces_them() {
+    let scenario = two_days();
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    let out = dir.path().join("out");
+    let mut args = run_args(&csv, &spots, &out);
+    args.fit.estimator = Estimator::State;
+    jobs::run_files(args).await.unwrap();
+    let json = read_json(&out.join("calibration.json"));
+    assert_eq!(json["estimator"], "state");
+    assert_eq!(json["model"], "full");
+    assert!(json["variometer_reference"].is_array());
+    assert_eq!(json["state_covariance"]["x"].as_array().unwrap().len(), 4);
+    assert_matches_truth(&json, &scenario);
+    assert_second_stage_fields(&json);
+    let states = std::fs::read_to_string(out.join("states.csv")).unwrap();
+    let rows: Vec<&str> = states.lines().collect();
+    assert!(rows[0].starts_with("time,u_ref_u_nt,u_ref_v_nt,u_ref_w_nt,x_m1_filtered,"));
+    // The start, then one row per spot used since.
+    assert!(rows.len() > 80, "{} rows", rows.len());
+
+    let again = dir.path().join("again");
+    let mut correct = correct_args(&csv, &out.join("calibration.json"), &again);
+    correct.states = Some(out.join("states.csv"));
+    jobs::correct_files(correct).unwrap();
+    assert_eq!(
+        corrected_files(&again),
+        corrected_files(&out),
+        "correct --states reproduces run's corrected files byte for byte"
+    );
+    // Without the states, the final matrix and the adopted baseline: other bits.
+    let plain = dir.path().join("plain");
+    jobs::correct_files(correct_args(&csv, &out.join("calibration.json"), &plain)).unwrap();
+    assert_ne!(corrected_files(&plain), corrected_files(&out));
+}
+
+/// The real Dourbes AutoDIF day under the state estimate: a matrix is published, its
+/// excursion uncertainty says it is poorly determined (a warning names it), its standard
+/// errors agree with its covariance, and the 19:41 blunder is rejected by the gate.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_real_dourbes_day_under_the_state_estimate_is_published_as_poorly_determined() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = shared("magpy/dou-autodif-2020-08-01");
+    let mut args = run_args(
+        &base.join("variometer-implied-2020-08-01.csv"),
+        &base.join("spots-2020-08-01.csv"),
+        dir.path(),
+    );
+    args.station = Some("DOU".to_string());
+    args.fit.estimator = Estimator::State;
+    jobs::run_files(args).await.unwrap();
+    let json = read_json(&dir.path().join("calibration.json"));
+    assert_eq!(json["estimator"], "state");
+    assert_eq!(json["model"], "full");
+    let worst = ["x", "y", "z"]
+        .iter()
+        .map(|c| json["excursion"]["uncertainty"][c].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    assert!(worst > 1.0, "excursion uncertainty {worst} nT");
+    assert!(
+        json["warnings"].as_array().unwrap().iter().any(|w| w
+            .as_str()
+            .unwrap()
+            .contains("excursion uncertainty over the limit")),
+        "{}",
+        json["warnings"]
+    );
+    assert_second_stage_fields(&json);
+    let baselines = std::fs::read_to_string(dir.path().join("baselines.csv")).unwrap();
+    assert!(
+        baselines.lines().any(|l| l.starts_with("2020-08-01T19:41")
+            && l.contains(",rejected,")
+            && l.ends_with(",outlier")),
+        "{baselines}"
+    );
 }
 
 /// The real Dourbes baseline file parses as IBFV2.00 (the grammar the writer follows).
@@ -369,6 +455,7 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
         days: 4,
         record: None,
         absolutes: "autodif".to_string(),
+        estimator: Estimator::Window,
     })
     .await
     .unwrap();
@@ -383,6 +470,8 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
         "truth",
         "Detection before calibration",
         "Corrected - reference",
+        "window (the paper's least squares over the session):",
+        "state (Kalman filter, prior and random walks):",
     ] {
         assert!(
             report.contains(needle),
@@ -707,7 +796,8 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
                 "innovation_x",
                 "innovation_y",
                 "innovation_z",
-                "final_status"
+                "final_status",
+                "rejected_reason"
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();

@@ -254,9 +254,9 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
         .contains("not an MCAP file"));
 
     let full = geomag::inspect::inspect(&recording_path()).unwrap();
-    assert!(full.contains("3093 messages on 6 channels"), "{full}");
+    assert!(full.contains("4506 messages on 7 channels"), "{full}");
     assert!(
-        full.contains("[geomag/CalibrationMatrix/2]  48 messages"),
+        full.contains("[geomag/CalibrationMatrix/3]  48 messages"),
         "{full}"
     );
 }
@@ -347,7 +347,7 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
     export(&recording_path(), Format::JsonMcap, &json_path).unwrap();
     let bytes = std::fs::read(&json_path).unwrap();
     let summary = mcap_summary_channels(&bytes);
-    assert_eq!(summary.len(), 6);
+    assert_eq!(summary.len(), 7);
     assert!(summary
         .iter()
         .all(|(encoding, schema_encoding)| encoding == "json" && schema_encoding == "jsonschema"));

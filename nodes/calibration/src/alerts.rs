@@ -5,7 +5,7 @@
 
 use crate::monitor::{confidence, Finding};
 use geomag_messages::time::{Iso, NANOS_PER_SECOND};
-use geomag_messages::{Alert, AlertKind, Severity, Verdict};
+use geomag_messages::{Alert, AlertKind, Estimator, Severity, Verdict};
 
 /// The absolute stream has been silent for `silent_after_ns` of variometer time since the
 /// spot at `since` (or the first sample, when `stream` is unknown).
@@ -237,7 +237,26 @@ pub fn restart_gap(
 const COMPONENTS: [&str; 3] = ["X", "Y", "Z"];
 
 /// The alert that tells an operator about a finding of the monitor, at event time `t_ns`.
-pub fn of_finding(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> Alert {
+pub fn of_finding(
+    station: &str,
+    sensor: &str,
+    t_ns: i64,
+    finding: &Finding,
+    estimator: Estimator,
+) -> Alert {
+    // What the finding does to the estimate, in its estimator's terms.
+    let (restart_at, drift_follows, drift_ends) = match estimator {
+        Estimator::Window => (
+            "the window restarts at",
+            "the offsets now follow a drift line through the most recent spots",
+            "the window restarts there",
+        ),
+        Estimator::State => (
+            "the offsets re-open at",
+            "the offset walks at that rate until the drift ends",
+            "the offset walks at its default rate again",
+        ),
+    };
     let alert = |kind, severity, size, span_ns, confidence, cleared, text| Alert {
         station: station.to_string(),
         sensor: Some(sensor.to_string()),
@@ -269,7 +288,7 @@ pub fn of_finding(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> 
                 confidence(z),
                 false,
                 format!(
-                    "baseline jump of {size_nt:+.2} nT in {} between {} and {} ({:.1} σ); the window restarts at {}; corrected data from {} to {} are stale",
+                    "baseline jump of {size_nt:+.2} nT in {} between {} and {} ({:.1} σ); {restart_at} {}; corrected data from {} to {} are stale",
                     COMPONENTS[component],
                     Iso(from),
                     Iso(first_after_ns),
@@ -293,7 +312,7 @@ pub fn of_finding(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> 
             confidence(z),
             false,
             format!(
-                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); the offsets now follow a drift line through the most recent spots",
+                "baseline drift of {rate_nt_per_day:+.1} nT/day in {} since {} ({:.1} σ); {drift_follows}",
                 COMPONENTS[component],
                 Iso(since_ns),
                 z.abs()
@@ -311,7 +330,7 @@ pub fn of_finding(station: &str, sensor: &str, t_ns: i64, finding: &Finding) -> 
             1.0,
             true,
             format!(
-                "the baseline drift in {} stopped ({rate_nt_per_day:+.1} nT/day since {}); the window restarts there",
+                "the baseline drift in {} stopped ({rate_nt_per_day:+.1} nT/day since {}); {drift_ends}",
                 COMPONENTS[component],
                 Iso(stable_since_ns)
             ),

@@ -36,15 +36,16 @@ use crate::detection::{detect, detect_innovations, worst_std_error};
 use crate::feed::Record;
 use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
 use crate::kept::{spot_key, KeptSpots, SpotKey};
-use crate::lsq::PARAMETERS;
+use crate::lsq::{excursion_std_error, PARAMETERS};
 use crate::minute;
 use crate::monitor::{Finding, Innovation, Monitor, MonitorSettings};
 use crate::pairing::{interpolate, spike_deviation, Uncovered, SPIKE_HALF_WINDOW_NS};
+use crate::state_space::{Observation, Outcome, Reopen, StateEstimator, StateSettings, Track};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
-    CorrectedSample, Diagnostic, Message, Model, UncoveredReason, VariometerBatch,
-    VariometerSample,
+    CorrectedSample, Diagnostic, Estimator, Message, Model, RejectedReason, UncoveredReason,
+    VariometerBatch, VariometerSample,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -101,6 +102,14 @@ pub struct CalibratorSettings {
     pub f_pier_correction_nt: f64,
     /// Thresholds of the automatic control.
     pub monitor: MonitorSettings,
+    /// How the calibration is estimated through time: the window's refit or the state
+    /// estimate.
+    pub estimator: Estimator,
+    /// The state estimate's settings (used under [`Estimator::State`]).
+    pub state: StateSettings,
+    /// Keep the state estimate's whole history, for its smoother over the span
+    /// ([`Calibrator::track`]); a node keeps only what late spots and events need.
+    pub keep_state_history: bool,
 }
 
 impl CalibratorSettings {
@@ -134,6 +143,9 @@ impl Default for CalibratorSettings {
             extrapolation_margin: 0.5,
             f_pier_correction_nt: 0.0,
             monitor: MonitorSettings::default(),
+            estimator: Estimator::Window,
+            state: StateSettings::default(),
+            keep_state_history: false,
         }
     }
 }
@@ -248,6 +260,10 @@ struct SensorState {
     recent_innovations: VecDeque<RecentInnovation>,
     /// The corrected samples the coming one-minute values need.
     minutes: MinuteStream,
+    /// The state estimate (under [`Estimator::State`], from the first covered spot).
+    estimate: Option<Box<StateEstimator>>,
+    /// Spots of the window span the state estimate rejected (robust rule or gate).
+    rejected_ns: VecDeque<i64>,
 }
 
 /// The one-minute values of a sensor's corrected field as they become due: the corrected
@@ -413,6 +429,20 @@ impl Calibrator {
             .get(sensor)?
             .current
             .as_ref()
+    }
+
+    /// The state estimate of a station's sensor through the span so far, smoothed (complete
+    /// with [`CalibratorSettings::keep_state_history`]); `None` under the window estimator or
+    /// before the start.
+    pub fn track(&self, station: &str, sensor: &str) -> Option<Track> {
+        let estimate = self
+            .stations
+            .get(station)?
+            .sensors
+            .get(sensor)?
+            .estimate
+            .as_deref()?;
+        Track::of(estimate)
     }
 
     /// The station/sensor pairs served, in order.
@@ -770,6 +800,7 @@ fn late_outputs(
         matrix_seq: seq,
         innovation,
         uncovered_reason: v.err().map(uncovered_reason),
+        rejected_reason: None,
     };
     let now = sensor.event_time_ns.unwrap_or(spot.t_ns);
     let alert = alerts::late_spot(
@@ -806,6 +837,9 @@ fn process_due_spot(
         while sensor.uncovered_ns.front().is_some_and(|t| *t <= start) {
             sensor.uncovered_ns.pop_front();
         }
+        while sensor.rejected_ns.front().is_some_and(|t| *t <= start) {
+            sensor.rejected_ns.pop_front();
+        }
         if spot.t_ns <= start {
             // Older than the window by the time it became due: reported, not used.
             stats.spots_late += 1;
@@ -829,6 +863,7 @@ fn process_due_spot(
                 matrix_seq: sensor.current.as_ref().map_or(0, |m| m.seq),
                 innovation: [f64::NAN; 3],
                 uncovered_reason: Some(uncovered_reason(why)),
+                rejected_reason: None,
             }));
             return;
         }
@@ -839,6 +874,17 @@ fn process_due_spot(
         variometer,
         sigma: spot.sigma,
     };
+    if settings.estimator == Estimator::State {
+        let step = SpotStep {
+            station,
+            sensor_id,
+            spot,
+            pair,
+            window_end_ns,
+        };
+        state_spot(settings, stats, sensor, &step, out);
+        return;
+    }
     // The out-of-sample check: the spot against the matrix in use before it, whose
     // coefficients' errors are those of the newest full matrix (an offsets-only matrix keeps
     // its coefficients).
@@ -870,7 +916,8 @@ fn process_due_spot(
                     Finding::Appearing { .. } => sensor.protection_lifted = true,
                     _ => {}
                 }
-                let alert = alerts::of_finding(station, sensor_id, spot.t_ns, &finding);
+                let alert =
+                    alerts::of_finding(station, sensor_id, spot.t_ns, &finding, settings.estimator);
                 if !alert.cleared {
                     stats.alerts += 1;
                 }
@@ -947,11 +994,30 @@ fn process_due_spot(
         matrix_seq: matrix.seq,
         innovation,
         uncovered_reason: None,
+        rejected_reason: rejected.then_some(RejectedReason::Robust),
     }));
     let used: Vec<&SpotPair> = pairs
         .iter()
         .filter(|p| !fitted.rejected.iter().any(|r| r.t_ns == p.t_ns))
         .collect();
+    out.push(Output::Diagnostic(diagnostic(
+        spot.t_ns,
+        &matrix,
+        &used,
+        &sensor.recent_innovations,
+    )));
+    out.push(Output::Matrix(matrix.clone()));
+    sensor.current = Some(matrix);
+}
+
+/// The detection of paper §2 over the spots used, before and after `matrix`, and on the recent
+/// innovations.
+fn diagnostic(
+    t_ns: i64,
+    matrix: &CalibrationMatrix,
+    used: &[&SpotPair],
+    recent: &VecDeque<RecentInnovation>,
+) -> Diagnostic {
     let v: Vec<[f64; 3]> = used.iter().map(|p| p.variometer).collect();
     let w: Vec<[f64; 3]> = used.iter().map(|p| p.weights()).collect();
     let before: Vec<[f64; 3]> = used
@@ -962,17 +1028,347 @@ fn process_due_spot(
         .iter()
         .map(|p| baseline::after(&p.spot, &matrix.matrix, &p.variometer))
         .collect();
-    out.push(Output::Diagnostic(Diagnostic {
-        station: station.to_string(),
-        sensor: sensor_id.to_string(),
-        t_ns: spot.t_ns,
+    Diagnostic {
+        station: matrix.station.clone(),
+        sensor: matrix.sensor.clone(),
+        t_ns,
         matrix_seq: matrix.seq,
         before: detect(&v, &before, &w),
         after: detect(&v, &after, &w),
-        innovations: innovations_detection(&sensor.recent_innovations),
+        innovations: innovations_detection(recent),
+    }
+}
+
+/// A due, covered spot on its way into the estimate.
+#[derive(Clone, Copy)]
+struct SpotStep<'a> {
+    station: &'a str,
+    sensor_id: &'a str,
+    spot: &'a AbsoluteSpot,
+    pair: SpotPair,
+    /// The newest spot time processed (the matrix's time).
+    window_end_ns: i64,
+}
+
+/// How far back the state estimate keeps its filter history: what a late instrument's spot
+/// re-filters from, and a day for an event found a few spots after it happened.
+fn state_history_ns(settings: &CalibratorSettings) -> i64 {
+    settings.longest_lateness() + NANOS_PER_DAY
+}
+
+/// A due spot under the state estimate (README, "State estimate"): before the start it
+/// waits and the offsets alone are published, as under the window; from the start on it is
+/// filtered, goes through the monitor (whose events re-open states), and the posterior is
+/// published.
+fn state_spot(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    sensor: &mut SensorState,
+    step: &SpotStep,
+    out: &mut Vec<Output>,
+) {
+    let SpotStep {
+        station,
+        sensor_id,
+        spot,
+        pair,
+        window_end_ns,
+    } = *step;
+    let estimate = sensor.estimate.get_or_insert_with(|| {
+        Box::new(StateEstimator::new(
+            &settings.state,
+            (!settings.keep_state_history).then(|| state_history_ns(settings)),
+        ))
+    });
+    let observed = estimate.observe(
+        &settings.state,
+        Observation {
+            pair,
+            instrument: spot.instrument.clone(),
+        },
+    );
+    let at = sensor.pairs.partition_point(|p| p.t_ns <= pair.t_ns);
+    sensor.pairs.insert(at, pair);
+    let startup_rejected = &observed.startup_rejected;
+    sensor.pairs.retain(|p| !startup_rejected.contains(&p.t_ns));
+    let mut rejected_reason = None;
+    let (matrix, innovation) = if observed.outcome == Outcome::Startup {
+        // Before the start: the offsets alone on the matrix in use (the identity), as the
+        // window estimator does before its first full matrix.
+        let pairs: Vec<SpotPair> = estimate.startup_spots().iter().map(|o| o.pair).collect();
+        let Ok(fitted) = crate::fit::fit_offsets(&pairs, None, &settings.fit) else {
+            return;
+        };
+        if fitted.rejected.iter().any(|r| r.t_ns == pair.t_ns) {
+            rejected_reason = Some(RejectedReason::Robust);
+        }
+        let innovation = sensor
+            .current
+            .as_ref()
+            .map_or([f64::NAN; 3], |m| innovation_against(m, &pair));
+        let mut matrix = fitted.to_message(
+            station,
+            sensor_id,
+            sensor.seq + 1,
+            window_end_ns,
+            sensor.uncovered_ns.iter().copied().collect(),
+        );
+        matrix.estimator = Estimator::State;
+        (matrix, innovation)
+    } else {
+        match observed.outcome {
+            Outcome::RejectedRobust => rejected_reason = Some(RejectedReason::Robust),
+            Outcome::RejectedGate => rejected_reason = Some(RejectedReason::Outlier),
+            Outcome::Used | Outcome::Startup => {}
+        }
+        for t_ns in startup_rejected
+            .iter()
+            .chain(rejected_reason.is_some().then_some(&pair.t_ns))
+        {
+            let at = sensor.rejected_ns.partition_point(|t| t < t_ns);
+            sensor.rejected_ns.insert(at, *t_ns);
+        }
+        if rejected_reason.is_some() {
+            sensor.pairs.retain(|p| p.t_ns != pair.t_ns);
+        }
+        if !startup_rejected.is_empty() || observed.innovation.iter().any(|i| i.is_nan()) {
+            // The spot that completed the start: nothing predicted it.
+        } else {
+            monitor_state(settings, stats, sensor, step, &observed, out);
+        }
+        let estimate = sensor.estimate.as_deref().expect("created above");
+        let Some(matrix) = state_matrix(
+            settings,
+            estimate,
+            station,
+            sensor_id,
+            sensor.seq + 1,
+            window_end_ns,
+            sensor.uncovered_ns.iter().copied().collect(),
+            sensor.rejected_ns.iter().copied().collect(),
+        ) else {
+            return;
+        };
+        (matrix, observed.innovation)
+    };
+    sensor.seq += 1;
+    stats.matrices += 1;
+    if rejected_reason.is_none() && innovation.iter().all(|i| i.is_finite()) {
+        if let Some(current) = sensor.current.as_ref().filter(|m| m.model == Model::Full) {
+            sensor.recent_innovations.push_back(RecentInnovation {
+                variometer: pair.variometer,
+                innovation,
+                weights: pair.weights(),
+                matrix_std_error: current.std_error_matrix,
+            });
+            while sensor.recent_innovations.len() > settings.monitor.detection_spots.max(1) {
+                sensor.recent_innovations.pop_front();
+            }
+        }
+    }
+    out.push(Output::Baseline(BaselinePoint {
+        station: station.to_string(),
+        sensor: sensor_id.to_string(),
+        t_ns: spot.t_ns,
+        status: if rejected_reason.is_some() {
+            BaselineStatus::Rejected
+        } else {
+            BaselineStatus::Used
+        },
+        before: baseline::before(&spot.xyz, &pair.variometer),
+        after: baseline::after(&spot.xyz, &matrix.matrix, &pair.variometer),
+        matrix_seq: matrix.seq,
+        innovation,
+        uncovered_reason: None,
+        rejected_reason,
     }));
+    let used: Vec<&SpotPair> = sensor.pairs.iter().collect();
+    out.push(Output::Diagnostic(diagnostic(
+        spot.t_ns,
+        &matrix,
+        &used,
+        &sensor.recent_innovations,
+    )));
+    if matrix.model == Model::Full {
+        sensor.last_full = Some(matrix.clone());
+    }
     out.push(Output::Matrix(matrix.clone()));
     sensor.current = Some(matrix);
+}
+
+/// The automatic control under the state estimate: the spot's innovation against the
+/// filter's prediction (gated spots included: they are what a jump looks like), once the
+/// filter holds `arm_after_spots`; each event re-opens the states it concerns, backdated to
+/// where the monitor places it.
+fn monitor_state(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    sensor: &mut SensorState,
+    step: &SpotStep,
+    observed: &crate::state_space::Observed,
+    out: &mut Vec<Output>,
+) {
+    let Some(estimate) = sensor.estimate.as_deref_mut() else {
+        return;
+    };
+    let (Some(reference), Some((used, _, _)), Some(current)) = (
+        estimate.reference(),
+        estimate.coverage(),
+        sensor.current.as_ref(),
+    ) else {
+        return;
+    };
+    if (used as usize) < settings.monitor.arm_after_spots {
+        return;
+    }
+    let centre = *sensor.level_centre.get_or_insert(reference);
+    let pair = &step.pair;
+    let from_centre = [0, 1, 2].map(|j| pair.variometer[j] - centre[j]);
+    let innovation = Innovation {
+        t_ns: pair.t_ns,
+        residual: observed.innovation,
+        level: baseline::after(&pair.spot, &current.matrix, &from_centre),
+        sigma: observed
+            .innovation_sigma
+            .map(|s| s.max(settings.monitor.min_sigma_nt)),
+        variometer: pair.variometer,
+        matrix_std_error: current.std_error_matrix,
+    };
+    for finding in sensor.monitor.observe(&settings.monitor, innovation) {
+        let state = &settings.state;
+        match finding {
+            Finding::Jump {
+                size_nt,
+                first_after_ns,
+                ..
+            } => {
+                // A step seen in one component is an event of the instrument (a pier, a
+                // board, a re-levelling): every offset re-opens, wide, as the window restarts
+                // for all three; the spots after the step (the gate rejected them) decide.
+                let variance_nt2 = (10.0 * size_nt.abs()).max(100.0).powi(2);
+                for component in 0..3 {
+                    estimate.reopen(
+                        state,
+                        first_after_ns,
+                        Reopen::Offset {
+                            component,
+                            variance_nt2,
+                        },
+                    );
+                }
+                sensor.monitor.reset();
+            }
+            Finding::DriftStarted {
+                component,
+                rate_nt_per_day,
+                since_ns,
+                ..
+            } => estimate.reopen(
+                state,
+                since_ns,
+                Reopen::OffsetDrift {
+                    component,
+                    nt_per_sqrt_day: Some(
+                        rate_nt_per_day
+                            .abs()
+                            .max(state.offset_drift_nt_per_sqrt_day),
+                    ),
+                },
+            ),
+            Finding::DriftEnded {
+                component,
+                stable_since_ns,
+                ..
+            } => estimate.reopen(
+                state,
+                stable_since_ns,
+                Reopen::OffsetDrift {
+                    component,
+                    nt_per_sqrt_day: None,
+                },
+            ),
+            // The row's coefficients get the uncertainty of the error seen (SD the slope), at
+            // most 1 %: four times INTERMAGNET's tolerances, so that a false alarm (the
+            // detection's slopes are noisier than their SEs say) does not throw the row away.
+            Finding::Appearing {
+                component, slope, ..
+            } => estimate.reopen(
+                state,
+                pair.t_ns,
+                Reopen::Matrix {
+                    component,
+                    variance: slope.abs().min(MAX_MATRIX_REOPEN).powi(2),
+                },
+            ),
+            _ => {}
+        }
+        let alert = alerts::of_finding(
+            step.station,
+            step.sensor_id,
+            pair.t_ns,
+            &finding,
+            settings.estimator,
+        );
+        if !alert.cleared {
+            stats.alerts += 1;
+        }
+        out.push(Output::Alert(alert));
+    }
+}
+
+/// The largest SD a scale or orientation alert re-opens a matrix coefficient by.
+const MAX_MATRIX_REOPEN: f64 = 0.01;
+
+/// The state estimate's posterior as a matrix message.
+#[allow(clippy::too_many_arguments)]
+fn state_matrix(
+    settings: &CalibratorSettings,
+    estimate: &StateEstimator,
+    station: &str,
+    sensor: &str,
+    seq: u64,
+    t_ns: i64,
+    spots_uncovered_ns: Vec<i64>,
+    spots_rejected_ns: Vec<i64>,
+) -> Option<CalibrationMatrix> {
+    let posterior = estimate.posterior()?;
+    let reference = estimate.reference()?;
+    let (used, first_ns, range) = estimate.coverage()?;
+    let covariance = posterior.map(|p| p.uncentred_covariance(&reference));
+    let matrix = posterior.map(|p| [p.mean[0], p.mean[1], p.mean[2]]);
+    let excursion_nt = settings.fit.excursion_nt();
+    Some(CalibrationMatrix {
+        station: station.to_string(),
+        sensor: sensor.to_string(),
+        seq,
+        t_ns,
+        model: Model::Full,
+        window_ns: [first_ns, t_ns],
+        matrix,
+        offset: posterior.map(|p| p.offset(&reference)),
+        std_error_matrix: [0, 1, 2].map(|k| [0, 1, 2].map(|j| covariance[k][j][j].sqrt())),
+        std_error_offset: [0, 1, 2].map(|k| covariance[k][3][3].sqrt()),
+        residual_rms: posterior.map(|p| p.scale.variance.sqrt()),
+        field_uncertainty: posterior.map(|p| p.covariance[3][3].sqrt()),
+        condition_number: [f64::NAN; 3],
+        spots_used: used,
+        spots_rejected_ns,
+        spots_uncovered_ns,
+        variometer_range: range,
+        decomposition: crate::decompose::decompose(&matrix),
+        refusal: None,
+        covariance,
+        excursion_nt,
+        excursion_uncertainty: [0, 1, 2]
+            .map(|k| excursion_std_error(&covariance[k], reference, excursion_nt)),
+        offset_rate_nt_per_day: [0.0; 3],
+        estimator: Estimator::State,
+        variometer_reference: Some(reference),
+        state_covariance: posterior
+            .iter()
+            .map(|p| p.covariance.iter().map(|row| row.to_vec()).collect())
+            .collect(),
+    })
 }
 
 /// The detection of paper §2 on the innovations of the recent spots, once they outnumber the

@@ -273,7 +273,8 @@ pub struct FittedCalibration {
     pub matrix: [[f64; 3]; 3],
     /// X0, Y0, Z0 (nT).
     pub offset: [f64; 3],
-    /// Standard errors of the matrix (0 for an offsets-only fit, where it is not fitted).
+    /// Standard errors of the matrix (an offsets-only fit: the kept matrix's, from
+    /// `covariance`; NaN on the identity, whose error is unknown).
     pub std_error_matrix: [[f64; 3]; 3],
     /// Standard errors of the offsets (nT).
     pub std_error_offset: [f64; 3],
@@ -342,6 +343,9 @@ impl FittedCalibration {
             excursion_nt: self.excursion_nt,
             excursion_uncertainty: self.excursion_uncertainty,
             offset_rate_nt_per_day: self.offset_rate_nt_per_day,
+            estimator: geomag_messages::Estimator::Window,
+            variometer_reference: None,
+            state_covariance: Vec::new(),
         }
     }
 
@@ -676,7 +680,8 @@ fn offsets_on(
         model: Model::OffsetsOnly,
         matrix,
         offset,
-        std_error_matrix: [[0.0; 3]; 3],
+        // The kept matrix's, as its covariance carries them (NaN on the identity).
+        std_error_matrix: [0, 1, 2].map(|c| [0, 1, 2].map(|j| covariance[c][j][j].sqrt())),
         std_error_offset: [0, 1, 2].map(|c| fits[c].std_error),
         residual_rms: [0, 1, 2].map(|c| fits[c].residual_rms),
         field_uncertainty: [0, 1, 2].map(|c| fits[c].std_error),

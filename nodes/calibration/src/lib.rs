@@ -18,6 +18,8 @@
 //! - [`calibrator`]: the calibration node's state machine (event time, lateness, window);
 //!   `kept`: the spots a station keeps for sensors that appear later.
 //! - [`alerts`]: every alert's wording, from findings, silence, lateness, gaps and losses.
+//! - [`state_space`]: the state-space estimate (Kalman filter and RTS smoother) of the
+//!   matrix and offsets through time, with a prior, random walks and its own noise scale.
 //! - [`state`]: the node's persisted state (`--state DIR`): bytes in, bytes out, no I/O.
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF;
 //!   [`theodolite`]: DI-flux readings made from the geometry of a theodolite and fluxgate.
@@ -51,6 +53,7 @@ pub mod pairing;
 pub mod robust;
 pub mod simulate;
 pub mod state;
+pub mod state_space;
 pub mod theodolite;
 
 pub use baseline::{

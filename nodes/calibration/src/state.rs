@@ -14,7 +14,7 @@ use serde::{de::DeserializeOwned, Serialize};
 /// First bytes of every state.
 const MAGIC: &[u8] = b"geomag-calibrator-state\n";
 /// Bumped whenever the layout of the state changes.
-pub const FORMAT_VERSION: u16 = 7;
+pub const FORMAT_VERSION: u16 = 8;
 
 /// Why a state could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -114,6 +114,9 @@ mod tests {
         margin: f64,
         pier_correction_nt: f64,
         monitor_settings: MonitorSettings,
+        how: geomag_messages::Estimator,
+        state_settings: crate::state_space::StateSettings,
+        keep_all: bool,
     }
 
     #[test]
@@ -130,6 +133,9 @@ mod tests {
             margin: s.extrapolation_margin,
             pier_correction_nt: s.f_pier_correction_nt,
             monitor_settings: s.monitor.clone(),
+            how: s.estimator,
+            state_settings: s.state.clone(),
+            keep_all: s.keep_state_history,
         };
         assert_eq!(settings_digest(&renamed), settings_digest(&s));
         let bytes = encode(&renamed, &7u8);

@@ -22,7 +22,18 @@ fn a_short_window_is_refused_and_falls_back_to_offsets() {
         fitted.matrix, previous.matrix,
         "the previous matrix is kept"
     );
-    assert_eq!(fitted.std_error_matrix, [[0.0; 3]; 3]);
+    for c in 0..3 {
+        for j in 0..3 {
+            let (kept, published) = (
+                previous.std_error_matrix[c][j],
+                fitted.std_error_matrix[c][j],
+            );
+            assert!(
+                (kept - published).abs() <= 1e-12 * kept,
+                "the kept matrix's standard errors, as its covariance: {published} vs {kept}"
+            );
+        }
+    }
     for c in 0..3 {
         assert!(
             (fitted.offset[c] - previous.offset[c]).abs() < 5.0 * fitted.std_error_offset[c] + 0.5

@@ -6,18 +6,24 @@ use geomag_calibration::feed::Record;
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
 use geomag_messages::time::NANOS_PER_DAY;
-use geomag_messages::{AbsoluteSpot, BaselineStatus, CalibrationMatrix};
+use geomag_messages::{AbsoluteSpot, BaselineStatus, CalibrationMatrix, Estimator};
 
 /// The paper's case, 4 days, with one DI reading of day 0.2 arriving when the variometer is
 /// at day 3.3.
 fn session(batch: usize) -> (Vec<Record>, AbsoluteSpot) {
+    let scenario = Scenario::paper_case(29);
+    let arrives = scenario.start_ns + 3 * NANOS_PER_DAY + 3 * NANOS_PER_DAY / 10;
+    session_arriving(batch, arrives)
+}
+
+/// The same session with the reading arriving at `arrives` (variometer time).
+fn session_arriving(batch: usize, arrives: i64) -> (Vec<Record>, AbsoluteSpot) {
     let scenario = Scenario::paper_case(29);
     let t_ns = scenario.start_ns + NANOS_PER_DAY / 5 + 7 * 60 * 1_000_000_000;
     let k = ((t_ns - scenario.start_ns) / scenario.sample_interval_ns) as u64;
     let mut spot = AbsoluteSpot::new(&scenario.station, "di", t_ns, scenario.true_field(t_ns));
     spot.variometer = Some(scenario.variometer_sample(k).uvw);
     let mut records = scenario.records(batch);
-    let arrives = scenario.start_ns + 3 * NANOS_PER_DAY + 3 * NANOS_PER_DAY / 10;
     let at = records
         .iter()
         .position(|r| matches!(r, Record::Variometer(b) if b.samples[0].t_ns > arrives))
@@ -113,4 +119,31 @@ fn the_late_reading_gives_the_same_matrices_however_the_input_is_batched() {
         text(matrices(&calibrate(by_hour, with_di_lateness()))),
         text(matrices(&calibrate(by_minute, with_di_lateness())))
     );
+}
+
+/// Under the state estimate the late reading, filtered when due three and a half days later,
+/// re-filters from its instant: the final estimate has the same bits as when the reading came
+/// in on time and was filtered in time order.
+#[test]
+fn under_the_state_estimate_a_late_reading_gives_the_bits_of_one_on_time() {
+    let state = |mut settings: CalibratorSettings| {
+        settings.estimator = Estimator::State;
+        settings
+    };
+    let (late, spot) = session(600);
+    let (on_time, _) = session_arriving(600, spot.t_ns + 60 * 1_000_000_000);
+    let late_out = calibrate(late, state(with_di_lateness()));
+    let on_time_out = calibrate(on_time, state(CalibratorSettings::default()));
+    assert_eq!(status_of(&late_out, spot.t_ns), [BaselineStatus::Used]);
+    assert_eq!(status_of(&on_time_out, spot.t_ns), [BaselineStatus::Used]);
+    let last = |out: &[Output]| {
+        let m = matrices(out).last().unwrap().clone();
+        assert_eq!(m.estimator, Estimator::State);
+        // Compared as text: bits, NaN included.
+        format!(
+            "{:?} {:?} {:?} {:?} {}",
+            m.matrix, m.offset, m.covariance, m.state_covariance, m.spots_used
+        )
+    };
+    assert_eq!(last(&late_out), last(&on_time_out));
 }

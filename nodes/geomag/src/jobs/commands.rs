@@ -11,6 +11,7 @@ use geomag_calibration::simulate::Scenario;
 use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
 use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
+use geomag_messages::{CalibrationMatrix, Estimator, Model};
 use std::path::{Path, PathBuf};
 
 /// Station metadata flags for the corrected files' headers.
@@ -115,6 +116,11 @@ pub struct CorrectFlags {
     /// calibration.json (needs at least `matrix` and `offset`).
     #[arg(long)]
     pub calibration: PathBuf,
+    /// A run's states.csv (`--estimator state`): apply its smoothed estimate through time, as
+    /// `run` did, instead of the calibration's matrix and adopted baseline (F's pier
+    /// correction still comes from the calibration).
+    #[arg(long, value_name = "FILE")]
+    pub states: Option<PathBuf>,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -152,6 +158,10 @@ pub struct DemoFlags {
     /// the residual method; DIR gets di-readings.json, readings.json and spots.csv).
     #[arg(long, default_value = "autodif", value_parser = ["autodif", "di"])]
     pub absolutes: String,
+    /// The estimator whose results the outputs hold: `window` (the paper's method) or `state`;
+    /// the report ends with one line for each.
+    #[arg(long, default_value = "window", value_name = "window|state")]
+    pub estimator: Estimator,
 }
 
 /// The strictness a `--strict` flag asks for.
@@ -192,7 +202,10 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
 /// # Errors
 /// An unreadable calibration or record, or (with `--strict`) warnings.
 pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
-    let calibration = crate::outputs::calibration_json::read_file(&flags.calibration)?;
+    let mut calibration = crate::outputs::calibration_json::read_file(&flags.calibration)?;
+    if let Some(path) = &flags.states {
+        calibration.states = Some(crate::outputs::states_csv::read(path)?);
+    }
     let strictness = strictness(flags.strict);
     let series = sources::load_variometer(
         &flags.variometer,
@@ -231,6 +244,7 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
     let settings = RunSettings {
         calibrator: CalibratorSettings {
             window: Window::All,
+            estimator: flags.estimator,
             ..CalibratorSettings::default()
         },
         adopt: AdoptionModel::Constant,
@@ -279,7 +293,57 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         scenario.station
     );
     text.push_str(&crate::jobs::report::render(&outcome, Some(&truth)));
+    text.push_str("The two estimators on the same inputs (final matrix; error against the simulated truth at ±200 nT from the session's mean, largest over U, V, W):\n");
+    for (estimator, matrix) in super::final_matrices(&series, &spots.spots, &settings.calibrator) {
+        text.push_str(&estimator_line(
+            &scenario,
+            &series,
+            estimator,
+            matrix.as_ref(),
+        ));
+    }
     Ok((outcome, text))
+}
+
+/// One line of the demo's comparison of the estimators.
+fn estimator_line(
+    scenario: &Scenario,
+    series: &sources::VariometerSeries,
+    estimator: Estimator,
+    matrix: Option<&CalibrationMatrix>,
+) -> String {
+    let name = match estimator {
+        Estimator::Window => "window (the paper's least squares over the session)",
+        Estimator::State => "state (Kalman filter, prior and random walks)",
+    };
+    let Some(m) = matrix.filter(|m| m.model == Model::Full) else {
+        return format!("  {name}: no full matrix\n");
+    };
+    let n = series.samples.len().max(1) as f64;
+    let centre = [0, 1, 2].map(|j| series.samples.iter().map(|s| s.uvw[j]).sum::<f64>() / n);
+    let end = scenario.start_ns + scenario.duration_ns;
+    let offset = scenario.variometer.offset_at(scenario.start_ns, end);
+    let error = [0, 1, 2].map(|c| {
+        let mut worst = 0.0_f64;
+        for j in 0..3 {
+            for sign in [-1.0, 1.0] {
+                let mut u = centre;
+                u[j] += sign * 200.0;
+                let estimated = (0..3).map(|i| m.matrix[c][i] * u[i]).sum::<f64>() + m.offset[c];
+                let truth = (0..3)
+                    .map(|i| scenario.variometer.matrix[c][i] * u[i])
+                    .sum::<f64>()
+                    + offset[c];
+                worst = worst.max((estimated - truth).abs());
+            }
+        }
+        worst
+    });
+    let [ux, uy, uz] = m.excursion_uncertainty;
+    format!(
+        "  {name}: {} spots, error X {:.2} Y {:.2} Z {:.2} nT, excursion uncertainty X {ux:.2} Y {uy:.2} Z {uz:.2} nT at ±{} nT\n",
+        m.spots_used, error[0], error[1], error[2], m.excursion_nt
+    )
 }
 
 /// The file the demo's simulated readings are written to (USGS reading JSON).

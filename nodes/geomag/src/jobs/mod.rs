@@ -19,20 +19,21 @@ use crate::outputs::{
     blv, BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, IMAGCDF_DIR,
     PLOTS_DIR, QUALITY_CSV,
 };
-use crate::outputs::{quality_csv, Staging};
+use crate::outputs::{quality_csv, states_csv, Staging, STATES_CSV};
 use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
 use geomag_calibration::feed::{batches, merged};
+use geomag_calibration::state_space::{Track, STARTUP_SPOTS};
 use geomag_calibration::{
-    baseline, daily_delta_f, daily_quality, delta_f, monitor, AdoptionModel, CalibratorSettings,
-    DailyQuality, PiecewiseBaseline,
+    baseline, daily_delta_f, daily_quality, delta_f, monitor, AdoptionModel, Calibrator,
+    CalibratorSettings, DailyQuality, PiecewiseBaseline,
 };
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    Diagnostic, Model, Topic, VariometerSample,
+    Diagnostic, Estimator, Model, Topic, VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -239,6 +240,67 @@ fn compare_with_reference(
     })
 }
 
+/// The calibration node's state machine alone on the same inputs in the same batches as the
+/// node of [`run`], flushed: what it publishes is the node's (deterministic), and what it keeps
+/// can be asked afterwards.
+fn state_machine_on(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    settings: &CalibratorSettings,
+) -> Calibrator {
+    let mut node = Calibrator::new(settings.clone());
+    let mut scratch = Vec::new();
+    let records = merged(
+        batches(
+            series.samples.iter().copied(),
+            JOB_BATCH,
+            &series.station,
+            &series.sensor,
+        ),
+        spots.iter().cloned(),
+    );
+    for record in records {
+        node.on_record(record, &mut scratch);
+        scratch.clear();
+    }
+    node.flush(&mut scratch);
+    node
+}
+
+/// The state estimate over the whole span, smoothed: the state machine run once more keeping
+/// its whole history. `None` when it never started.
+fn state_track(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    settings: &CalibratorSettings,
+) -> Option<Track> {
+    let settings = CalibratorSettings {
+        keep_state_history: true,
+        ..settings.clone()
+    };
+    state_machine_on(series, spots, &settings).track(&series.station, &series.sensor)
+}
+
+/// The final matrix each estimator reaches on the same inputs and settings.
+pub fn final_matrices(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    settings: &CalibratorSettings,
+) -> [(Estimator, Option<CalibrationMatrix>); 2] {
+    [Estimator::Window, Estimator::State].map(|estimator| {
+        let settings = CalibratorSettings {
+            estimator,
+            ..settings.clone()
+        };
+        let node = state_machine_on(series, spots, &settings);
+        (
+            estimator,
+            node.current_matrix(&series.station, &series.sensor)
+                .cloned(),
+        )
+    })
+}
+
 /// Where the adopted baseline breaks: at each jump the node confirmed, located in the 1 Hz
 /// record between the last spot before it and the first after it (or at that first spot when
 /// the record does not show the step).
@@ -295,7 +357,7 @@ fn run_warnings(
         .collect();
     if let (Some(first), Some(last)) = (over.first(), over.last()) {
         warnings.push(format!(
-            "{} full matrices (seq {} to {}) were published with an excursion uncertainty over the limit of {limit} nT at ±{} nT (the last: {:.2} nT): the window's field varied too little to determine them well; each was the best available",
+            "{} full matrices (seq {} to {}) were published with an excursion uncertainty over the limit of {limit} nT at ±{} nT (the last: {:.2} nT): the field at the spots varied too little to determine them well; each was the best available",
             over.len(),
             first.seq,
             last.seq,
@@ -427,6 +489,19 @@ pub async fn run(
         )
     })?;
     let mut quality = daily_quality(&times_used, &values_used, &adopted);
+    let mut warnings = input_warnings.to_vec();
+    let track = match settings.calibrator.estimator {
+        Estimator::Window => None,
+        Estimator::State => {
+            let track = state_track(series, spots, &settings.calibrator);
+            if track.is_none() {
+                warnings.push(format!(
+                    "the state estimate never started (it needs {STARTUP_SPOTS} covered spots): corrected/ applies the final offsets-only matrix and the adopted baseline, and no states.csv is written"
+                ));
+            }
+            track
+        }
+    };
     let applied = AppliedCalibration {
         matrix: matrix.matrix,
         offset: matrix.offset,
@@ -435,6 +510,8 @@ pub async fn run(
         seq: Some(matrix.seq),
         station: Some(series.station.clone()),
         sensor: Some(series.sensor.clone()),
+        variometer_reference: matrix.variometer_reference,
+        states: track.clone(),
     };
     // ΔF of the corrected record, per day with spots.
     let corrected_field = corrected::field(series, &applied, &settings.station_info);
@@ -482,7 +559,6 @@ pub async fn run(
     let annual_means = annual_means(&corrected_field);
     let blv_comments = blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name());
 
-    let mut warnings = input_warnings.to_vec();
     warnings.extend(run_warnings(
         &matrices,
         &baselines,
@@ -510,6 +586,9 @@ pub async fn run(
         .collect();
     staging.write(BASELINES_CSV, &baselines_csv::to_csv(&rows))?;
     staging.write(QUALITY_CSV, &quality_csv::to_csv(&quality))?;
+    if let Some(track) = &track {
+        staging.write(STATES_CSV, &states_csv::to_csv(track))?;
+    }
     let corrected = corrected::write_daily(&staging.path(CORRECTED_DIR), &corrected_field)?;
     let corrected_minute =
         corrected::write_minutes(&staging.path(CORRECTED_MINUTE_DIR), &corrected_field)?;
@@ -547,6 +626,7 @@ pub async fn run(
     let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path(PLOTS_DIR))?;
     let written: Vec<PathBuf> = [CALIBRATION_JSON, BASELINES_CSV, QUALITY_CSV]
         .iter()
+        .chain(track.as_ref().map(|_| &STATES_CSV))
         .map(|n| out.join(n))
         .chain(
             baseline_files

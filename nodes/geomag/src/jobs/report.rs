@@ -127,7 +127,7 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
         m.excursion_uncertainty[2],
         if over {
             format!(
-                " — over the {} nT limit: the window's field varied too little to determine this matrix well",
+                " — over the {} nT limit: the field at the spots varied too little to determine this matrix well",
                 outcome.excursion_limit_nt
             )
         } else {

@@ -15,13 +15,14 @@ use anyhow::{bail, Context, Result};
 use claims::{Claims, Role};
 use clap::Args;
 use geomag_bus::{BusArgs, Inbox, Overflow, Publishers, Received, Retention};
+use geomag_calibration::state_space::StateSettings;
 use geomag_calibration::{
     Calibrator, CalibratorSettings, FitSettings, MonitorSettings, Output, RobustRule, Stats, Window,
 };
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, Diagnostic, Message, Topic, VariometerBatch,
+    CorrectedBatch, Diagnostic, Estimator, Message, Topic, VariometerBatch,
 };
 use partition::Partition;
 use std::future::Future;
@@ -128,6 +129,28 @@ pub struct FitFlags {
     /// the variometer values they carry (DI readings reduced with the station variometer).
     #[arg(long, value_name = "INSTRUMENT=DURATION")]
     pub lateness_for: Vec<InstrumentLateness>,
+    /// How the calibration is estimated through time: `window` (the paper's method: a fit of
+    /// the window's spots at every spot) or `state` (one recursive estimate: a Kalman filter
+    /// with a prior and random walks; `run` applies its smoother).
+    #[arg(long, default_value = "window", value_name = "window|state")]
+    pub estimator: Estimator,
+    /// State estimate: the prior matrix from a calibration.json (its `matrix`, and its
+    /// `variometer_reference` as u_ref when it has one); default the identity.
+    #[arg(long, value_name = "FILE")]
+    pub prior: Option<PathBuf>,
+    /// State estimate: the prior's SD per matrix coefficient (dimensionless; `inf`: diffuse).
+    #[arg(long, default_value_t = 0.5, value_name = "SD")]
+    pub prior_sd: f64,
+    /// State estimate: the offsets' random walk (nT/√day; INTERMAGNET's 5 nT/year is 0.25).
+    #[arg(long, default_value_t = 0.25, value_name = "NT_PER_SQRT_DAY")]
+    pub offset_drift: f64,
+    /// State estimate: each matrix coefficient's random walk (1/√day).
+    #[arg(long, default_value_t = 2e-5, value_name = "PER_SQRT_DAY")]
+    pub matrix_drift: f64,
+    /// State estimate: a spot whose standardised innovation exceeds this in any component is
+    /// rejected as an outlier (σ, widened for Student's t while σ̂ rests on few spots).
+    #[arg(long, default_value_t = 4.0, value_name = "SIGMA")]
+    pub gate: f64,
 }
 
 impl Default for FitFlags {
@@ -183,15 +206,60 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
                 bail!("--lateness-for names {} twice", l.instrument);
             }
         }
+        let state = state_settings(flags)?;
         Ok(CalibratorSettings {
             fit,
             f_pier_correction_nt: flags.pier_correction,
             monitor,
+            estimator: flags.estimator,
+            state,
             gap_alert_ns: flags.gap_alert.ns(),
             lateness_for,
             ..CalibratorSettings::default()
         })
     }
+}
+
+/// The state estimate's settings from the flags (the prior read from its file).
+fn state_settings(flags: &FitFlags) -> Result<StateSettings> {
+    let non_negative = |value: f64, flag: &str| {
+        if value.is_finite() && value >= 0.0 {
+            Ok(value)
+        } else {
+            Err(anyhow::anyhow!(
+                "{flag} must be a finite number ≥ 0, got {value}"
+            ))
+        }
+    };
+    if flags.prior_sd.is_nan() || flags.prior_sd <= 0.0 {
+        bail!(
+            "--prior-sd must be positive (inf for a diffuse prior), got {}",
+            flags.prior_sd
+        );
+    }
+    if flags.gate.is_nan() || flags.gate <= 0.0 {
+        bail!(
+            "--gate must be a positive number of σ (inf: off), got {}",
+            flags.gate
+        );
+    }
+    let (prior_matrix, prior_reference) = match &flags.prior {
+        Some(path) => {
+            let prior = crate::outputs::calibration_json::read_file(path).context("--prior")?;
+            (prior.matrix, prior.variometer_reference)
+        }
+        None => (geomag_calibration::IDENTITY, None),
+    };
+    Ok(StateSettings {
+        prior_matrix,
+        prior_reference,
+        prior_sd: flags.prior_sd,
+        offset_drift_nt_per_sqrt_day: non_negative(flags.offset_drift, "--offset-drift")?,
+        matrix_drift_per_sqrt_day: non_negative(flags.matrix_drift, "--matrix-drift")?,
+        gate_sigma: flags.gate,
+        robust: flags.robust,
+        ..StateSettings::default()
+    })
 }
 
 impl TryFrom<&CalibrateFlags> for CalibrateConfig {

@@ -6,12 +6,14 @@
 use super::named;
 use anyhow::{anyhow, bail, Result};
 use geomag_messages::time::{format_iso, parse_iso};
-use geomag_messages::{BaselinePoint, BaselineStatus, CalibrationMatrix, UncoveredReason};
+use geomag_messages::{
+    BaselinePoint, BaselineStatus, CalibrationMatrix, RejectedReason, UncoveredReason,
+};
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
-pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status";
+pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason";
 
 /// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
 /// agree with it).
@@ -96,6 +98,9 @@ pub struct BaselineRow {
     pub innovation: [f64; 3],
     /// The final fit's view (absent in files written before the column existed).
     pub final_status: Option<FinalStatus>,
+    /// Why the node rejected it: `robust` (the robust rule) or `outlier` (the state
+    /// estimate's gate).
+    pub rejected_reason: Option<RejectedReason>,
 }
 
 impl BaselineRow {
@@ -115,6 +120,7 @@ impl BaselineRow {
             reason: b.uncovered_reason,
             innovation: b.innovation,
             final_status,
+            rejected_reason: b.rejected_reason,
         }
     }
 }
@@ -132,7 +138,12 @@ pub fn to_csv(rows: &[BaselineRow]) -> String {
         for x in &r.innovation {
             let _ = write!(out, ",{}", v(*x));
         }
-        let _ = writeln!(out, ",{}", r.final_status.map_or("", FinalStatus::as_str));
+        let _ = writeln!(
+            out,
+            ",{},{}",
+            r.final_status.map_or("", FinalStatus::as_str),
+            r.rejected_reason.map_or("", RejectedReason::as_str)
+        );
     }
     out
 }
@@ -167,6 +178,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
     };
     let (var_cols, innovation_cols) = (three(VAR), three(INNOVATION));
     let (reason_col, final_col) = (column("reason"), column("final_status"));
+    let rejected_col = column("rejected_reason");
     let mut rows = Vec::with_capacity(table.rows.len());
     for (line, fields) in &table.rows {
         let at =
@@ -221,6 +233,21 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
                 })
             })
             .transpose()?;
+        let rejected_reason = optional(rejected_col)
+            .map(|name| {
+                named(
+                    &[RejectedReason::Robust, RejectedReason::Outlier],
+                    name,
+                    RejectedReason::as_str,
+                )
+                .ok_or_else(|| {
+                    at(
+                        "rejected_reason",
+                        format!("unknown reason {name:?} (robust, outlier)"),
+                    )
+                })
+            })
+            .transpose()?;
         rows.push(BaselineRow {
             t_ns,
             status,
@@ -230,6 +257,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
             reason,
             innovation: numbers(innovation_cols, INNOVATION)?,
             final_status,
+            rejected_reason,
         });
     }
     Ok(rows)
@@ -251,6 +279,7 @@ mod tests {
                 reason: None,
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Used),
+                rejected_reason: None,
             },
             BaselineRow {
                 t_ns: 1_600_000_060_000_000_000,
@@ -261,6 +290,7 @@ mod tests {
                 reason: Some(UncoveredReason::Spike),
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Uncovered),
+                rejected_reason: Some(RejectedReason::Outlier),
             },
         ];
         let dir = tempfile::tempdir().unwrap();

@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use geomag_calibration::decompose::{std_errors, CONVENTION};
+use geomag_calibration::state_space::Track;
 use geomag_calibration::{AdoptedBaseline, AdoptionModel, BaselinePiece, PiecewiseBaseline};
 use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{CalibrationMatrix, ComponentDetection, Diagnostic};
@@ -65,6 +66,7 @@ impl CalibrationFile<'_> {
         let se = std_errors(&m.matrix, &m.covariance);
         let mut doc = json!({
             "format": FORMAT,
+            "estimator": m.estimator.as_str(),
             "station": m.station,
             "sensor": m.sensor,
             "seq": m.seq,
@@ -114,6 +116,12 @@ impl CalibrationFile<'_> {
         if let Some(refusal) = &m.refusal {
             doc["refusal"] = Value::String(refusal.to_string());
         }
+        if let Some(reference) = &m.variometer_reference {
+            doc["variometer_reference"] = json!(reference);
+        }
+        if !m.state_covariance.is_empty() {
+            doc["state_covariance"] = xyz(&[0, 1, 2].map(|k| m.state_covariance[k].clone()));
+        }
         if let Some(r) = &self.reference {
             doc["reference"] = json!({"rms": r.rms, "max": r.max});
         }
@@ -138,12 +146,26 @@ pub struct AppliedCalibration {
     pub station: Option<String>,
     /// The variometer id, if given.
     pub sensor: Option<String>,
+    /// The state estimate's u_ref (nT), if given.
+    pub variometer_reference: Option<[f64; 3]>,
+    /// The state estimate through the span (`states.csv`): when given, its smoothed
+    /// estimate is applied instead of `matrix` and the baseline.
+    pub states: Option<Track>,
 }
 
 impl AppliedCalibration {
     /// The baseline (or offset) to add at `t_ns`.
     pub fn baseline_at(&self, t_ns: i64) -> [f64; 3] {
         self.adopted.as_ref().map_or(self.offset, |a| a.at(t_ns))
+    }
+
+    /// The matrix and offsets applied at `t_ns`: the state track's there, else `matrix` and
+    /// the baseline.
+    pub fn transform_at(&self, t_ns: i64) -> ([[f64; 3]; 3], [f64; 3]) {
+        match &self.states {
+            Some(track) => track.transform_at(t_ns),
+            None => (self.matrix, self.baseline_at(t_ns)),
+        }
     }
 }
 
@@ -252,6 +274,11 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
             .get("sensor")
             .and_then(Value::as_str)
             .map(str::to_string),
+        variometer_reference: match obj.get("variometer_reference") {
+            None | Some(Value::Null) => None,
+            Some(v) => Some(triple(v, "variometer_reference")?),
+        },
+        states: None,
     })
 }
 

@@ -124,11 +124,8 @@ pub fn field(
         .samples
         .iter()
         .map(|s| {
-            let xyz = apply(
-                &calibration.matrix,
-                &calibration.baseline_at(s.t_ns),
-                &s.uvw,
-            );
+            let (matrix, offset) = calibration.transform_at(s.t_ns);
+            let xyz = apply(&matrix, &offset, &s.uvw);
             [
                 xyz[0],
                 xyz[1],

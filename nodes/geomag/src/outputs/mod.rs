@@ -9,7 +9,8 @@
 //! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record;
 //! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00);
 //! - [`imagcdf`]: ImagCDF files of an IAGA-2002 record (`imagcdf/`, `geomag convert`);
-//! - [`readings`]: `readings.json` and `spots.csv` of DI-flux readings (`geomag di`).
+//! - [`readings`]: `readings.json` and `spots.csv` of DI-flux readings (`geomag di`);
+//! - [`states_csv`]: `states.csv` (the state estimate at each spot, filtered and smoothed).
 
 pub mod baselines_csv;
 pub mod blv;
@@ -19,6 +20,7 @@ pub mod imagcdf;
 pub mod minute;
 pub mod quality_csv;
 pub mod readings;
+pub mod states_csv;
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
@@ -29,6 +31,8 @@ pub const CALIBRATION_JSON: &str = "calibration.json";
 pub const BASELINES_CSV: &str = "baselines.csv";
 /// The daily quality checks.
 pub const QUALITY_CSV: &str = "quality.csv";
+/// The state estimate at each spot (`--estimator state`).
+pub const STATES_CSV: &str = "states.csv";
 /// The directory of corrected daily files.
 pub const CORRECTED_DIR: &str = "corrected";
 /// The directory of one-minute values of the corrected field (from a 1-s record).

@@ -126,6 +126,7 @@ mod tests {
                     innovation: [0.1 * (k % 3) as f64, -0.2, 0.05 * (k % 4) as f64],
                     reason: None,
                     final_status: None,
+                    rejected_reason: None,
                 }
             })
             .collect();

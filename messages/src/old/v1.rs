@@ -1,10 +1,10 @@
-//! Layouts of version 1 of the types that have a version 2, so that recordings made before
-//! version 2 still decode. Each converts to the current type, with the fields version 1 did
-//! not carry unknown (NaN, `None`) or neutral (a zero drift rate).
+//! Layouts of version 1, so that recordings made before version 2 still decode. Each converts
+//! to the next version's layout (or the current type), with the fields version 1 did not carry
+//! unknown (NaN, `None`) or neutral (a zero drift rate).
 
+use super::v2::{BaselinePointV2, CalibrationMatrixV2};
 use crate::types::{
-    AbsoluteSpot, BaselinePoint, BaselineStatus, CalibrationMatrix, ComponentDetection,
-    Decomposition, Diagnostic, Model, Refusal,
+    AbsoluteSpot, BaselineStatus, ComponentDetection, Decomposition, Diagnostic, Model, Refusal,
 };
 use serde::Deserialize;
 
@@ -64,9 +64,9 @@ pub(crate) struct CalibrationMatrixV1 {
     refusal: Option<Refusal>,
 }
 
-impl From<CalibrationMatrixV1> for CalibrationMatrix {
-    fn from(v: CalibrationMatrixV1) -> CalibrationMatrix {
-        CalibrationMatrix {
+impl From<CalibrationMatrixV1> for CalibrationMatrixV2 {
+    fn from(v: CalibrationMatrixV1) -> CalibrationMatrixV2 {
+        CalibrationMatrixV2 {
             station: v.station,
             sensor: v.sensor,
             seq: v.seq,
@@ -106,9 +106,9 @@ pub(crate) struct BaselinePointV1 {
     matrix_seq: u64,
 }
 
-impl From<BaselinePointV1> for BaselinePoint {
-    fn from(v: BaselinePointV1) -> BaselinePoint {
-        BaselinePoint {
+impl From<BaselinePointV1> for BaselinePointV2 {
+    fn from(v: BaselinePointV1) -> BaselinePointV2 {
+        BaselinePointV2 {
             station: v.station,
             sensor: v.sensor,
             t_ns: v.t_ns,

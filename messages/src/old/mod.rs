@@ -1,0 +1,60 @@
+//! Earlier payload layouts and the version dispatch: each type's reader of the versions before
+//! its current one. A version is decoded as its own layout and converted forward one version
+//! at a time, so that adding a version touches only the newest conversion.
+
+mod v1;
+mod v2;
+
+use crate::types::{AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, Diagnostic};
+use crate::CodecError;
+
+type Older<T> = Option<Result<T, CodecError>>;
+
+fn decode<T: serde::de::DeserializeOwned>(
+    type_name: &'static str,
+    body: &[u8],
+) -> Result<T, CodecError> {
+    crate::codec::decode_body(type_name, body)
+}
+
+/// `AbsoluteSpot` 1.
+pub(crate) fn absolute_spot(version: u16, body: &[u8]) -> Older<AbsoluteSpot> {
+    (version == 1).then(|| decode::<v1::AbsoluteSpotV1>("AbsoluteSpot", body).map(Into::into))
+}
+
+/// `CalibrationMatrix` 1 and 2.
+pub(crate) fn calibration_matrix(version: u16, body: &[u8]) -> Older<CalibrationMatrix> {
+    let name = "CalibrationMatrix";
+    match version {
+        1 => Some(
+            decode::<v1::CalibrationMatrixV1>(name, body)
+                .map(|v| CalibrationMatrix::from(v2::CalibrationMatrixV2::from(v))),
+        ),
+        2 => Some(decode::<v2::CalibrationMatrixV2>(name, body).map(Into::into)),
+        _ => None,
+    }
+}
+
+/// `BaselinePoint` 1 and 2.
+pub(crate) fn baseline_point(version: u16, body: &[u8]) -> Older<BaselinePoint> {
+    let name = "BaselinePoint";
+    match version {
+        1 => Some(
+            decode::<v1::BaselinePointV1>(name, body)
+                .map(|v| BaselinePoint::from(v2::BaselinePointV2::from(v))),
+        ),
+        2 => Some(decode::<v2::BaselinePointV2>(name, body).map(Into::into)),
+        _ => None,
+    }
+}
+
+/// `Diagnostic` 1.
+pub(crate) fn diagnostic(version: u16, body: &[u8]) -> Older<Diagnostic> {
+    (version == 1).then(|| decode::<v1::DiagnosticV1>("Diagnostic", body).map(Into::into))
+}
+
+/// `Alert` 1: version 2 added the kind `Claim` after the others, so a version 1 body is a
+/// version 2 one.
+pub(crate) fn alert(version: u16, body: &[u8]) -> Older<Alert> {
+    (version == 1).then(|| decode("Alert", body))
+}

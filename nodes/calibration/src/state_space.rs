@@ -1,0 +1,1080 @@
+//! The state-space estimate of the calibration (method.md, "State-space estimate"): one linear
+//! Gaussian model per component k of X, Y, Z,
+//!
+//! `x_k = m_k·(u − u_ref) + b_k + ε_k`,
+//!
+//! with the state `s_k = (m_k1, m_k2, m_k3, b_k)` evolving as random walks, estimated by a
+//! Kalman filter spot by spot (what a node streams) and by a Rauch–Tung–Striebel smoother over a
+//! finished span (what a file job applies).
+//!
+//! - **Reference**: `u_ref` is fixed per sensor (given, else the mean of u over the start-up
+//!   spots), so that a random walk on m does not move the field at `u_ref` and m and b stay
+//!   nearly uncorrelated on full-field records.
+//! - **Start**: the robust rule over the first [`STARTUP_SPOTS`] covered spots rejects their
+//!   blunders; the kept ones enter the filter through its information form, which is the exact
+//!   diffuse start for the offsets (and for m when the prior is diffuse).
+//! - **Prior**: m_k = the prior matrix's row with SD `prior_sd` per coefficient.
+//! - **Evolution**: random walks, `offset_drift` nT/√day and `matrix_drift` /√day per
+//!   coefficient; events re-open states ([`StateEstimator::reopen`]), in time, so that a
+//!   re-filter and the smoother see them where they happened.
+//! - **Noise scale**: σ_k is unknown and carried as an inverse-gamma scale with ν_k degrees of
+//!   freedom (Student-t innovations). The covariances are kept divided by σ̂_k²; the update is
+//!   the conjugate one. It is exact only when the prior and the process noise scale with σ²;
+//!   here the process noise is physical (nT²/day), so it is divided by the current σ̂_k² when
+//!   it is added: that is the approximation.
+//! - **Correlated spots**: the residuals of successive spots of one instrument are AR(1) in
+//!   time, correlation `φ^(Δt/τ)` between spots Δt apart, τ the instrument's median spot
+//!   interval. The filter *whitens*: a spot enters as `y − ρ·y_prev` on `h − ρ·h_prev` with the
+//!   noise variance scaled by `1 − ρ²` (Prais–Winsten), which is exact generalised least
+//!   squares for a constant state. φ is estimated online per instrument from the lag-one
+//!   products of the filtered residuals, bounded to [0, 0.9].
+//! - **Gate**: a spot whose standardised innovation exceeds `gate` in any component is
+//!   rejected (it still reaches the jump test of the caller).
+//!
+//! Spots enter in time order, ties by instrument name: a spot older than the newest one
+//! filtered re-filters from its instant, so that the estimate depends on the set of spots and
+//! not on the order they came in. The history this needs is kept for `retain_ns` (all of it
+//! when `None`, as the smoother needs).
+//!
+//! With no process noise, φ = 0, σ fixed, the gate off and a diffuse prior, the filter's
+//! estimate is the batch least-squares fit over all spots and the smoother's is that at every
+//! instant (the check in the tests).
+
+use crate::fit::{fit, FitSettings, SpotPair};
+use crate::lsq::PARAMETERS;
+use crate::robust::RobustRule;
+use geomag_messages::time::NANOS_PER_DAY;
+use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Spots the start-up's robust rule looks at before the first matrix.
+pub const STARTUP_SPOTS: usize = 8;
+
+/// Dimension of a component's state: three matrix coefficients and the offset.
+pub const STATE_DIMENSION: usize = PARAMETERS;
+
+/// Lag-one pairs of an instrument before its φ is used (below: φ = 0).
+const MIN_CORRELATION_PAIRS: f64 = 16.0;
+
+/// Memory of the online φ estimate (pairs): old products are forgotten by `1 − 1/this`.
+const CORRELATION_MEMORY_PAIRS: f64 = 200.0;
+
+/// Upper bound of φ.
+pub const MAX_CORRELATION: f64 = 0.9;
+
+/// Intervals of an instrument whose median is its τ.
+const RECENT_INTERVALS: usize = 15;
+
+/// How the noise scale σ_k is known.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Noise {
+    /// Estimated with the state (inverse-gamma).
+    Estimated,
+    /// Fixed: σ per X, Y, Z (nT for spots without their own σ; a factor on their σ otherwise).
+    Fixed([f64; 3]),
+}
+
+/// How the correlation of successive spots is known.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Correlation {
+    /// Estimated online per instrument, in [0, 0.9].
+    Estimated,
+    /// Fixed φ for every instrument.
+    Fixed(f64),
+}
+
+/// Settings of the state estimate, with the defaults of method.md.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StateSettings {
+    /// The prior matrix (rows map u, v, w to x, y, z): the identity, or the last known one.
+    pub prior_matrix: [[f64; 3]; 3],
+    /// The variometer reference `u_ref`, when the prior gives it (nT).
+    pub prior_reference: Option<[f64; 3]>,
+    /// SD of each prior matrix coefficient (dimensionless; infinite: diffuse).
+    pub prior_sd: f64,
+    /// Random walk of the offsets (nT/√day).
+    pub offset_drift_nt_per_sqrt_day: f64,
+    /// Random walk of each matrix coefficient (1/√day).
+    pub matrix_drift_per_sqrt_day: f64,
+    /// Gate on the standardised innovation (σ; infinite: off).
+    pub gate_sigma: f64,
+    /// The noise scale.
+    pub noise: Noise,
+    /// The correlation of successive spots.
+    pub correlation: Correlation,
+    /// The start-up's robust rule.
+    pub robust: RobustRule,
+}
+
+impl Default for StateSettings {
+    fn default() -> Self {
+        StateSettings {
+            prior_matrix: crate::fit::IDENTITY,
+            prior_reference: None,
+            prior_sd: 0.5,
+            offset_drift_nt_per_sqrt_day: 0.25,
+            matrix_drift_per_sqrt_day: 2e-5,
+            gate_sigma: 4.0,
+            noise: Noise::Estimated,
+            correlation: Correlation::Estimated,
+            robust: RobustRule::Tukey,
+        }
+    }
+}
+
+/// A spot as the estimate takes it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// The spot paired with the variometer at its instant.
+    pub pair: SpotPair,
+    /// The absolute instrument that made it (its residuals correlate in time).
+    pub instrument: String,
+}
+
+impl Observation {
+    fn order_key(&self) -> (i64, &str) {
+        (self.pair.t_ns, self.instrument.as_str())
+    }
+}
+
+/// A state re-opened by an event, from an instant on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Reopen {
+    /// The offset of a component gets this variance (nT²) at once (a jump).
+    Offset {
+        /// Component (0 = X).
+        component: usize,
+        /// Variance added (nT²).
+        variance_nt2: f64,
+    },
+    /// The matrix row of a component gets this variance per coefficient at once (a scale or
+    /// orientation error appearing).
+    Matrix {
+        /// Component.
+        component: usize,
+        /// Variance added per coefficient.
+        variance: f64,
+    },
+    /// The offset of a component walks at this rate from now on (a drift; `None`: back to the
+    /// default).
+    OffsetDrift {
+        /// Component.
+        component: usize,
+        /// nT/√day, or the default.
+        nt_per_sqrt_day: Option<f64>,
+    },
+}
+
+/// Mean and covariance (divided by the noise scale σ̂²) of one component's state.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Moments {
+    /// (m1, m2, m3, b).
+    pub mean: [f64; 4],
+    /// Covariance / σ̂².
+    pub covariance: [[f64; 4]; 4],
+}
+
+impl Moments {
+    fn matrix(&self) -> Matrix4<f64> {
+        Matrix4::from_fn(|i, j| self.covariance[i][j])
+    }
+
+    fn set(&mut self, mean: Vector4<f64>, covariance: Matrix4<f64>) {
+        self.mean = [mean[0], mean[1], mean[2], mean[3]];
+        // Symmetrised: rounding must not build up an asymmetry over thousands of updates.
+        self.covariance = [0, 1, 2, 3]
+            .map(|i| [0, 1, 2, 3].map(|j| 0.5 * (covariance[(i, j)] + covariance[(j, i)])));
+    }
+}
+
+/// The noise scale of one component: σ̂² with ν degrees of freedom.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Scale {
+    /// Degrees of freedom.
+    pub dof: f64,
+    /// σ̂² (nT² for spots without σ).
+    pub variance: f64,
+}
+
+impl Scale {
+    /// The factor that turns σ̂²-scaled covariances into variances: σ̂² · ν/(ν − 2), the
+    /// variance of Student's t (ν below 3 counted as 3).
+    pub fn variance_factor(&self) -> f64 {
+        if self.dof.is_infinite() {
+            return self.variance;
+        }
+        let dof = self.dof.max(3.0);
+        self.variance * dof / (dof - 2.0)
+    }
+}
+
+/// The posterior of one component in physical units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Posterior {
+    /// (m1, m2, m3, b): the matrix row and the offset at `u_ref` (nT).
+    pub mean: [f64; 4],
+    /// Covariance of `mean` (slopes dimensionless, b in nT).
+    pub covariance: [[f64; 4]; 4],
+    /// σ̂ (nT) and its degrees of freedom.
+    pub scale: Scale,
+}
+
+impl Posterior {
+    /// The offset `o` of `x = m·u + o` (nT).
+    pub fn offset(&self, reference: &[f64; 3]) -> f64 {
+        self.mean[3] - (0..3).map(|j| self.mean[j] * reference[j]).sum::<f64>()
+    }
+
+    /// The covariance over (m1, m2, m3, o), uncentred: `o = b − m·u_ref`.
+    pub fn uncentred_covariance(&self, reference: &[f64; 3]) -> [[f64; 4]; 4] {
+        let mut jacobian = Matrix4::identity();
+        for j in 0..3 {
+            jacobian[(3, j)] = -reference[j];
+        }
+        let c = jacobian * Matrix4::from_fn(|i, j| self.covariance[i][j]) * jacobian.transpose();
+        [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| 0.5 * (c[(i, j)] + c[(j, i)])))
+    }
+
+    /// 1-σ of the fitted field at variometer value `u` (nT): `√(gᵀCg)`, g = (u − u_ref, 1).
+    pub fn std_error_at(&self, reference: &[f64; 3], u: &[f64; 3]) -> f64 {
+        let g = regressors(u, reference);
+        quadratic(&self.covariance, &g).max(0.0).sqrt()
+    }
+}
+
+/// The last used spot of an instrument and its correlation statistics.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct InstrumentMemory {
+    last: Option<LastUsed>,
+    /// Σ ε_t·ε_{t−1} and Σ (ε_t² + ε_{t−1}²)/2 over lag-one pairs (standardised), forgotten
+    /// slowly; `pairs` their weight.
+    lag_products: f64,
+    lag_squares: f64,
+    pairs: f64,
+    intervals: Vec<i64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct LastUsed {
+    t_ns: i64,
+    regressors: [f64; 4],
+    y: [f64; 3],
+    /// Filtered residual / σ̂ per component.
+    residual: [f64; 3],
+}
+
+impl InstrumentMemory {
+    fn interval_ns(&self) -> Option<i64> {
+        let mut steps = self.intervals.clone();
+        geomag_messages::time::median_step_ns(&mut steps)
+    }
+
+    fn phi(&self, correlation: Correlation) -> f64 {
+        match correlation {
+            Correlation::Fixed(phi) => phi,
+            Correlation::Estimated if self.pairs >= MIN_CORRELATION_PAIRS => {
+                (self.lag_products / self.lag_squares).clamp(0.0, MAX_CORRELATION)
+            }
+            Correlation::Estimated => 0.0,
+        }
+    }
+
+    /// The correlation of a spot at `t_ns` with the last used one.
+    fn rho(&self, correlation: Correlation, t_ns: i64) -> f64 {
+        // Before two spots the instrument's interval τ is unknown: no correlation yet.
+        let (Some(last), Some(tau)) = (self.last, self.interval_ns()) else {
+            return 0.0;
+        };
+        let phi = self.phi(correlation);
+        if phi <= 0.0 || tau <= 0 {
+            return 0.0;
+        }
+        phi.powf((t_ns - last.t_ns).max(0) as f64 / tau as f64)
+    }
+}
+
+/// The filter's whole state at an instant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct FilterState {
+    t_ns: i64,
+    components: [Moments; 3],
+    scales: [Scale; 3],
+    instruments: BTreeMap<String, InstrumentMemory>,
+    /// Offset random walk per component when an event set one (nT/√day).
+    offset_drift: [Option<f64>; 3],
+    used: u32,
+    first_used_ns: i64,
+    range: [[f64; 2]; 3],
+}
+
+/// What became of a spot in the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Outcome {
+    /// Waiting for the start-up spots.
+    Startup,
+    /// Rejected by the start-up's robust rule.
+    RejectedRobust,
+    /// Entered the filter.
+    Used,
+    /// Rejected by the gate.
+    RejectedGate,
+}
+
+/// One spot through the filter, with what the smoother needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// The spot.
+    pub observation: Observation,
+    /// What became of it.
+    pub outcome: Outcome,
+    /// spot − predicted field per X, Y, Z (nT), before the spot entered.
+    pub innovation: [f64; 3],
+    /// Predicted 1-σ of the innovation (nT), the spot's own noise included.
+    pub innovation_sigma: [f64; 3],
+    /// The state predicted at the spot (σ̂²-scaled), before it entered; `None` for the start.
+    pub predicted: Option<[Moments; 3]>,
+    /// The state after it.
+    pub filtered: [Moments; 3],
+    /// The noise scales after it.
+    pub scales: [Scale; 3],
+}
+
+/// The state estimate of one sensor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateEstimator {
+    /// Covered spots before the start, in time order.
+    startup: Vec<Observation>,
+    reference: Option<[f64; 3]>,
+    /// The state before `history[0]` (after the start-up once it is over).
+    base: Option<FilterState>,
+    /// Steps since `base`, in time order, with the state after each.
+    history: Vec<(Step, FilterState)>,
+    /// The start-up's outcome: its step (for the smoother) and the spots it rejected.
+    start: Option<Step>,
+    startup_rejected: Vec<i64>,
+    /// Events by instant.
+    events: Vec<(i64, Reopen)>,
+    /// How much history to keep behind the newest spot (`None`: all).
+    retain_ns: Option<i64>,
+}
+
+/// What `observe` reports about a spot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observed {
+    /// Its outcome.
+    pub outcome: Outcome,
+    /// Its innovation against the prediction at its instant (NaN before the start).
+    pub innovation: [f64; 3],
+    /// The innovation's predicted 1-σ (nT; NaN before the start).
+    pub innovation_sigma: [f64; 3],
+    /// The start-up rule's rejections, when this spot completed the start.
+    pub startup_rejected: Vec<i64>,
+}
+
+impl StateEstimator {
+    /// A fresh estimate, keeping `retain_ns` of filter history behind the newest spot (what
+    /// re-filtering a late spot or backdating an event needs; `None` keeps all for the
+    /// smoother).
+    pub fn new(settings: &StateSettings, retain_ns: Option<i64>) -> StateEstimator {
+        StateEstimator {
+            reference: settings.prior_reference,
+            startup: Vec::new(),
+            base: None,
+            history: Vec::new(),
+            start: None,
+            startup_rejected: Vec::new(),
+            events: Vec::new(),
+            retain_ns,
+        }
+    }
+
+    /// `u_ref`, once known.
+    pub fn reference(&self) -> Option<[f64; 3]> {
+        self.reference
+    }
+
+    /// Whether the start-up is over (a matrix exists).
+    pub fn started(&self) -> bool {
+        self.base.is_some()
+    }
+
+    /// The covered spots waiting for the start, in time order.
+    pub fn startup_spots(&self) -> &[Observation] {
+        &self.startup
+    }
+
+    /// Takes a covered spot. Before the start it waits; the [`STARTUP_SPOTS`]th starts the
+    /// filter. Afterwards a spot older than the newest filtered one re-filters from there.
+    pub fn observe(&mut self, settings: &StateSettings, observation: Observation) -> Observed {
+        if self.base.is_none() {
+            let t_ns = observation.pair.t_ns;
+            let at = self
+                .startup
+                .partition_point(|o| o.order_key() <= observation.order_key());
+            self.startup.insert(at, observation);
+            if self.startup.len() < STARTUP_SPOTS || !self.start_up(settings) {
+                return Observed {
+                    outcome: Outcome::Startup,
+                    innovation: [f64::NAN; 3],
+                    innovation_sigma: [f64::NAN; 3],
+                    startup_rejected: Vec::new(),
+                };
+            }
+            let rejected = self.startup_rejected.clone();
+            let outcome = if rejected.contains(&t_ns) {
+                Outcome::RejectedRobust
+            } else {
+                Outcome::Used
+            };
+            return Observed {
+                outcome,
+                innovation: [f64::NAN; 3],
+                innovation_sigma: [f64::NAN; 3],
+                startup_rejected: rejected,
+            };
+        }
+        let key = (observation.pair.t_ns, observation.instrument.clone());
+        let at = self.history.partition_point(|(s, _)| {
+            (s.observation.pair.t_ns, s.observation.instrument.as_str()) <= (key.0, key.1.as_str())
+        });
+        let mut replay: Vec<Observation> = self
+            .history
+            .drain(at..)
+            .map(|(s, _)| s.observation)
+            .collect();
+        replay.insert(0, observation);
+        let first = self.filter_from(settings, replay);
+        self.prune();
+        Observed {
+            outcome: first.outcome,
+            innovation: first.innovation,
+            innovation_sigma: first.innovation_sigma,
+            startup_rejected: Vec::new(),
+        }
+    }
+
+    /// Re-opens a state from `at_ns` on: the steps after it are filtered again with it (the
+    /// spots the gate rejected there get another chance), as far back as the history reaches.
+    pub fn reopen(&mut self, settings: &StateSettings, at_ns: i64, reopen: Reopen) {
+        // An instant the kept history no longer reaches takes effect at its oldest step.
+        let at_ns = match &self.base {
+            Some(base) => at_ns.max(base.t_ns + 1),
+            None => at_ns,
+        };
+        let at = self.events.partition_point(|(t, _)| *t <= at_ns);
+        self.events.insert(at, (at_ns, reopen));
+        if self.base.is_none() {
+            return;
+        }
+        let from = self
+            .history
+            .partition_point(|(s, _)| s.observation.pair.t_ns < at_ns);
+        let replay: Vec<Observation> = self
+            .history
+            .drain(from..)
+            .map(|(s, _)| s.observation)
+            .collect();
+        if !replay.is_empty() {
+            self.filter_from(settings, replay);
+        }
+    }
+
+    /// Filters `observations` (time-ordered) after the last kept step; returns the first's step.
+    fn filter_from(&mut self, settings: &StateSettings, observations: Vec<Observation>) -> Step {
+        let mut state = match self.history.last() {
+            Some((_, after)) => after.clone(),
+            None => self.base.clone().expect("started"),
+        };
+        let reference = self.reference.expect("set at the start");
+        let mut first = None;
+        for observation in observations {
+            let step = self.step(settings, &mut state, &reference, observation);
+            first.get_or_insert_with(|| step.clone());
+            self.history.push((step, state.clone()));
+        }
+        first.expect("at least one observation")
+    }
+
+    /// One spot through the filter.
+    fn step(
+        &self,
+        settings: &StateSettings,
+        state: &mut FilterState,
+        reference: &[f64; 3],
+        observation: Observation,
+    ) -> Step {
+        let t_ns = observation.pair.t_ns;
+        let from_ns = state.t_ns;
+        // Prediction: the random walks over the elapsed time, then the events since.
+        let days = (t_ns - from_ns).max(0) as f64 / NANOS_PER_DAY as f64;
+        for (_, event) in self
+            .events
+            .iter()
+            .filter(|(at, _)| *at <= t_ns && *at > from_ns)
+        {
+            if let Reopen::OffsetDrift {
+                component,
+                nt_per_sqrt_day,
+            } = event
+            {
+                state.offset_drift[*component] = *nt_per_sqrt_day;
+            }
+        }
+        for k in 0..3 {
+            let scale = state.scales[k].variance;
+            let c = &mut state.components[k].covariance;
+            let matrix_q = settings.matrix_drift_per_sqrt_day.powi(2) * days / scale;
+            let offset_rate =
+                state.offset_drift[k].unwrap_or(settings.offset_drift_nt_per_sqrt_day);
+            for j in 0..3 {
+                c[j][j] += matrix_q;
+            }
+            c[3][3] += offset_rate.powi(2) * days / scale;
+        }
+        for (_, event) in self
+            .events
+            .iter()
+            .filter(|(at, _)| *at <= t_ns && *at > from_ns)
+        {
+            match *event {
+                Reopen::Offset {
+                    component,
+                    variance_nt2,
+                } => {
+                    state.components[component].covariance[3][3] +=
+                        variance_nt2 / state.scales[component].variance;
+                }
+                Reopen::Matrix {
+                    component,
+                    variance,
+                } => {
+                    for j in 0..3 {
+                        state.components[component].covariance[j][j] +=
+                            variance / state.scales[component].variance;
+                    }
+                }
+                Reopen::OffsetDrift { .. } => {}
+            }
+        }
+        state.t_ns = state.t_ns.max(t_ns);
+        let predicted = state.components;
+        let h = regressors(&observation.pair.variometer, reference);
+        let weights = observation.pair.weights();
+        let memory = state
+            .instruments
+            .get(&observation.instrument)
+            .cloned()
+            .unwrap_or_default();
+        let rho = memory.rho(settings.correlation, t_ns);
+        let last = memory.last.filter(|_| rho > 0.0);
+        let h_white: [f64; 4] = match &last {
+            Some(last) => [0, 1, 2, 3].map(|i| h[i] - rho * last.regressors[i]),
+            None => h,
+        };
+        let mut innovation = [0.0; 3];
+        let mut innovation_sigma = [0.0; 3];
+        let mut white = [(0.0, 0.0, 0.0); 3];
+        let mut gated = false;
+        for k in 0..3 {
+            let m = &predicted[k];
+            let y = observation.pair.spot[k];
+            let y_white = last.as_ref().map_or(y, |l| y - rho * l.y[k]);
+            let noise = (1.0 - rho * rho) / weights[k];
+            let e = y_white - dot(&h_white, &m.mean);
+            let s = quadratic(&m.covariance, &h_white) + noise;
+            let scale = state.scales[k].variance;
+            // The innovation reported is the plain one (spot − predicted field), with its own
+            // predicted spread: what an operator compares with the baseline.
+            innovation[k] = y - dot(&h, &m.mean);
+            innovation_sigma[k] = ((quadratic(&m.covariance, &h) + 1.0 / weights[k])
+                * state.scales[k].variance_factor())
+            .sqrt();
+            if (e / (s * scale).sqrt()).abs()
+                > student_gate(settings.gate_sigma, state.scales[k].dof)
+            {
+                gated = true;
+            }
+            white[k] = (e, s, noise);
+        }
+        if gated {
+            return Step {
+                observation,
+                outcome: Outcome::RejectedGate,
+                innovation,
+                innovation_sigma,
+                predicted: Some(predicted),
+                filtered: state.components,
+                scales: state.scales,
+            };
+        }
+        for k in 0..3 {
+            let (e, s, noise) = white[k];
+            let p = state.components[k].matrix();
+            let hv = Vector4::from(h_white);
+            let gain = p * hv / s;
+            let mean = Vector4::from(state.components[k].mean) + gain * e;
+            // Joseph form: stays positive definite whatever the rounding.
+            let i_kh = Matrix4::identity() - gain * hv.transpose();
+            let covariance = i_kh * p * i_kh.transpose() + gain * gain.transpose() * noise;
+            state.components[k].set(mean, covariance);
+            if settings.noise == Noise::Estimated {
+                let scale = &mut state.scales[k];
+                let dof = scale.dof + 1.0;
+                scale.variance =
+                    ((scale.dof * scale.variance + e * e / s) / dof).max(f64::MIN_POSITIVE);
+                scale.dof = dof;
+            }
+        }
+        // The filtered residuals, standardised, for φ.
+        let residual = [0, 1, 2].map(|k| {
+            (observation.pair.spot[k] - dot(&h, &state.components[k].mean))
+                * (weights[k] / state.scales[k].variance).sqrt()
+        });
+        let memory = state
+            .instruments
+            .entry(observation.instrument.clone())
+            .or_default();
+        if let Some(previous) = memory.last {
+            let interval = t_ns - previous.t_ns;
+            let tau = memory.interval_ns();
+            if tau.is_none_or(|tau| interval <= tau + tau / 2) {
+                let forget = 1.0 - 1.0 / CORRELATION_MEMORY_PAIRS;
+                let products: f64 = (0..3).map(|k| residual[k] * previous.residual[k]).sum();
+                let squares: f64 = (0..3)
+                    .map(|k| 0.5 * (residual[k].powi(2) + previous.residual[k].powi(2)))
+                    .sum();
+                memory.lag_products = forget * memory.lag_products + products;
+                memory.lag_squares = forget * memory.lag_squares + squares;
+                memory.pairs = forget * memory.pairs + 1.0;
+            }
+            memory.intervals.push(interval);
+            if memory.intervals.len() > RECENT_INTERVALS {
+                memory.intervals.remove(0);
+            }
+        }
+        memory.last = Some(LastUsed {
+            t_ns,
+            regressors: h,
+            y: observation.pair.spot,
+            residual,
+        });
+        state.used += 1;
+        for j in 0..3 {
+            let v = observation.pair.variometer[j];
+            state.range[j] = [state.range[j][0].min(v), state.range[j][1].max(v)];
+        }
+        Step {
+            observation,
+            outcome: Outcome::Used,
+            innovation,
+            innovation_sigma,
+            predicted: Some(predicted),
+            filtered: state.components,
+            scales: state.scales,
+        }
+    }
+
+    /// The start-up: the robust rule over the waiting spots, `u_ref`, and the first state by
+    /// the information form. `false` when the spots cannot determine it yet (the prior is
+    /// diffuse and they do not vary enough).
+    fn start_up(&mut self, settings: &StateSettings) -> bool {
+        let pairs: Vec<SpotPair> = self.startup.iter().map(|o| o.pair).collect();
+        let robust = FitSettings::new()
+            .with_min_spots(PARAMETERS + 1)
+            .expect("5 is valid")
+            .with_robust(settings.robust);
+        let rejected: Vec<i64> = fit(&pairs, None, &robust)
+            .map(|f| f.rejected.iter().map(|r| r.t_ns).collect())
+            .unwrap_or_default();
+        let kept: Vec<&Observation> = self
+            .startup
+            .iter()
+            .filter(|o| !rejected.contains(&o.pair.t_ns))
+            .collect();
+        let reference = self.reference.unwrap_or_else(|| {
+            let n = kept.len() as f64;
+            [0, 1, 2].map(|j| kept.iter().map(|o| o.pair.variometer[j]).sum::<f64>() / n)
+        });
+        let Some(state) = information_start(settings, &kept, &reference) else {
+            return false;
+        };
+        let last = self.startup.last().expect("non-empty").clone();
+        self.start = Some(Step {
+            observation: last,
+            outcome: Outcome::Used,
+            innovation: [f64::NAN; 3],
+            innovation_sigma: [f64::NAN; 3],
+            predicted: None,
+            filtered: state.components,
+            scales: state.scales,
+        });
+        self.reference = Some(reference);
+        self.startup_rejected = rejected;
+        self.base = Some(state);
+        true
+    }
+
+    /// Drops the history older than `retain_ns` behind the newest spot (keeping at least the
+    /// last 64 steps, which an event found a few spots late may reach back into).
+    fn prune(&mut self) {
+        let Some(retain) = self.retain_ns else {
+            return;
+        };
+        let Some(newest) = self.history.last().map(|(s, _)| s.observation.pair.t_ns) else {
+            return;
+        };
+        let keep_from = newest - retain;
+        let old = self
+            .history
+            .partition_point(|(s, _)| s.observation.pair.t_ns < keep_from)
+            .min(self.history.len().saturating_sub(64));
+        if old > 0 {
+            let (_, state) = self.history.drain(..old).next_back().expect("old > 0");
+            // Events up to the new base are in it; a drift rate set by one is in its state.
+            self.events.retain(|(t, _)| *t > state.t_ns);
+            self.base = Some(state);
+        }
+    }
+
+    /// The current estimate per component (`None` before the start).
+    pub fn posterior(&self) -> Option<[Posterior; 3]> {
+        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref())?;
+        Some(posterior_of(&state.components, &state.scales))
+    }
+
+    /// The correlation φ in use for an instrument's successive spots (0 before it is known).
+    pub fn correlation(&self, settings: &StateSettings, instrument: &str) -> f64 {
+        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref());
+        state
+            .and_then(|s| s.instruments.get(instrument))
+            .map_or(0.0, |m| m.phi(settings.correlation))
+    }
+
+    /// Spots in the filter, first one used, `[min, max]` of U, V, W over them.
+    pub fn coverage(&self) -> Option<(u32, i64, [[f64; 2]; 3])> {
+        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref())?;
+        Some((state.used, state.first_used_ns, state.range))
+    }
+
+    /// The filtered estimate at each spot that entered, in time order, from the start (the
+    /// history kept).
+    pub fn steps(&self) -> impl Iterator<Item = &Step> {
+        self.start.iter().chain(self.history.iter().map(|(s, _)| s))
+    }
+
+    /// The smoothed estimate at each step of [`StateEstimator::steps`] (Rauch–Tung–
+    /// Striebel), scaled by the final noise scale: the estimate at each instant from all the
+    /// spots. Complete only when the whole history was kept.
+    pub fn smoothed(&self) -> Vec<[Posterior; 3]> {
+        let steps: Vec<&Step> = self.steps().collect();
+        let Some(last) = steps.last() else {
+            return Vec::new();
+        };
+        let scales = last.scales;
+        let mut smoothed: Vec<[Moments; 3]> = vec![last.filtered; steps.len()];
+        for t in (0..steps.len().saturating_sub(1)).rev() {
+            let Some(predicted) = steps[t + 1].predicted else {
+                smoothed[t] = smoothed[t + 1];
+                continue;
+            };
+            for k in 0..3 {
+                let filtered = &steps[t].filtered[k];
+                let p_f = filtered.matrix();
+                let p_p = predicted[k].matrix();
+                let Some(gain_t) = p_p.cholesky().map(|c| c.solve(&p_f)) else {
+                    smoothed[t][k] = *filtered;
+                    continue;
+                };
+                // G = P_f·P_p⁻¹ (P_p symmetric: Gᵀ = P_p⁻¹·P_f).
+                let gain = gain_t.transpose();
+                let next = &smoothed[t + 1][k];
+                let mean = Vector4::from(filtered.mean)
+                    + gain * (Vector4::from(next.mean) - Vector4::from(predicted[k].mean));
+                let covariance = p_f + gain * (next.matrix() - p_p) * gain.transpose();
+                smoothed[t][k].set(mean, covariance);
+            }
+        }
+        smoothed
+            .iter()
+            .map(|moments| posterior_of(moments, &scales))
+            .collect()
+    }
+}
+
+fn posterior_of(components: &[Moments; 3], scales: &[Scale; 3]) -> [Posterior; 3] {
+    [0, 1, 2].map(|k| {
+        let factor = scales[k].variance_factor();
+        Posterior {
+            mean: components[k].mean,
+            covariance: components[k].covariance.map(|row| row.map(|c| c * factor)),
+            scale: scales[k],
+        }
+    })
+}
+
+/// The gate on a Student-t innovation with `dof` degrees of freedom at the tail probability
+/// of `z` on a normal one: the first three terms of the Cornish–Fisher expansion of t's
+/// quantile in 1/ν (a few per cent high at ν = 4, exact as ν grows). Early, when σ̂ rests on a
+/// few spots, the gate widens instead of rejecting every spot against an unlucky small σ̂.
+pub fn student_gate(z: f64, dof: f64) -> f64 {
+    if !z.is_finite() || dof.is_infinite() {
+        return z;
+    }
+    let nu = dof.max(1.0);
+    let z2 = z * z;
+    z + (z2 * z + z) / (4.0 * nu)
+        + (5.0 * z2 * z2 * z + 16.0 * z2 * z + 3.0 * z) / (96.0 * nu * nu)
+        + (3.0 * z2 * z2 * z2 * z + 19.0 * z2 * z2 * z + 17.0 * z2 * z - 15.0 * z)
+            / (384.0 * nu * nu * nu)
+}
+
+/// `(u − u_ref, 1)`.
+fn regressors(u: &[f64; 3], reference: &[f64; 3]) -> [f64; 4] {
+    [
+        u[0] - reference[0],
+        u[1] - reference[1],
+        u[2] - reference[2],
+        1.0,
+    ]
+}
+
+fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    (0..4).map(|i| a[i] * b[i]).sum()
+}
+
+fn quadratic(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
+    let mut q = 0.0;
+    for i in 0..4 {
+        for j in 0..4 {
+            q += g[i] * c[i][j] * g[j];
+        }
+    }
+    q
+}
+
+/// The first state from the start-up spots and the prior, per component, by QR of the stacked
+/// square-root information: a row per spot (whitened when φ is fixed), a row per prior
+/// coefficient, none for the offset (diffuse). The noise scale is the weighted residual
+/// variance over `n − tr(H)` degrees of freedom, iterated with the prior's weight.
+fn information_start(
+    settings: &StateSettings,
+    kept: &[&Observation],
+    reference: &[f64; 3],
+) -> Option<FilterState> {
+    let n = kept.len();
+    if n == 0 {
+        return None;
+    }
+    let phi = match settings.correlation {
+        Correlation::Fixed(phi) => phi,
+        Correlation::Estimated => 0.0,
+    };
+    // Prais–Winsten rows per instrument, in time order.
+    let mut instruments: BTreeMap<String, InstrumentMemory> = BTreeMap::new();
+    let mut rows: Vec<([f64; 4], [f64; 3], [f64; 3])> = Vec::with_capacity(n);
+    for o in kept {
+        let h = regressors(&o.pair.variometer, reference);
+        let memory = instruments.entry(o.instrument.clone()).or_default();
+        let weights = o.pair.weights();
+        if let Some(previous) = memory.last {
+            memory.intervals.push(o.pair.t_ns - previous.t_ns);
+        }
+        let rho = if phi > 0.0 {
+            memory.rho(Correlation::Fixed(phi), o.pair.t_ns)
+        } else {
+            0.0
+        };
+        let (hw, yw) = match memory.last.filter(|_| rho > 0.0) {
+            Some(l) => (
+                [0, 1, 2, 3].map(|i| h[i] - rho * l.regressors[i]),
+                [0, 1, 2].map(|k| o.pair.spot[k] - rho * l.y[k]),
+            ),
+            None => (h, o.pair.spot),
+        };
+        let root_weights = [0, 1, 2].map(|k| (weights[k] / (1.0 - rho * rho)).sqrt());
+        rows.push((hw, yw, root_weights));
+        memory.last = Some(LastUsed {
+            t_ns: o.pair.t_ns,
+            regressors: h,
+            y: o.pair.spot,
+            residual: [0.0; 3],
+        });
+    }
+    let prior_rows = if settings.prior_sd.is_finite() { 3 } else { 0 };
+    let mut components = [Moments {
+        mean: [0.0; 4],
+        covariance: [[0.0; 4]; 4],
+    }; 3];
+    let mut scales = [Scale {
+        dof: 0.0,
+        variance: 1.0,
+    }; 3];
+    for k in 0..3 {
+        let fixed = match settings.noise {
+            Noise::Fixed(sigma) => Some(sigma[k] * sigma[k]),
+            Noise::Estimated => None,
+        };
+        // A first noise scale from the spread about the weighted mean.
+        let mean = rows.iter().map(|r| r.1[k] * r.2[k].powi(2)).sum::<f64>()
+            / rows.iter().map(|r| r.2[k].powi(2)).sum::<f64>();
+        let spread = rows
+            .iter()
+            .map(|r| ((r.1[k] - mean) * r.2[k]).powi(2))
+            .sum::<f64>()
+            / (n.max(2) - 1) as f64;
+        let mut variance = fixed.unwrap_or(spread.max(1e-6));
+        let mut solution = None;
+        for _ in 0..3 {
+            let mut a = DMatrix::<f64>::zeros(n + prior_rows, 4);
+            let mut b = DVector::<f64>::zeros(n + prior_rows);
+            for (i, (h, y, w)) in rows.iter().enumerate() {
+                for j in 0..4 {
+                    a[(i, j)] = h[j] * w[k];
+                }
+                b[i] = y[k] * w[k];
+            }
+            for j in 0..prior_rows {
+                let root = variance.sqrt() / settings.prior_sd;
+                a[(n + j, j)] = root;
+                b[n + j] = root * settings.prior_matrix[k][j];
+            }
+            let qr = a.clone().qr();
+            let r = qr.r();
+            let largest = (0..4).map(|i| r[(i, i)].abs()).fold(0.0, f64::max);
+            if (0..4).any(|i| r[(i, i)].abs() <= 1e-10 * largest) || largest == 0.0 {
+                return None;
+            }
+            let qtb = qr.q().transpose() * &b;
+            let x = r.solve_upper_triangular(&qtb)?;
+            let r_inv = r.solve_upper_triangular(&DMatrix::identity(4, 4))?;
+            let covariance = &r_inv * r_inv.transpose();
+            // Residuals of the spot rows and the hat matrix's trace over them.
+            let mut rss = 0.0;
+            let mut leverage = 0.0;
+            for i in 0..n {
+                let row = a.row(i);
+                rss += (b[i] - (row * &x)[0]).powi(2);
+                leverage += (row * &covariance * row.transpose())[0];
+            }
+            let dof = (n as f64 - leverage).max(0.0);
+            solution = Some((x, covariance, dof));
+            match fixed {
+                Some(_) => break,
+                None if dof > 0.5 => variance = (rss / dof).max(1e-12),
+                None => break,
+            }
+        }
+        let (x, covariance, dof) = solution?;
+        components[k].set(
+            Vector4::new(x[0], x[1], x[2], x[3]),
+            Matrix4::from_fn(|i, j| covariance[(i, j)]),
+        );
+        scales[k] = Scale {
+            dof: if fixed.is_some() { f64::INFINITY } else { dof },
+            variance,
+        };
+    }
+    let mut range = [[f64::INFINITY, f64::NEG_INFINITY]; 3];
+    for o in kept {
+        for j in 0..3 {
+            let v = o.pair.variometer[j];
+            range[j] = [range[j][0].min(v), range[j][1].max(v)];
+        }
+    }
+    // The AR memory continues from the start-up spots, with residuals of the first state.
+    for (name, memory) in instruments.iter_mut() {
+        if let Some(last) = memory.last.as_mut() {
+            let o = kept
+                .iter()
+                .rev()
+                .find(|o| &o.instrument == name)
+                .expect("an instrument's spot");
+            let h = regressors(&o.pair.variometer, reference);
+            let w = o.pair.weights();
+            last.residual = [0, 1, 2].map(|k| {
+                (o.pair.spot[k] - dot(&h, &components[k].mean)) * (w[k] / scales[k].variance).sqrt()
+            });
+        }
+    }
+    Some(FilterState {
+        t_ns: kept.iter().map(|o| o.pair.t_ns).max().unwrap_or(0),
+        components,
+        scales,
+        instruments,
+        offset_drift: [None; 3],
+        used: n as u32,
+        first_used_ns: kept.iter().map(|o| o.pair.t_ns).min().unwrap_or(0),
+        range,
+    })
+}
+
+/// One point of a [`Track`]: the estimate at a spot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackPoint {
+    /// The spot's instant.
+    pub t_ns: i64,
+    /// The filtered estimate there (from the spots up to it).
+    pub filtered: [Posterior; 3],
+    /// The smoothed estimate there (from all the spots).
+    pub smoothed: [Posterior; 3],
+}
+
+/// The state estimate through a finished span: per used spot, the filtered and smoothed
+/// estimates. Between two spots the smoothed mean is interpolated linearly in time (the
+/// conditional mean of a random walk between two instants); before the first and after the
+/// last it stays at the end's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    /// `u_ref` (nT).
+    pub reference: [f64; 3],
+    /// In time order, at least one.
+    pub points: Vec<TrackPoint>,
+}
+
+impl Track {
+    /// The estimator's track: one point at the start and one per spot it used since.
+    pub fn of(estimator: &StateEstimator) -> Option<Track> {
+        let reference = estimator.reference()?;
+        let smoothed = estimator.smoothed();
+        let points: Vec<TrackPoint> = estimator
+            .steps()
+            .zip(smoothed)
+            .filter(|(step, _)| step.outcome == Outcome::Used)
+            .map(|(step, smoothed)| TrackPoint {
+                t_ns: step.observation.pair.t_ns,
+                filtered: posterior_of(&step.filtered, &step.scales),
+                smoothed,
+            })
+            .collect();
+        (!points.is_empty()).then_some(Track { reference, points })
+    }
+
+    /// The smoothed state per component at `t_ns`: (m1, m2, m3, b).
+    pub fn state_at(&self, t_ns: i64) -> [[f64; 4]; 3] {
+        let points = &self.points;
+        let after = points.partition_point(|p| p.t_ns <= t_ns);
+        let mean = |k: usize, p: &TrackPoint| p.smoothed[k].mean;
+        if after == 0 {
+            return [0, 1, 2].map(|k| mean(k, &points[0]));
+        }
+        if after == points.len() {
+            return [0, 1, 2].map(|k| mean(k, &points[after - 1]));
+        }
+        let (a, b) = (&points[after - 1], &points[after]);
+        let f = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+        [0, 1, 2].map(|k| {
+            let (ma, mb) = (mean(k, a), mean(k, b));
+            [0, 1, 2, 3].map(|i| ma[i] + f * (mb[i] - ma[i]))
+        })
+    }
+
+    /// The matrix and offsets (`x = M·u + o`) at `t_ns`.
+    pub fn transform_at(&self, t_ns: i64) -> ([[f64; 3]; 3], [f64; 3]) {
+        let state = self.state_at(t_ns);
+        let matrix = state.map(|s| [s[0], s[1], s[2]]);
+        let offset = [0, 1, 2]
+            .map(|k| state[k][3] - (0..3).map(|j| state[k][j] * self.reference[j]).sum::<f64>());
+        (matrix, offset)
+    }
+}

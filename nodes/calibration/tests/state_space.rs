@@ -1,0 +1,676 @@
+//! The state-space estimate against what it must reduce to, and against the window method.
+
+use geomag_calibration::lsq::fit_component;
+use geomag_calibration::simulate::Scenario;
+use geomag_calibration::state_space::{
+    Correlation, Noise, Observation, Outcome, StateEstimator, StateSettings,
+};
+use geomag_calibration::{RobustRule, SpotPair};
+
+/// The exact case: no process noise, φ = 0, σ fixed, the gate off, a diffuse prior.
+fn exact() -> StateSettings {
+    StateSettings {
+        prior_sd: f64::INFINITY,
+        offset_drift_nt_per_sqrt_day: 0.0,
+        matrix_drift_per_sqrt_day: 0.0,
+        gate_sigma: f64::INFINITY,
+        noise: Noise::Fixed([0.3, 1.0, 0.15]),
+        correlation: Correlation::Fixed(0.0),
+        robust: RobustRule::None,
+        ..StateSettings::default()
+    }
+}
+
+fn observations(pairs: &[SpotPair]) -> Vec<Observation> {
+    pairs
+        .iter()
+        .map(|pair| Observation {
+            pair: *pair,
+            instrument: "autodif".to_string(),
+        })
+        .collect()
+}
+
+/// The filter's final estimate and the smoother's at every spot equal batch least squares
+/// over all spots, within 1e-6 of its standard errors; so do they when the spots arrive in
+/// another order.
+#[test]
+fn exact_case_reduces_to_batch_least_squares() {
+    let scenario = Scenario::paper_case(3);
+    let pairs = scenario.spot_pairs();
+    assert!(pairs.len() > 150, "{}", pairs.len());
+    let settings = exact();
+    let mut estimator = StateEstimator::new(&settings, None);
+    for o in observations(&pairs) {
+        let outcome = estimator.observe(&settings, o).outcome;
+        assert!(
+            matches!(outcome, Outcome::Used | Outcome::Startup),
+            "{outcome:?}"
+        );
+    }
+    let reference = estimator.reference().unwrap();
+    let check = |posterior: &[geomag_calibration::state_space::Posterior; 3], what: &str| {
+        for c in 0..3 {
+            let x: Vec<[f64; 3]> = pairs.iter().map(|p| p.variometer).collect();
+            let y: Vec<f64> = pairs.iter().map(|p| p.spot[c]).collect();
+            let batch = fit_component(&x, &y, &vec![1.0; pairs.len()]).unwrap();
+            for j in 0..3 {
+                let error = (posterior[c].mean[j] - batch.slopes[j]).abs();
+                assert!(
+                    error <= 1e-6 * batch.std_error_slopes[j],
+                    "{what}: m[{c}][{j}] {} vs {} (SE {})",
+                    posterior[c].mean[j],
+                    batch.slopes[j],
+                    batch.std_error_slopes[j]
+                );
+            }
+            let offset = posterior[c].offset(&reference);
+            assert!(
+                (offset - batch.intercept).abs() <= 1e-6 * batch.std_error_intercept,
+                "{what}: offset[{c}] {offset} vs {} (SE {})",
+                batch.intercept,
+                batch.std_error_intercept
+            );
+        }
+    };
+    check(&estimator.posterior().unwrap(), "filter");
+    let smoothed = estimator.smoothed();
+    assert_eq!(smoothed.len(), pairs.len() - 7);
+    for (k, posterior) in smoothed.iter().enumerate() {
+        check(posterior, &format!("smoother at step {k}"));
+    }
+    // Reversed arrival after the start: each spot re-filters from its instant.
+    let mut reordered = StateEstimator::new(&settings, None);
+    let all = observations(&pairs);
+    for o in all[..8].iter().chain(all[8..].iter().rev()) {
+        reordered.observe(&settings, o.clone());
+    }
+    check(&reordered.posterior().unwrap(), "reordered");
+}
+
+mod common;
+
+/// The simulated corpus through the calibration node, both estimators on the same inputs.
+mod corpus {
+    use super::common::{alerts, matrices, run_with};
+    use geomag_calibration::feed::{batches, merged, Record};
+    use geomag_calibration::lsq::{fit_component, fit_mean};
+    use geomag_calibration::simulate::{Scenario, Storm, Tilt};
+    use geomag_calibration::state_space::Track;
+    use geomag_calibration::SpotPair;
+    use geomag_calibration::{Calibrator, CalibratorSettings, Output};
+    use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_HOUR};
+    use geomag_messages::{
+        AlertKind, BaselineStatus, CalibrationMatrix, Estimator, Model, VariometerSample,
+    };
+    use nalgebra::{Matrix3, Vector3};
+
+    const SEEDS: u64 = 4;
+
+    /// splitmix64 to a uniform in [0, 1): the test's own draws.
+    fn uniform(seed: u64, k: u64) -> f64 {
+        let mut z = seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(k.wrapping_mul(0xD1B5_4A32_D192_ED03));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// A standard normal draw (Box–Muller).
+    fn normal(seed: u64, k: u64) -> f64 {
+        let (a, b) = (uniform(seed, 2 * k), uniform(seed, 2 * k + 1));
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+
+    /// A class of the corpus: its name and its session for a seed, with the spots' own
+    /// noise when it is not the scenario's white one.
+    struct Class {
+        name: &'static str,
+        session: fn(u64) -> Scenario,
+        /// AR(1) spot noise with this φ between successive spots (the scenario's spots are
+        /// then exact and this noise, of the scenario's σ, is added).
+        ar_phi: Option<f64>,
+    }
+
+    fn paper(seed: u64) -> Scenario {
+        Scenario::paper_case(seed)
+    }
+
+    /// An HEZ record at a declination of −30°: the matrix is mostly a rotation about Z.
+    fn hez(seed: u64) -> Scenario {
+        Scenario::paper_case(seed).with_matrix(Scenario::rotation(0.3, -0.2, -30.0))
+    }
+
+    fn storm(seed: u64) -> Scenario {
+        Scenario::random_case(seed)
+    }
+
+    fn quiet(seed: u64) -> Scenario {
+        let mut s = Scenario::random_case(seed);
+        s.field.storms.clear();
+        s
+    }
+
+    /// A storm on the first day, then eight quiet days: the window has forgotten it by the end.
+    fn storm_then_quiet(seed: u64) -> Scenario {
+        let mut s = Scenario::paper_case(seed);
+        s.duration_ns = 9 * NANOS_PER_DAY;
+        s.field.storms = vec![Storm {
+            onset_ns: s.start_ns + 8 * NANOS_PER_HOUR,
+            depth_nt: 250.0,
+            recovery_hours: 8.0,
+        }];
+        s
+    }
+
+    /// The sensor tilting about north at 0.02°/day from the second day.
+    fn tilt(seed: u64) -> Scenario {
+        let mut s = Scenario::paper_case(seed);
+        s.variometer.tilt = Some(Tilt {
+            start_ns: s.start_ns + NANOS_PER_DAY,
+            axis: 0,
+            rate_deg_per_day: 0.02,
+        });
+        s
+    }
+
+    /// A step of the offsets on the third day.
+    fn jump(seed: u64) -> Scenario {
+        let mut s = Scenario::paper_case(seed);
+        s.variometer.jumps = vec![(s.start_ns + 62 * NANOS_PER_HOUR, [6.0, -5.0, 4.0])];
+        s
+    }
+
+    /// Three blunders of 12–20 nT.
+    fn blunders(seed: u64) -> Scenario {
+        let mut s = Scenario::paper_case(seed);
+        s.spots.blunders = vec![
+            (30, [15.0, 0.0, 0.0]),
+            (90, [0.0, 20.0, 0.0]),
+            (150, [0.0, 0.0, -12.0]),
+        ];
+        s
+    }
+
+    const CLASSES: [Class; 9] = [
+        Class {
+            name: "paper (15°)",
+            session: paper,
+            ar_phi: None,
+        },
+        Class {
+            name: "HEZ at D = −30°",
+            session: hez,
+            ar_phi: None,
+        },
+        Class {
+            name: "storms",
+            session: storm,
+            ar_phi: None,
+        },
+        Class {
+            name: "quiet",
+            session: quiet,
+            ar_phi: None,
+        },
+        Class {
+            name: "storm then quiet",
+            session: storm_then_quiet,
+            ar_phi: None,
+        },
+        Class {
+            name: "tilt",
+            session: tilt,
+            ar_phi: None,
+        },
+        Class {
+            name: "jump",
+            session: jump,
+            ar_phi: None,
+        },
+        Class {
+            name: "blunders",
+            session: blunders,
+            ar_phi: None,
+        },
+        Class {
+            name: "AR(1) φ = 0.35",
+            session: paper,
+            ar_phi: Some(0.35),
+        },
+    ];
+
+    /// The node's inputs: one sample a minute and the two around each spot (as
+    /// `common::feed`), with the class's spots.
+    fn feed(scenario: &Scenario, ar_phi: Option<f64>) -> Vec<Record> {
+        let mut spots = scenario.spots();
+        if let Some(phi) = ar_phi {
+            let sigma = scenario.spots.noise_nt;
+            let mut noise = [0.0; 3];
+            for (k, spot) in spots.iter_mut().enumerate() {
+                let truth = scenario.true_field(spot.t_ns);
+                for c in 0..3 {
+                    let white = normal(scenario.seed ^ (0x5EED << c), k as u64);
+                    noise[c] = if k == 0 {
+                        white
+                    } else {
+                        phi * noise[c] + (1.0 - phi * phi).sqrt() * white
+                    };
+                    spot.xyz[c] = truth[c] + sigma[c] * noise[c];
+                }
+            }
+        }
+        let interval = scenario.sample_interval_ns;
+        let mut indexes: Vec<u64> = (0..scenario.sample_count()).step_by(60).collect();
+        for spot in &spots {
+            let k = ((spot.t_ns - scenario.start_ns) / interval) as u64;
+            indexes.extend([k, k + 1]);
+        }
+        indexes.sort_unstable();
+        indexes.dedup();
+        let samples: Vec<VariometerSample> = indexes
+            .iter()
+            .map(|k| scenario.variometer_sample(*k))
+            .collect();
+        merged(
+            batches(samples, 60, &scenario.station, &scenario.sensor),
+            spots,
+        )
+        .collect()
+    }
+
+    fn run(records: &[Record], estimator: Estimator) -> Vec<Output> {
+        run_keeping(records, estimator).1
+    }
+
+    /// The node with the state estimate's whole history kept (the smoother's input), and its
+    /// outputs.
+    fn run_keeping(records: &[Record], estimator: Estimator) -> (Calibrator, Vec<Output>) {
+        let mut node = Calibrator::new(CalibratorSettings {
+            estimator,
+            keep_state_history: true,
+            ..CalibratorSettings::default()
+        });
+        let mut out = Vec::new();
+        for record in records {
+            node.on_record(record.clone(), &mut out);
+        }
+        node.flush(&mut out);
+        (node, out)
+    }
+
+    /// The smoothed state estimate's corrected field (what `run` writes): squared errors
+    /// from `from_ns` on.
+    fn smoothed_corrected_squares(
+        scenario: &Scenario,
+        records: &[Record],
+        track: &Track,
+        from_ns: i64,
+    ) -> (f64, usize) {
+        let (mut sum, mut n) = (0.0, 0);
+        for r in records {
+            let Record::Variometer(batch) = r else {
+                continue;
+            };
+            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
+                let (m, o) = track.transform_at(s.t_ns);
+                let truth = scenario.true_field(s.t_ns);
+                for c in 0..3 {
+                    let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
+                    sum += (x - truth[c]).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        (sum, n)
+    }
+
+    /// The true transform `x = M·u + o` at `t_ns`: the tilt rotates both.
+    fn truth_at(scenario: &Scenario, t_ns: i64) -> ([[f64; 3]; 3], [f64; 3]) {
+        let m = Matrix3::from_fn(|i, j| scenario.variometer.matrix[i][j]);
+        let o = Vector3::from(scenario.variometer.offset_at(scenario.start_ns, t_ns));
+        // The tilted sensor sees Rᵀ·b: b = R·(M·u + o), R the rotation `seen` undoes.
+        let r = match scenario.variometer.tilt {
+            Some(tilt) => {
+                let columns: Vec<Vector3<f64>> = (0..3)
+                    .map(|j| tilt.seen(t_ns, Vector3::ith(j, 1.0)))
+                    .collect();
+                Matrix3::from_columns(&columns).transpose()
+            }
+            None => Matrix3::identity(),
+        };
+        let (rm, ro) = (r * m, r * o);
+        (
+            [0, 1, 2].map(|i| [rm[(i, 0)], rm[(i, 1)], rm[(i, 2)]]),
+            [ro[0], ro[1], ro[2]],
+        )
+    }
+
+    /// Per component, the errors of `matrix` at ±`excursion` nT from `centre` along U, V and
+    /// W (six points), against the truth at the session's end, with their predicted 1-σ.
+    fn excursion_errors(
+        scenario: &Scenario,
+        matrix: &CalibrationMatrix,
+        centre: [f64; 3],
+        excursion: f64,
+    ) -> [Vec<(f64, f64)>; 3] {
+        let (m, o) = truth_at(scenario, scenario.start_ns + scenario.duration_ns);
+        [0, 1, 2].map(|c| {
+            let mut errors = Vec::new();
+            for j in 0..3 {
+                for sign in [-1.0, 1.0] {
+                    let mut u = centre;
+                    u[j] += sign * excursion;
+                    let est =
+                        (0..3).map(|i| matrix.matrix[c][i] * u[i]).sum::<f64>() + matrix.offset[c];
+                    let tru = (0..3).map(|i| m[c][i] * u[i]).sum::<f64>() + o[c];
+                    let g = [u[0], u[1], u[2], 1.0];
+                    let variance: f64 = (0..4)
+                        .map(|a| {
+                            (0..4)
+                                .map(|b| g[a] * matrix.covariance[c][a][b] * g[b])
+                                .sum::<f64>()
+                        })
+                        .sum();
+                    errors.push((est - tru, variance.max(0.0).sqrt()));
+                }
+            }
+            errors
+        })
+    }
+
+    /// Squared errors of the corrected field against the truth from `from_ns` on.
+    fn corrected_squares(scenario: &Scenario, out: &[Output], from_ns: i64) -> (f64, usize) {
+        let mut sum = 0.0;
+        let mut n = 0;
+        for o in out {
+            let Output::Corrected(batch) = o else {
+                continue;
+            };
+            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
+                let truth = scenario.true_field(s.t_ns);
+                for c in 0..3 {
+                    sum += (s.xyz[c] - truth[c]).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        (sum, n)
+    }
+
+    /// The spots a node used, paired as it paired them (`before = spot − u`).
+    fn used_pairs(out: &[Output], records: &[Record]) -> Vec<SpotPair> {
+        let spots: std::collections::HashMap<i64, [f64; 3]> = records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Spot(s) => Some((s.t_ns, s.xyz)),
+                _ => None,
+            })
+            .collect();
+        out.iter()
+            .filter_map(|o| match o {
+                Output::Baseline(b) if b.status == BaselineStatus::Used => {
+                    let spot = spots[&b.t_ns];
+                    Some(SpotPair {
+                        t_ns: b.t_ns,
+                        spot,
+                        variometer: [0, 1, 2].map(|c| spot[c] - b.before[c]),
+                        sigma: None,
+                    })
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// geomag-algorithms' adjusted matrices as their description gives them (its `Affine`):
+    /// at `at_ns`, the matrix by least squares over all the spots weighted by
+    /// exp(−|t − at|/100 days), acausal, then the offsets as the mean of `spot − M·u` weighted
+    /// by exp(−|t − at|/10 days). Written here from that description.
+    fn adjusted_style(pairs: &[SpotPair], at_ns: i64) -> ([[f64; 3]; 3], [f64; 3]) {
+        let weights = |memory_days: f64| -> Vec<f64> {
+            pairs
+                .iter()
+                .map(|p| {
+                    (-((p.t_ns - at_ns).abs() as f64 / NANOS_PER_DAY as f64) / memory_days).exp()
+                })
+                .collect()
+        };
+        let u: Vec<[f64; 3]> = pairs.iter().map(|p| p.variometer).collect();
+        let (slow, fast) = (weights(100.0), weights(10.0));
+        let matrix = [0, 1, 2].map(|c| {
+            let y: Vec<f64> = pairs.iter().map(|p| p.spot[c]).collect();
+            fit_component(&u, &y, &slow)
+                .expect("a determined session")
+                .slopes
+        });
+        let offset = [0, 1, 2].map(|c| {
+            let b: Vec<f64> = pairs
+                .iter()
+                .map(|p| p.spot[c] - (0..3).map(|j| matrix[c][j] * p.variometer[j]).sum::<f64>())
+                .collect();
+            fit_mean(&b, &fast).expect("spots").mean
+        });
+        (matrix, offset)
+    }
+
+    /// The adjusted-style calibration as a matrix message (no covariance: it publishes none).
+    fn as_matrix(
+        matrix: [[f64; 3]; 3],
+        offset: [f64; 3],
+        like: &CalibrationMatrix,
+    ) -> CalibrationMatrix {
+        CalibrationMatrix {
+            matrix,
+            offset,
+            covariance: [[[f64::NAN; 4]; 4]; 3],
+            ..like.clone()
+        }
+    }
+
+    /// Its corrected field, recomputed daily at each UTC day's noon: squared errors from
+    /// `from_ns` on.
+    fn adjusted_corrected_squares(
+        scenario: &Scenario,
+        records: &[Record],
+        pairs: &[SpotPair],
+        from_ns: i64,
+    ) -> (f64, usize) {
+        let mut daily = std::collections::BTreeMap::new();
+        let (mut sum, mut n) = (0.0, 0);
+        for r in records {
+            let Record::Variometer(batch) = r else {
+                continue;
+            };
+            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
+                let day = s.t_ns.div_euclid(NANOS_PER_DAY);
+                let (m, o) = *daily.entry(day).or_insert_with(|| {
+                    adjusted_style(pairs, day * NANOS_PER_DAY + NANOS_PER_DAY / 2)
+                });
+                let truth = scenario.true_field(s.t_ns);
+                for c in 0..3 {
+                    let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
+                    sum += (x - truth[c]).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        (sum, n)
+    }
+
+    /// One class's figures per estimator (window, state, adjusted-style): RMS error at ±200 nT
+    /// of the final matrix, RMS error of the corrected field, and the normalised errors of the
+    /// state estimate.
+    struct Figures {
+        excursion_rms: [f64; 3],
+        /// Window, state (streamed: filtered), adjusted-style, state smoothed (`run`).
+        corrected_rms: [f64; 4],
+        normalised: Vec<f64>,
+    }
+
+    fn figures(class: &Class) -> Figures {
+        let mut excursion = [(0.0, 0usize); 3];
+        let mut corrected = [(0.0, 0usize); 4];
+        let mut normalised = Vec::new();
+        for seed in 1..=SEEDS {
+            let scenario = (class.session)(seed);
+            let records = feed(&scenario, class.ar_phi);
+            let outs = [Estimator::Window, Estimator::State].map(|e| run(&records, e));
+            let (state_node, _) = run_keeping(&records, Estimator::State);
+            let track = state_node
+                .track(&scenario.station, &scenario.sensor)
+                .expect("the state estimate started");
+            let from_ns = matrices(&outs[0])
+                .iter()
+                .find(|m| m.model == Model::Full)
+                .map_or(i64::MAX, |m| m.t_ns);
+            let samples: Vec<[f64; 3]> = records
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Variometer(b) => {
+                        Some(b.samples.iter().map(|s| s.uvw).collect::<Vec<_>>())
+                    }
+                    _ => None,
+                })
+                .flatten()
+                .collect();
+            let n = samples.len() as f64;
+            let centre = [0, 1, 2].map(|j| samples.iter().map(|u| u[j]).sum::<f64>() / n);
+            let pairs = used_pairs(&outs[0], &records);
+            let end = scenario.start_ns + scenario.duration_ns;
+            let (m, o) = adjusted_style(&pairs, end);
+            let adjusted = as_matrix(m, o, matrices(&outs[0]).last().unwrap());
+            for (e, _) in excursion_errors(&scenario, &adjusted, centre, 200.0)
+                .iter()
+                .flatten()
+            {
+                excursion[2].0 += e * e;
+                excursion[2].1 += 1;
+            }
+            let (sum, count) = adjusted_corrected_squares(&scenario, &records, &pairs, from_ns);
+            corrected[2].0 += sum;
+            corrected[2].1 += count;
+            let (sum, count) = smoothed_corrected_squares(&scenario, &records, &track, from_ns);
+            corrected[3].0 += sum;
+            corrected[3].1 += count;
+            for (k, out) in outs.iter().enumerate() {
+                let last = matrices(out).last().copied().cloned().expect("a matrix");
+                let at_100 = excursion_errors(&scenario, &last, centre, 100.0);
+                for (c, errors) in excursion_errors(&scenario, &last, centre, 200.0)
+                    .iter()
+                    .enumerate()
+                {
+                    for (e, _) in errors {
+                        excursion[k].0 += e * e;
+                        excursion[k].1 += 1;
+                    }
+                    if k == 1 {
+                        // Two normalised errors per session and component, at +100 nT and
+                        // +200 nT along its own axis.
+                        for (e, sigma) in [at_100[c][2 * c + 1], errors[2 * c + 1]] {
+                            normalised.push(e / sigma);
+                        }
+                    }
+                }
+                let (sum, count) = corrected_squares(&scenario, out, from_ns);
+                corrected[k].0 += sum;
+                corrected[k].1 += count;
+            }
+        }
+        Figures {
+            excursion_rms: excursion.map(|(s, n)| (s / n as f64).sqrt()),
+            corrected_rms: corrected.map(|(s, n)| (s / n as f64).sqrt()),
+            normalised,
+        }
+    }
+
+    /// The χ² interval (0.001–0.999) of a mean of `n` squared standard normals
+    /// (Wilson–Hilferty).
+    fn chi2_mean_interval(n: usize) -> (f64, f64) {
+        let n = n as f64;
+        let q = |z: f64| (1.0 - 2.0 / (9.0 * n) + z * (2.0 / (9.0 * n)).sqrt()).powi(3);
+        (q(-3.090), q(3.090))
+    }
+
+    /// README's table: per class the errors of both estimators and of a USGS-adjusted-style
+    /// fit; the state estimate within 1.1× the window's everywhere, better where a window
+    /// forgets (storm then quiet) or refits across a change (jump, tilt), its smoothed
+    /// corrected field better than the adjusted-style one across a change, and its covariance
+    /// honest.
+    #[test]
+    fn the_state_estimate_is_at_least_as_good_as_the_window_on_every_class() {
+        let mut normalised = Vec::new();
+        let mut failures = Vec::new();
+        eprintln!(
+            "| class | ±200 nT: window, state, adjusted | corrected: window, state, adjusted, state smoothed |"
+        );
+        for class in &CLASSES {
+            let f = figures(class);
+            let [e0, e1, e2] = f.excursion_rms;
+            let [c0, c1, c2, c3] = f.corrected_rms;
+            eprintln!(
+                "| {} | {e0:.3}, {e1:.3}, {e2:.3} | {c0:.3}, {c1:.3}, {c2:.3}, {c3:.3} |",
+                class.name
+            );
+            let must_win = matches!(class.name, "storm then quiet" | "jump" | "tilt");
+            let [c0, c1, ..] = f.corrected_rms;
+            let [e0, e1, _] = f.excursion_rms;
+            for (what, [window, state]) in [("±200 nT", [e0, e1]), ("corrected", [c0, c1])] {
+                let limit = if must_win { window } else { 1.1 * window };
+                if state.is_nan() || state > limit {
+                    failures.push(format!(
+                        "{}: {what}: state {state:.3} nT vs window {window:.3} nT",
+                        class.name
+                    ));
+                }
+            }
+            // Where the offsets or the matrix wander, the smoothed estimate (what `run`
+            // applies) beats the adjusted-style fit, whose 10- and 100-day memories average
+            // across the change.
+            if matches!(class.name, "jump" | "tilt") && (c3.is_nan() || c3 >= c2) {
+                failures.push(format!(
+                    "{}: corrected: state smoothed {c3:.3} nT vs adjusted-style {c2:.3} nT",
+                    class.name
+                ));
+            }
+            normalised.extend(f.normalised);
+        }
+        let rms2 = normalised.iter().map(|z| z * z).sum::<f64>() / normalised.len() as f64;
+        let (lo, hi) = chi2_mean_interval(normalised.len());
+        eprintln!(
+            "normalised errors: mean square {rms2:.3} over {} (χ² interval {lo:.3}–{hi:.3})",
+            normalised.len()
+        );
+        if !(lo..=hi).contains(&rms2) {
+            failures.push(format!(
+                "normalised errors: mean square {rms2:.3} outside {lo:.3}–{hi:.3}"
+            ));
+        }
+        assert!(failures.is_empty(), "{failures:#?}");
+    }
+
+    /// 50 fault-free sessions of 4 days (200 station-days), storms of random depth on random
+    /// instruments: no jump and no drift alert under the state estimate.
+    #[test]
+    fn two_hundred_station_days_raise_no_false_jump_or_drift() {
+        let mut false_alarms = Vec::new();
+        for seed in 100..150 {
+            let scenario = Scenario::random_case(seed);
+            let out = run_with(
+                &scenario,
+                CalibratorSettings {
+                    estimator: Estimator::State,
+                    ..CalibratorSettings::default()
+                },
+            );
+            for kind in [AlertKind::Jump, AlertKind::Drift] {
+                for a in alerts(&out, kind).into_iter().filter(|a| !a.cleared) {
+                    false_alarms.push(format!("seed {seed}: {}", a.text));
+                }
+            }
+        }
+        assert!(false_alarms.is_empty(), "{false_alarms:#?}");
+    }
+}

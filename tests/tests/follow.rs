@@ -403,3 +403,266 @@ async fn a_followed_csv_is_published_once() {
     assert_eq!(times, want, "every sample once, in order");
     let _ = session.close().await;
 }
+
+/// A process's standard error, line by line, as it writes it (echoed to the test's own).
+struct Stderr(tokio::sync::mpsc::UnboundedReceiver<String>, Vec<String>);
+
+impl Stderr {
+    fn of(process: &mut Process) -> Stderr {
+        use std::io::BufRead;
+        let stderr = process.take_stderr();
+        let (sender, lines) = tokio::sync::mpsc::unbounded_channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                eprintln!("{line}");
+                if sender.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Stderr(lines, Vec::new())
+    }
+
+    /// Waits (bounded) for a line containing `text`.
+    async fn until(&mut self, text: &str) {
+        let Stderr(lines, seen) = self;
+        if seen.iter().any(|l| l.contains(text)) {
+            return;
+        }
+        bounded(&format!("a log line with {text:?}"), async {
+            loop {
+                let line = lines.recv().await.expect("the process's stderr");
+                let found = line.contains(text);
+                seen.push(line);
+                if found {
+                    return;
+                }
+            }
+        })
+        .await;
+    }
+
+    /// The lines seen so far containing `text`.
+    fn count(&mut self, text: &str) -> usize {
+        while let Ok(line) = self.0.try_recv() {
+            self.1.push(line);
+        }
+        self.1.iter().filter(|l| l.contains(text)).count()
+    }
+}
+
+/// A follower started before its logger (a service that comes up first) on an empty
+/// directory: it says once that it waits, its status line says what for, and when the logger
+/// starts writing 3 s later every sample arrives once, in order.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_follower_on_an_empty_directory_waits_for_its_logger() {
+    let dir = tempfile::tempdir().unwrap();
+    let logger = dir.path().join("logger");
+    std::fs::create_dir(&logger).unwrap();
+    let port = free_port();
+    let session = listening(port).await;
+    let batches = probe(&session, &["geomag/LOG/variometer/*"]).await;
+    let source = format!("iaga2002:{}", logger.display());
+    let mut follower = Process::start(
+        "follower",
+        &crate::util::geomag_binary(),
+        "info,zenoh=warn,zenoh_ext=warn",
+        &[
+            "variometer",
+            "--source",
+            &source,
+            "--follow",
+            "--sensor",
+            "L1",
+            "--status-every",
+            "1s",
+            "-e",
+            &endpoint(port),
+            "--no-multicast-scouting",
+        ],
+        std::process::Stdio::piped(),
+    );
+    let mut stderr = Stderr::of(&mut follower);
+    let waiting = format!("waiting for {}/{{code}}%Y%m%d*", logger.display());
+    stderr.until(&format!("{waiting} to appear")).await;
+    // The logger comes up 3 s after its follower.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    stderr
+        .until(&format!("samples out 0, spots out 0, {waiting}"))
+        .await;
+
+    let Day {
+        header,
+        lines,
+        expected,
+    } = day("2026-07-01T00:00:00Z", 60);
+    let file = logger.join("log20260701vsec.sec");
+    append(&file, &header);
+    let received = tokio::spawn(async move {
+        let mut times = Vec::new();
+        bounded("the 60 samples the logger wrote", async {
+            while times.len() < 60 {
+                let r = batches.recv().await.unwrap();
+                let batch: VariometerBatch = codec::decode(&r.payload).unwrap();
+                times.extend(batch.samples.iter().map(|s| s.t_ns));
+            }
+        })
+        .await;
+        times
+    });
+    for (k, line) in lines.iter().enumerate() {
+        if k == 10 {
+            let (a, b) = line.split_at(20);
+            append(&file, a);
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            append(&file, b);
+        } else {
+            append(&file, line);
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let times = received.await.unwrap();
+    stderr.until("following").await;
+    follower.stop().await;
+    let want: Vec<i64> = expected.iter().map(|(t, _)| *t).collect();
+    assert_eq!(times, want, "every sample once, in order");
+    assert_eq!(
+        stderr.count(&format!("{waiting} to appear")),
+        1,
+        "the wait is logged once"
+    );
+    let _ = session.close().await;
+}
+
+/// `absolute --follow` started before anything is written: on a directory without DI readings
+/// and on a spot CSV that does not exist yet; the readings and the CSV written 3 s later are
+/// published, every spot once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn spot_followers_wait_for_their_readings_and_their_csv() {
+    use geomag_messages::AbsoluteSpot;
+    let dir = tempfile::tempdir().unwrap();
+    let readings = dir.path().join("readings");
+    std::fs::create_dir(&readings).unwrap();
+    let csv = dir.path().join("autodif.csv");
+    let port = free_port();
+    let session = listening(port).await;
+    let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
+    let follower = |what: &str, source: String| {
+        let mut process = Process::start(
+            what,
+            &crate::util::geomag_binary(),
+            "info,zenoh=warn,zenoh_ext=warn",
+            &[
+                "absolute",
+                "--source",
+                &source,
+                "--follow",
+                "-e",
+                &endpoint(port),
+                "--no-multicast-scouting",
+            ],
+            std::process::Stdio::piped(),
+        );
+        let stderr = Stderr::of(&mut process);
+        (process, stderr)
+    };
+    let (di, mut di_log) = follower("reading follower", format!("di:{}", readings.display()));
+    let (autodif, mut autodif_log) = follower("spot follower", format!("csv:{}", csv.display()));
+    di_log
+        .until(&format!(
+            "waiting for a DI reading file in {} to appear",
+            readings.display()
+        ))
+        .await;
+    autodif_log
+        .until(&format!("waiting for {} to appear", csv.display()))
+        .await;
+    // The observers and the AutoDIF start 3 s later.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let fixture = std::fs::read_to_string(format!(
+        "{}/../../shared/data/usgs/residual/BOU20190702.json",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    std::fs::write(readings.join("BOU20190702.json"), fixture).unwrap();
+    append(&csv, "time,x,y,z\n");
+    for k in 0..3 {
+        append(
+            &csv,
+            &format!("2026-07-01T00:{:02}:13Z,20170.5,590.25,44390.{k}\n", 10 * k),
+        );
+    }
+    let got = bounded("4 readings and 3 AutoDIF spots", async {
+        let mut got: Vec<(i64, String)> = Vec::new();
+        while got.len() < 7 {
+            let r = spots.recv().await.unwrap();
+            let spot: AbsoluteSpot = codec::decode(&r.payload).unwrap();
+            got.push((spot.t_ns, spot.instrument));
+        }
+        got
+    })
+    .await;
+    di_log.until("following").await;
+    autodif_log.until("following").await;
+    di.stop().await;
+    autodif.stop().await;
+    let mut unique = got.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), 7, "every spot once: {got:?}");
+    assert_eq!(got.iter().filter(|(_, i)| i == "di").count(), 4);
+    assert_eq!(got.iter().filter(|(_, i)| i == "autodif").count(), 3);
+    let _ = session.close().await;
+}
+
+/// A follower whose directory does not exist (a mistyped path) exits 1 at once, naming it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_follower_on_a_missing_directory_exits_1() {
+    let dir = tempfile::tempdir().unwrap();
+    let typo = dir.path().join("loger");
+    let cases = [
+        vec![
+            "variometer".to_string(),
+            "--source".into(),
+            format!("iaga2002:{}", typo.join("log20260701vsec.sec").display()),
+        ],
+        vec![
+            "variometer".to_string(),
+            "--source".into(),
+            format!("csv:{}", typo.join("vario.csv").display()),
+        ],
+        vec![
+            "absolute".to_string(),
+            "--source".into(),
+            format!("csv:{}", typo.join("spots.csv").display()),
+        ],
+        vec![
+            "absolute".to_string(),
+            "--source".into(),
+            format!("di:{}", typo.display()),
+        ],
+    ];
+    for mut args in cases {
+        // An endpoint no one listens on: the path is refused before the bus is tried.
+        args.extend([
+            "--follow".into(),
+            "-e".into(),
+            endpoint(free_port()),
+            "--no-multicast-scouting".into(),
+        ]);
+        let mut process = Process::start(
+            args.join(" "),
+            &crate::util::geomag_binary(),
+            "warn",
+            &args,
+            std::process::Stdio::piped(),
+        );
+        let mut stderr = Stderr::of(&mut process);
+        let status = process.wait().await;
+        assert_eq!(status.code(), Some(1), "{args:?}");
+        stderr
+            .until(&format!("{}: no such directory", typo.display()))
+            .await;
+    }
+}

@@ -7,6 +7,7 @@ use clap::{ArgAction, CommandFactory};
 use geomag::cli::{self, Cli, Command, ParseFailure};
 use geomag::flag::{Period, Span};
 use geomag::node::calibrate::{CalibrateConfig, FitFlags};
+use geomag::node::follow::Followed;
 use geomag_calibration::{CalibratorSettings, RobustRule, Window};
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -508,6 +509,13 @@ fn the_observatory_units_start_valid_commands() {
         env!("CARGO_MANIFEST_DIR"),
         "/../deploy/observatory"
     ));
+    // The site's data directories, here under a temporary root: a follower's directory must
+    // exist (a mistyped path is an error, not a wait).
+    let root = tempfile::tempdir().unwrap();
+    for data in ["data/logger/variometer", "data/logger/autodif", "data/di"] {
+        std::fs::create_dir_all(root.path().join(data)).unwrap();
+    }
+    let data = format!("{}/data/", root.path().display());
     let mut units = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
@@ -522,6 +530,7 @@ fn the_observatory_units_start_valid_commands() {
             .unwrap_or_else(|| panic!("{}: no ExecStart of geomag", path.display()));
         let words: Vec<String> = exec
             .replace("${STATION}", station)
+            .replace("/data/", &data)
             .split_whitespace()
             .map(|w| w.trim_matches('\'').to_string())
             .collect();
@@ -531,13 +540,21 @@ fn the_observatory_units_start_valid_commands() {
         match cli.command {
             Command::Variometer(flags) => {
                 let config = geomag::node::variometer::VariometerConfig::try_from(&flags);
-                // The logger's directory does not exist here: a file is followed then.
-                assert!(config.is_ok(), "{}: {:?}", path.display(), config.err());
-                assert!(flags.follow);
+                let config = config.unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                assert!(
+                    matches!(config.follow, Some((Followed::Daily(..), _, Some(_)))),
+                    "{}: the logger's directory of daily files, with a state",
+                    path.display()
+                );
             }
             Command::Absolute(flags) => {
-                assert!(flags.follow, "{}", path.display());
-                assert!(flags.state.is_some());
+                let config = geomag::node::absolute::AbsoluteConfig::try_from(&flags);
+                let config = config.unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                assert!(
+                    matches!(config.follow, Some((_, Some(_)))),
+                    "{}: followed, with a state",
+                    path.display()
+                );
             }
             Command::Calibrate(flags) => {
                 let config = CalibrateConfig::try_from(&flags).unwrap();

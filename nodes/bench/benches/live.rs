@@ -155,7 +155,7 @@ async fn run(lines: usize) -> Result<()> {
     );
     let max = follow_latency.iter().copied().fold(f64::NAN, f64::max);
     println!(
-        "append-to-publish latency, variometer --follow, {} lines {} ms apart: median {:.1} ms, p90 {:.1} ms, max {:.1} ms   beside: raw zenoh one way between the same sessions, median {:.3} ms, p90 {:.3} ms   (the follower polls every 200 ms)",
+        "append-to-publish latency, variometer --follow, {} lines {} ms apart: median {:.1} ms, p90 {:.1} ms, max {:.1} ms   beside: raw zenoh one way between the same sessions, median {:.3} ms, p90 {:.3} ms   (the follower wakes on the file's write notifications, polling every 200 ms besides)",
         data.len(),
         SPACING.as_millis(),
         median(&follow_latency),

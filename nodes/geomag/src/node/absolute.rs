@@ -43,7 +43,8 @@ pub struct AbsoluteFlags {
     #[arg(long, value_name = "NT", allow_hyphen_values = true)]
     pub pier_correction: Option<f64>,
     /// Follow: publish the spots a `csv:FILE` gains, or the readings a `di:DIR` gains, as they
-    /// are written, until stopped (a poll a second).
+    /// are written, until stopped (woken by the writes notified, and a poll a second). A CSV
+    /// not there yet, or a directory with no reading yet, is waited for.
     #[arg(long)]
     pub follow: bool,
     /// With `--follow`: keep the spots published in DIR/absolute.state, so that a restart
@@ -107,9 +108,14 @@ impl TryFrom<&AbsoluteFlags> for AbsoluteConfig {
                 None
             }
             (AbsoluteSource::Csv(path), true) => {
+                super::follow::check_parent(path)?;
                 Some((FollowedSpots::Csv(path.clone()), flags.state.clone()))
             }
-            (AbsoluteSource::Di(dir), true) if dir.is_dir() => Some((
+            (AbsoluteSource::Di(dir), true) if !dir.is_dir() => anyhow::bail!(
+                "{}: no such directory (--follow di:DIR follows a directory of DI readings)",
+                dir.display()
+            ),
+            (AbsoluteSource::Di(dir), true) => Some((
                 FollowedSpots::Di {
                     dir: dir.clone(),
                     variometer: flags.variometer.clone(),
@@ -153,6 +159,7 @@ pub async fn run(
             &config.instrument,
             state.as_deref(),
             config.retention,
+            config.status_every,
             ready,
             shutdown,
         )

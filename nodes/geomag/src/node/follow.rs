@@ -1,14 +1,18 @@
 //! `geomag variometer --follow`: a logger's growing IAGA-2002 or CSV file (or its directory of
 //! daily files) published as it is written.
 //!
-//! Every poll reads what was appended since the last one (complete lines only) and
-//! publishes it as one batch, so a line reaches the bus within a poll period. A file that
+//! Each write the file system notifies (and each poll, the safety net: network file systems
+//! send no events) wakes the follower: what was appended since it last read (complete lines
+//! only) is published as one batch, so a line reaches the bus as it is written. A file (a
+//! directory's first daily file) that does not exist yet is waited for. A file that
 //! shrinks or is replaced (another inode) is read again from its start, its samples already
 //! published skipped by time. In a directory the next UTC day's file takes over once it
 //! exists and the current one has nothing more. With `--state DIR` the last instant
 //! published is kept in `DIR/variometer.state`, and a restart resumes after it.
 
 use super::feeder::Published;
+use super::status::PublisherStatus;
+use super::wake::Wake;
 use super::{signal, Ready};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_bus::{Publishers, Retention};
@@ -23,7 +27,7 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// How often the file is looked at.
+/// How often the file is looked at beside the write notifications.
 pub const POLL: Duration = Duration::from_millis(200);
 
 /// The name of the state file in `--state DIR`.
@@ -256,11 +260,81 @@ fn identity(_: &std::fs::Metadata) -> Option<(u64, u64)> {
     None
 }
 
-/// Follows the logger's file(s) and publishes what they gain until `shutdown` completes.
+/// The file to start with in a directory's daily files (sorted by day): the file of the last
+/// day published (`resume`, `YYYY-MM-DD`) or the next one after it, else the newest; none
+/// while the directory holds no daily file.
+fn start_day(days: &[(String, PathBuf)], resume: Option<&str>) -> Option<(String, PathBuf)> {
+    match resume {
+        Some(r) => days.iter().find(|(d, _)| d.as_str() >= r).or(days.last()),
+        None => days.last(),
+    }
+    .cloned()
+}
+
+impl Followed {
+    /// The directory whose writes wake the follower: the directory followed, or the file's.
+    pub fn dir(&self) -> PathBuf {
+        match self {
+            Followed::File(path) => parent_of(path),
+            Followed::Daily(dir, _) => dir.clone(),
+        }
+    }
+
+    /// What is followed, as the log names it while it is not there (`DIR/{code}%Y%m%d*`).
+    pub fn describe(&self) -> String {
+        match self {
+            Followed::File(path) => path.display().to_string(),
+            Followed::Daily(dir, pattern) => dir.join(&pattern.0).display().to_string(),
+        }
+    }
+
+    /// The file to read first, once there is one (`last`: the last instant published).
+    fn first(&self, last: Option<i64>, format: LineFormat) -> Result<Option<Reading>> {
+        Ok(match self {
+            Followed::File(path) => path
+                .exists()
+                .then(|| Reading::new(path.clone(), None, format)),
+            Followed::Daily(dir, pattern) => {
+                let resume = last.map(|t| format_iso(t)[..10].to_string());
+                start_day(&Followed::days(dir, pattern)?, resume.as_deref())
+                    .map(|(day, path)| Reading::new(path, Some(day), format))
+            }
+        })
+    }
+}
+
+/// The directory a file is in (`.` for a bare name).
+pub(crate) fn parent_of(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Checks that the file to follow can come to exist: its directory exists (a mistyped path is
+/// an error, not a wait).
 ///
 /// # Errors
-/// The file or directory cannot be read, its header is not IAGA-2002, the state cannot be
-/// read or written, or a put fails.
+/// The directory does not exist or is not a directory.
+pub(crate) fn check_parent(path: &Path) -> Result<()> {
+    let dir = parent_of(path);
+    if !dir.is_dir() {
+        bail!(
+            "{}: no such directory (to follow {})",
+            dir.display(),
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// Follows the logger's file(s) and publishes what they gain until `shutdown` completes. A
+/// file (a directory's daily file) not there yet is waited for. The follower wakes on the
+/// directory's write notifications, and polls every [`POLL`] as well.
+///
+/// # Errors
+/// The directory cannot be read, its header is not IAGA-2002, the state cannot be read or
+/// written, or a put fails.
 #[allow(clippy::too_many_arguments)]
 pub async fn run(
     session: &zenoh::Session,
@@ -270,6 +344,7 @@ pub async fn run(
     sensor: &str,
     state: Option<&Path>,
     retention: Retention,
+    status_every: Option<Duration>,
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
@@ -280,40 +355,40 @@ pub async fn run(
         Some(dir) => read_state(dir)?,
         None => None,
     };
-    let mut reading = match &followed {
-        Followed::File(path) => Reading::new(path.clone(), None, format),
-        Followed::Daily(dir, pattern) => {
-            let days = Followed::days(dir, pattern)?;
-            // Resume in the file of the last day published, else start at the newest.
-            let resume = last.map(|t| format_iso(t)[..10].to_string());
-            let (day, path) = match &resume {
-                Some(r) => days.iter().find(|(d, _)| d >= r).or(days.last()),
-                None => days.last(),
-            }
-            .cloned()
-            .ok_or_else(|| {
-                anyhow!(
-                    "{}: no daily file named like {:?}",
-                    dir.display(),
-                    pattern.0
-                )
-            })?;
-            Reading::new(path, Some(day), format)
-        }
-    };
     let mut publishers: Publishers<VariometerBatch> =
-        Publishers::new(session, retention).with_period(super::period::logger_poll);
+        Publishers::new(session, retention).with_period(super::period::logger_write);
     let mut published = Published::default();
-    let mut interval = tokio::time::interval(POLL);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let status = PublisherStatus::start("variometer", status_every);
+    let mut wake = Wake::watch(&followed.dir(), POLL);
+    let mut reading: Option<Reading> = None;
+    // Whether the wait for the first file was logged (once).
+    let mut told = false;
     tokio::pin!(shutdown);
     signal(ready);
-    tracing::info!(file = %reading.path.display(), "following");
     loop {
         tokio::select! {
-            _ = interval.tick() => {}
+            () = wake.next() => {}
             _ = &mut shutdown => break,
         }
+        let reading = match &mut reading {
+            Some(reading) => reading,
+            None => match followed.first(last, format)? {
+                Some(first) => {
+                    status.waiting_for(None);
+                    tracing::info!(file = %first.path.display(), "following");
+                    reading.insert(first)
+                }
+                None => {
+                    if !told {
+                        told = true;
+                        let what = followed.describe();
+                        tracing::info!("waiting for {what} to appear");
+                        status.waiting_for(Some(what));
+                    }
+                    continue;
+                }
+            },
+        };
         let bytes = reading.appended()?;
         let (samples, errors) = reading
             .tail
@@ -334,6 +409,7 @@ pub async fn run(
             validate_id("station", &station)?;
             published.batches += 1;
             published.samples += fresh.len() as u64;
+            status.batch(fresh.len());
             publishers
                 .put(&VariometerBatch {
                     station,
@@ -352,12 +428,9 @@ pub async fn run(
                 .find(|(d, _)| reading.day.as_ref().is_some_and(|current| d > current));
             if let Some((day, path)) = next {
                 tracing::info!(file = %path.display(), "the next day's file");
-                reading = Reading::new(path, Some(day), format);
+                *reading = Reading::new(path, Some(day), format);
             }
         }
-    }
-    if published.batches == 0 && !reading.path.exists() {
-        bail!("{}: no such file", reading.path.display());
     }
     Ok(published)
 }
@@ -386,6 +459,32 @@ mod tests {
         );
         assert_eq!(logger.day_of("dou_2020-08-01.min"), None);
         assert!("%Y%m.sec".parse::<DailyPattern>().is_err());
+    }
+
+    #[test]
+    fn a_directory_starts_at_the_last_day_published_else_the_newest() {
+        let days: Vec<(String, PathBuf)> = ["2026-06-29", "2026-06-30", "2026-07-02"]
+            .iter()
+            .map(|d| (d.to_string(), PathBuf::from(format!("log{d}.sec"))))
+            .collect();
+        let day = |resume: Option<&str>| start_day(&days, resume).map(|(d, _)| d);
+        assert_eq!(day(None).as_deref(), Some("2026-07-02"));
+        assert_eq!(day(Some("2026-06-30")).as_deref(), Some("2026-06-30"));
+        assert_eq!(day(Some("2026-07-01")).as_deref(), Some("2026-07-02"));
+        assert_eq!(day(Some("2026-08-01")).as_deref(), Some("2026-07-02"));
+        assert_eq!(start_day(&[], None), None, "an empty directory: wait");
+        assert_eq!(start_day(&[], Some("2026-07-01")), None);
+    }
+
+    #[test]
+    fn a_file_to_follow_needs_its_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(parent_of(Path::new("vario.csv")), PathBuf::from("."));
+        check_parent(&dir.path().join("not-yet.sec")).unwrap();
+        let e = check_parent(&dir.path().join("typo/not-yet.sec"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("typo: no such directory"), "{e}");
     }
 
     #[test]

@@ -1,13 +1,18 @@
 //! `geomag absolute --follow`: a spot CSV an AutoDIF appends to, or a directory observers add
 //! DI reading files to, published as they grow.
 //!
-//! Every poll (1 s) reads the CSV's complete lines, or the reading files that are new or have
-//! changed, and publishes the spots not published yet. A reading whose pointings the
+//! Each write the file system notifies in the CSV's directory or the readings' directory (and
+//! each poll, every second, the safety net) reads the CSV's complete lines, or the reading
+//! files that are new or have changed, and publishes the spots not published yet. A CSV not
+//! there yet, or a directory without readings, is waited for. A reading whose pointings the
 //! `--variometer` record does not cover yet is tried again a minute later (the record is read
 //! again then). With `--state DIR` the instants published are kept in
 //! `DIR/absolute.state`, and a restart publishes none twice.
 
 use super::feeder::Published;
+use super::follow::parent_of;
+use super::status::PublisherStatus;
+use super::wake::Wake;
 use super::{signal, Ready};
 use crate::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
 use crate::sources;
@@ -20,7 +25,7 @@ use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
-/// How often the file or directory is looked at.
+/// How often the file or directory is looked at beside the write notifications.
 pub const POLL: Duration = Duration::from_secs(1);
 
 /// How often readings the record does not cover yet are tried again.
@@ -28,6 +33,16 @@ pub const RETRY: Duration = Duration::from_secs(60);
 
 /// The name of the state file in `--state DIR`.
 pub const STATE_FILE: &str = "absolute.state";
+
+impl FollowedSpots {
+    /// The directory whose writes wake the follower.
+    fn dir(&self) -> PathBuf {
+        match self {
+            FollowedSpots::Csv(path) => parent_of(path),
+            FollowedSpots::Di { dir, .. } => dir.clone(),
+        }
+    }
+}
 
 /// What is followed.
 #[derive(Debug, Clone)]
@@ -146,6 +161,7 @@ pub async fn run(
     instrument: &str,
     state: Option<&Path>,
     retention: Retention,
+    status_every: Option<Duration>,
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
@@ -163,23 +179,44 @@ pub async fn run(
     let mut seen: BTreeMap<PathBuf, (u64, Option<SystemTime>)> = BTreeMap::new();
     let mut waiting: BTreeSet<PathBuf> = BTreeSet::new();
     let mut retried = tokio::time::Instant::now();
-    let mut interval = tokio::time::interval(POLL);
-    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let status = PublisherStatus::start("absolute", status_every);
+    let mut wake = Wake::watch(&followed.dir(), POLL);
+    // What the follower waits for (none: it has something to read), logged once.
+    let mut absent: Option<String> = None;
+    let mut wait_for = |what: Option<String>| {
+        if what == absent {
+            return;
+        }
+        match &what {
+            Some(what) => tracing::info!("waiting for {what} to appear"),
+            None => tracing::info!("following {}", followed.dir().display()),
+        }
+        status.waiting_for(what.clone());
+        absent = what;
+    };
     tokio::pin!(shutdown);
     signal(ready);
     loop {
         tokio::select! {
-            _ = interval.tick() => {}
+            () = wake.next() => {}
             _ = &mut shutdown => break,
         }
         let spots: Vec<AbsoluteSpot> = match &followed {
-            FollowedSpots::Csv(path) => csv_spots(path, station, instrument)?,
+            FollowedSpots::Csv(path) => {
+                wait_for((!path.exists()).then(|| path.display().to_string()));
+                csv_spots(path, station, instrument)?
+            }
             FollowedSpots::Di {
                 dir,
                 variometer,
                 pier_correction_nt,
             } => {
                 let files = reading_files(dir)?;
+                wait_for(
+                    files
+                        .is_empty()
+                        .then(|| format!("a DI reading file in {}", dir.display())),
+                );
                 // Readings waiting for the record are tried again once a minute (the record
                 // is read again for them).
                 let retry = retried.elapsed() >= RETRY;
@@ -232,6 +269,7 @@ pub async fn run(
         for spot in &spots {
             publishers.put(spot).await?;
             published.spots += 1;
+            status.spot();
             done.keys.insert((spot.t_ns, spot.instrument.clone()));
         }
         if let Some(dir) = state {

@@ -21,6 +21,7 @@ pub mod replay;
 pub mod router;
 mod status;
 pub mod variometer;
+mod wake;
 
 /// Told once a node is ready: its subscriptions are declared (a source: it starts publishing).
 pub type Ready = Option<tokio::sync::oneshot::Sender<()>>;
@@ -119,15 +120,54 @@ pub(crate) mod period {
         Some(Duration::from_secs(60))
     }
 
-    /// A followed logger's batch: what a poll found, a line a second at 1 Hz (a catch-up
-    /// batch after a restart does not set the cache of the lines that follow).
-    pub fn logger_poll(_: &VariometerBatch) -> Option<Duration> {
-        Some(SECOND)
+    /// A followed logger's batch: what one write added, a line (a logger writes each sample
+    /// as it is measured): its samples' step, 1 s for a batch of one (a 1-s record). A
+    /// catch-up batch after a restart, the first of its key, counts as one line too, so that
+    /// it does not set the cache of the lines that follow.
+    pub fn logger_write(batch: &VariometerBatch) -> Option<Duration> {
+        Some(batch.span_ns().map_or(SECOND, |ns| {
+            Duration::from_nanos((ns / batch.samples.len() as i64) as u64)
+        }))
     }
 
     /// A spot, or an output made per spot.
     pub fn per_spot<M>(_: &M) -> Option<Duration> {
         Some(SPOT)
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+        use geomag_messages::VariometerSample;
+
+        fn batch(times_s: &[i64]) -> VariometerBatch {
+            VariometerBatch {
+                station: "LOG".into(),
+                sensor: "L1".into(),
+                samples: times_s
+                    .iter()
+                    .map(|t| VariometerSample {
+                        t_ns: t * 1_000_000_000,
+                        uvw: [0.0; 3],
+                        f: f64::NAN,
+                        temperature_c: f64::NAN,
+                    })
+                    .collect(),
+            }
+        }
+
+        #[test]
+        fn a_followed_loggers_batch_counts_as_one_line() {
+            let s = Duration::from_secs;
+            assert_eq!(
+                logger_write(&batch(&[10])),
+                Some(s(1)),
+                "a line of 1-s data"
+            );
+            let catch_up: Vec<i64> = (0..3600).collect();
+            assert_eq!(logger_write(&batch(&catch_up)), Some(s(1)));
+            assert_eq!(logger_write(&batch(&[0, 60, 120])), Some(s(60)), "minutes");
+        }
     }
 }
 

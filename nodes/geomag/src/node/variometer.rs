@@ -35,7 +35,8 @@ pub struct VariometerFlags {
     pub batch: usize,
     /// Follow a logger: publish what an `iaga2002:FILE` or `csv:FILE` (or a directory of daily
     /// files, `iaga2002:DIR`, `csv:DIR`) gains as it is written, until stopped; a batch per
-    /// poll (200 ms).
+    /// write notified (and a poll every 200 ms). A file not there yet is waited for; its
+    /// directory must exist.
     #[arg(long)]
     pub follow: bool,
     /// With `--follow` on a directory: the daily file names, `%Y %m %d` and `{code}` fields,
@@ -100,6 +101,7 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
                     if flags.pattern.is_some() {
                         bail!("--pattern names the daily files of a directory: give a directory");
                     }
+                    follow::check_parent(path)?;
                     Followed::File(path.clone())
                 };
                 Some((followed, format, flags.state.clone()))
@@ -140,6 +142,7 @@ pub async fn run(
             &config.sensor,
             state.as_deref(),
             config.retention,
+            config.status_every,
             ready,
             shutdown,
         )

@@ -238,3 +238,127 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
         assert_eq!(times, &samples, "{}: no sample missing", s.station);
     }
 }
+
+/// `geomag status` behind one router with a primary and a standby serving a station, in peer
+/// mode (`-e ROUTER`, README's own example) and in client mode, ten times each: both nodes
+/// listed every time, each with its answer.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn status_lists_the_primary_and_the_standby_every_time_in_peer_and_client_mode() {
+    let port = free_port();
+    let router = Process::geomag("router", LOG, &["router", "-l", &endpoint(port)]);
+    wait_listening(port).await;
+    let e = endpoint(port);
+    let node = |id: &str, standby: bool| {
+        let mut args = vec![
+            "calibrate",
+            "--node-id",
+            id,
+            "--variometer-silent-after",
+            "off",
+            "--status-every",
+            "off",
+            "-e",
+            &e,
+            "--no-multicast-scouting",
+        ];
+        if standby {
+            args.push("--standby");
+        }
+        Process::geomag(format!("calibrate {id}"), LOG, &args)
+    };
+    let primary = node("primary-a", false);
+    let standby = node("standby-b", true);
+    let session = router_client(port).await;
+    until_subscribed(&session, &["geomag/*/variometer/*"]).await;
+    // A station's first input makes the primary claim it and the standby stand by for it.
+    let mut scenario = Scenario::paper_case(81);
+    scenario.sample_interval_ns = 10 * NANOS_PER_SECOND;
+    scenario.duration_ns = NANOS_PER_DAY / 4;
+    feeder::publish(
+        &session,
+        Retention::default(),
+        scenario.records(60),
+        Pace::Max,
+        Some(Duration::from_secs(10)),
+        std::future::pending(),
+    )
+    .await
+    .unwrap();
+    let station = scenario.station.clone();
+    let tokens = [
+        format!("geomag/{station}/@calibrate/primary-a"),
+        format!("geomag/{station}/@standby/standby-b"),
+    ];
+    bounded(
+        "the primary's and the standby's tokens at the router",
+        async {
+            loop {
+                let mut seen = Vec::new();
+                // `*` matches no `@` chunk: one query per token chunk.
+                for key in ["geomag/*/@calibrate/*", "geomag/*/@standby/*"] {
+                    let replies = session.liveliness().get(key).await.unwrap();
+                    while let Ok(reply) = replies.recv_async().await {
+                        if let Ok(sample) = reply.result() {
+                            seen.push(sample.key_expr().as_str().to_string());
+                        }
+                    }
+                }
+                if tokens.iter().all(|t| seen.contains(t)) {
+                    return;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        },
+    )
+    .await;
+
+    for mode in ["peer", "client"] {
+        for run in 0..10 {
+            // Peer mode is zenoh's default: README's `geomag status -e ROUTER`.
+            let mut args = vec!["status".to_string()];
+            if mode == "client" {
+                args.extend(["-m".to_string(), "client".to_string()]);
+            }
+            args.extend([
+                "-e".to_string(),
+                e.clone(),
+                "--no-multicast-scouting".into(),
+            ]);
+            let output = bounded(
+                "geomag status",
+                tokio::task::spawn_blocking(move || {
+                    std::process::Command::new(crate::util::geomag_binary())
+                        .args(&args)
+                        .env("RUST_LOG", "warn")
+                        .output()
+                        .unwrap()
+                }),
+            )
+            .await
+            .unwrap();
+            let table = String::from_utf8(output.stdout).unwrap();
+            assert!(output.status.success(), "{mode} run {run}: exit 0\n{table}");
+            for (node, role) in [("primary-a", "primary"), ("standby-b", "standby")] {
+                let row = table
+                    .lines()
+                    .find(|l| {
+                        let words: Vec<&str> = l.split_whitespace().collect();
+                        words.len() >= 3
+                            && words[0] == station
+                            && words[1] == node
+                            && words[2] == role
+                    })
+                    .unwrap_or_else(|| {
+                        panic!("{mode} run {run}: {node} as {role} of {station}:\n{table}")
+                    });
+                assert!(
+                    !row.contains("(no answer)"),
+                    "{mode} run {run}: {node} answered:\n{table}"
+                );
+            }
+        }
+    }
+    primary.stop().await;
+    standby.stop().await;
+    router.stop().await;
+}

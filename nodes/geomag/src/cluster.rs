@@ -1,6 +1,9 @@
 //! `geomag status`: the live calibration nodes of a deployment, the stations each serves,
 //! primary or standby, and each station's last matrix `seq` and corrected time, from their
 //! liveliness tokens and the status queryable each node answers.
+//!
+//! [`Survey`] is the pure part: what the rounds of queries have found, when they may stop, and
+//! the rows; [`rows`] runs the rounds on a session.
 
 use crate::node::calibrate::claims::{parse_token, Role};
 use crate::node::calibrate::partition::{NodeStatus, StationStatus};
@@ -36,34 +39,173 @@ pub struct Row {
     pub status: Option<StationStatus>,
 }
 
+/// What `geomag status` has learnt so far: the tokens seen and the nodes' answers.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Survey {
+    /// (station, node) → role, from the liveliness tokens.
+    pub tokens: BTreeMap<(String, String), Role>,
+    /// Node id → its answer.
+    pub answers: BTreeMap<String, NodeStatus>,
+    /// The zenoh ids of the peers and routers the session is linked to (in peer mode, links to
+    /// the peers gossip names come up after the first).
+    pub links: std::collections::BTreeSet<String>,
+}
+
+impl Survey {
+    /// Notes a liveliness token's key (other keys are ignored).
+    pub fn token(&mut self, key: &str) {
+        if let Some((station, role, node)) = parse_token(key) {
+            self.tokens.insert((station, node), role);
+        }
+    }
+
+    /// The nodes that hold a token and have not answered.
+    pub fn unanswered(&self) -> Vec<String> {
+        let mut nodes: Vec<String> = self
+            .tokens
+            .keys()
+            .map(|(_, node)| node.clone())
+            .filter(|node| !self.answers.contains_key(node))
+            .collect();
+        nodes.dedup();
+        nodes
+    }
+
+    /// Whether another round can stop here: every node seen (by token or answer) answered,
+    /// and the round before saw the same nodes over the same links (`previous`).
+    pub fn settled(&self, previous: &Survey) -> bool {
+        self.unanswered().is_empty() && self == previous
+    }
+
+    /// The rows, ordered by station then node: one per token, and one per station a node
+    /// answered for whose token was not seen (its role from the answer).
+    pub fn rows(&self) -> Vec<Row> {
+        let mut rows: BTreeMap<(String, String), Row> = BTreeMap::new();
+        for ((station, node), role) in &self.tokens {
+            let status = self
+                .answers
+                .get(node)
+                .and_then(|a| a.stations.get(station))
+                .cloned();
+            rows.insert(
+                (station.clone(), node.clone()),
+                Row {
+                    node: node.clone(),
+                    station: station.clone(),
+                    role: *role,
+                    status,
+                },
+            );
+        }
+        for (node, answer) in &self.answers {
+            for (station, status) in &answer.stations {
+                let role = match status.role.as_str() {
+                    "primary" => Role::Primary,
+                    "standby" => Role::Standby,
+                    _ => continue,
+                };
+                rows.entry((station.clone(), node.clone()))
+                    .or_insert_with(|| Row {
+                        node: node.clone(),
+                        station: station.clone(),
+                        role,
+                        status: Some(status.clone()),
+                    });
+            }
+        }
+        rows.into_values().collect()
+    }
+}
+
+/// The token keys `geomag status` looks for.
+const TOKENS: [&str; 2] = ["geomag/*/@calibrate/*", "geomag/*/@standby/*"];
+
+/// How long a round waits for its replies, at most: a round ends when its queries' replies are
+/// complete, which is at once on a loopback link.
+const ROUND: Duration = Duration::from_millis(500);
+
+/// The pause between two rounds: time for the links and declarations a round may have missed.
+const BETWEEN_ROUNDS: Duration = Duration::from_millis(100);
+
 /// The rows of the deployment, ordered by station then node.
+///
+/// The tokens come from a liveliness subscription (the tokens the session is told of as its
+/// links come up, and later ones) and from liveliness queries; the answers from the status
+/// queryables. Rounds of queries go on until a round finds what the one before found with
+/// every node answered, or `timeout` has passed: a node that still has not answered is listed
+/// `(no answer)`, never left out.
 ///
 /// # Errors
 /// A query could not be sent.
 pub async fn rows(session: &zenoh::Session, timeout: Duration) -> Result<Vec<Row>> {
-    let mut tokens: BTreeMap<(String, String), Role> = BTreeMap::new();
-    for chunk in ["@calibrate", "@standby"] {
-        let key = format!("geomag/*/{chunk}/*");
+    let deadline = tokio::time::Instant::now() + timeout;
+    let (sender, mut pushed) = tokio::sync::mpsc::unbounded_channel::<String>();
+    let mut subscribers = Vec::new();
+    for key in TOKENS {
+        let sender = sender.clone();
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber(key)
+            .history(true)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Put {
+                    let _ = sender.send(sample.key_expr().as_str().to_string());
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("liveliness subscriber {key}: {e}"))?;
+        subscribers.push(subscriber);
+    }
+    let mut survey = Survey::default();
+    let mut previous: Option<Survey> = None;
+    loop {
+        let now = tokio::time::Instant::now();
+        let wait = deadline.saturating_duration_since(now).min(ROUND);
+        if wait.is_zero() {
+            break;
+        }
+        round(session, &mut survey, wait).await?;
+        while let Ok(key) = pushed.try_recv() {
+            survey.token(&key);
+        }
+        let info = session.info();
+        survey.links = info.peers_zid().await.map(|z| z.to_string()).collect();
+        survey
+            .links
+            .extend(info.routers_zid().await.map(|z| z.to_string()));
+        if previous.as_ref().is_some_and(|p| survey.settled(p)) {
+            break;
+        }
+        previous = Some(survey.clone());
+        tokio::time::sleep(BETWEEN_ROUNDS.min(deadline.saturating_duration_since(now))).await;
+    }
+    drop(subscribers);
+    for node in survey.unanswered() {
+        tracing::warn!(node, "no answer to the status query within {timeout:?}");
+    }
+    Ok(survey.rows())
+}
+
+/// One round: the liveliness queries and the status query, their replies into `survey`.
+async fn round(session: &zenoh::Session, survey: &mut Survey, wait: Duration) -> Result<()> {
+    for key in TOKENS {
         let replies = session
             .liveliness()
-            .get(key.clone())
-            .timeout(timeout)
+            .get(key)
+            .timeout(wait)
             .await
             .map_err(|e| anyhow!("liveliness query {key}: {e}"))?;
         while let Ok(reply) = replies.recv_async().await {
-            if let Some((station, role, node)) = reply
-                .result()
-                .ok()
-                .and_then(|s| parse_token(s.key_expr().as_str()))
-            {
-                tokens.insert((station, node), role);
+            if let Ok(sample) = reply.result() {
+                survey.token(sample.key_expr().as_str());
             }
         }
     }
-    let mut answers: BTreeMap<String, NodeStatus> = BTreeMap::new();
     let replies = session
         .get("geomag/@status/calibrate/*")
-        .timeout(timeout)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .target(zenoh::query::QueryTarget::All)
+        .timeout(wait)
         .await
         .map_err(|e| anyhow!("status query: {e}"))?;
     while let Ok(reply) = replies.recv_async().await {
@@ -71,28 +213,14 @@ pub async fn rows(session: &zenoh::Session, timeout: Duration) -> Result<Vec<Row
         let text = sample.payload().try_to_string().unwrap_or_default();
         match serde_json::from_str::<NodeStatus>(&text) {
             Ok(status) => {
-                answers.insert(status.node.clone(), status);
+                survey.answers.insert(status.node.clone(), status);
             }
             Err(e) => {
                 tracing::warn!(key = %sample.key_expr(), "a status reply not understood: {e}")
             }
         }
     }
-    Ok(tokens
-        .into_iter()
-        .map(|((station, node), role)| {
-            let status = answers
-                .get(&node)
-                .and_then(|a| a.stations.get(&station))
-                .cloned();
-            Row {
-                node,
-                station,
-                role,
-                status,
-            }
-        })
-        .collect())
+    Ok(())
 }
 
 /// The table `geomag status` prints.
@@ -133,6 +261,69 @@ pub fn render(rows: &[Row]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn answer(node: &str, station: &str, role: &str) -> NodeStatus {
+        NodeStatus {
+            node: node.into(),
+            standby: role == "standby",
+            stations: [(
+                station.to_string(),
+                StationStatus {
+                    role: role.into(),
+                    ..StationStatus::default()
+                },
+            )]
+            .into(),
+        }
+    }
+
+    #[test]
+    fn a_survey_settles_once_every_node_answered_twice_alike() {
+        let mut first = Survey::default();
+        first.token("geomag/DOU/@calibrate/a");
+        first.token("geomag/DOU/@standby/b");
+        first.token("geomag/DOU/variometer/L1");
+        assert_eq!(first.tokens.len(), 2, "tokens only");
+        assert_eq!(first.unanswered(), ["a", "b"]);
+        let rows = first.rows();
+        assert_eq!(rows.len(), 2, "a node that did not answer is listed");
+        assert!(rows.iter().all(|r| r.status.is_none()));
+
+        let mut second = first.clone();
+        second
+            .answers
+            .insert("a".into(), answer("a", "DOU", "primary"));
+        assert!(!second.settled(&first), "b has not answered");
+        second
+            .answers
+            .insert("b".into(), answer("b", "DOU", "standby"));
+        assert!(!second.settled(&first), "the round before saw less");
+        let third = second.clone();
+        assert!(third.settled(&second));
+        assert!(
+            Survey::default().settled(&Survey::default()),
+            "nobody, twice"
+        );
+        let mut linked = third.clone();
+        linked.links.insert("c0ffee".into());
+        assert!(!linked.settled(&third), "a new link: its tokens may follow");
+    }
+
+    #[test]
+    fn a_node_that_answered_is_listed_without_its_token() {
+        let mut survey = Survey::default();
+        survey.token("geomag/DOU/@calibrate/a");
+        survey
+            .answers
+            .insert("a".into(), answer("a", "DOU", "primary"));
+        survey
+            .answers
+            .insert("b".into(), answer("b", "DOU", "standby"));
+        let rows = survey.rows();
+        assert_eq!(rows.len(), 2);
+        assert_eq!((rows[1].node.as_str(), rows[1].role), ("b", Role::Standby));
+        assert!(rows.iter().all(|r| r.status.is_some()));
+    }
 
     #[test]
     fn the_table_names_each_station_node_and_role() {

@@ -1,6 +1,6 @@
 """Reads an ImagCDF file with the reference Python reader (cdflib) and prints its contents as
-JSON for the Rust tests: global attributes, times (ISO 8601 from TT2000), each variable's values
-and attributes. Exit status 1 when cdflib cannot read the file."""
+JSON for the Rust tests: global attributes, the vector's times (ISO 8601 from TT2000) and those
+of every time variable, each data variable's values and attributes. Exit status 1 when cdflib cannot read the file."""
 
 import json
 import sys
@@ -20,7 +20,7 @@ def plain(value):
 def main(path):
     cdf = cdflib.CDF(path)
     info = cdf.cdf_info()
-    out = {"globals": {}, "variables": {}, "attributes": {}, "times": []}
+    out = {"globals": {}, "variables": {}, "attributes": {}, "times": [], "time_variables": {}}
     for name, entries in cdf.globalattsget().items():
         values = []
         for entry in entries:
@@ -31,8 +31,11 @@ def main(path):
         out["globals"][name] = values
     for name in info.zVariables:
         data = cdf.varget(name)
-        if name == "DataTimes":
-            out["times"] = [str(t) for t in cdflib.cdfepoch.encode_tt2000(data)]
+        if name.endswith("Times"):
+            times = [str(t) for t in cdflib.cdfepoch.encode_tt2000(data)]
+            out["time_variables"][name] = times
+            if name in ("DataTimes", "GeomagneticVectorTimes"):
+                out["times"] = times
         else:
             out["variables"][name] = plain(data)
             out["attributes"][name] = {k: plain(v) for k, v in cdf.varattsget(name).items()}

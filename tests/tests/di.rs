@@ -1,7 +1,7 @@
 //! DI-flux readings from the command line: `geomag di` on USGS and MagPy files, bad readings,
 //! `run` on reading files, `demo --absolutes di`.
 
-use crate::util::{geomag_binary, until_subscribed};
+use crate::util::until_subscribed;
 
 /// The calibration node's input keys, as it subscribes to them.
 const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
@@ -12,7 +12,7 @@ use geomag_formats::csv::write_variometer;
 use geomag_formats::di::write_usgs;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn shared(path: &str) -> PathBuf {
     PathBuf::from(format!(
@@ -33,7 +33,7 @@ fn first_west_down(reading: &geomag_calibration::di::Reading) -> i64 {
 }
 
 fn geomag(args: &[&std::ffi::OsStr]) -> Output {
-    Command::new(geomag_binary()).args(args).output().unwrap()
+    crate::util::geomag_command().args(args).output().unwrap()
 }
 
 fn di(files: &[&Path], extra: &[&str], out: &Path) -> Output {

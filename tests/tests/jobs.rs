@@ -1,7 +1,7 @@
 //! The jobs: `run`, `correct` and `demo` on simulated and real files; bad input.
 
+use crate::util::corrected_files;
 use crate::util::flags;
-use crate::util::{corrected_files, geomag_binary};
 use geomag::jobs::{self, CorrectFlags, DemoFlags, RunFlags};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::AdoptionModel;
@@ -10,7 +10,6 @@ use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
 use geomag_messages::time::NANOS_PER_DAY;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn shared(path: &str) -> PathBuf {
     PathBuf::from(format!(
@@ -369,6 +368,7 @@ async fn demo_writes_its_outputs_and_the_corrected_field_matches_the_reference()
         days: 4,
         record: None,
         absolutes: "autodif".to_string(),
+        publication_date: Some("2020-01-01".to_string()),
     })
     .await
     .unwrap();
@@ -417,9 +417,10 @@ fn assert_corrected_by_formula(input: &Path, corrected: &iaga2002::IagaFile, cal
     let o = |i: usize| json["offset"][i].as_f64().unwrap();
     let source = iaga2002::IagaFile::parse(&std::fs::read_to_string(input).unwrap()).unwrap();
     let letters: String = source.elements[..3].concat();
-    assert_eq!(source.times_ns, corrected.times_ns, "{}", input.display());
+    // The corrected day file has every second of the day; the source's rows are among them.
+    let written_rows = crate::util::rows_at(corrected, &source.times_ns);
     let mut checked = 0;
-    for (row, written) in source.values.iter().zip(&corrected.values) {
+    for (row, written) in source.values.iter().zip(&written_rows) {
         let uvw = match letters.as_str() {
             // HENUL: unknown letters are kept in file order (the NUL column is missing).
             "HEZ" | "XYZ" | "HENUL" => [row[0], row[1], row[2]],
@@ -484,11 +485,17 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
             // H and E only: a missing input component gives missing outputs.
             assert!(text.lines().last().unwrap().contains("99999.00"), "{name}");
         } else {
-            let complete = parsed.values.iter().filter(|v| v[0].is_finite()).count();
+            // Of the source's own rows (the day file has the whole day around them).
+            let source = geomag_formats::iaga2002::IagaFile::parse(
+                &std::fs::read_to_string(shared(name)).unwrap(),
+            )
+            .unwrap();
+            let rows = crate::util::rows_at(&parsed, &source.times_ns);
+            let complete = rows.iter().filter(|v| v[0].is_finite()).count();
             assert!(
-                complete * 100 >= parsed.values.len() * 99,
+                complete * 100 >= rows.len() * 99,
                 "{name}: {complete} of {} rows corrected",
-                parsed.values.len()
+                rows.len()
             );
         }
     }
@@ -546,7 +553,7 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
 
 /// Runs the binary and expects a clean failure naming `needle`, leaving no outputs behind.
 fn fails_cleanly(args: &[&str], out: &Path, needle: &str) {
-    let output = Command::new(geomag_binary()).args(args).output().unwrap();
+    let output = crate::util::geomag_command().args(args).output().unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success(), "{args:?} succeeded");
     assert_eq!(output.status.code(), Some(1), "{args:?}: {stderr}");

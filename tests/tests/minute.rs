@@ -1,12 +1,11 @@
 //! One-minute values: `geomag minute` on real 1-s days, against the manual's filter table read
 //! here on its own; `corrected-minute/` of `correct` against `geomag minute` on `corrected/`.
 
-use crate::util::geomag_binary;
 use geomag::jobs::{self, CorrectFlags};
 use geomag_formats::iaga2002::IagaFile;
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn shared(path: &str) -> PathBuf {
     PathBuf::from(format!(
@@ -33,7 +32,7 @@ fn table() -> Vec<(i64, f64)> {
 }
 
 fn geomag(args: &[&std::ffi::OsStr]) -> Output {
-    Command::new(geomag_binary()).args(args).output().unwrap()
+    crate::util::geomag_command().args(args).output().unwrap()
 }
 
 fn minute_files(inputs: &[&Path], out: &Path) -> Vec<IagaFile> {

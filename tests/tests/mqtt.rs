@@ -4,8 +4,8 @@
 //! below, across a broker stop mid-session; a wrong password is refused, exit 1.
 
 use crate::util::{
-    bounded, endpoint, free_port, geomag_binary, probe, router_client, until_subscribed,
-    wait_listening, Authority, Process,
+    bounded, endpoint, free_port, probe, router_client, until_subscribed, wait_listening,
+    Authority, Process,
 };
 use geomag_messages::{codec, CorrectedBatch};
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS, TlsConfiguration, Transport};
@@ -454,7 +454,7 @@ async fn a_wrong_password_is_refused_with_exit_1() {
     let mut broker = Broker::new();
     broker.start().await;
     let password = password_file(work.path(), "not-the-password");
-    let mut command = std::process::Command::new(geomag_binary());
+    let mut command = crate::util::geomag_command();
     command
         .args([
             "mqtt",

@@ -1,8 +1,6 @@
 //! `geomag plot` on the committed session and on an output directory; `demo` writes its plots.
 
-use crate::util::geomag_binary;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
@@ -15,7 +13,7 @@ fn shared(path: &str) -> PathBuf {
 }
 
 fn geomag(args: &[&std::ffi::OsStr]) -> std::process::Output {
-    let output = Command::new(geomag_binary()).args(args).output().unwrap();
+    let output = crate::util::geomag_command().args(args).output().unwrap();
     assert!(
         output.status.success(),
         "{args:?}: {}",
@@ -238,7 +236,7 @@ fn plot_refuses_bad_input_clearly_and_writes_nothing() {
     ];
     for (input, needle) in cases {
         let out = dir.path().join("out");
-        let output = Command::new(geomag_binary())
+        let output = crate::util::geomag_command()
             .args([
                 "plot".as_ref(),
                 input.as_os_str(),

@@ -153,14 +153,9 @@ async fn the_router_carries_samples_between_clients() {
 /// Runs the binary under test to its end (off the async workers); its output.
 async fn output_of(args: &[&str]) -> std::process::Output {
     let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
-    tokio::task::spawn_blocking(move || {
-        std::process::Command::new(crate::util::geomag_binary())
-            .args(args)
-            .output()
-            .unwrap()
-    })
-    .await
-    .unwrap()
+    tokio::task::spawn_blocking(move || crate::util::geomag_command().args(args).output().unwrap())
+        .await
+        .unwrap()
 }
 
 /// A node pointed at an endpoint that never answers gives up within its `--connect-timeout`

@@ -471,12 +471,12 @@ fn leap_seconds_are_read_dropped_and_no_next_day_file_is_written() {
             last.starts_with(&format!("{date} 23:59:59.000 {doy:03}")),
             "{last}"
         );
-        // Read back: the file the program wrote reads as the same three samples.
+        // Read back: the file the program wrote is the whole day, the three samples in it.
         let back = IagaFile::parse(&written).unwrap();
-        assert_eq!(
-            back.times_ns,
-            series.samples.iter().map(|s| s.t_ns).collect::<Vec<_>>()
-        );
+        let times: Vec<i64> = series.samples.iter().map(|s| s.t_ns).collect();
+        assert_eq!(back.times_ns.len(), 86_400);
+        let rows = crate::util::rows_at(&back, &times);
+        assert!(rows.iter().all(|r| r[0].is_finite()));
     }
     // `:60` elsewhere is an error naming the line.
     let bad = leap_second_day("2016-12-30", 365);
@@ -521,10 +521,17 @@ fn the_fourth_element_is_read_by_its_letter() {
             Some("HDZF"),
             "{letter}"
         );
-        let row = written.lines().last().unwrap();
+        // The source's last sample, inside the whole day the corrected file has.
+        let last = *source.times_ns.last().unwrap();
+        let k = corrected.times_ns.binary_search(&last).unwrap();
+        let row = written
+            .lines()
+            .filter(|l| l.starts_with("2020"))
+            .nth(k)
+            .unwrap();
         if f_kept {
             let f = source.values.last().unwrap()[3];
-            assert_eq!(corrected.values.last().unwrap()[3], f, "{letter}: S is F");
+            assert_eq!(corrected.values[k][3], f, "{letter}: S is F");
         } else {
             assert!(
                 row.ends_with("88888.00"),

@@ -202,7 +202,7 @@ fn assert_minutes_filter_the_corrected_stream(published: &[Received]) {
     )
     .unwrap();
     let out = dir.path().join("minute");
-    let status = std::process::Command::new(crate::util::geomag_binary())
+    let status = crate::util::geomag_command()
         .args([
             "minute".as_ref(),
             day.as_os_str(),
@@ -344,7 +344,7 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
         .collect();
 
     let json_path = dir.path().join("session-json.mcap");
-    export(&recording_path(), Format::JsonMcap, &json_path).unwrap();
+    export(&recording_path(), Format::JsonMcap, &json_path, &PUBLISH).unwrap();
     let bytes = std::fs::read(&json_path).unwrap();
     let summary = mcap_summary_channels(&bytes);
     assert_eq!(summary.len(), 6);
@@ -352,7 +352,13 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
         .iter()
         .all(|(encoding, schema_encoding)| encoding == "json" && schema_encoding == "jsonschema"));
 
-    let csv = export(&recording_path(), Format::Csv, &dir.path().join("csv")).unwrap();
+    let csv = export(
+        &recording_path(),
+        Format::Csv,
+        &dir.path().join("csv"),
+        &PUBLISH,
+    )
+    .unwrap();
     let variometer_csv = csv
         .iter()
         .find(|p| p.to_string_lossy().contains("variometer"))
@@ -371,6 +377,7 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
         &recording_path(),
         Format::Iaga2002,
         &dir.path().join("iaga"),
+        &PUBLISH,
     )
     .unwrap();
     let variometer_file = iaga
@@ -391,6 +398,12 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
         );
     }
 }
+
+/// The publication date of the exported files: 2020-01-01, whole days.
+const PUBLISH: geomag::outputs::imagcdf::CdfOptions = geomag::outputs::imagcdf::CdfOptions {
+    publication_date_ns: 1_577_836_800_000_000_000,
+    partial_days: false,
+};
 
 /// (message encoding, schema encoding) of every channel, read with the mcap crate.
 fn mcap_summary_channels(bytes: &[u8]) -> Vec<(String, String)> {

@@ -1,7 +1,6 @@
 //! `--settings FILE.toml`: the committed example loads, flags override it, bad files are refused
 //! with their line.
 
-use crate::util::geomag_binary;
 use clap::parser::ValueSource;
 use clap::{ArgAction, CommandFactory};
 use geomag::cli::{self, Cli, Command, ParseFailure};
@@ -151,7 +150,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
     for (text, needle) in cases {
         let path = dir.path().join("site.toml");
         std::fs::write(&path, text).unwrap();
-        let output = std::process::Command::new(geomag_binary())
+        let output = crate::util::geomag_command()
             .args(["calibrate", "--settings"])
             .arg(&path)
             .output()
@@ -320,7 +319,7 @@ fn bus_flags_belong_to_the_commands_that_open_a_bus() {
             );
         }
     }
-    let output = std::process::Command::new(geomag_binary())
+    let output = crate::util::geomag_command()
         .args(["export", "--help"])
         .output()
         .unwrap();

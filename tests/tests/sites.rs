@@ -590,7 +590,7 @@ const CORRECTED: &str = "geomag/SIM/corrected/LEMI025";
 
 /// `geomag status` at site B: its table.
 fn status_at(port_b: u16) -> String {
-    let output = std::process::Command::new(crate::util::geomag_binary())
+    let output = crate::util::geomag_command()
         .args(at_site(port_b, &["status"]))
         .env("RUST_LOG", "warn")
         .output()

@@ -23,11 +23,19 @@ pub const TIMEOUT: Duration = Duration::from_secs(120);
 const NODE_TIMEOUT: Duration = Duration::from_secs(300);
 
 /// A command's flags parsed from `args`, as they follow the command's name on a command line
-/// (the declared defaults for the rest).
+/// (the declared defaults for the rest; a command that writes files gets the tests'
+/// publication date, [`SOURCE_DATE_EPOCH`]'s day, unless `args` give one).
 pub fn flags<T: clap::Args + clap::FromArgMatches>(
     args: impl IntoIterator<Item = impl Into<std::ffi::OsString> + Clone>,
 ) -> T {
     let command = T::augment_args(clap::Command::new("test").no_binary_name(true));
+    let mut args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    let dated = command
+        .get_arguments()
+        .any(|a| a.get_id() == "publication_date");
+    if dated && !args.iter().any(|a| a == "--publication-date") {
+        args.extend(["--publication-date".into(), "2020-01-01".into()]);
+    }
     let matches = command
         .try_get_matches_from(args)
         .unwrap_or_else(|e| panic!("{e}"));
@@ -78,6 +86,17 @@ pub async fn bounded<F: std::future::Future>(what: &str, f: F) -> F::Output {
 /// The `geomag` command under test: its main.rs built by cargo as a binary of this package.
 pub fn geomag_binary() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_geomag-under-test"))
+}
+
+/// The publication date the tests write (`SOURCE_DATE_EPOCH`, 2020-01-01): files written on
+/// different days are the same bytes.
+pub const SOURCE_DATE_EPOCH: &str = "1577836800";
+
+/// A command of the binary under test, with [`SOURCE_DATE_EPOCH`] set.
+pub fn geomag_command() -> std::process::Command {
+    let mut command = std::process::Command::new(geomag_binary());
+    command.env("SOURCE_DATE_EPOCH", SOURCE_DATE_EPOCH);
+    command
 }
 
 /// A child process of a test, killed and reaped when dropped: a failed assertion leaves no
@@ -399,4 +418,28 @@ pub async fn until_subscribed(session: &zenoh::Session, keys: &[&str]) {
         }
     })
     .await;
+}
+
+/// The rows of an IAGA-2002 day file at `times`: a day file has every sample of its UTC day,
+/// and its rows at other times than the record's are all 99999.00.
+pub fn rows_at(file: &geomag_formats::iaga2002::IagaFile, times: &[i64]) -> Vec<[f64; 4]> {
+    let wanted: std::collections::HashSet<i64> = times.iter().copied().collect();
+    for (t, row) in file.times_ns.iter().zip(&file.values) {
+        if !wanted.contains(t) {
+            assert!(
+                row.iter().all(|v| v.is_nan()),
+                "{t}: a time the record does not have, written {row:?}"
+            );
+        }
+    }
+    times
+        .iter()
+        .map(|t| {
+            let k = file
+                .times_ns
+                .binary_search(t)
+                .unwrap_or_else(|_| panic!("{t}: not in the day file"));
+            file.values[k]
+        })
+        .collect()
 }

@@ -527,6 +527,28 @@ pub struct IagaHeader {
     pub elements: [String; 4],
 }
 
+impl IagaHeader {
+    /// The same header with `Publication Date YYYY-MM-DD` (the optional 13th header line of
+    /// the manual, after `Data Type`), replacing one already there.
+    pub fn with_publication_date(&self, t_ns: i64) -> IagaHeader {
+        let c = Civil::from_nanos(t_ns);
+        let date = format!("{:04}-{:02}-{:02}", c.year, c.month, c.day);
+        let mut header = self.clone();
+        header
+            .fields
+            .retain(|(k, _)| !k.eq_ignore_ascii_case("Publication Date"));
+        let at = header
+            .fields
+            .iter()
+            .position(|(k, _)| k.eq_ignore_ascii_case("Data Type"))
+            .map_or(header.fields.len(), |k| k + 1);
+        header
+            .fields
+            .insert(at, ("Publication Date".to_string(), date));
+        header
+    }
+}
+
 /// Writes one header line: label from column 2, value from column 25, `|` in column 70.
 fn header_line(out: &mut String, label: &str, value: &str) {
     let _ = write!(out, " {label:<22} {value:<45.45}|");
@@ -736,6 +758,64 @@ pub fn utc_days(times_ns: &[i64]) -> Vec<(i64, std::ops::Range<usize>)> {
     days
 }
 
+/// One UTC day of a record as a regular time series: the grid's times and, for each, the
+/// index of the record's sample on it (`None`: missing, written 99999.00 or ImagCDF's fill).
+///
+/// The grid steps by `interval_ns` over the whole UTC day from 00:00:00, or with `partial`
+/// over the span the day's samples cover only. A sample off the grid goes to the nearest grid
+/// time within half a step; an interval that does not divide the day keeps the samples as
+/// they are.
+pub fn day_grid(
+    times_ns: &[i64],
+    range: std::ops::Range<usize>,
+    day_start_ns: i64,
+    interval_ns: i64,
+    partial: bool,
+) -> (Vec<i64>, Vec<Option<usize>>) {
+    let day = &times_ns[range.clone()];
+    if interval_ns <= 0 || NANOS_PER_DAY % interval_ns != 0 || day.is_empty() {
+        return (day.to_vec(), range.map(Some).collect());
+    }
+    let slot = |t: i64| (t - day_start_ns + interval_ns / 2).div_euclid(interval_ns);
+    let slots = NANOS_PER_DAY / interval_ns;
+    let (first, last) = if partial {
+        (
+            slot(day[0]).clamp(0, slots - 1),
+            slot(*day.last().expect("not empty")).clamp(0, slots - 1),
+        )
+    } else {
+        (0, slots - 1)
+    };
+    let times: Vec<i64> = (first..=last)
+        .map(|k| day_start_ns + k * interval_ns)
+        .collect();
+    let mut on = vec![None; times.len()];
+    for (i, t) in day.iter().enumerate() {
+        let k = slot(*t);
+        if (first..=last).contains(&k) {
+            let cell = &mut on[(k - first) as usize];
+            if cell.is_none() {
+                *cell = Some(range.start + i);
+            }
+        }
+    }
+    (times, on)
+}
+
+/// The header comments of a file that covers part of its day, as the manual writes them:
+/// `Start Time hh:mm:ss` and `Duration-in-seconds sssss`.
+pub fn partial_day_comments(times_ns: &[i64], interval_ns: i64) -> Vec<String> {
+    let (Some(first), Some(last)) = (times_ns.first(), times_ns.last()) else {
+        return Vec::new();
+    };
+    let c = Civil::from_nanos(*first);
+    let seconds = (last - first + interval_ns) / NANOS_PER_SECOND;
+    vec![
+        format!("Start Time {:02}:{:02}:{:02}", c.hour, c.minute, c.second),
+        format!("Duration-in-seconds {seconds}"),
+    ]
+}
+
 /// The file name of a daily file: `<code lower-case><yyyymmdd><type letter><sec|min>.<sec|min>`.
 pub fn daily_file_name(
     station: &str,
@@ -755,6 +835,31 @@ pub fn daily_file_name(
         c.year,
         c.month,
         c.day
+    )
+}
+
+/// The manual's name of a part-day file: `<code><yyyymmddhhMM[ss]><type><min|sec>.<min|sec>`
+/// (seconds for second data only).
+pub fn fragment_file_name(
+    station: &str,
+    start_ns: i64,
+    type_letter: char,
+    interval_ns: i64,
+) -> String {
+    let c = Civil::from_nanos(start_ns);
+    let (kind, seconds) = if interval_ns >= 60 * NANOS_PER_SECOND {
+        ("min", String::new())
+    } else {
+        ("sec", format!("{:02}", c.second))
+    };
+    format!(
+        "{}{:04}{:02}{:02}{:02}{:02}{seconds}{type_letter}{kind}.{kind}",
+        station.to_ascii_lowercase(),
+        c.year,
+        c.month,
+        c.day,
+        c.hour,
+        c.minute
     )
 }
 

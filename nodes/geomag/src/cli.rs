@@ -254,6 +254,7 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
                 &flags.file,
                 flags.format,
                 &flags.out,
+                &flags.publish.options()?,
             )?);
             Ok(())
         }

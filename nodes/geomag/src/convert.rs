@@ -1,7 +1,7 @@
 //! `geomag convert`: IAGA-2002 ⇄ ImagCDF 1.3 (the mapping: [`crate::outputs::imagcdf`]).
 
 use crate::outputs::imagcdf::{file_name, from_iaga2002, to_iaga2002};
-use crate::outputs::Staging;
+use crate::outputs::{PublishFlags, Staging};
 use crate::sources;
 use anyhow::{anyhow, Context, Result};
 use geomag_formats::iaga2002::IagaFile;
@@ -20,6 +20,9 @@ pub struct ConvertFlags {
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 /// Runs `geomag convert`: returns the files written.
@@ -28,19 +31,24 @@ pub struct ConvertFlags {
 /// An unreadable or malformed input (naming it) or an output that cannot be written; nothing
 /// is written then.
 pub fn convert(flags: &ConvertFlags) -> Result<Vec<PathBuf>> {
+    let options = flags.publish.options()?;
     let mut outputs: Vec<(String, Vec<u8>)> = Vec::new();
     for path in &flags.files {
         if flags.to == "imagcdf" {
             let text = sources::read_text(path)?;
             let file = IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?;
-            let cdf = from_iaga2002(&file);
-            let bytes = imagcdf::write(&cdf).map_err(|e| anyhow!(e.in_file(path)))?;
-            outputs.push((file_name(&cdf, &file), bytes));
+            for cdf in from_iaga2002(&file, None, &options) {
+                let bytes = imagcdf::write(&cdf).map_err(|e| anyhow!(e.in_file(path)))?;
+                outputs.push((file_name(&cdf), bytes));
+            }
         } else {
             let bytes =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             let cdf = imagcdf::read(&bytes).map_err(|e| anyhow!(e.in_file(path)))?;
-            outputs.extend(to_iaga2002(&cdf).with_context(|| path.display().to_string())?);
+            outputs.extend(
+                to_iaga2002(&cdf, options.partial_days)
+                    .with_context(|| path.display().to_string())?,
+            );
         }
     }
     let staging = Staging::new(&flags.out)?;

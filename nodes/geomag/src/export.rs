@@ -1,6 +1,7 @@
 //! `geomag export`: a recording as JSON-encoded MCAP with JSON Schemas (for Foxglove), or its
 //! field topics (variometer and corrected) as CSV or daily IAGA-2002 files.
 
+use crate::outputs::imagcdf::CdfOptions;
 use crate::recording::{self, Recorded};
 use anyhow::{bail, Context, Result};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
@@ -23,6 +24,9 @@ pub struct ExportFlags {
     /// Output file (json-mcap) or directory (csv, iaga2002).
     #[arg(long)]
     pub out: PathBuf,
+    /// Publication date and day coverage of the IAGA-2002 files.
+    #[command(flatten)]
+    pub publish: crate::outputs::PublishFlags,
 }
 
 /// Export formats.
@@ -188,6 +192,7 @@ fn write_csv(topics: &BTreeMap<String, (bool, Vec<FieldRow>)>, dir: &Path) -> Re
 fn write_iaga(
     topics: &BTreeMap<String, (bool, Vec<FieldRow>)>,
     dir: &Path,
+    options: &CdfOptions,
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     for (key, (corrected, rows)) in topics {
@@ -237,7 +242,8 @@ fn write_iaga(
             comments: vec![format!("Exported from topic {key}")],
             station: station.clone(),
             elements: elements.map(String::from),
-        };
+        }
+        .with_publication_date(options.publication_date_ns);
         let has_f = rows.iter().any(|r| r.f.is_finite());
         let fills = [
             MISSING,
@@ -247,24 +253,31 @@ fn write_iaga(
         ];
         let times: Vec<i64> = rows.iter().map(|r| r.t_ns).collect();
         for (day_start, range) in iaga2002::utc_days(&times) {
-            let values: Vec<[f64; 4]> = rows[range.clone()]
+            // Every sample of the day, 99999.00 where the recording has none.
+            let (day_times, on) =
+                iaga2002::day_grid(&times, range, day_start, interval, options.partial_days);
+            let values: Vec<[f64; 4]> = on
                 .iter()
-                .map(|r| [r.xyz[0], r.xyz[1], r.xyz[2], r.f])
+                .map(|k| {
+                    k.map_or([f64::NAN; 4], |k| {
+                        let r = &rows[k];
+                        [r.xyz[0], r.xyz[1], r.xyz[2], r.f]
+                    })
+                })
                 .collect();
             let sub = dir.join(file_stem(key));
             std::fs::create_dir_all(&sub)
                 .with_context(|| format!("cannot create {}", sub.display()))?;
-            let path = sub.join(iaga2002::daily_file_name(
-                &station,
+            let (name, header) = crate::outputs::corrected::day_file(
+                &header,
                 day_start,
+                &day_times,
                 if *corrected { 'p' } else { 'v' },
                 interval,
-            ));
-            std::fs::write(
-                &path,
-                iaga2002::write(&header, &times[range], &values, fills),
-            )
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            );
+            let path = sub.join(name);
+            std::fs::write(&path, iaga2002::write(&header, &day_times, &values, fills))
+                .with_context(|| format!("cannot write {}", path.display()))?;
             written.push(path);
         }
     }
@@ -275,7 +288,12 @@ fn write_iaga(
 ///
 /// # Errors
 /// The recording cannot be read, or an output cannot be written.
-pub fn export(file: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>> {
+pub fn export(
+    file: &Path,
+    format: Format,
+    out: &Path,
+    options: &CdfOptions,
+) -> Result<Vec<PathBuf>> {
     let messages = recording::read(file)?;
     let bar = crate::progress::bar(messages.len() as u64, "export", "messages");
     match format {
@@ -298,7 +316,7 @@ pub fn export(file: &Path, format: Format, out: &Path) -> Result<Vec<PathBuf>> {
             if format == Format::Csv {
                 write_csv(&topics, out)
             } else {
-                write_iaga(&topics, out)
+                write_iaga(&topics, out, options)
             }
         }
     }

@@ -2,7 +2,7 @@
 //! (`geomag_calibration::minute`), one file per UTC day. Consecutive days given together are
 //! filtered across midnight; a 1-minute (or other) input is refused.
 
-use crate::outputs::{minute, Staging};
+use crate::outputs::{minute, PublishFlags, Staging};
 use crate::sources;
 use anyhow::{anyhow, bail, Result};
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
@@ -22,6 +22,9 @@ pub struct MinuteFlags {
     /// each second, filtered like the others (an XYZF input).
     #[arg(long, default_value = "XYZF", value_parser = ["XYZF", "XYZG"])]
     pub elements: String,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 /// One station's 1-s record, from one or more files.
@@ -79,6 +82,7 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
             }
         }
     }
+    let options = flags.publish.options()?;
     let staging = Staging::new(&flags.out)?;
     let mut written = Vec::new();
     for record in records.values() {
@@ -94,6 +98,7 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
             &times,
             &values,
             fills,
+            &options,
         )?);
     }
     let written = written.iter().map(|p| staging.final_path(p)).collect();

@@ -3,6 +3,7 @@
 use super::{RunOutcome, RunSettings};
 use crate::node::calibrate::FitFlags;
 use crate::outputs::corrected::StationInfo;
+use crate::outputs::PublishFlags;
 use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
 use crate::sources::{self, Strictness};
 use anyhow::Result;
@@ -83,9 +84,13 @@ pub struct RunFlags {
     /// spots uncovered end the run with exit status 1 and nothing written.
     #[arg(long)]
     pub strict: bool,
-    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
+    /// one-minute), into `imagcdf/`.
     #[arg(long)]
     pub imagcdf: bool,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 impl TryFrom<&RunFlags> for RunSettings {
@@ -101,6 +106,7 @@ impl TryFrom<&RunFlags> for RunSettings {
             record: flags.record.clone(),
             strictness: strictness(flags.strict),
             imagcdf: flags.imagcdf,
+            publish: flags.publish.options()?,
         })
     }
 }
@@ -127,9 +133,13 @@ pub struct CorrectFlags {
     /// Warnings are errors: exit status 1, nothing written.
     #[arg(long)]
     pub strict: bool,
-    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
+    /// one-minute), into `imagcdf/`.
     #[arg(long)]
     pub imagcdf: bool,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 /// Flags of `geomag demo`.
@@ -152,6 +162,10 @@ pub struct DemoFlags {
     /// the residual method; DIR gets di-readings.json, readings.json and spots.csv).
     #[arg(long, default_value = "autodif", value_parser = ["autodif", "di"])]
     pub absolutes: String,
+    /// The publication date written in the files (YYYY-MM-DD; default: SOURCE_DATE_EPOCH
+    /// when set, else the day the files are written).
+    #[arg(long, value_name = "DATE")]
+    pub publication_date: Option<String>,
 }
 
 /// The strictness a `--strict` flag asks for.
@@ -207,6 +221,7 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
         &flags.out,
         strictness,
         flags.imagcdf,
+        &flags.publish.options()?,
     )
 }
 
@@ -248,6 +263,11 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         ),
         strictness: Strictness::Tolerant,
         imagcdf: false,
+        publish: crate::outputs::PublishFlags {
+            publication_date: flags.publication_date.clone(),
+            partial_days: false,
+        }
+        .options()?,
     };
     let readings = (flags.absolutes == "di").then(|| simulated_readings(&scenario, &flags.out));
     let spots = sources::SpotSeries {

@@ -55,6 +55,8 @@ pub struct RunSettings {
     pub strictness: Strictness,
     /// Whether to write `imagcdf/` (`--imagcdf`).
     pub imagcdf: bool,
+    /// Publication date and day coverage of the IAGA-2002 and ImagCDF files.
+    pub publish: crate::outputs::imagcdf::CdfOptions,
 }
 
 /// Refuses to write anything when warnings are errors.
@@ -510,11 +512,16 @@ pub async fn run(
         .collect();
     staging.write(BASELINES_CSV, &baselines_csv::to_csv(&rows))?;
     staging.write(QUALITY_CSV, &quality_csv::to_csv(&quality))?;
-    let corrected = corrected::write_daily(&staging.path(CORRECTED_DIR), &corrected_field)?;
-    let corrected_minute =
-        corrected::write_minutes(&staging.path(CORRECTED_MINUTE_DIR), &corrected_field)?;
+    let publish = &settings.publish;
+    let corrected =
+        corrected::write_daily(&staging.path(CORRECTED_DIR), &corrected_field, publish)?;
+    let corrected_minute = corrected::write_minutes(
+        &staging.path(CORRECTED_MINUTE_DIR),
+        &corrected_field,
+        publish,
+    )?;
     let imagcdf_files = if settings.imagcdf {
-        corrected::write_imagcdf(&staging.path(IMAGCDF_DIR), &corrected_field)?
+        corrected::write_imagcdf(&staging.path(IMAGCDF_DIR), &corrected_field, publish)?
     } else {
         Vec::new()
     };
@@ -602,19 +609,22 @@ pub fn correct(
     out: &Path,
     strictness: Strictness,
     imagcdf: bool,
+    publish: &crate::outputs::imagcdf::CdfOptions,
 ) -> Result<CorrectOutcome> {
     check_strict(strictness, &series.warnings)?;
     let staging = Staging::new(out)?;
     let record = corrected::field(series, calibration, info);
-    let mut written = corrected::write_daily(&staging.path(CORRECTED_DIR), &record)?;
+    let mut written = corrected::write_daily(&staging.path(CORRECTED_DIR), &record, publish)?;
     written.extend(corrected::write_minutes(
         &staging.path(CORRECTED_MINUTE_DIR),
         &record,
+        publish,
     )?);
     if imagcdf {
         written.extend(corrected::write_imagcdf(
             &staging.path(IMAGCDF_DIR),
             &record,
+            publish,
         )?);
     }
     let written = written.iter().map(|p| staging.final_path(p)).collect();

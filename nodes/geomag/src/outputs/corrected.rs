@@ -2,6 +2,7 @@
 //! `provisional`), written and read back.
 
 use super::calibration_json::AppliedCalibration;
+use super::imagcdf::CdfOptions;
 use crate::sources::{self, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_calibration::apply;
@@ -102,6 +103,8 @@ pub struct Corrected {
     pub fills: [f64; 4],
     /// The record's nominal interval (ns).
     pub interval_ns: i64,
+    /// The variometer's temperature (°C, NaN where not measured), one per time.
+    pub temperature: Vec<f64>,
 }
 
 /// The corrected record of `series`: F is the input's F plus the pier correction, or not
@@ -143,37 +146,65 @@ pub fn field(
         values,
         fills,
         interval_ns,
+        temperature: series.samples.iter().map(|s| s.temperature_c).collect(),
     }
 }
 
-/// Writes one file per UTC day into `dir`, returning the paths written. F is the input's F plus
-/// the pier correction, or 88888.00 when the input has no F.
+/// Writes one file per UTC day into `dir`, returning the paths written: every sample of the
+/// day, 99999.00 where the record has none (a day the record covers in part is written whole;
+/// with `partial_days` only the covered span, named and commented as the manual says). F is
+/// the input's F plus the pier correction, or 88888.00 when the input has no F.
 ///
 /// # Errors
 /// I/O errors, naming the file.
-pub fn write_daily(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
+pub fn write_daily(dir: &Path, record: &Corrected, options: &CdfOptions) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let header = record
+        .header
+        .with_publication_date(options.publication_date_ns);
     let mut written = Vec::new();
     for (day_start, range) in iaga2002::utc_days(&record.times_ns) {
-        let path = dir.join(iaga2002::daily_file_name(
-            &record.header.station,
+        let (times, on) = iaga2002::day_grid(
+            &record.times_ns,
+            range,
             day_start,
-            'p',
             record.interval_ns,
-        ));
-        std::fs::write(
-            &path,
-            iaga2002::write(
-                &record.header,
-                &record.times_ns[range.clone()],
-                &record.values[range],
-                record.fills,
-            ),
-        )
-        .with_context(|| format!("cannot write {}", path.display()))?;
+            options.partial_days,
+        );
+        let rows: Vec<[f64; 4]> = on
+            .iter()
+            .map(|k| k.map_or([f64::NAN; 4], |k| record.values[k]))
+            .collect();
+        let (name, header) = day_file(&header, day_start, &times, 'p', record.interval_ns);
+        let path = dir.join(name);
+        std::fs::write(&path, iaga2002::write(&header, &times, &rows, record.fills))
+            .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
     }
     Ok(written)
+}
+
+/// A day file's name and header: the day's name when `times` cover the whole UTC day, else
+/// the manual's part-day name with the `Start Time` and `Duration-in-seconds` comments.
+pub fn day_file(
+    header: &IagaHeader,
+    day_start: i64,
+    times: &[i64],
+    type_letter: char,
+    interval_ns: i64,
+) -> (String, IagaHeader) {
+    let whole = times.first() == Some(&day_start)
+        && times.len() as i64 * interval_ns == geomag_messages::time::NANOS_PER_DAY;
+    if whole || times.is_empty() {
+        let name = iaga2002::daily_file_name(&header.station, day_start, type_letter, interval_ns);
+        return (name, header.clone());
+    }
+    let mut header = header.clone();
+    header
+        .comments
+        .extend(iaga2002::partial_day_comments(times, interval_ns));
+    let name = iaga2002::fragment_file_name(&header.station, times[0], type_letter, interval_ns);
+    (name, header)
 }
 
 /// Writes the one-minute values of the corrected field into `dir` (`corrected-minute/`), one
@@ -182,7 +213,7 @@ pub fn write_daily(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
 ///
 /// # Errors
 /// I/O errors, naming the file.
-pub fn write_minutes(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
+pub fn write_minutes(dir: &Path, record: &Corrected, options: &CdfOptions) -> Result<Vec<PathBuf>> {
     if !super::minute::is_one_second(record.interval_ns) {
         return Ok(Vec::new());
     }
@@ -193,31 +224,63 @@ pub fn write_minutes(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
         &record.times_ns,
         &record.values,
         record.fills,
+        options,
     )
 }
 
 /// Writes the corrected field as ImagCDF files into `dir` (`imagcdf/`), one per UTC day, from
-/// the unrounded values (the header of `corrected/`, mapped as `geomag convert` maps it).
+/// the unrounded values (the header of `corrected/`, mapped as `geomag convert` maps it; F as
+/// `S`, the temperature as `Temperature1`), and for a 1-s record the one-minute values of
+/// `corrected-minute/` beside them (`<iaga>_<date>_pt1m_<level>.cdf`).
 ///
 /// # Errors
-/// A time before 1972 (TT2000), or an I/O error naming the file.
-pub fn write_imagcdf(dir: &Path, record: &Corrected) -> Result<Vec<PathBuf>> {
+/// A time before 1972 (TT2000), an unreadable `SOURCE_DATE_EPOCH`, or an I/O error naming the
+/// file.
+pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let options = *options;
     let header = &record.header;
+    let file = |header: &IagaHeader, times: Vec<i64>, values: Vec<[f64; 4]>| iaga2002::IagaFile {
+        header: header.fields.clone(),
+        comments: header.comments.clone(),
+        station: header.station.clone(),
+        elements: header.elements.clone(),
+        times_ns: times,
+        values,
+        skipped: Vec::new(),
+    };
+    let mut cdfs = super::imagcdf::from_iaga2002(
+        &file(header, record.times_ns.clone(), record.values.clone()),
+        Some(&record.temperature),
+        &options,
+    );
+    if super::minute::is_one_second(record.interval_ns) {
+        let minute_header = super::minute::filtered_header(header);
+        for (day_start, _) in iaga2002::utc_days(&record.times_ns) {
+            let rows = geomag_calibration::minute::minutes(
+                &record.times_ns,
+                &record.values,
+                day_start,
+                day_start + geomag_messages::time::NANOS_PER_DAY,
+            );
+            let (times, values): (Vec<i64>, Vec<[f64; 4]>) =
+                super::minute::covered(rows, &record.times_ns, day_start, options.partial_days)
+                    .into_iter()
+                    .unzip();
+            if times.is_empty() {
+                continue;
+            }
+            cdfs.extend(super::imagcdf::from_iaga2002(
+                &file(&minute_header, times, values),
+                None,
+                &options,
+            ));
+        }
+    }
     let mut written = Vec::new();
-    for (_, range) in iaga2002::utc_days(&record.times_ns) {
-        let day = iaga2002::IagaFile {
-            header: header.fields.clone(),
-            comments: header.comments.clone(),
-            station: header.station.clone(),
-            elements: header.elements.clone(),
-            times_ns: record.times_ns[range.clone()].to_vec(),
-            values: record.values[range].to_vec(),
-            skipped: Vec::new(),
-        };
-        let cdf = super::imagcdf::from_iaga2002(&day);
+    for cdf in cdfs {
         let bytes = geomag_formats::imagcdf::write(&cdf).map_err(|e| anyhow::anyhow!(e))?;
-        let path = dir.join(super::imagcdf::file_name(&cdf, &day));
+        let path = dir.join(super::imagcdf::file_name(&cdf));
         std::fs::write(&path, bytes).with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
     }

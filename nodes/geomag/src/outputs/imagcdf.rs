@@ -6,7 +6,7 @@
 
 use anyhow::{bail, Result};
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
-use geomag_formats::imagcdf::{self, Element, ImagCdf, Value};
+use geomag_formats::imagcdf::{self, Element, ImagCdf, Temperature, Value};
 use geomag_messages::time::{Civil, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 
 /// The ImagCDF publication level of an IAGA-2002 Data Type.
@@ -34,30 +34,233 @@ fn number(text: Option<&str>) -> f64 {
     text.and_then(|t| t.trim().parse().ok()).unwrap_or(99999.0)
 }
 
-/// IAGA-2002 → ImagCDF: the elements with data (D from minutes to degrees of arc).
-pub fn from_iaga2002(file: &IagaFile) -> ImagCdf {
+/// How the ImagCDF files of a record are written.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CdfOptions {
+    /// `PublicationDate` (Unix ns) when the source has none of its own.
+    pub publication_date_ns: i64,
+    /// Only the span each day's samples cover (`--partial-days`), not the whole UTC day.
+    pub partial_days: bool,
+}
+
+/// The date a file is published: `--publication-date`, else `SOURCE_DATE_EPOCH` (seconds),
+/// else now; midnight UTC of that day.
+///
+/// # Errors
+/// A flag that is not a date (`YYYY-MM-DD` or an ISO 8601 instant), or a `SOURCE_DATE_EPOCH`
+/// that is not a number of seconds.
+pub fn publication_date(flag: Option<&str>) -> Result<i64> {
+    let t = match flag {
+        Some(text) => {
+            let iso = if text.len() == 10 {
+                format!("{text}T00:00:00Z")
+            } else {
+                text.to_string()
+            };
+            geomag_messages::time::parse_iso(&iso)
+                .map_err(|e| anyhow::anyhow!("--publication-date {text:?}: {e}"))?
+        }
+        None => match std::env::var("SOURCE_DATE_EPOCH") {
+            Ok(v) => {
+                v.trim().parse::<i64>().map_err(|_| {
+                    anyhow::anyhow!("SOURCE_DATE_EPOCH {v:?}: not a number of seconds")
+                })? * NANOS_PER_SECOND
+            }
+            Err(_) => std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as i64),
+        },
+    };
+    Ok(t.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY)
+}
+
+/// The vector sensor's orientation code from an IAGA-2002 `Sensor Orientation` (`HDZ`,
+/// `XYZ`, `DIF`; a scalar letter after it dropped): `None` when it is not one (`UVW`).
+pub fn orientation_code(text: &str) -> Option<String> {
+    let code = text.trim().to_ascii_uppercase();
+    let code = code.trim_end_matches(['F', 'S', 'G']);
+    let code = if code.len() == 2 && text.trim().eq_ignore_ascii_case("DIF") {
+        "DIF"
+    } else {
+        code
+    };
+    (code.len() == 3 && code.chars().all(|c| "XYZHDEVIF".contains(c))).then(|| code.to_string())
+}
+
+/// Whether a fourth column is the field computed from the vector (`F` in ImagCDF) rather than
+/// an independent scalar's (`S`): it equals |B| of X, Y, Z or of H, Z within 0.01 nT.
+fn computed_from_vector(elements: &[String; 4], values: &[[f64; 4]]) -> bool {
+    let e: String = elements[..3]
+        .iter()
+        .map(|e| e.to_ascii_uppercase())
+        .collect();
+    let norm = |r: &[f64; 4]| match e.as_str() {
+        "XYZ" => Some((r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt()),
+        "HDZ" | "HEZ" => Some((r[0] * r[0] + r[2] * r[2]).sqrt()),
+        _ => None,
+    };
+    let mut any = false;
+    for r in values {
+        if r.iter().all(|v| v.is_finite()) {
+            match norm(r) {
+                Some(n) if (n - r[3]).abs() <= 0.01 => any = true,
+                _ => return false,
+            }
+        }
+    }
+    any
+}
+
+/// A series at its own slower rate within a day's grid: the step (a multiple of the grid's,
+/// dividing the day) on which every finite value lies, when there is one.
+fn own_step(times: &[i64], values: &[f64], day_start: i64, interval_ns: i64) -> Option<i64> {
+    let on: Vec<i64> = times
+        .iter()
+        .zip(values)
+        .filter(|(_, v)| v.is_finite())
+        .map(|(t, _)| *t)
+        .collect();
+    let mut steps: Vec<i64> = on.windows(2).map(|w| w[1] - w[0]).collect();
+    let step = geomag_messages::time::median_step_ns(&mut steps)?;
+    (step > interval_ns
+        && step % interval_ns == 0
+        && NANOS_PER_DAY % step == 0
+        && on.iter().all(|t| (t - day_start) % step == 0))
+    .then_some(step)
+}
+
+/// `values` on `times` resampled to the instants `grid` (NaN where there is none).
+fn on_grid(times: &[i64], values: &[f64], grid: &[i64]) -> Vec<f64> {
+    grid.iter()
+        .map(|t| match times.binary_search(t) {
+            Ok(k) => values[k],
+            Err(_) => f64::NAN,
+        })
+        .collect()
+}
+
+/// IAGA-2002 → ImagCDF, one file per UTC day, each a regular time series over its day (or
+/// the covered span with `partial_days`), 99999.0 where missing. The fourth column is `S` (an
+/// independent scalar), `F` only when it is computed from the vector, `G` as it is; a scalar
+/// or a temperature slower than the vector keeps its own times. D and I in degrees of arc.
+pub fn from_iaga2002(
+    file: &IagaFile,
+    temperature: Option<&[f64]>,
+    options: &CdfOptions,
+) -> Vec<ImagCdf> {
+    let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
+    let scalar_code = match file.elements[3].to_ascii_uppercase().as_str() {
+        "F" if computed_from_vector(&file.elements, &file.values) => Some("F"),
+        "F" | "S" => Some("S"),
+        "G" => Some("G"),
+        _ => None,
+    };
+    iaga2002::utc_days(&file.times_ns)
+        .into_iter()
+        .map(|(day_start, range)| {
+            let (grid, on) = iaga2002::day_grid(
+                &file.times_ns,
+                range,
+                day_start,
+                interval,
+                options.partial_days,
+            );
+            let column = |c: usize| -> Vec<f64> {
+                on.iter()
+                    .map(|k| k.map_or(f64::NAN, |k| file.values[k][c]))
+                    .collect()
+            };
+            let mut elements = Vec::new();
+            for c in 0..4 {
+                let values = column(c);
+                if !values.iter().any(|v| v.is_finite()) {
+                    continue; // not recorded: no variable
+                }
+                let code = if c == 3 {
+                    match scalar_code {
+                        Some(code) => code.to_string(),
+                        None => continue,
+                    }
+                } else {
+                    file.elements[c].to_ascii_uppercase()
+                };
+                let scale = if code == "D" || code == "I" {
+                    1.0 / 60.0
+                } else {
+                    1.0
+                };
+                let values: Vec<f64> = values.iter().map(|v| v * scale).collect();
+                let element = match own_step(&grid, &values, day_start, interval).filter(|_| c == 3)
+                {
+                    Some(step) => {
+                        let own: Vec<i64> = grid
+                            .iter()
+                            .copied()
+                            .filter(|t| (t - day_start) % step == 0)
+                            .collect();
+                        Element {
+                            values: on_grid(&grid, &values, &own),
+                            code,
+                            times_ns: Some(own),
+                        }
+                    }
+                    None => Element {
+                        values,
+                        code,
+                        times_ns: None,
+                    },
+                };
+                elements.push(element);
+            }
+            let mut temperatures = Vec::new();
+            if let Some(t) = temperature {
+                let values: Vec<f64> = on.iter().map(|k| k.map_or(f64::NAN, |k| t[k])).collect();
+                if values.iter().any(|v| v.is_finite()) {
+                    temperatures.push(match own_step(&grid, &values, day_start, interval) {
+                        Some(step) => {
+                            let own: Vec<i64> = grid
+                                .iter()
+                                .copied()
+                                .filter(|t| (t - day_start) % step == 0)
+                                .collect();
+                            Temperature {
+                                location: "sensor".into(),
+                                values: on_grid(&grid, &values, &own),
+                                times_ns: Some(own),
+                            }
+                        }
+                        None => Temperature {
+                            location: "sensor".into(),
+                            values,
+                            times_ns: None,
+                        },
+                    });
+                }
+            }
+            ImagCdf {
+                global: global_attributes(file, &elements, options),
+                times_ns: grid,
+                elements,
+                temperatures,
+            }
+        })
+        .collect()
+}
+
+/// The global attributes of an IAGA-2002 file's ImagCDF (README's table).
+fn global_attributes(
+    file: &IagaFile,
+    elements: &[Element],
+    options: &CdfOptions,
+) -> Vec<(String, Vec<Value>)> {
     let header = |key: &str| file.header_value(key).map(str::to_string);
     let text = |t: String| vec![Value::Text(t)];
     let code = header("IAGA Code").unwrap_or_else(|| file.station.clone());
-    let mut elements = Vec::new();
-    for (c, name) in file.elements.iter().enumerate() {
-        let values: Vec<f64> = file.values.iter().map(|row| row[c]).collect();
-        if !values.iter().any(|v| v.is_finite()) {
-            continue; // not recorded: no variable
-        }
-        let code = name.to_ascii_uppercase();
-        let scale = if code == "D" || code == "I" {
-            1.0 / 60.0
-        } else {
-            1.0
-        };
-        elements.push(Element {
-            values: values.iter().map(|v| v * scale).collect(),
-            code,
-        });
-    }
     let recorded: String = elements.iter().map(|e| e.code.as_str()).collect();
-    let day_start = file.times_ns[0].div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY;
+    // The file's own publication date when it has one: a file read and written back keeps it.
+    let published = header("Publication Date")
+        .and_then(|d| publication_date(Some(d.trim())).ok())
+        .unwrap_or(options.publication_date_ns);
     let mut global = vec![
         (
             "FormatDescription".into(),
@@ -71,8 +274,7 @@ pub fn from_iaga2002(file: &IagaFile) -> ImagCdf {
             "PublicationLevel".into(),
             text(publication_level(&header("Data Type").unwrap_or_default()).into()),
         ),
-        // The file's own date: a conversion of the same file gives the same bytes.
-        ("PublicationDate".into(), vec![Value::Time(day_start)]),
+        ("PublicationDate".into(), vec![Value::Time(published)]),
         (
             "ObservatoryName".into(),
             text(header("Station Name").unwrap_or_else(|| code.clone())),
@@ -98,7 +300,7 @@ pub fn from_iaga2002(file: &IagaFile) -> ImagCdf {
             text(header("Source of Data").unwrap_or_else(|| "unknown".into())),
         ),
     ];
-    if let Some(orientation) = header("Sensor Orientation") {
+    if let Some(orientation) = header("Sensor Orientation").and_then(|o| orientation_code(&o)) {
         global.push(("VectorSensOrient".into(), text(orientation)));
     }
     global.extend([
@@ -111,6 +313,7 @@ pub fn from_iaga2002(file: &IagaFile) -> ImagCdf {
     ]);
     // What ImagCDF has no attribute for, kept for the way back.
     for (key, attribute) in [
+        ("Sensor Orientation", "SensorOrientation"),
         ("Digital Sampling", "DigitalSampling"),
         ("Data Interval Type", "DataIntervalType"),
         ("Reported", "Reported"),
@@ -130,17 +333,16 @@ pub fn from_iaga2002(file: &IagaFile) -> ImagCdf {
                 .collect(),
         ));
     }
-    ImagCdf {
-        global,
-        times_ns: file.times_ns.clone(),
-        elements,
-    }
+    global
 }
 
 /// The manual's file name: `<iaga>_<date-time>_<pt1s|pt1m>_<level>.cdf`, lower case; the date
 /// alone for a whole day, the full date and time of the first sample for a fragment.
-pub fn file_name(cdf: &ImagCdf, file: &IagaFile) -> String {
-    let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
+pub fn file_name(cdf: &ImagCdf) -> String {
+    let interval = match cdf.times_ns.as_slice() {
+        [a, b, ..] => b - a,
+        _ => NANOS_PER_SECOND,
+    };
     let cadence = if interval >= NANOS_PER_MINUTE {
         "pt1m"
     } else {
@@ -167,11 +369,14 @@ pub fn file_name(cdf: &ImagCdf, file: &IagaFile) -> String {
     .to_ascii_lowercase()
 }
 
-/// ImagCDF → IAGA-2002, one file per UTC day: `(name, bytes)`.
+/// ImagCDF → IAGA-2002, one file per UTC day, every sample of the day (99999.00 where
+/// missing; with `partial_days` the covered span, with the manual's `Start Time` and
+/// `Duration-in-seconds` comments): `(name, bytes)`. An `S` (or `G`) goes to the F (G) column;
+/// a scalar at its own times appears on its own seconds.
 ///
 /// # Errors
 /// No IagaCode, no time or no element.
-pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
+pub fn to_iaga2002(cdf: &ImagCdf, partial_days: bool) -> Result<Vec<(String, Vec<u8>)>> {
     let Some(code) = cdf.text("IagaCode") else {
         bail!("no IagaCode global attribute");
     };
@@ -200,8 +405,20 @@ pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
     let mut columns: Vec<(String, Option<&Element>)> = names
         .iter()
         .map(|n| {
-            let element = cdf.elements.iter().find(|e| e.code.eq_ignore_ascii_case(n));
-            (n.clone(), element)
+            let element = cdf
+                .elements
+                .iter()
+                .find(|e| e.code.eq_ignore_ascii_case(n))
+                .or_else(|| {
+                    n.eq_ignore_ascii_case("F")
+                        .then(|| cdf.elements.iter().find(|e| e.code == "S"))
+                        .flatten()
+                });
+            let name = match element {
+                Some(e) if e.code == "S" => "F".to_string(),
+                _ => n.clone(),
+            };
+            (name, element)
         })
         .collect();
     while columns.len() < 4 {
@@ -216,20 +433,26 @@ pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
             NOT_RECORDED
         }
     });
-    let values: Vec<[f64; 4]> = (0..cdf.times_ns.len())
-        .map(|k| {
-            std::array::from_fn(|c| match columns[c].1 {
-                Some(e) => {
-                    let scale = if e.code == "D" || e.code == "I" {
-                        60.0
-                    } else {
-                        1.0
-                    };
-                    e.values[k] * scale
+    // Each column on the vector's times (a scalar at its own times where they meet).
+    let on_times: Vec<Option<Vec<f64>>> = columns
+        .iter()
+        .map(|(_, e)| {
+            e.map(|e| {
+                let scale = if e.code == "D" || e.code == "I" {
+                    60.0
+                } else {
+                    1.0
+                };
+                let values: Vec<f64> = e.values.iter().map(|v| v * scale).collect();
+                match &e.times_ns {
+                    Some(own) => on_grid(own, &values, &cdf.times_ns),
+                    None => values,
                 }
-                None => f64::NAN,
             })
         })
+        .collect();
+    let values: Vec<[f64; 4]> = (0..cdf.times_ns.len())
+        .map(|k| std::array::from_fn(|c| on_times[c].as_ref().map_or(f64::NAN, |v| v[k])))
         .collect();
     let recorded = text("ElementsRecorded").unwrap_or_default();
     let fields: Vec<(String, String)> = [
@@ -243,7 +466,9 @@ pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
         ("Reported", text("Reported").unwrap_or(recorded)),
         (
             "Sensor Orientation",
-            text("VectorSensOrient").unwrap_or_default(),
+            text("SensorOrientation")
+                .or_else(|| text("VectorSensOrient"))
+                .unwrap_or_default(),
         ),
         (
             "Digital Sampling",
@@ -257,6 +482,16 @@ pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
+    .chain(match cdf.attribute("PublicationDate") {
+        Some(Value::Time(t)) => {
+            let c = Civil::from_nanos(*t);
+            Some((
+                "Publication Date".to_string(),
+                format!("{:04}-{:02}-{:02}", c.year, c.month, c.day),
+            ))
+        }
+        _ => None,
+    })
     .collect();
     let comments = match cdf.global.iter().find(|(n, _)| n == "Comments") {
         Some((_, entries)) => entries
@@ -281,9 +516,48 @@ pub fn to_iaga2002(cdf: &ImagCdf) -> Result<Vec<(String, Vec<u8>)>> {
         .map_or('v', |c| c.to_ascii_lowercase());
     let mut out = Vec::new();
     for (day, range) in iaga2002::utc_days(&cdf.times_ns) {
-        let name = iaga2002::daily_file_name(code, day, letter, interval);
-        let text = iaga2002::write(&header, &cdf.times_ns[range.clone()], &values[range], fills);
+        let (times, on) = iaga2002::day_grid(&cdf.times_ns, range, day, interval, partial_days);
+        let rows: Vec<[f64; 4]> = on
+            .iter()
+            .map(|k| k.map_or([f64::NAN; 4], |k| values[k]))
+            .collect();
+        let whole = times.len() as i64 * interval == NANOS_PER_DAY;
+        let mut header = header.clone();
+        let name = if whole {
+            iaga2002::daily_file_name(code, day, letter, interval)
+        } else {
+            header
+                .comments
+                .extend(iaga2002::partial_day_comments(&times, interval));
+            iaga2002::fragment_file_name(code, times[0], letter, interval)
+        };
+        let text = iaga2002::write(&header, &times, &rows, fills);
         out.push((name, text.into_bytes()));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orientation_codes_are_the_vectors_letters() {
+        assert_eq!(orientation_code("HDZF").as_deref(), Some("HDZ"));
+        assert_eq!(orientation_code("xyz").as_deref(), Some("XYZ"));
+        assert_eq!(orientation_code("DIF").as_deref(), Some("DIF"));
+        assert_eq!(orientation_code("UVW"), None);
+        assert_eq!(orientation_code(""), None);
+    }
+
+    #[test]
+    fn f_is_computed_only_when_it_is_the_vectors_norm() {
+        let xyz = ["X", "Y", "Z", "F"].map(String::from);
+        let computed = [[3.0, 4.0, 12.0, 13.0], [0.0, 0.0, 5.0, 5.0]];
+        assert!(computed_from_vector(&xyz, &computed));
+        let measured = [[3.0, 4.0, 12.0, 13.0], [0.0, 0.0, 5.0, 5.5]];
+        assert!(!computed_from_vector(&xyz, &measured));
+        let ehz = ["E", "H", "Z", "F"].map(String::from);
+        assert!(!computed_from_vector(&ehz, &computed));
+    }
 }

@@ -2,6 +2,7 @@
 //! `geomag_calibration::minute`): what `geomag minute` writes, and `corrected-minute/` beside
 //! `corrected/` in the output of `run`, `correct` and `demo`. Read back as any IAGA-2002 file.
 
+use super::imagcdf::CdfOptions;
 use anyhow::{Context, Result};
 use geomag_calibration::minute;
 use geomag_formats::iaga2002::{self, IagaHeader};
@@ -32,19 +33,18 @@ pub fn write_daily(
     times_ns: &[i64],
     values: &[[f64; 4]],
     fills: [f64; 4],
+    options: &CdfOptions,
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let header = filtered_header(header);
+    let header = filtered_header(header).with_publication_date(options.publication_date_ns);
     let mut written = Vec::new();
     for (day_start, _) in iaga2002::utc_days(times_ns) {
         let rows = minute::minutes(times_ns, values, day_start, day_start + NANOS_PER_DAY);
+        let rows = covered(rows, times_ns, day_start, options.partial_days);
         let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
-        let path = dir.join(iaga2002::daily_file_name(
-            &header.station,
-            day_start,
-            type_letter,
-            NANOS_PER_MINUTE,
-        ));
+        let (name, header) =
+            super::corrected::day_file(&header, day_start, &times, type_letter, NANOS_PER_MINUTE);
+        let path = dir.join(name);
         std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
             .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
@@ -52,8 +52,33 @@ pub fn write_daily(
     Ok(written)
 }
 
+/// A day's minutes, or with `partial` only those within the span the record's samples of that
+/// day cover.
+pub fn covered(
+    rows: Vec<(i64, [f64; 4])>,
+    times_ns: &[i64],
+    day_start: i64,
+    partial: bool,
+) -> Vec<(i64, [f64; 4])> {
+    if !partial {
+        return rows;
+    }
+    let day: Vec<i64> = times_ns
+        .iter()
+        .copied()
+        .filter(|t| t.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY == day_start)
+        .collect();
+    let (Some(first), Some(last)) = (day.first(), day.last()) else {
+        return Vec::new();
+    };
+    let from = first.div_euclid(NANOS_PER_MINUTE) * NANOS_PER_MINUTE;
+    rows.into_iter()
+        .filter(|(t, _)| (from..=*last).contains(t))
+        .collect()
+}
+
 /// The header of the 1-s record, its interval type now the filter's.
-fn filtered_header(header: &IagaHeader) -> IagaHeader {
+pub fn filtered_header(header: &IagaHeader) -> IagaHeader {
     let mut header = header.clone();
     let interval = (
         "Data Interval Type".to_string(),

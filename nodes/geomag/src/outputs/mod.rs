@@ -23,6 +23,33 @@ pub mod readings;
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 
+/// The flags of every command that writes IAGA-2002 or ImagCDF day files.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct PublishFlags {
+    /// The publication date written in the files (YYYY-MM-DD; default: SOURCE_DATE_EPOCH
+    /// when set, else the day the files are written). A file converted keeps its own.
+    #[arg(long, value_name = "DATE")]
+    pub publication_date: Option<String>,
+    /// Write only the span each UTC day's samples cover (IAGA-2002 with the `Start Time` and
+    /// `Duration-in-seconds` comments; ImagCDF named as a fragment), not the whole day with
+    /// 99999.00 where missing.
+    #[arg(long)]
+    pub partial_days: bool,
+}
+
+impl PublishFlags {
+    /// The options the writers take.
+    ///
+    /// # Errors
+    /// A publication date that is not a date.
+    pub fn options(&self) -> Result<imagcdf::CdfOptions> {
+        Ok(imagcdf::CdfOptions {
+            publication_date_ns: imagcdf::publication_date(self.publication_date.as_deref())?,
+            partial_days: self.partial_days,
+        })
+    }
+}
+
 /// The calibration file of a run.
 pub const CALIBRATION_JSON: &str = "calibration.json";
 /// The baselines of every spot.

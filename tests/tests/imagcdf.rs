@@ -532,6 +532,15 @@ fn magpy_files_convert_to_the_corrected_day_they_were_made_of() {
         let back = convert(&fixture(name), "iaga2002", &dir.path().join(name));
         let file = IagaFile::parse(&std::fs::read_to_string(&back).unwrap()).unwrap();
         assert_eq!(file.times_ns, ours.times_ns, "{name}");
+        // The date MagPy wrote (a TT2000 in a CDF_INT8): our day's own, which the fixtures'
+        // script set with SOURCE_DATE_EPOCH as the tests do.
+        let published: i64 = crate::util::SOURCE_DATE_EPOCH.parse().unwrap();
+        let date = geomag_messages::time::format_iso(published * 1_000_000_000);
+        assert_eq!(
+            file.header_value("Publication Date"),
+            Some(&date[..10]),
+            "{name}"
+        );
         for (k, (row, expected)) in file.values.iter().zip(&ours.values).enumerate() {
             let same = |a: f64, b: f64| (a - b).abs() < 1e-6 || (a.is_nan() && b.is_nan());
             for c in 0..3 {

@@ -482,16 +482,21 @@ pub fn to_iaga2002(cdf: &ImagCdf, partial_days: bool) -> Result<Vec<(String, Vec
     ]
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
-    .chain(match cdf.attribute("PublicationDate") {
-        Some(Value::Time(t)) => {
-            let c = Civil::from_nanos(*t);
-            Some((
+    .chain(
+        match cdf.attribute("PublicationDate") {
+            Some(Value::Time(t)) => Some(*t),
+            // MagPy writes the TT2000 value as a CDF_INT8.
+            Some(Value::Long(tt)) => imagcdf::checked_from_tt2000(*tt),
+            _ => None,
+        }
+        .map(|t| {
+            let c = Civil::from_nanos(t);
+            (
                 "Publication Date".to_string(),
                 format!("{:04}-{:02}-{:02}", c.year, c.month, c.day),
-            ))
-        }
-        _ => None,
-    })
+            )
+        }),
+    )
     .collect();
     let comments = match cdf.global.iter().find(|(n, _)| n == "Comments") {
         Some((_, entries)) => entries

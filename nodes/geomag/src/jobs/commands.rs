@@ -3,6 +3,7 @@
 use super::{RunOutcome, RunSettings};
 use crate::node::calibrate::FitFlags;
 use crate::outputs::corrected::StationInfo;
+use crate::outputs::PublishFlags;
 use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
 use crate::sources::{self, Strictness};
 use anyhow::Result;
@@ -84,9 +85,13 @@ pub struct RunFlags {
     /// spots uncovered end the run with exit status 1 and nothing written.
     #[arg(long)]
     pub strict: bool,
-    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
+    /// one-minute), into `imagcdf/`.
     #[arg(long)]
     pub imagcdf: bool,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 impl TryFrom<&RunFlags> for RunSettings {
@@ -102,6 +107,7 @@ impl TryFrom<&RunFlags> for RunSettings {
             record: flags.record.clone(),
             strictness: strictness(flags.strict),
             imagcdf: flags.imagcdf,
+            publish: flags.publish.options()?,
         })
     }
 }
@@ -133,9 +139,13 @@ pub struct CorrectFlags {
     /// Warnings are errors: exit status 1, nothing written.
     #[arg(long)]
     pub strict: bool,
-    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day, into `imagcdf/`.
+    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
+    /// one-minute), into `imagcdf/`.
     #[arg(long)]
     pub imagcdf: bool,
+    /// Publication date and day coverage.
+    #[command(flatten)]
+    pub publish: PublishFlags,
 }
 
 /// Flags of `geomag demo`.
@@ -162,6 +172,10 @@ pub struct DemoFlags {
     /// the report ends with one line for each.
     #[arg(long, default_value = "window", value_name = "window|state")]
     pub estimator: Estimator,
+    /// The publication date written in the files (YYYY-MM-DD; default: SOURCE_DATE_EPOCH
+    /// when set, else the day the files are written).
+    #[arg(long, value_name = "DATE")]
+    pub publication_date: Option<String>,
 }
 
 /// The strictness a `--strict` flag asks for.
@@ -220,6 +234,7 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
         &flags.out,
         strictness,
         flags.imagcdf,
+        &flags.publish.options()?,
     )
 }
 
@@ -262,6 +277,11 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         ),
         strictness: Strictness::Tolerant,
         imagcdf: false,
+        publish: crate::outputs::PublishFlags {
+            publication_date: flags.publication_date.clone(),
+            partial_days: false,
+        }
+        .options()?,
     };
     let readings = (flags.absolutes == "di").then(|| simulated_readings(&scenario, &flags.out));
     let spots = sources::SpotSeries {

@@ -195,15 +195,18 @@ impl<'a> Walk<'a> {
 /// # Errors
 /// The [`CodecError`] a full decode would give (the reason may be worded differently).
 fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecError>> {
-    let (schema_type, supported, fixed, flag) = match type_name {
-        VariometerBatch::TYPE => (
-            VariometerBatch::TYPE,
-            VariometerBatch::VERSION,
-            5 * 8,
-            false,
-        ),
-        CorrectedBatch::TYPE => (CorrectedBatch::TYPE, CorrectedBatch::VERSION, 4 * 8, true),
+    let (schema_type, supported) = match type_name {
+        VariometerBatch::TYPE => (VariometerBatch::TYPE, VariometerBatch::VERSION),
+        CorrectedBatch::TYPE => (CorrectedBatch::TYPE, CorrectedBatch::VERSION),
         _ => return None,
+    };
+    // Per version, the fixed bytes of a sample after its time, and whether the batch has a
+    // matrix seq and a stale flag before its samples (and a flag after each sample).
+    let layout = |version: u16| match (schema_type, version) {
+        (VariometerBatch::TYPE, 2) => Some((6 * 8, false)),
+        (VariometerBatch::TYPE, 1) => Some((5 * 8, false)),
+        (CorrectedBatch::TYPE, 1) => Some((4 * 8, true)),
+        _ => None,
     };
     Some((|| {
         if bytes.len() > MAX_PAYLOAD_BYTES + 2 {
@@ -213,13 +216,13 @@ fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecE
             });
         }
         let found = codec::version(bytes)?;
-        if found != supported {
+        let Some((fixed, flag)) = layout(found) else {
             return Err(CodecError::UnknownVersion {
                 schema_type,
                 found,
                 supported,
             });
-        }
+        };
         let mut walk = Walk { bytes: &bytes[2..] };
         let first = (|| {
             walk.string()?;

@@ -17,6 +17,8 @@ pub struct VariometerSample {
     pub f: f64,
     /// Sensor temperature (°C); NaN when not measured.
     pub temperature_c: f64,
+    /// Electronics temperature (°C); NaN when not measured.
+    pub temperature_electronics_c: f64,
 }
 
 /// One or more consecutive samples of one variometer.
@@ -640,8 +642,11 @@ pub struct Alert {
 
 impl Message for VariometerBatch {
     const TYPE: &'static str = "VariometerBatch";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station: string, sensor: string, samples: [ { t_ns: i64 (ns since Unix epoch, UTC), uvw: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), temperature_c: f64 (NaN = none) } ]";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station: string, sensor: string, samples: [ { t_ns: i64 (ns since Unix epoch, UTC), uvw: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), temperature_c: f64 (sensor, NaN = none), temperature_electronics_c: f64 (NaN = none) } ]";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        crate::old::variometer_batch(version, body)
+    }
     fn topic(&self) -> Topic {
         Topic::Variometer {
             station: self.station.clone(),

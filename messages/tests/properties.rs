@@ -26,14 +26,15 @@ fn quad() -> impl Strategy<Value = [f64; 4]> {
 }
 
 fn sample() -> impl Strategy<Value = VariometerSample> {
-    (any::<i64>(), triple(), any_f64(), any_f64()).prop_map(|(t_ns, uvw, f, temperature_c)| {
-        VariometerSample {
+    (any::<i64>(), triple(), any_f64(), any_f64(), any_f64()).prop_map(
+        |(t_ns, uvw, f, temperature_c, temperature_electronics_c)| VariometerSample {
             t_ns,
             uvw,
             f,
             temperature_c,
-        }
-    })
+            temperature_electronics_c,
+        },
+    )
 }
 
 fn batch() -> impl Strategy<Value = VariometerBatch> {
@@ -555,7 +556,7 @@ fn a_huge_length_prefix_is_refused_without_allocating() {
 
 #[test]
 fn schema_names_carry_type_and_version() {
-    assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/1");
+    assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/2");
     assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/3");
     assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/3");
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
@@ -714,6 +715,19 @@ fn version_1_payloads_still_decode() {
     let diagnostic: Diagnostic = codec::decode(&read("Diagnostic")).unwrap();
     assert_eq!(diagnostic.matrix_seq, 48);
     assert_eq!(diagnostic.innovations, None);
+
+    let batch: VariometerBatch = codec::decode(&read("VariometerBatch")).unwrap();
+    assert_eq!(batch.station, "SIM");
+    assert!(!batch.samples.is_empty());
+    assert!(batch
+        .samples
+        .iter()
+        .all(|s| s.temperature_electronics_c.is_nan()));
+    // The recorder's in-place log time reads version 1 too.
+    assert_eq!(
+        AnyMessage::log_time_of("geomag/VariometerBatch/1", &read("VariometerBatch")).unwrap(),
+        batch.samples[0].t_ns
+    );
 
     let spot: AbsoluteSpot = codec::decode(&read("AbsoluteSpot")).unwrap();
     assert_eq!(spot.instrument, "autodif");

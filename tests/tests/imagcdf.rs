@@ -339,8 +339,10 @@ fn instants(read: &Value, variable: &str) -> Vec<i64> {
 }
 
 /// A real day (example5.sec, WIC 2018-08-29) as a variometer CSV with a 10-minute hole
-/// (10:00:00–10:09:59) and a sensor temperature: `correct --imagcdf` writes 86 400 records
-/// at a 1 s step with 600 fills in every element, `XYZS`, and `Temperature1`; `corrected/`
+/// (10:00:00–10:09:59), a sensor temperature every second and an electronics temperature
+/// every minute: `correct --imagcdf` writes 86 400 records at a 1 s step with 600 fills in
+/// every element, `XYZS`, `Temperature1` (sensor) and `Temperature2` (electronics, on its own
+/// minutes); `corrected/`
 /// has 86 400 data lines, 600 of them 99999.00; the one-minute ImagCDF equals the `.min`.
 #[test]
 fn a_day_with_a_gap_is_a_regular_day_in_imagcdf_and_iaga2002() {
@@ -350,14 +352,21 @@ fn a_day_with_a_gap_is_a_regular_day_in_imagcdf_and_iaga2002() {
     let day = source.times_ns[0].div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY;
     let hole = day + 36_000 * 1_000_000_000..day + 36_600 * 1_000_000_000;
     let temperature = |t: i64| 20.0 + ((t - day) / 1_000_000_000) as f64 / 86_400.0;
-    let mut csv = String::from("time,u,v,w,f,temperature\n");
+    let electronics = |t: i64| 30.0 + ((t - day) / 60_000_000_000) as f64 / 1_440.0;
+    let on_minute = |t: i64| (t - day) % 60_000_000_000 == 0;
+    let mut csv = String::from("time,u,v,w,f,temperature,temperature_electronics\n");
     for (t, row) in source.times_ns.iter().zip(&source.values) {
         if hole.contains(t) {
             continue;
         }
         // E H Z F: u north = H, v east = E, w = Z.
+        let electronics = if on_minute(*t) {
+            electronics(*t).to_string()
+        } else {
+            String::new()
+        };
         csv.push_str(&format!(
-            "{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{electronics}\n",
             geomag_messages::time::format_iso(*t),
             row[1],
             row[0],
@@ -415,7 +424,8 @@ fn a_day_with_a_gap_is_a_regular_day_in_imagcdf_and_iaga2002() {
         read["globals"].get("VectorSensOrient").is_none(),
         "a CSV's orientation is not known"
     );
-    let times = instants(&read, "DataTimes");
+    // The vector's times are GeomagneticVectorTimes: the electronics temperature has its own.
+    let times = instants(&read, "GeomagneticVectorTimes");
     assert_eq!(times.len(), 86_400);
     assert!(times
         .iter()
@@ -452,10 +462,23 @@ fn a_day_with_a_gap_is_a_regular_day_in_imagcdf_and_iaga2002() {
     }
     let attributes = &read["attributes"]["Temperature1"];
     assert_eq!(attributes["UNITS"], "Celsius");
-    assert!(attributes["FIELDNAM"]
-        .as_str()
-        .unwrap()
-        .starts_with("Temperature "));
+    assert_eq!(attributes["FIELDNAM"], "Temperature sensor");
+    // The electronics temperature every minute: its own times, the minutes of the day.
+    let t2 = numbers(&read, "Temperature2");
+    let t2_times = instants(&read, "Temperature2Times");
+    assert_eq!(t2.len(), 1_440);
+    assert_eq!(t2_times.len(), 1_440);
+    for (t, v) in t2_times.iter().zip(&t2) {
+        assert!(on_minute(*t));
+        if hole.contains(t) {
+            assert_eq!(*v, 99999.0);
+        } else {
+            assert!((v - electronics(*t)).abs() < 1e-9, "Temperature2 at {t}");
+        }
+    }
+    let attributes = &read["attributes"]["Temperature2"];
+    assert_eq!(attributes["UNITS"], "Celsius");
+    assert_eq!(attributes["FIELDNAM"], "Temperature electronics");
     // The one-minute ImagCDF beside it: the `.min` of corrected-minute/ within 0.01 nT.
     let minute = IagaFile::parse(
         &std::fs::read_to_string(out.join("corrected-minute/wic20180829pmin.min")).unwrap(),

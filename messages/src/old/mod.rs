@@ -5,7 +5,9 @@
 mod v1;
 mod v2;
 
-use crate::types::{AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, Diagnostic};
+use crate::types::{
+    AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, Diagnostic, VariometerBatch,
+};
 use crate::CodecError;
 
 type Older<T> = Option<Result<T, CodecError>>;
@@ -57,4 +59,9 @@ pub(crate) fn diagnostic(version: u16, body: &[u8]) -> Older<Diagnostic> {
 /// version 2 one.
 pub(crate) fn alert(version: u16, body: &[u8]) -> Older<Alert> {
     (version == 1).then(|| decode("Alert", body))
+}
+
+/// `VariometerBatch` 1: no electronics temperature.
+pub(crate) fn variometer_batch(version: u16, body: &[u8]) -> Older<VariometerBatch> {
+    (version == 1).then(|| decode::<v1::VariometerBatchV1>("VariometerBatch", body).map(Into::into))
 }

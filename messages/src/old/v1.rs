@@ -5,6 +5,7 @@
 use super::v2::{BaselinePointV2, CalibrationMatrixV2};
 use crate::types::{
     AbsoluteSpot, BaselineStatus, ComponentDetection, Decomposition, Diagnostic, Model, Refusal,
+    VariometerBatch, VariometerSample,
 };
 use serde::Deserialize;
 
@@ -143,6 +144,42 @@ impl From<DiagnosticV1> for Diagnostic {
             before: v.before,
             after: v.after,
             innovations: None,
+        }
+    }
+}
+
+/// `geomag/VariometerBatch/1`: its samples had no electronics temperature.
+#[derive(Deserialize)]
+pub(crate) struct VariometerBatchV1 {
+    station: String,
+    sensor: String,
+    samples: Vec<VariometerSampleV1>,
+}
+
+#[derive(Deserialize)]
+struct VariometerSampleV1 {
+    t_ns: i64,
+    uvw: [f64; 3],
+    f: f64,
+    temperature_c: f64,
+}
+
+impl From<VariometerBatchV1> for VariometerBatch {
+    fn from(v: VariometerBatchV1) -> VariometerBatch {
+        VariometerBatch {
+            station: v.station,
+            sensor: v.sensor,
+            samples: v
+                .samples
+                .into_iter()
+                .map(|s| VariometerSample {
+                    t_ns: s.t_ns,
+                    uvw: s.uvw,
+                    f: s.f,
+                    temperature_c: s.temperature_c,
+                    temperature_electronics_c: f64::NAN,
+                })
+                .collect(),
         }
     }
 }

@@ -176,6 +176,7 @@ impl SparseStation {
             uvw: self.uvw(t_ns),
             f: f64::NAN,
             temperature_c: f64::NAN,
+            temperature_electronics_c: f64::NAN,
         }
     }
 

@@ -144,6 +144,7 @@ mod tests {
             uvw: [u, 2.0 * u, -u],
             f: f64::NAN,
             temperature_c: f64::NAN,
+            temperature_electronics_c: f64::NAN,
         }
     }
 

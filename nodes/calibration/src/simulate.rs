@@ -415,6 +415,7 @@ impl Scenario {
             uvw: [v[0] + noise(0), v[1] + noise(1), v[2] + noise(2)],
             f,
             temperature_c: f64::NAN,
+            temperature_electronics_c: f64::NAN,
         }
     }
 
@@ -441,6 +442,7 @@ impl Scenario {
             uvw,
             f: f64::NAN,
             temperature_c: f64::NAN,
+            temperature_electronics_c: f64::NAN,
         }
     }
 

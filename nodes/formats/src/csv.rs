@@ -1,6 +1,7 @@
 //! The two CSV inputs (README, "Input files"), read and written with the `csv` crate.
 //!
-//! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature`; empty, `NaN`, 99999 or
+//! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature` (sensor, °C),
+//!   `temperature_electronics` (°C); empty, `NaN`, 99999 or
 //!   88888 = missing.
 //! - **Spot CSV**: `time`, then `x,y,z` (nT) or `d,i,f` (degrees, nT); optional `f`,
 //!   `sigma_x`, `sigma_y`, `sigma_z` (nT), `instrument`, `pier`. When both x,y,z and d,i,f are
@@ -285,8 +286,17 @@ pub fn read_variometer(text: &str) -> Result<Parsed<VariometerSample>, FormatErr
     let (t, u, v, w) = (t?, u?, v?, w?);
     let f = table.column("f");
     let temperature = table.column("temperature");
+    let electronics = table.column("temperature_electronics");
     let mut notes = Vec::new();
-    let unknown = table.unknown(&["time", "u", "v", "w", "f", "temperature"]);
+    let unknown = table.unknown(&[
+        "time",
+        "u",
+        "v",
+        "w",
+        "f",
+        "temperature",
+        "temperature_electronics",
+    ]);
     if !unknown.is_empty() {
         notes.push(format!("ignored columns: {}", unknown.join(", ")));
     }
@@ -314,12 +324,17 @@ pub fn read_variometer(text: &str) -> Result<Parsed<VariometerSample>, FormatErr
             .map(|c| parse_optional(line, "temperature", &fields[c]))
             .transpose()?
             .unwrap_or(f64::NAN);
+        let temperature_electronics_c = electronics
+            .map(|c| parse_optional(line, "temperature_electronics", &fields[c]))
+            .transpose()?
+            .unwrap_or(f64::NAN);
         if order.admit(line, t_ns) {
             records.push(VariometerSample {
                 t_ns,
                 uvw,
                 f,
                 temperature_c,
+                temperature_electronics_c,
             });
         }
     }
@@ -585,16 +600,27 @@ fn write_rows(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> Strin
 
 /// Writes a variometer CSV (the inverse of [`read_variometer`]): `time,u,v,w,f`, missing as empty.
 pub fn write_variometer(samples: &[VariometerSample]) -> String {
+    // The temperature columns only when the record carries them.
+    let sensor = samples.iter().any(|s| s.temperature_c.is_finite());
+    let electronics = samples
+        .iter()
+        .any(|s| s.temperature_electronics_c.is_finite());
+    let mut header = vec!["time", "u", "v", "w", "f"];
+    header.extend(sensor.then_some("temperature"));
+    header.extend(electronics.then_some("temperature_electronics"));
     write_rows(
-        &["time", "u", "v", "w", "f"],
+        &header,
         samples.iter().map(|s| {
-            vec![
+            let mut row = vec![
                 time::format_iso(s.t_ns),
                 value_text(s.uvw[0]),
                 value_text(s.uvw[1]),
                 value_text(s.uvw[2]),
                 value_text(s.f),
-            ]
+            ];
+            row.extend(sensor.then(|| value_text(s.temperature_c)));
+            row.extend(electronics.then(|| value_text(s.temperature_electronics_c)));
+            row
         }),
     )
 }

@@ -204,6 +204,7 @@ impl IagaFile {
                 uvw: frame.uvw(row),
                 f: scalar.f(row),
                 temperature_c: f64::NAN,
+                temperature_electronics_c: f64::NAN,
             })
             .collect();
         (samples, frame)
@@ -288,6 +289,7 @@ impl Tail {
                     uvw: columns.frame.uvw(&row),
                     f: columns.scalar.f(&row),
                     temperature_c: f64::NAN,
+                    temperature_electronics_c: f64::NAN,
                 }),
                 Ok(DataLine::LeapSecond(_)) => {}
                 Err(e) => errors.push(e),

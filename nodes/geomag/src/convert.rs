@@ -37,7 +37,7 @@ pub fn convert(flags: &ConvertFlags) -> Result<Vec<PathBuf>> {
         if flags.to == "imagcdf" {
             let text = sources::read_text(path)?;
             let file = IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?;
-            for cdf in from_iaga2002(&file, None, &options) {
+            for cdf in from_iaga2002(&file, &[], &options) {
                 let bytes = imagcdf::write(&cdf).map_err(|e| anyhow!(e.in_file(path)))?;
                 outputs.push((file_name(&cdf), bytes));
             }

@@ -172,6 +172,7 @@ mod tests {
                     uvw: [1.0, 2.0, 3.0],
                     f: f64::NAN,
                     temperature_c: f64::NAN,
+                    temperature_electronics_c: f64::NAN,
                 })
                 .collect(),
         };

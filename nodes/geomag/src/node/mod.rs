@@ -151,6 +151,7 @@ pub(crate) mod period {
                         uvw: [0.0; 3],
                         f: f64::NAN,
                         temperature_c: f64::NAN,
+                        temperature_electronics_c: f64::NAN,
                     })
                     .collect(),
             }

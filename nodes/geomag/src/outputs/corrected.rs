@@ -103,8 +103,10 @@ pub struct Corrected {
     pub fills: [f64; 4],
     /// The record's nominal interval (ns).
     pub interval_ns: i64,
-    /// The variometer's temperature (°C, NaN where not measured), one per time.
+    /// The variometer's sensor temperature (°C, NaN where not measured), one per time.
     pub temperature: Vec<f64>,
+    /// Its electronics temperature (°C, NaN where not measured), one per time.
+    pub temperature_electronics: Vec<f64>,
 }
 
 /// The corrected record of `series`: F is the input's F plus the pier correction, or not
@@ -144,6 +146,11 @@ pub fn field(
         fills,
         interval_ns,
         temperature: series.samples.iter().map(|s| s.temperature_c).collect(),
+        temperature_electronics: series
+            .samples
+            .iter()
+            .map(|s| s.temperature_electronics_c)
+            .collect(),
     }
 }
 
@@ -248,7 +255,10 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     };
     let mut cdfs = super::imagcdf::from_iaga2002(
         &file(header, record.times_ns.clone(), record.values.clone()),
-        Some(&record.temperature),
+        &[
+            ("sensor", &record.temperature),
+            ("electronics", &record.temperature_electronics),
+        ],
         &options,
     );
     if super::minute::is_one_second(record.interval_ns) {
@@ -269,7 +279,7 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
             }
             cdfs.extend(super::imagcdf::from_iaga2002(
                 &file(&minute_header, times, values),
-                None,
+                &[],
                 &options,
             ));
         }

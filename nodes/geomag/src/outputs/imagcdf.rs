@@ -142,10 +142,12 @@ fn on_grid(times: &[i64], values: &[f64], grid: &[i64]) -> Vec<f64> {
 /// IAGA-2002 → ImagCDF, one file per UTC day, each a regular time series over its day (or
 /// the covered span with `partial_days`), 99999.0 where missing. The fourth column is `S` (an
 /// independent scalar), `F` only when it is computed from the vector, `G` as it is; a scalar
-/// or a temperature slower than the vector keeps its own times. D and I in degrees of arc.
+/// or a temperature slower than the vector keeps its own times. `temperatures_in`: where each
+/// was measured and its values, one per time of `file`, written as `Temperature1`, `2`, … when
+/// measured. D and I in degrees of arc.
 pub fn from_iaga2002(
     file: &IagaFile,
-    temperature: Option<&[f64]>,
+    temperatures_in: &[(&str, &Vec<f64>)],
     options: &CdfOptions,
 ) -> Vec<ImagCdf> {
     let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
@@ -212,30 +214,32 @@ pub fn from_iaga2002(
                 };
                 elements.push(element);
             }
+            // Temperature1, Temperature2, … in the order given, each only when measured.
             let mut temperatures = Vec::new();
-            if let Some(t) = temperature {
+            for (location, t) in temperatures_in {
                 let values: Vec<f64> = on.iter().map(|k| k.map_or(f64::NAN, |k| t[k])).collect();
-                if values.iter().any(|v| v.is_finite()) {
-                    temperatures.push(match own_step(&grid, &values, day_start, interval) {
-                        Some(step) => {
-                            let own: Vec<i64> = grid
-                                .iter()
-                                .copied()
-                                .filter(|t| (t - day_start) % step == 0)
-                                .collect();
-                            Temperature {
-                                location: "sensor".into(),
-                                values: on_grid(&grid, &values, &own),
-                                times_ns: Some(own),
-                            }
-                        }
-                        None => Temperature {
-                            location: "sensor".into(),
-                            values,
-                            times_ns: None,
-                        },
-                    });
+                if !values.iter().any(|v| v.is_finite()) {
+                    continue;
                 }
+                temperatures.push(match own_step(&grid, &values, day_start, interval) {
+                    Some(step) => {
+                        let own: Vec<i64> = grid
+                            .iter()
+                            .copied()
+                            .filter(|t| (t - day_start) % step == 0)
+                            .collect();
+                        Temperature {
+                            location: location.to_string(),
+                            values: on_grid(&grid, &values, &own),
+                            times_ns: Some(own),
+                        }
+                    }
+                    None => Temperature {
+                        location: location.to_string(),
+                        values,
+                        times_ns: None,
+                    },
+                });
             }
             ImagCdf {
                 global: global_attributes(file, &elements, options),

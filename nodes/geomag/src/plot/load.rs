@@ -266,6 +266,7 @@ mod tests {
                 uvw: [1.0, 2.0, 3.0],
                 f: f64::NAN,
                 temperature_c: f64::NAN,
+                temperature_electronics_c: f64::NAN,
             })
             .collect();
         let corrected = (0..180).map(|k| (k * 1_000_000_000, [1.5, 2.0, 3.0 + k as f64]));

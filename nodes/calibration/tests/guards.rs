@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{alerts, diagnostics, matrices, run};
+use common::{alerts, diagnostics, draw, matrices, run};
 use geomag_calibration::decompose::std_errors;
 use geomag_calibration::lsq::prediction_std_error_at;
 use geomag_calibration::simulate::{Scenario, Storm};
@@ -16,17 +16,6 @@ use geomag_messages::{
 use std::sync::OnceLock;
 
 const EXCURSION_NT: f64 = 100.0;
-
-/// splitmix64: the test's own draws of instrument parameters.
-fn draw(seed: u64, k: u64) -> f64 {
-    let mut z = seed
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(k.wrapping_mul(0xD1B5_4A32_D192_ED03));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    (z >> 11) as f64 / (1u64 << 53) as f64
-}
 
 fn multiply(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))

@@ -92,35 +92,22 @@ mod common;
 
 /// The simulated corpus through the calibration node, both estimators on the same inputs.
 mod corpus {
-    use super::common::{alerts, matrices, run_with};
-    use geomag_calibration::feed::{batches, merged, Record};
+    use super::common::{alerts, draw, feed_with_spots, matrices, run_with};
+    use geomag_calibration::feed::Record;
     use geomag_calibration::lsq::{fit_component, fit_mean};
     use geomag_calibration::simulate::{Scenario, Storm, Tilt};
     use geomag_calibration::state_space::Track;
     use geomag_calibration::SpotPair;
     use geomag_calibration::{Calibrator, CalibratorSettings, Output};
     use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_HOUR};
-    use geomag_messages::{
-        AlertKind, BaselineStatus, CalibrationMatrix, Estimator, Model, VariometerSample,
-    };
+    use geomag_messages::{AlertKind, BaselineStatus, CalibrationMatrix, Estimator, Model};
     use nalgebra::{Matrix3, Vector3};
 
     const SEEDS: u64 = 4;
 
-    /// splitmix64 to a uniform in [0, 1): the test's own draws.
-    fn uniform(seed: u64, k: u64) -> f64 {
-        let mut z = seed
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(k.wrapping_mul(0xD1B5_4A32_D192_ED03));
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-
     /// A standard normal draw (Box–Muller).
     fn normal(seed: u64, k: u64) -> f64 {
-        let (a, b) = (uniform(seed, 2 * k), uniform(seed, 2 * k + 1));
+        let (a, b) = (1.0 - draw(seed, 2 * k), draw(seed, 2 * k + 1));
         (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
     }
 
@@ -262,23 +249,7 @@ mod corpus {
                 }
             }
         }
-        let interval = scenario.sample_interval_ns;
-        let mut indexes: Vec<u64> = (0..scenario.sample_count()).step_by(60).collect();
-        for spot in &spots {
-            let k = ((spot.t_ns - scenario.start_ns) / interval) as u64;
-            indexes.extend([k, k + 1]);
-        }
-        indexes.sort_unstable();
-        indexes.dedup();
-        let samples: Vec<VariometerSample> = indexes
-            .iter()
-            .map(|k| scenario.variometer_sample(*k))
-            .collect();
-        merged(
-            batches(samples, 60, &scenario.station, &scenario.sensor),
-            spots,
-        )
-        .collect()
+        feed_with_spots(scenario, spots)
     }
 
     fn run(records: &[Record], estimator: Estimator) -> Vec<Output> {

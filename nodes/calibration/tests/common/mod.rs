@@ -4,13 +4,19 @@
 use geomag_calibration::feed::{batches, merged, Record};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};
-use geomag_messages::{Alert, AlertKind, CalibrationMatrix, Diagnostic, VariometerSample};
+use geomag_messages::{
+    AbsoluteSpot, Alert, AlertKind, CalibrationMatrix, Diagnostic, VariometerSample,
+};
 
 /// The variometer at one sample a minute plus the two samples around each spot: the node
 /// pairs spots exactly as from the full 1 Hz stream, and the corrected field is checked at
 /// every minute.
 pub fn feed(scenario: &Scenario) -> Vec<Record> {
-    let spots = scenario.spots();
+    feed_with_spots(scenario, scenario.spots())
+}
+
+/// [`feed`] with other spots than the scenario's own (their noise drawn by the suite).
+pub fn feed_with_spots(scenario: &Scenario, spots: Vec<AbsoluteSpot>) -> Vec<Record> {
     let interval = scenario.sample_interval_ns;
     let mut indexes: Vec<u64> = (0..scenario.sample_count()).step_by(60).collect();
     for spot in &spots {
@@ -28,6 +34,17 @@ pub fn feed(scenario: &Scenario) -> Vec<Record> {
         spots,
     )
     .collect()
+}
+
+/// splitmix64: a suite's own draws (instrument parameters, noise), uniform in [0, 1).
+pub fn draw(seed: u64, k: u64) -> f64 {
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(k.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 53) as f64
 }
 
 /// A whole session through a node with `settings`; everything it published.

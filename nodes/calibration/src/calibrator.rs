@@ -1090,7 +1090,9 @@ fn state_spot(
     let at = sensor.pairs.partition_point(|p| p.t_ns <= pair.t_ns);
     sensor.pairs.insert(at, pair);
     let startup_rejected = &observed.startup_rejected;
-    sensor.pairs.retain(|p| !startup_rejected.contains(&p.t_ns));
+    if !startup_rejected.is_empty() {
+        sensor.pairs.retain(|p| !startup_rejected.contains(&p.t_ns));
+    }
     let mut rejected_reason = None;
     let (matrix, innovation) = if observed.outcome == Outcome::Startup {
         // Before the start: the offsets alone on the matrix in use (the identity), as the
@@ -1131,9 +1133,8 @@ fn state_spot(
         if rejected_reason.is_some() {
             sensor.pairs.retain(|p| p.t_ns != pair.t_ns);
         }
-        if !startup_rejected.is_empty() || observed.innovation.iter().any(|i| i.is_nan()) {
-            // The spot that completed the start: nothing predicted it.
-        } else {
+        // The spot that completed the start has no prediction to check.
+        if observed.innovation.iter().all(|i| i.is_finite()) {
             monitor_state(settings, stats, sensor, step, &observed, out);
         }
         let estimate = sensor.estimate.as_deref().expect("created above");

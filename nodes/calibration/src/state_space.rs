@@ -235,12 +235,6 @@ impl Posterior {
         let c = jacobian * Matrix4::from_fn(|i, j| self.covariance[i][j]) * jacobian.transpose();
         [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| 0.5 * (c[(i, j)] + c[(j, i)])))
     }
-
-    /// 1-σ of the fitted field at variometer value `u` (nT): `√(gᵀCg)`, g = (u − u_ref, 1).
-    pub fn std_error_at(&self, reference: &[f64; 3], u: &[f64; 3]) -> f64 {
-        let g = regressors(u, reference);
-        quadratic(&self.covariance, &g).max(0.0).sqrt()
-    }
 }
 
 /// The last used spot of an instrument and its correlation statistics.
@@ -394,11 +388,6 @@ impl StateEstimator {
         self.reference
     }
 
-    /// Whether the start-up is over (a matrix exists).
-    pub fn started(&self) -> bool {
-        self.base.is_some()
-    }
-
     /// The covered spots waiting for the start, in time order.
     pub fn startup_spots(&self) -> &[Observation] {
         &self.startup
@@ -434,10 +423,9 @@ impl StateEstimator {
                 startup_rejected: rejected,
             };
         }
-        let key = (observation.pair.t_ns, observation.instrument.clone());
-        let at = self.history.partition_point(|(s, _)| {
-            (s.observation.pair.t_ns, s.observation.instrument.as_str()) <= (key.0, key.1.as_str())
-        });
+        let at = self
+            .history
+            .partition_point(|(s, _)| s.observation.order_key() <= observation.order_key());
         let mut replay: Vec<Observation> = self
             .history
             .drain(at..)
@@ -741,14 +729,6 @@ impl StateEstimator {
     pub fn posterior(&self) -> Option<[Posterior; 3]> {
         let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref())?;
         Some(posterior_of(&state.components, &state.scales))
-    }
-
-    /// The correlation φ in use for an instrument's successive spots (0 before it is known).
-    pub fn correlation(&self, settings: &StateSettings, instrument: &str) -> f64 {
-        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref());
-        state
-            .and_then(|s| s.instruments.get(instrument))
-            .map_or(0.0, |m| m.phi(settings.correlation))
     }
 
     /// Spots in the filter, first one used, `[min, max]` of U, V, W over them.

@@ -314,7 +314,13 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
     );
     text.push_str(&crate::jobs::report::render(&outcome, Some(&truth)));
     text.push_str("The two estimators on the same inputs (final matrix; error against the simulated truth at ±200 nT from the session's mean, largest over U, V, W):\n");
-    for (estimator, matrix) in super::final_matrices(&series, &spots.spots, &settings.calibrator) {
+    for estimator in [Estimator::Window, Estimator::State] {
+        // The run's own estimator ended with the run's matrix; the other runs once more.
+        let matrix = if estimator == flags.estimator {
+            Some(outcome.matrix.clone())
+        } else {
+            super::final_matrix(&series, &spots.spots, &settings.calibrator, estimator)
+        };
         text.push_str(&estimator_line(
             &scenario,
             &series,

@@ -150,15 +150,7 @@ async fn calibrate_on_embedded_bus(
         ..CalibrateConfig::default()
     };
     let node = calibrate::start_embedded(&session, config).await?;
-    let records = merged(
-        batches(
-            series.samples.iter().copied(),
-            JOB_BATCH,
-            &series.station,
-            &series.sensor,
-        ),
-        spots.iter().cloned(),
-    );
+    let records = job_records(series, spots);
     let bar = crate::progress::bar(series.samples.len() as u64, "run", "samples");
     let records = records.inspect(|r| {
         if let geomag_calibration::feed::Record::Variometer(b) = r {
@@ -242,6 +234,23 @@ fn compare_with_reference(
     })
 }
 
+/// A job's inputs as its sources publish them: batches of [`JOB_BATCH`] samples and the spots,
+/// merged in data time.
+fn job_records<'a>(
+    series: &'a VariometerSeries,
+    spots: &'a [AbsoluteSpot],
+) -> impl Iterator<Item = geomag_calibration::feed::Record> + 'a {
+    merged(
+        batches(
+            series.samples.iter().copied(),
+            JOB_BATCH,
+            &series.station,
+            &series.sensor,
+        ),
+        spots.iter().cloned(),
+    )
+}
+
 /// The calibration node's state machine alone on the same inputs in the same batches as the
 /// node of [`run`], flushed: what it publishes is the node's (deterministic), and what it keeps
 /// can be asked afterwards.
@@ -252,16 +261,7 @@ fn state_machine_on(
 ) -> Calibrator {
     let mut node = Calibrator::new(settings.clone());
     let mut scratch = Vec::new();
-    let records = merged(
-        batches(
-            series.samples.iter().copied(),
-            JOB_BATCH,
-            &series.station,
-            &series.sensor,
-        ),
-        spots.iter().cloned(),
-    );
-    for record in records {
+    for record in job_records(series, spots) {
         node.on_record(record, &mut scratch);
         scratch.clear();
     }
@@ -283,24 +283,21 @@ fn state_track(
     state_machine_on(series, spots, &settings).track(&series.station, &series.sensor)
 }
 
-/// The final matrix each estimator reaches on the same inputs and settings.
-pub fn final_matrices(
+/// The final matrix `estimator` reaches on the same inputs and settings (what the node of a
+/// [`run`] with it would end with).
+pub fn final_matrix(
     series: &VariometerSeries,
     spots: &[AbsoluteSpot],
     settings: &CalibratorSettings,
-) -> [(Estimator, Option<CalibrationMatrix>); 2] {
-    [Estimator::Window, Estimator::State].map(|estimator| {
-        let settings = CalibratorSettings {
-            estimator,
-            ..settings.clone()
-        };
-        let node = state_machine_on(series, spots, &settings);
-        (
-            estimator,
-            node.current_matrix(&series.station, &series.sensor)
-                .cloned(),
-        )
-    })
+    estimator: Estimator,
+) -> Option<CalibrationMatrix> {
+    let settings = CalibratorSettings {
+        estimator,
+        ..settings.clone()
+    };
+    state_machine_on(series, spots, &settings)
+        .current_matrix(&series.station, &series.sensor)
+        .cloned()
 }
 
 /// Where the adopted baseline breaks: at each jump the node confirmed, located in the 1 Hz

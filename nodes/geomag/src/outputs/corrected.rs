@@ -256,8 +256,8 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     let mut cdfs = super::imagcdf::from_iaga2002(
         &file(header, record.times_ns.clone(), record.values.clone()),
         &[
-            ("sensor", &record.temperature),
-            ("electronics", &record.temperature_electronics),
+            ("sensor", record.temperature.as_slice()),
+            ("electronics", record.temperature_electronics.as_slice()),
         ],
         &options,
     );

@@ -147,7 +147,7 @@ fn on_grid(times: &[i64], values: &[f64], grid: &[i64]) -> Vec<f64> {
 /// measured. D and I in degrees of arc.
 pub fn from_iaga2002(
     file: &IagaFile,
-    temperatures_in: &[(&str, &Vec<f64>)],
+    temperatures_in: &[(&str, &[f64])],
     options: &CdfOptions,
 ) -> Vec<ImagCdf> {
     let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
@@ -192,27 +192,17 @@ pub fn from_iaga2002(
                     1.0
                 };
                 let values: Vec<f64> = values.iter().map(|v| v * scale).collect();
-                let element = match own_step(&grid, &values, day_start, interval).filter(|_| c == 3)
-                {
-                    Some(step) => {
-                        let own: Vec<i64> = grid
-                            .iter()
-                            .copied()
-                            .filter(|t| (t - day_start) % step == 0)
-                            .collect();
-                        Element {
-                            values: on_grid(&grid, &values, &own),
-                            code,
-                            times_ns: Some(own),
-                        }
-                    }
-                    None => Element {
-                        values,
-                        code,
-                        times_ns: None,
-                    },
+                // Only the scalar may have its own times among the elements.
+                let (values, times_ns) = if c == 3 {
+                    at_own_times(&grid, values, day_start, interval)
+                } else {
+                    (values, None)
                 };
-                elements.push(element);
+                elements.push(Element {
+                    values,
+                    code,
+                    times_ns,
+                });
             }
             // Temperature1, Temperature2, … in the order given, each only when measured.
             let mut temperatures = Vec::new();
@@ -221,24 +211,11 @@ pub fn from_iaga2002(
                 if !values.iter().any(|v| v.is_finite()) {
                     continue;
                 }
-                temperatures.push(match own_step(&grid, &values, day_start, interval) {
-                    Some(step) => {
-                        let own: Vec<i64> = grid
-                            .iter()
-                            .copied()
-                            .filter(|t| (t - day_start) % step == 0)
-                            .collect();
-                        Temperature {
-                            location: location.to_string(),
-                            values: on_grid(&grid, &values, &own),
-                            times_ns: Some(own),
-                        }
-                    }
-                    None => Temperature {
-                        location: location.to_string(),
-                        values,
-                        times_ns: None,
-                    },
+                let (values, times_ns) = at_own_times(&grid, values, day_start, interval);
+                temperatures.push(Temperature {
+                    location: location.to_string(),
+                    values,
+                    times_ns,
                 });
             }
             ImagCdf {
@@ -249,6 +226,27 @@ pub fn from_iaga2002(
             }
         })
         .collect()
+}
+
+/// A column of the day's grid, on its own times (every `step` of [`own_step`]) when it is
+/// slower than the grid, else as it is.
+fn at_own_times(
+    grid: &[i64],
+    values: Vec<f64>,
+    day_start: i64,
+    interval: i64,
+) -> (Vec<f64>, Option<Vec<i64>>) {
+    match own_step(grid, &values, day_start, interval) {
+        Some(step) => {
+            let own: Vec<i64> = grid
+                .iter()
+                .copied()
+                .filter(|t| (t - day_start) % step == 0)
+                .collect();
+            (on_grid(grid, &values, &own), Some(own))
+        }
+        None => (values, None),
+    }
 }
 
 /// The global attributes of an IAGA-2002 file's ImagCDF (README's table).

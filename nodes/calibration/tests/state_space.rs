@@ -100,7 +100,9 @@ mod corpus {
     use geomag_calibration::SpotPair;
     use geomag_calibration::{Calibrator, CalibratorSettings, Output};
     use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_HOUR};
-    use geomag_messages::{AlertKind, BaselineStatus, CalibrationMatrix, Estimator, Model};
+    use geomag_messages::{
+        AbsoluteSpot, AlertKind, BaselineStatus, CalibrationMatrix, Estimator, Model,
+    };
     use nalgebra::{Matrix3, Vector3};
 
     const SEEDS: u64 = 4;
@@ -111,15 +113,33 @@ mod corpus {
         (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
     }
 
-    /// A class of the corpus: its name and its session for a seed, with the spots' own
-    /// noise when it is not the scenario's white one.
+    /// A class of the corpus: its name, its session for a seed, and how the node receives it.
     struct Class {
         name: &'static str,
         session: fn(u64) -> Scenario,
+        inputs: Inputs,
+    }
+
+    /// What the node receives of a session beyond the scenario's own spots and variometer.
+    #[derive(Clone, Copy)]
+    enum Inputs {
+        /// As the scenario makes them: white spot noise, a complete record.
+        AsSimulated,
         /// AR(1) spot noise with this φ between successive spots (the scenario's spots are
         /// then exact and this noise, of the scenario's σ, is added).
-        ar_phi: Option<f64>,
+        Ar1(f64),
+        /// The variometer record missing over these spans (hours from the start, length in
+        /// hours): the spots inside are uncovered.
+        Gaps(&'static [(f64, f64)]),
+        /// Besides the AutoDIF, a DI reading each day at 10:40 (σ 0.2 nT per component) typed
+        /// in two days later, with the variometer values it was reduced with; the node gives
+        /// the `di` instrument three days of lateness.
+        LateDi,
     }
+
+    /// A DI reading's lateness in the `LateDi` class, and its instrument's in the node.
+    const DI_TYPED_IN_AFTER_NS: i64 = 2 * NANOS_PER_DAY;
+    const DI_LATENESS_NS: i64 = 3 * NANOS_PER_DAY;
 
     fn paper(seed: u64) -> Scenario {
         Scenario::paper_case(seed)
@@ -181,75 +201,149 @@ mod corpus {
         s
     }
 
-    const CLASSES: [Class; 9] = [
+    /// The offsets wandering as a random walk of 0.25 nT/√day per component (INTERMAGNET's
+    /// 5 nT/year long-term stability), in hourly steps, on the random instruments with storms.
+    fn wandering(seed: u64) -> Scenario {
+        let mut s = Scenario::random_case(seed);
+        let hours = s.duration_ns / NANOS_PER_HOUR;
+        let step_sd = 0.25 / 24f64.sqrt();
+        s.variometer.jumps = (1..hours)
+            .map(|h| {
+                let k = 3 * h as u64;
+                (
+                    s.start_ns + h * NANOS_PER_HOUR,
+                    [0u64, 1, 2].map(|c| step_sd * normal(seed ^ 0x3A4D, k + c)),
+                )
+            })
+            .collect();
+        s
+    }
+
+    const CLASSES: [Class; 12] = [
         Class {
             name: "paper (15°)",
             session: paper,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "HEZ at D = −30°",
             session: hez,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "storms",
             session: storm,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "quiet",
             session: quiet,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "storm then quiet",
             session: storm_then_quiet,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "tilt",
             session: tilt,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "jump",
             session: jump,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "blunders",
             session: blunders,
-            ar_phi: None,
+            inputs: Inputs::AsSimulated,
         },
         Class {
             name: "AR(1) φ = 0.35",
             session: paper,
-            ar_phi: Some(0.35),
+            inputs: Inputs::Ar1(0.35),
+        },
+        Class {
+            name: "gaps",
+            session: paper,
+            // Six hours across the storm's onset, two on day 3, half an hour on day 4.
+            inputs: Inputs::Gaps(&[(27.0, 6.0), (55.0, 2.0), (80.5, 0.5)]),
+        },
+        Class {
+            name: "late DI readings",
+            session: paper,
+            inputs: Inputs::LateDi,
+        },
+        Class {
+            name: "wandering offsets",
+            session: wandering,
+            inputs: Inputs::AsSimulated,
         },
     ];
 
     /// The node's inputs: one sample a minute and the two around each spot (as
-    /// `common::feed`), with the class's spots.
-    fn feed(scenario: &Scenario, ar_phi: Option<f64>) -> Vec<Record> {
+    /// `common::feed`), with the class's spots and record.
+    fn feed(scenario: &Scenario, inputs: Inputs) -> Vec<Record> {
         let mut spots = scenario.spots();
-        if let Some(phi) = ar_phi {
-            let sigma = scenario.spots.noise_nt;
-            let mut noise = [0.0; 3];
-            for (k, spot) in spots.iter_mut().enumerate() {
-                let truth = scenario.true_field(spot.t_ns);
-                for c in 0..3 {
-                    let white = normal(scenario.seed ^ (0x5EED << c), k as u64);
-                    noise[c] = if k == 0 {
-                        white
-                    } else {
-                        phi * noise[c] + (1.0 - phi * phi).sqrt() * white
-                    };
-                    spot.xyz[c] = truth[c] + sigma[c] * noise[c];
+        match inputs {
+            Inputs::AsSimulated | Inputs::LateDi => {}
+            Inputs::Ar1(phi) => {
+                let sigma = scenario.spots.noise_nt;
+                let mut noise = [0.0; 3];
+                for (k, spot) in spots.iter_mut().enumerate() {
+                    let truth = scenario.true_field(spot.t_ns);
+                    for c in 0..3 {
+                        let white = normal(scenario.seed ^ (0x5EED << c), k as u64);
+                        noise[c] = if k == 0 {
+                            white
+                        } else {
+                            phi * noise[c] + (1.0 - phi * phi).sqrt() * white
+                        };
+                        spot.xyz[c] = truth[c] + sigma[c] * noise[c];
+                    }
                 }
             }
+            Inputs::Gaps(gaps) => {
+                let missing = |t_ns: i64| {
+                    gaps.iter().any(|(from_h, hours)| {
+                        let from = scenario.start_ns + (from_h * NANOS_PER_HOUR as f64) as i64;
+                        (from..from + (hours * NANOS_PER_HOUR as f64) as i64).contains(&t_ns)
+                    })
+                };
+                let mut records = feed_with_spots(scenario, spots);
+                for record in &mut records {
+                    if let Record::Variometer(batch) = record {
+                        batch.samples.retain(|s| !missing(s.t_ns));
+                    }
+                }
+                records.retain(|r| !matches!(r, Record::Variometer(b) if b.samples.is_empty()));
+                return records;
+            }
         }
-        feed_with_spots(scenario, spots)
+        let mut records = feed_with_spots(scenario, spots);
+        if matches!(inputs, Inputs::LateDi) {
+            for day in 0..scenario.duration_ns / NANOS_PER_DAY {
+                let t_ns = scenario.start_ns + day * NANOS_PER_DAY + 640 * 60 * 1_000_000_000;
+                let truth = scenario.true_field(t_ns);
+                let xyz = [0, 1, 2].map(|c| {
+                    truth[c] + 0.2 * normal(scenario.seed ^ 0xD1, 3 * day as u64 + c as u64)
+                });
+                let mut reading = AbsoluteSpot::new(&scenario.station, "di", t_ns, xyz);
+                let k = ((t_ns - scenario.start_ns) / scenario.sample_interval_ns) as u64;
+                reading.variometer = Some(scenario.variometer_sample(k).uvw);
+                let typed_in = t_ns + DI_TYPED_IN_AFTER_NS;
+                let at = records
+                    .iter()
+                    .position(
+                        |r| matches!(r, Record::Variometer(b) if b.samples[0].t_ns > typed_in),
+                    )
+                    .unwrap_or(records.len());
+                records.insert(at, Record::Spot(reading));
+            }
+        }
+        records
     }
 
     fn run(records: &[Record], estimator: Estimator) -> Vec<Output> {
@@ -259,11 +353,15 @@ mod corpus {
     /// The node with the state estimate's whole history kept (the smoother's input), and its
     /// outputs.
     fn run_keeping(records: &[Record], estimator: Estimator) -> (Calibrator, Vec<Output>) {
-        let mut node = Calibrator::new(CalibratorSettings {
+        let mut settings = CalibratorSettings {
             estimator,
             keep_state_history: true,
             ..CalibratorSettings::default()
-        });
+        };
+        settings
+            .lateness_for
+            .insert("di".to_string(), DI_LATENESS_NS);
+        let mut node = Calibrator::new(settings);
         let mut out = Vec::new();
         for record in records {
             node.on_record(record.clone(), &mut out);
@@ -487,7 +585,7 @@ mod corpus {
         let mut normalised = Vec::new();
         for seed in 1..=SEEDS {
             let scenario = (class.session)(seed);
-            let records = feed(&scenario, class.ar_phi);
+            let records = feed(&scenario, class.inputs);
             let outs = [Estimator::Window, Estimator::State].map(|e| run(&records, e));
             let (state_node, _) = run_keeping(&records, Estimator::State);
             let track = state_node
@@ -526,6 +624,22 @@ mod corpus {
             let (sum, count) = smoothed_corrected_squares(&scenario, &records, &track, from_ns);
             corrected[3].0 += sum;
             corrected[3].1 += count;
+            if matches!(class.inputs, Inputs::LateDi) {
+                let readings: Vec<i64> = records
+                    .iter()
+                    .filter_map(|r| match r {
+                        Record::Spot(s) if s.instrument == "di" => Some(s.t_ns),
+                        _ => None,
+                    })
+                    .collect();
+                for out in &outs {
+                    let used = used_pairs(out, &records);
+                    assert!(
+                        readings.iter().all(|t| used.iter().any(|p| p.t_ns == *t)),
+                        "seed {seed}: every late DI reading is used"
+                    );
+                }
+            }
             for (k, out) in outs.iter().enumerate() {
                 let last = matrices(out).last().copied().cloned().expect("a matrix");
                 let at_100 = excursion_errors(&scenario, &last, centre, 100.0);
@@ -599,8 +713,16 @@ mod corpus {
             }
             // Where the offsets or the matrix wander, the smoothed estimate (what `run`
             // applies) beats the adjusted-style fit, whose 10- and 100-day memories average
-            // across the change.
-            if matches!(class.name, "jump" | "tilt") && (c3.is_nan() || c3 >= c2) {
+            // across the change; so does the matrix where the offsets wander.
+            if class.name == "wandering offsets" && (e1.is_nan() || e1 >= e2) {
+                failures.push(format!(
+                    "{}: ±200 nT: state {e1:.3} nT vs adjusted-style {e2:.3} nT",
+                    class.name
+                ));
+            }
+            if matches!(class.name, "jump" | "tilt" | "wandering offsets")
+                && (c3.is_nan() || c3 >= c2)
+            {
                 failures.push(format!(
                     "{}: corrected: state smoothed {c3:.3} nT vs adjusted-style {c2:.3} nT",
                     class.name

@@ -224,7 +224,7 @@ impl std::fmt::Display for Refusal {
                 non_orthogonality_deg: n,
             } => write!(
                 f,
-                "implausible: scale factors [{:.4}, {:.4}, {:.4}] (0.8–1.2 expected), non-orthogonality [{:.3}, {:.3}, {:.3}]° (at most 5° expected); are D and I in degrees and X, Y, Z in nT?",
+                "implausible: scale factors [{:.4}, {:.4}, {:.4}] (0.8–1.2 expected), non-orthogonality [{:.3}, {:.3}, {:.3}]° (at most 5° expected), beyond by more than 3 standard errors; are D and I in degrees and X, Y, Z in nT?",
                 scale[0], scale[1], scale[2], n[0], n[1], n[2]
             ),
         }
@@ -463,16 +463,18 @@ impl UncoveredReason {
     }
 }
 
-/// Detection verdict for one baseline component (paper §2).
+/// Detection verdict for one baseline component (paper §2), at INTERMAGNET's tolerances
+/// (0.25 % on a scale slope, 2 mrad on an orientation slope; `geomag_calibration::detection`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Verdict {
-    /// No significant correlation, and the slopes are well determined.
+    /// Every slope within its tolerance by 2 standard errors.
     Ok,
-    /// The baseline correlates with its own component: a scale error.
+    /// The slope on the component's own axis beyond 4 SE and beyond the tolerance: a scale
+    /// error.
     Scale,
-    /// The baseline correlates with another component: an orientation error.
+    /// A slope on another axis beyond 4 SE and beyond the tolerance: an orientation error.
     Orientation,
-    /// The field varied too little to tell.
+    /// Neither: the field varied too little to tell.
     Undetermined,
 }
 

@@ -732,6 +732,24 @@ async fn d_and_i_in_radians_drive_the_fit_into_a_refusal_with_a_hint() {
         );
         assert_eq!(json["matrix"][c][c], 1.0);
     }
+    // The state estimate refuses it the same way, and applies no state track.
+    let state_out = dir.path().join("state");
+    let mut args = run_args(vec![variometer.clone()], vec![spots.clone()], &state_out);
+    args.fit.estimator = geomag_messages::Estimator::State;
+    let outcome = jobs::run_files(args).await.unwrap();
+    let json = read_json(&state_out.join("calibration.json"));
+    assert_eq!(
+        (&json["estimator"], &json["model"]),
+        (&"state".into(), &"offsets-only".into())
+    );
+    let refusal = json["refusal"].as_str().unwrap();
+    assert!(refusal.contains("D and I in degrees"), "{refusal}");
+    assert!(!state_out.join("states.csv").exists());
+    assert!(
+        outcome.warnings.iter().any(|w| w.contains("implausible")),
+        "{:?}",
+        outcome.warnings
+    );
     // With --strict the warning is an error and nothing is written.
     let strict_out = dir.path().join("strict");
     let mut args = run_args(vec![variometer], vec![spots], &strict_out);

@@ -34,7 +34,7 @@ use crate::alerts;
 use crate::baseline::{self, apply};
 use crate::detection::{detect, detect_innovations, worst_std_error};
 use crate::feed::Record;
-use crate::fit::{fit, follow_drift, FitSettings, InUse, SpotPair};
+use crate::fit::{fit, follow_drift, plausibility, FitSettings, InUse, Plausibility, SpotPair};
 use crate::kept::{spot_key, KeptSpots, SpotKey};
 use crate::lsq::{excursion_std_error, PARAMETERS};
 use crate::minute;
@@ -44,8 +44,8 @@ use crate::state_space::{Observation, Outcome, Reopen, StateEstimator, StateSett
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
-    CorrectedSample, Diagnostic, Estimator, Message, Model, RejectedReason, UncoveredReason,
-    VariometerBatch, VariometerSample,
+    CorrectedSample, Diagnostic, Estimator, Message, Model, Refusal, RejectedReason,
+    UncoveredReason, VariometerBatch, VariometerSample,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -1138,7 +1138,7 @@ fn state_spot(
             monitor_state(settings, stats, sensor, step, &observed, out);
         }
         let estimate = sensor.estimate.as_deref().expect("created above");
-        let Some(matrix) = state_matrix(
+        let Some(mut matrix) = state_matrix(
             settings,
             estimate,
             station,
@@ -1150,6 +1150,37 @@ fn state_spot(
         ) else {
             return;
         };
+        if let Plausibility::Implausible(_) = plausibility(&matrix.matrix, &matrix.covariance) {
+            // Not a variometer (wrong units or inputs): the posterior is not published; the
+            // offsets alone on the identity over the window's spots, as the window does.
+            let from = match settings.window {
+                Window::Span(w) => window_end_ns - w,
+                Window::All => i64::MIN,
+            };
+            let recent: Vec<SpotPair> = sensor
+                .pairs
+                .iter()
+                .filter(|p| p.t_ns >= from)
+                .copied()
+                .collect();
+            let Ok(mut fitted) = crate::fit::fit_offsets(&recent, None, &settings.fit) else {
+                return;
+            };
+            fitted.refusal = Some(Refusal::Implausible {
+                scale: matrix.decomposition.scale,
+                non_orthogonality_deg: matrix.decomposition.non_orthogonality_deg,
+            });
+            let posterior = matrix;
+            matrix = fitted.to_message(
+                station,
+                sensor_id,
+                sensor.seq + 1,
+                window_end_ns,
+                sensor.uncovered_ns.iter().copied().collect(),
+            );
+            matrix.estimator = Estimator::State;
+            matrix.variometer_reference = posterior.variometer_reference;
+        }
         (matrix, observed.innovation)
     };
     sensor.seq += 1;

@@ -4,24 +4,45 @@
 //! times (the same centred, QR-solved regression as the calibration). A scale error on X makes
 //! the X baseline follow U (Eq. 7); a rotation makes it follow another component (Eq. 10).
 //!
-//! Verdict per component, with `z = |slope| / SE`:
-//! - a slope is *significant* when `z > SIGNIFICANCE_Z` and `|slope| ≥ MIN_EFFECT`;
-//! - `orientation` if a slope on another component is significant, else `scale` if the slope on
-//!   the component's own is;
-//! - otherwise `undetermined` if an error of `MIN_RESOLVED` could hide in the noise
-//!   (`SIGNIFICANCE_Z · SE > MIN_RESOLVED` for some slope), else `ok`.
+//! Verdict per component, at INTERMAGNET's tolerances: 0.25 % on a scale slope (the slope on
+//! the component's own variometer axis, IMOS-13) and 2 mrad on an orientation slope (on another
+//! axis, IMOS-14). Per slope s with standard error e and tolerance τ:
+//! - an *error* when `|s| > ERROR_Z·e` and `|s| > τ`: resolved and beyond the tolerance;
+//! - *within tolerance* when `|s| + OK_Z·e ≤ τ`;
+//! - `orientation` if a slope on another axis is an error, else `scale` if the own one is;
+//!   `ok` if every slope is within tolerance; otherwise `undetermined` (a quiet window often is:
+//!   [`settling_excursion`] says what variation would settle it).
 
 use crate::lsq::fit_component;
 use geomag_messages::{ComponentDetection, Verdict};
 
-/// Slopes within this many standard errors of zero are not significant.
-pub const SIGNIFICANCE_Z: f64 = 4.0;
-/// Smallest slope reported as an error (0.1 %: 3 nT over a ±3000 nT range).
-pub const MIN_EFFECT: f64 = 1e-3;
-/// Largest slope that may stay hidden before the verdict is `undetermined` (2.5 %: an
-/// undetected error of that size moves a 100 nT variation by 2.5 nT, the INTERMAGNET 1-s
-/// tolerance).
-pub const MIN_RESOLVED: f64 = 0.025;
+/// A slope is an error beyond this many standard errors from zero (and beyond its tolerance).
+pub const ERROR_Z: f64 = 4.0;
+/// A slope is within tolerance when this many standard errors beyond it still are.
+pub const OK_Z: f64 = 2.0;
+/// Tolerance on a scale slope (dimensionless): INTERMAGNET's 0.25 % (IMOS-13).
+pub const SCALE_TOLERANCE: f64 = 0.0025;
+/// Tolerance on an orientation slope (dimensionless, radians): INTERMAGNET's 2 mrad (IMOS-14).
+pub const ORIENTATION_TOLERANCE: f64 = 0.002;
+
+/// The tolerance on the slope of `component`'s baseline on variometer axis `axis`.
+pub fn tolerance(component: usize, axis: usize) -> f64 {
+    if component == axis {
+        SCALE_TOLERANCE
+    } else {
+        ORIENTATION_TOLERANCE
+    }
+}
+
+/// The slope of `component` on `axis` is resolved and beyond its tolerance.
+pub fn is_error(component: usize, axis: usize, slope: f64, std_error: f64) -> bool {
+    slope.abs() > ERROR_Z * std_error && slope.abs() > tolerance(component, axis)
+}
+
+/// The slope of `component` on `axis` is within its tolerance with `OK_Z` SE to spare.
+pub fn within_tolerance(component: usize, axis: usize, slope: f64, std_error: f64) -> bool {
+    slope.abs() + OK_Z * std_error <= tolerance(component, axis)
+}
 
 fn weighted_correlation(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
     let sw: f64 = w.iter().sum();
@@ -37,29 +58,52 @@ fn weighted_correlation(a: &[f64], b: &[f64], w: &[f64]) -> f64 {
     sab / (saa * sbb).sqrt()
 }
 
-/// A slope beyond `SIGNIFICANCE_Z` standard errors and at least `MIN_EFFECT`.
-pub fn significant(slope: f64, std_error: f64) -> bool {
-    slope.abs() > SIGNIFICANCE_Z * std_error && slope.abs() >= MIN_EFFECT
-}
-
 /// The verdict on one component from its slopes and their standard errors.
 pub fn verdict(component: usize, slopes: &[f64; 3], std_errors: &[f64; 3]) -> Verdict {
     if slopes.iter().chain(std_errors).any(|x| !x.is_finite()) {
         return Verdict::Undetermined;
     }
-    let significant = |j: usize| significant(slopes[j], std_errors[j]);
-    if (0..3).any(|j| j != component && significant(j)) {
+    let error = |j: usize| is_error(component, j, slopes[j], std_errors[j]);
+    if (0..3).any(|j| j != component && error(j)) {
         Verdict::Orientation
-    } else if significant(component) {
+    } else if error(component) {
         Verdict::Scale
-    } else if std_errors
-        .iter()
-        .any(|se| SIGNIFICANCE_Z * se > MIN_RESOLVED)
-    {
-        Verdict::Undetermined
-    } else {
+    } else if (0..3).all(|j| within_tolerance(component, j, slopes[j], std_errors[j])) {
         Verdict::Ok
+    } else {
+        Verdict::Undetermined
     }
+}
+
+/// Per variometer axis, the span of the field at the spots (nT, largest minus smallest
+/// variometer value) that would settle the `undetermined` verdicts if the slopes stayed as
+/// they are: a slope's standard error falls in proportion to the span, until the slope is
+/// within tolerance by `OK_Z` SE or, beyond it, resolved by `ERROR_Z` SE. `None` for an axis
+/// whose slopes are settled (or not finite). `range` is the spots' variometer range per axis.
+pub fn settling_excursion(
+    detections: &[ComponentDetection; 3],
+    range: &[[f64; 2]; 3],
+) -> [Option<f64>; 3] {
+    [0, 1, 2].map(|j| {
+        let span = range[j][1] - range[j][0];
+        detections
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.verdict == Verdict::Undetermined)
+            .filter_map(|(c, d)| {
+                let (s, e, tol) = (d.slopes[j].abs(), d.std_errors[j], tolerance(c, j));
+                // The same slope with a smaller SE: within tolerance, or resolved beyond it.
+                let factor = if s < tol {
+                    OK_Z * e / (tol - s)
+                } else {
+                    ERROR_Z * e / s
+                };
+                (factor > 1.0 && factor.is_finite() && span > 0.0).then_some(span * factor)
+            })
+            .fold(None, |worst: Option<f64>, x| {
+                Some(worst.map_or(x, |w| w.max(x)))
+            })
+    })
 }
 
 /// Regresses each baseline component on the variometer components.

@@ -180,6 +180,103 @@ pub const PLAUSIBLE_SCALE: std::ops::RangeInclusive<f64> = 0.8..=1.2;
 /// Largest plausible non-orthogonality angle (degrees).
 pub const PLAUSIBLE_NON_ORTHOGONALITY_DEG: f64 = 5.0;
 
+/// A full matrix beyond the plausible range by more than this many standard errors of the
+/// decomposed quantity is implausible; closer, it is only doubtful.
+pub const IMPLAUSIBLE_Z: f64 = 3.0;
+
+/// A decomposed quantity of a matrix outside its plausible range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Doubt {
+    /// Which: `scale U`, or `non-orthogonality (U, V)`.
+    pub quantity: String,
+    /// Its value (dimensionless for a scale, degrees for a non-orthogonality).
+    pub value: f64,
+    /// Its standard error, from the matrix's covariance (same unit).
+    pub std_error: f64,
+    /// The bound it passes (same unit).
+    pub bound: f64,
+    /// `""` or `"°"`.
+    pub unit: &'static str,
+}
+
+impl Doubt {
+    /// How many standard errors beyond its bound (NaN when the SE is unknown).
+    pub fn excess_z(&self) -> f64 {
+        (self.value.abs() - self.bound).abs() / self.std_error
+    }
+}
+
+impl std::fmt::Display for Doubt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} {:.4}{u} ± {:.4}{u} beyond the bound {}{u}",
+            self.quantity,
+            self.value,
+            self.std_error,
+            self.bound,
+            u = self.unit
+        )
+    }
+}
+
+/// How a full matrix compares with what a variometer can be (scale factors in
+/// [`PLAUSIBLE_SCALE`], non-orthogonality at most [`PLAUSIBLE_NON_ORTHOGONALITY_DEG`]), its
+/// uncertainty taken into account.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Plausibility {
+    /// Every quantity inside the range.
+    Plausible,
+    /// Some outside, each by at most [`IMPLAUSIBLE_Z`] SE (or with no SE to judge by): the
+    /// matrix is poorly determined rather than impossible.
+    Doubtful(Vec<Doubt>),
+    /// Some quantity beyond the range by more than [`IMPLAUSIBLE_Z`] SE: wrong units or
+    /// wrong inputs, not a variometer.
+    Implausible(Vec<Doubt>),
+}
+
+/// The plausibility of `matrix` with its per-component covariance over (m1, m2, m3, offset).
+pub fn plausibility(matrix: &[[f64; 3]; 3], covariance: &[[[f64; 4]; 4]; 3]) -> Plausibility {
+    let d = crate::decompose::decompose(matrix);
+    let se = crate::decompose::std_errors(matrix, covariance);
+    let mut doubts = Vec::new();
+    for (axis, (&k, &e)) in ["U", "V", "W"].iter().zip(d.scale.iter().zip(&se.scale)) {
+        let (lo, hi) = (*PLAUSIBLE_SCALE.start(), *PLAUSIBLE_SCALE.end());
+        if !PLAUSIBLE_SCALE.contains(&k.abs()) {
+            doubts.push(Doubt {
+                quantity: format!("scale {axis}"),
+                value: k,
+                std_error: e,
+                bound: if k.abs() < lo { lo } else { hi },
+                unit: "",
+            });
+        }
+    }
+    let pairs = ["(U, V)", "(U, W)", "(V, W)"];
+    for (pair, (&n, &e)) in pairs.iter().zip(
+        d.non_orthogonality_deg
+            .iter()
+            .zip(&se.non_orthogonality_deg),
+    ) {
+        if n.abs() > PLAUSIBLE_NON_ORTHOGONALITY_DEG {
+            doubts.push(Doubt {
+                quantity: format!("non-orthogonality {pair}"),
+                value: n,
+                std_error: e,
+                bound: PLAUSIBLE_NON_ORTHOGONALITY_DEG,
+                unit: "°",
+            });
+        }
+    }
+    if doubts.is_empty() {
+        Plausibility::Plausible
+    } else if doubts.iter().any(|d| d.excess_z() > IMPLAUSIBLE_Z) {
+        Plausibility::Implausible(doubts)
+    } else {
+        Plausibility::Doubtful(doubts)
+    }
+}
+
 /// The full matrix whose coefficients are in use, as the next fit sees it: the fallback of
 /// an offsets-only fit and the measure a new full fit must beat.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -349,16 +446,14 @@ impl FittedCalibration {
         }
     }
 
-    /// The full model's matrix implausible for a variometer: its scale factors and
-    /// non-orthogonality when they leave [`PLAUSIBLE_SCALE`] or exceed
-    /// [`PLAUSIBLE_NON_ORTHOGONALITY_DEG`].
+    /// The full model's matrix implausible for a variometer (see [`plausibility`]).
     fn implausible(&self) -> Option<Refusal> {
         let d = &self.decomposition;
-        let plausible = d.scale.iter().all(|k| PLAUSIBLE_SCALE.contains(&k.abs()))
-            && d.non_orthogonality_deg
-                .iter()
-                .all(|n| n.abs() <= PLAUSIBLE_NON_ORTHOGONALITY_DEG);
-        (!plausible).then_some(Refusal::Implausible {
+        matches!(
+            plausibility(&self.matrix, &self.covariance),
+            Plausibility::Implausible(_)
+        )
+        .then_some(Refusal::Implausible {
             scale: d.scale,
             non_orthogonality_deg: d.non_orthogonality_deg,
         })

@@ -62,8 +62,8 @@ pub use baseline::{
 };
 pub use calibrator::{Calibrator, CalibratorSettings, Output, Stats, Window};
 pub use fit::{
-    fit, fit_offsets, follow_drift, FitError, FitSettings, FittedCalibration, InUse, Rejection,
-    SpotPair, IDENTITY,
+    fit, fit_offsets, follow_drift, plausibility, Doubt, FitError, FitSettings, FittedCalibration,
+    InUse, Plausibility, Rejection, SpotPair, IDENTITY,
 };
 pub use monitor::MonitorSettings;
 pub use robust::RobustRule;

@@ -44,7 +44,7 @@
 //! 4-day sessions (`tests/guards.rs`) raise none of jump or drift and at most two of these.
 
 use crate::baseline::apply;
-use crate::detection::{detect_innovations, significant, worst_std_error};
+use crate::detection::{detect_innovations, is_error, worst_std_error};
 use geomag_messages::{VariometerSample, Verdict};
 use std::collections::VecDeque;
 
@@ -180,7 +180,7 @@ pub enum Finding {
         verdict: Verdict,
         /// Component of the baseline.
         component: usize,
-        /// The largest significant slope (dimensionless).
+        /// The largest slope resolved beyond its tolerance (dimensionless).
         slope: f64,
     },
     /// The correlation went away.
@@ -489,7 +489,7 @@ impl Monitor {
                 _ => return None,
             };
             let slope = (0..3)
-                .filter(|j| significant(d.slopes[*j], d.std_errors[*j]))
+                .filter(|j| is_error(c, *j, d.slopes[*j], d.std_errors[*j]))
                 .map(|j| d.slopes[j])
                 .fold(0.0_f64, |a, s| if s.abs() > a.abs() { s } else { a });
             Some((verdict, c, slope))

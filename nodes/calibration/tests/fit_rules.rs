@@ -1,8 +1,10 @@
 //! The refusal rule, the offsets-only fallback, quiet windows and detection verdicts.
 
-use geomag_calibration::detection::detect;
+use geomag_calibration::detection::{detect, settling_excursion};
 use geomag_calibration::simulate::Scenario;
-use geomag_calibration::{baseline, fit, FitSettings, InUse, SpotPair, IDENTITY};
+use geomag_calibration::{
+    baseline, fit, plausibility, FitSettings, InUse, Plausibility, SpotPair, IDENTITY,
+};
 use geomag_messages::time::NANOS_PER_DAY;
 use geomag_messages::{Model, Refusal, Verdict};
 
@@ -165,17 +167,85 @@ fn verdicts(matrix: [[f64; 3]; 3]) -> [Verdict; 3] {
 
 #[test]
 fn detection_names_scale_orientation_and_ok() {
+    // A 400 nT storm resolves Z's slopes (0.15 nT of scatter) within INTERMAGNET's tolerances;
+    // X's slope on W (0.3 nT over 110 nT of W) stays undetermined: honest, never an error.
+    let not_an_error = |v: Verdict| matches!(v, Verdict::Ok | Verdict::Undetermined);
     let scale_on_y = [[1.0, 0.0, 0.0], [0.0, 1.02, 0.0], [0.0, 0.0, 1.0]];
-    assert_eq!(
-        verdicts(scale_on_y),
-        [Verdict::Ok, Verdict::Scale, Verdict::Ok]
-    );
+    let [x, y, z] = verdicts(scale_on_y);
+    assert!(not_an_error(x), "{x:?}");
+    assert_eq!((y, z), (Verdict::Scale, Verdict::Ok));
     let about_z = Scenario::rotation(0.0, 0.0, 3.0);
     assert_eq!(
         verdicts(about_z),
         [Verdict::Orientation, Verdict::Orientation, Verdict::Ok]
     );
-    assert_eq!(verdicts(IDENTITY), [Verdict::Ok, Verdict::Ok, Verdict::Ok]);
+    let [x, y, z] = verdicts(IDENTITY);
+    assert!(not_an_error(x) && not_an_error(y), "{x:?} {y:?}");
+    assert_eq!(z, Verdict::Ok);
+}
+
+/// The verdicts at INTERMAGNET's tolerances (0.25 % on scale, 2 mrad on orientation): a 0.3 %
+/// scale error on Z resolved by a storm is `scale`; the same on quiet days is `undetermined`
+/// (its SE leaves room for an error beyond the tolerance), with the span that would settle
+/// it; a correct variometer through the storm is `ok` on Z.
+#[test]
+fn verdicts_hold_intermagnet_tolerances_with_their_uncertainty() {
+    let session = |gain: f64, storm: bool| {
+        let mut scenario =
+            stormy(21).with_matrix([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, gain]]);
+        if storm {
+            // Variations on every component with shapes of their own.
+            for p in &mut scenario.field.pulsations {
+                p.amplitude_nt = p.amplitude_nt.map(|a| 8.0 * a);
+            }
+        } else {
+            scenario.field.storms.clear();
+        }
+        let pairs = scenario.spot_pairs();
+        let v: Vec<[f64; 3]> = pairs.iter().map(|p| p.variometer).collect();
+        let b: Vec<[f64; 3]> = pairs
+            .iter()
+            .map(|p| baseline::before(&p.spot, &p.variometer))
+            .collect();
+        let w: Vec<[f64; 3]> = pairs.iter().map(|p| p.weights()).collect();
+        let range = [0, 1, 2].map(|j| {
+            v.iter()
+                .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], u| {
+                    [lo.min(u[j]), hi.max(u[j])]
+                })
+        });
+        (detect(&v, &b, &w), range)
+    };
+    let (stormy_error, _) = session(1.003, true);
+    assert_eq!(
+        stormy_error[2].verdict,
+        Verdict::Scale,
+        "{:?}",
+        stormy_error[2]
+    );
+    let (quiet_error, range) = session(1.003, false);
+    assert_eq!(
+        quiet_error[2].verdict,
+        Verdict::Undetermined,
+        "{:?}",
+        quiet_error[2]
+    );
+    let settle = settling_excursion(&quiet_error, &range);
+    let span_w = range[2][1] - range[2][0];
+    assert!(
+        settle[2].is_some_and(|s| s > span_w),
+        "a wider W span settles it: {settle:?} vs {span_w:.1} nT"
+    );
+    let (stormy_correct, _) = session(1.0, true);
+    assert_eq!(
+        stormy_correct[2].verdict,
+        Verdict::Ok,
+        "{:?}",
+        stormy_correct[2]
+    );
+    assert!(stormy_correct
+        .iter()
+        .all(|d| matches!(d.verdict, Verdict::Ok | Verdict::Undetermined)));
 }
 
 #[test]
@@ -220,4 +290,91 @@ fn a_quiet_day_is_undetermined_rather_than_ok() {
     assert!(detect(&v, &b, &w)
         .iter()
         .any(|d| d.verdict == Verdict::Undetermined));
+}
+
+/// Plausibility with the uncertainty: a matrix 6° non-orthogonal is doubtful when its SE is
+/// about 1° (poorly determined, as a quiet window leaves it) and implausible when it is 0.1°.
+#[test]
+fn plausibility_weighs_the_bound_against_the_standard_error() {
+    let matrix = geomag_calibration::decompose::compose(&geomag_messages::Decomposition {
+        scale: [1.0, 1.0, 1.0],
+        alpha_deg: 0.0,
+        beta_deg: 0.0,
+        gamma_deg: 0.0,
+        non_orthogonality_deg: [6.0, 0.0, 0.0],
+        reflection: false,
+    });
+    let covariance = |coefficient_sd: f64| {
+        [0, 1, 2].map(|_| {
+            let mut c = [[0.0; 4]; 4];
+            for (k, row) in c.iter_mut().enumerate() {
+                row[k] = if k < 3 { coefficient_sd.powi(2) } else { 1.0 };
+            }
+            c
+        })
+    };
+    let one_degree = 1f64.to_radians();
+    match plausibility(&matrix, &covariance(one_degree)) {
+        Plausibility::Doubtful(doubts) => {
+            assert_eq!(doubts.len(), 1, "{doubts:?}");
+            let d = &doubts[0];
+            assert_eq!(d.quantity, "non-orthogonality (U, V)");
+            assert!((d.value - 6.0).abs() < 1e-9 && d.bound == 5.0, "{d:?}");
+            assert!((0.5..2.0).contains(&d.std_error), "{d:?}");
+            let text = d.to_string();
+            assert!(
+                text.contains("6.0000°") && text.contains("bound 5°"),
+                "{text}"
+            );
+        }
+        other => panic!("doubtful expected: {other:?}"),
+    }
+    assert!(matches!(
+        plausibility(&matrix, &covariance(0.1 * one_degree)),
+        Plausibility::Implausible(_)
+    ));
+    assert_eq!(
+        plausibility(&IDENTITY, &covariance(one_degree)),
+        Plausibility::Plausible
+    );
+}
+
+/// Quiet days leave a variometer's non-orthogonality uncertain by about 1.3°: a true 3° lands
+/// beyond the 5° bound in some sessions. Each of those is published (poorly determined, its
+/// SE says so), never refused as implausible; plausibility names the quantity.
+#[test]
+fn a_poorly_determined_matrix_beyond_the_bound_is_published_not_refused() {
+    let matrix = geomag_calibration::decompose::compose(&geomag_messages::Decomposition {
+        scale: [1.0, 1.0, 1.0],
+        alpha_deg: 0.0,
+        beta_deg: 0.0,
+        gamma_deg: 0.0,
+        non_orthogonality_deg: [3.0, 0.0, 0.0],
+        reflection: false,
+    });
+    let mut beyond = 0;
+    for seed in 1..=40 {
+        let mut scenario = Scenario::paper_case(seed).with_matrix(matrix);
+        scenario.duration_ns = NANOS_PER_DAY;
+        scenario.field.storms.clear();
+        for p in &mut scenario.field.pulsations {
+            p.amplitude_nt = p.amplitude_nt.map(|a| 0.3 * a);
+        }
+        let fitted = fit(&scenario.spot_pairs(), None, &FitSettings::new()).unwrap();
+        let n12 = fitted.decomposition.non_orthogonality_deg[0];
+        if n12.abs() <= 5.0 {
+            continue;
+        }
+        beyond += 1;
+        assert_eq!(fitted.refusal, None, "seed {seed}: {n12:.2}°");
+        assert_eq!(fitted.model, Model::Full);
+        match plausibility(&fitted.matrix, &fitted.covariance) {
+            Plausibility::Doubtful(doubts) => {
+                assert_eq!(doubts[0].quantity, "non-orthogonality (U, V)");
+                assert!(doubts[0].std_error > 0.5, "{:?}", doubts[0]);
+            }
+            other => panic!("seed {seed}: {other:?}"),
+        }
+    }
+    assert!(beyond > 0, "no session landed beyond 5°");
 }

@@ -392,14 +392,11 @@ fn innovations_see_a_gain_change_the_in_sample_baselines_cannot() {
         innovations.map(|d| d.verdict),
         last.after.map(|d| d.verdict)
     );
-    // X and Z (0.3 and 0.15 nT of scatter) resolve their slopes in a day of spots; Y's 1 nT
-    // scatter may leave them undetermined, never a scale or orientation verdict.
-    assert_eq!(innovations[0].verdict, Verdict::Ok);
-    assert_eq!(innovations[2].verdict, Verdict::Ok);
-    assert!(matches!(
-        innovations[1].verdict,
-        Verdict::Ok | Verdict::Undetermined
-    ));
+    // A day of spots does not resolve the slopes to INTERMAGNET's tolerances (0.25 %, 2 mrad)
+    // with the matrices' own uncertainty added: undetermined at worst, never an error.
+    assert!(innovations
+        .iter()
+        .all(|d| matches!(d.verdict, Verdict::Ok | Verdict::Undetermined)));
 
     let (out, _) = innovations_session(true);
     let last = *diagnostics(&out).last().unwrap();

@@ -745,25 +745,46 @@ mod corpus {
     }
 
     /// 50 fault-free sessions of 4 days (200 station-days), storms of random depth on random
-    /// instruments: no jump and no drift alert under the state estimate.
+    /// instruments: no jump and no drift alert under the state estimate; scale and
+    /// orientation alerts (a slope beyond 4 SE and beyond INTERMAGNET's tolerance) within
+    /// README's bound of one per 100 station-days under either estimator.
     #[test]
     fn two_hundred_station_days_raise_no_false_jump_or_drift() {
         let mut false_alarms = Vec::new();
+        let mut false_verdicts = [0, 0];
         for seed in 100..150 {
             let scenario = Scenario::random_case(seed);
-            let out = run_with(
-                &scenario,
-                CalibratorSettings {
-                    estimator: Estimator::State,
-                    ..CalibratorSettings::default()
-                },
-            );
-            for kind in [AlertKind::Jump, AlertKind::Drift] {
-                for a in alerts(&out, kind).into_iter().filter(|a| !a.cleared) {
-                    false_alarms.push(format!("seed {seed}: {}", a.text));
+            for (k, estimator) in [Estimator::State, Estimator::Window]
+                .into_iter()
+                .enumerate()
+            {
+                let out = run_with(
+                    &scenario,
+                    CalibratorSettings {
+                        estimator,
+                        ..CalibratorSettings::default()
+                    },
+                );
+                if estimator == Estimator::State {
+                    for kind in [AlertKind::Jump, AlertKind::Drift] {
+                        for a in alerts(&out, kind).into_iter().filter(|a| !a.cleared) {
+                            false_alarms.push(format!("seed {seed}: {}", a.text));
+                        }
+                    }
+                }
+                for kind in [AlertKind::Scale, AlertKind::Orientation] {
+                    for a in alerts(&out, kind).into_iter().filter(|a| !a.cleared) {
+                        eprintln!("seed {seed}, {estimator:?}: {}", a.text);
+                        false_verdicts[k] += 1;
+                    }
                 }
             }
         }
+        eprintln!(
+            "false scale/orientation alerts in 200 station-days: state {}, window {}",
+            false_verdicts[0], false_verdicts[1]
+        );
         assert!(false_alarms.is_empty(), "{false_alarms:#?}");
+        assert!(false_verdicts.iter().all(|n| *n <= 2), "{false_verdicts:?}");
     }
 }

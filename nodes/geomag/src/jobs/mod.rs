@@ -364,6 +364,26 @@ fn run_warnings(
             last.worst_excursion_uncertainty()
         ));
     }
+    // Published outside the plausible range, though within 3 SE of it: poorly determined.
+    let doubtful: Vec<(&CalibrationMatrix, Vec<geomag_calibration::Doubt>)> = matrices
+        .iter()
+        .filter(|m| m.model == Model::Full)
+        .filter_map(
+            |m| match geomag_calibration::plausibility(&m.matrix, &m.covariance) {
+                geomag_calibration::Plausibility::Doubtful(doubts) => Some((m, doubts)),
+                _ => None,
+            },
+        )
+        .collect();
+    if let Some((last, doubts)) = doubtful.last() {
+        let what: Vec<String> = doubts.iter().map(ToString::to_string).collect();
+        warnings.push(format!(
+            "{} full matrices were published outside the plausible range of a variometer by less than 3 standard errors (poorly determined, not implausible); the last (seq {}): {}",
+            doubtful.len(),
+            last.seq,
+            what.join("; ")
+        ));
+    }
     let uncovered = baselines
         .iter()
         .filter(|b| b.status == BaselineStatus::Uncovered)
@@ -491,6 +511,17 @@ pub async fn run(
     let mut warnings = input_warnings.to_vec();
     let track = match settings.calibrator.estimator {
         Estimator::Window => None,
+        Estimator::State
+            if matches!(
+                matrix.refusal,
+                Some(geomag_messages::Refusal::Implausible { .. })
+            ) =>
+        {
+            warnings.push(
+                "the state estimate is implausible for a variometer (see the refusal): corrected/ applies the final offsets-only matrix and the adopted baseline, and no states.csv is written".to_string(),
+            );
+            None
+        }
         Estimator::State => {
             let track = state_track(series, spots, &settings.calibrator);
             if track.is_none() {

@@ -216,6 +216,24 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
                 .as_ref()
                 .map_or("too few spots yet".to_string(), verdicts)
         );
+        // What would settle an undetermined verdict before calibration.
+        let settle =
+            geomag_calibration::detection::settling_excursion(&diag.before, &m.variometer_range);
+        let needed: Vec<String> = settle
+            .iter()
+            .zip(["U", "V", "W"])
+            .zip(&m.variometer_range)
+            .filter_map(|((s, axis), [lo, hi])| {
+                s.map(|s| format!("{axis} over {s:.0} nT (the spots span {:.0} nT)", hi - lo))
+            })
+            .collect();
+        if !needed.is_empty() {
+            let _ = writeln!(
+                s,
+                "Undetermined at INTERMAGNET's tolerances (0.25 % scale, 2 mrad orientation): spots spanning about {} would settle it",
+                needed.join(", ")
+            );
+        }
     }
     if let Some(r) = &outcome.reference {
         let _ = writeln!(

@@ -22,7 +22,7 @@ use geomag_calibration::{
 use geomag_messages::keys::{absolutes_of, variometers_of};
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, Diagnostic, Estimator, Message, Topic, VariometerBatch,
+    CorrectedBatch, Diagnostic, Estimator, Message, Model, Topic, VariometerBatch,
 };
 use partition::Partition;
 use std::future::Future;
@@ -438,6 +438,9 @@ struct Outputs {
     paired: u64,
     /// Gap alerts published.
     gaps: u64,
+    /// The sensors whose newest full matrix is outside the plausible range by less than
+    /// 3 SE (warned once on entering, logged on leaving).
+    doubtful: std::collections::BTreeSet<(String, String)>,
 }
 
 impl Outputs {
@@ -452,6 +455,7 @@ impl Outputs {
             alerts: Publishers::new(session, retention),
             paired: 0,
             gaps: 0,
+            doubtful: std::collections::BTreeSet::new(),
         }
     }
 
@@ -460,6 +464,9 @@ impl Outputs {
             match output {
                 Output::Matrix(m) => {
                     tracing::debug!(station = %m.station, sensor = %m.sensor, seq = m.seq, model = m.model.as_str(), spots = m.spots_used, "matrix");
+                    if m.model == Model::Full {
+                        self.judge_plausibility(&m);
+                    }
                     self.matrices.put(&m).await?
                 }
                 Output::Baseline(b) => {
@@ -481,6 +488,27 @@ impl Outputs {
             }
         }
         Ok(())
+    }
+}
+
+impl Outputs {
+    /// Warns when a published full matrix leaves the plausible range within 3 SE (poorly
+    /// determined), once per episode.
+    fn judge_plausibility(&mut self, m: &CalibrationMatrix) {
+        let key = (m.station.clone(), m.sensor.clone());
+        match geomag_calibration::plausibility(&m.matrix, &m.covariance) {
+            geomag_calibration::Plausibility::Doubtful(doubts) => {
+                if self.doubtful.insert(key) {
+                    let what: Vec<String> = doubts.iter().map(ToString::to_string).collect();
+                    tracing::warn!(station = %m.station, sensor = %m.sensor, seq = m.seq, "matrix outside the plausible range of a variometer by less than 3 standard errors (poorly determined, not implausible): {}", what.join("; "));
+                }
+            }
+            _ => {
+                if self.doubtful.remove(&key) {
+                    tracing::info!(station = %m.station, sensor = %m.sensor, seq = m.seq, "matrix back inside the plausible range");
+                }
+            }
+        }
     }
 }
 

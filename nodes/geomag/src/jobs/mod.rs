@@ -147,6 +147,8 @@ async fn calibrate_on_embedded_bus(
         overflow: Overflow::Block,
         // A job's result depends on its input only.
         variometer_silent_after: None,
+        // The embedded bus holds no other calibration node to yield to.
+        claim_wait: std::time::Duration::ZERO,
         ..CalibrateConfig::default()
     };
     let node = calibrate::start_embedded(&session, config).await?;

@@ -287,6 +287,11 @@ impl TryFrom<&CalibrateFlags> for CalibrateConfig {
             state_dir: flags.state.clone(),
             node_id: flags.node_id.clone(),
             standby: flags.standby,
+            claim_wait: if flags.bus.is_embedded() {
+                std::time::Duration::ZERO
+            } else {
+                CLAIM_WAIT
+            },
             ..CalibrateConfig::default()
         })
     }
@@ -316,6 +321,9 @@ pub struct CalibrateConfig {
     pub node_id: Option<String>,
     /// Stands by for every station (`--standby`).
     pub standby: bool,
+    /// How long a new claim keeps its outputs (default [`CLAIM_WAIT`]); zero on the embedded
+    /// bus, where no other calibration node can exist.
+    pub claim_wait: std::time::Duration,
 }
 
 /// The state file in a state directory.
@@ -376,6 +384,7 @@ impl Default for CalibrateConfig {
             state_dir: None,
             node_id: None,
             standby: false,
+            claim_wait: CLAIM_WAIT,
         }
     }
 }
@@ -529,7 +538,7 @@ fn take(
 
 /// How long a new claim keeps its outputs before publishing them: long enough for a claim of
 /// a lower node id made at the same moment to reach this node through the router.
-const CLAIM_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+pub const CLAIM_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Sleeps until the oldest claim waiting is due.
 async fn sleep_until_first(claiming: &std::collections::VecDeque<(tokio::time::Instant, String)>) {
@@ -791,7 +800,7 @@ pub async fn run(
     );
     let mut status = crate::progress::status_ticker(config.status_every);
     let mut save_tick = tokio::time::interval(STATE_EVERY);
-    // New claims, confirmed after CLAIM_WAIT (oldest first).
+    // New claims, confirmed after the claim wait (oldest first).
     let mut claiming: std::collections::VecDeque<(tokio::time::Instant, String)> =
         std::collections::VecDeque::new();
     tokio::pin!(shutdown);
@@ -816,7 +825,11 @@ pub async fn run(
                 if let Some(station) =
                     claim_on_first_input(&mut claims, &mut partition, &received.key, &mut out).await?
                 {
-                    claiming.push_back((tokio::time::Instant::now() + CLAIM_WAIT, station));
+                    if config.claim_wait.is_zero() {
+                        out.extend(claims.confirm(&station));
+                    } else {
+                        claiming.push_back((tokio::time::Instant::now() + config.claim_wait, station));
+                    }
                 }
                 take(&mut node, &mut watch, &mut gaps, &received, &mut out, &mut report);
                 gate(&mut claims, &partition, &mut out);

@@ -29,6 +29,9 @@ mod di;
 // ImagCDF: `geomag convert`, checked with the reference Python reader.
 mod imagcdf;
 
+// Two publications compared: `geomag compare` and the quasi-definitive verdict.
+mod compare;
+
 // INTERMAGNET real-time delivery: `geomag mqtt` against Mosquitto with TLS and passwords.
 mod mqtt;
 

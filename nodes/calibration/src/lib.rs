@@ -20,6 +20,8 @@
 //! - [`alerts`]: every alert's wording, from findings, silence, lateness, gaps and losses.
 //! - [`state_space`]: the state-space estimate (Kalman filter and RTS smoother) of the
 //!   matrix and offsets through time, with a prior, random walks and its own noise scale.
+//! - [`compare`]: two publications of the field compared per day and month, with
+//!   INTERMAGNET's quasi-definitive criterion.
 //! - [`state`]: the node's persisted state (`--state DIR`): bytes in, bytes out, no I/O.
 //! - [`simulate`]: a seeded observatory: field, misoriented variometer, reference, AutoDIF;
 //!   [`theodolite`]: DI-flux readings made from the geometry of a theodolite and fluxgate.
@@ -40,6 +42,7 @@
 pub mod alerts;
 pub mod baseline;
 pub mod calibrator;
+pub mod compare;
 pub mod decompose;
 pub mod detection;
 pub mod di;

@@ -3,6 +3,7 @@
 //! `export`, `inspect`); the bus flags only on the commands that open a bus.
 
 use crate::cluster::StatusFlags;
+use crate::compare::CompareFlags;
 use crate::convert::ConvertFlags;
 use crate::di::DiFlags;
 use crate::export::ExportFlags;
@@ -94,6 +95,13 @@ pub enum Command {
         after_help = "Examples:\n  geomag convert bou20200101vsec.sec --to imagcdf --out cdf/\n  geomag convert cdf/bou_20200101_pt1s_1.cdf --to iaga2002 --out iaga/"
     )]
     Convert(ConvertFlags),
+    /// Two publications of the field compared (A − B per day and month, files or directories
+    /// of IAGA-2002 or ImagCDF), with INTERMAGNET's quasi-definitive verdict per month; exit
+    /// status 3 when a month fails.
+    #[command(
+        after_help = "Examples:\n  geomag compare qd/corrected-minute/ definitive/corrected-minute/ --out compare/\n  geomag compare qd/imagcdf/ definitive/imagcdf/ --out compare/"
+    )]
+    Compare(CompareFlags),
     /// Channels, counts, time span, schemas and a first message per channel of a recording.
     #[command(after_help = "Examples:\n  geomag inspect recordings/demo-1day.mcap")]
     Inspect(InspectFlags),
@@ -275,6 +283,27 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
         Command::Convert(flags) => {
             print_written(&crate::convert::convert(&flags)?);
             Ok(())
+        }
+        Command::Compare(flags) => {
+            let comparison = crate::compare::compare(&flags)?;
+            print_written(&comparison.written);
+            println!("{} instants compared", comparison.instants);
+            for line in comparison.verdict_lines() {
+                println!("{line}");
+            }
+            if comparison.passes() {
+                Ok(())
+            } else {
+                let failed = comparison.months.iter().filter(|m| !m.passes).count();
+                Err(crate::compare::ExitStatus {
+                    code: crate::compare::QD_FAILED_STATUS,
+                    message: format!(
+                        "{failed} of {} months fail INTERMAGNET's quasi-definitive criterion",
+                        comparison.months.len()
+                    ),
+                }
+                .into())
+            }
         }
         Command::Inspect(flags) => {
             print!("{}", crate::inspect::inspect(&flags.file)?);

@@ -16,12 +16,13 @@
 //! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
 //!   CSV and IAGA-2002.
 //! - [`minute`]: `geomag minute`, INTERMAGNET one-minute values of 1-s files; [`convert`]:
-//!   IAGA-2002 ⇄ ImagCDF.
+//!   IAGA-2002 ⇄ ImagCDF; [`compare`]: two publications compared per day and month.
 //! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`progress`]: progress bars (on a terminal) and the nodes' status ticker.
 
 pub mod cli;
 pub mod cluster;
+pub mod compare;
 pub mod convert;
 pub mod di;
 pub mod embedded;

@@ -43,6 +43,13 @@ fn main() -> ExitCode {
     // The signal handlers are installed inside the runtime.
     match runtime.block_on(async { cli::dispatch(cli.command, shutdown::signal()).await }) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<geomag::compare::ExitStatus>().is_some() => {
+            let status = e
+                .downcast_ref::<geomag::compare::ExitStatus>()
+                .expect("matched above");
+            eprintln!("{status}");
+            ExitCode::from(status.code)
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -779,3 +779,45 @@ fn annual_means(field: &corrected::Corrected) -> BTreeMap<i64, (f64, f64)> {
         .map(|(year, (h, f, n))| (year, (h / n as f64, f / n as f64)))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geomag_calibration::simulate::Scenario;
+
+    /// A published full matrix 6° non-orthogonal with an SE near 1° (poorly determined) is
+    /// named among the run's warnings with its value, SE and bound.
+    #[test]
+    fn a_doubtful_matrix_is_named_among_the_warnings() {
+        let scenario = Scenario::paper_case(3);
+        let settings = geomag_calibration::FitSettings::new();
+        let fitted = geomag_calibration::fit(&scenario.spot_pairs(), None, &settings).unwrap();
+        let mut matrix = fitted.to_message("SIM", "LEMI025", 7, scenario.start_ns, Vec::new());
+        matrix.matrix = geomag_calibration::decompose::compose(&geomag_messages::Decomposition {
+            scale: [1.0; 3],
+            alpha_deg: 0.0,
+            beta_deg: 0.0,
+            gamma_deg: 0.0,
+            non_orthogonality_deg: [6.0, 0.0, 0.0],
+            reflection: false,
+        });
+        let sd = 1f64.to_radians();
+        matrix.covariance = [0, 1, 2].map(|_| {
+            let mut c = [[0.0; 4]; 4];
+            for (k, row) in c.iter_mut().enumerate() {
+                row[k] = if k < 3 { sd * sd } else { 1.0 };
+            }
+            c
+        });
+        let warnings = run_warnings(&[matrix], &[], &settings, 0);
+        let doubt = warnings
+            .iter()
+            .find(|w| w.contains("plausible range"))
+            .unwrap_or_else(|| panic!("{warnings:?}"));
+        assert!(doubt.contains("(seq 7)"), "{doubt}");
+        assert!(
+            doubt.contains("non-orthogonality (U, V) 6.0000°") && doubt.contains("bound 5°"),
+            "{doubt}"
+        );
+    }
+}

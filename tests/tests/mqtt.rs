@@ -234,9 +234,10 @@ fn check_message(topic: &str, payload: &str) -> (i64, Vec<[Option<f64>; 4]>) {
     (start_ns, rows)
 }
 
-/// The expected row of a published sample, at the exchange formats' 0.01 nT.
-fn expected(xyz: [f64; 3], f: f64) -> [Option<f64>; 4] {
-    let v = |x: f64| x.is_finite().then(|| (x * 100.0).round() / 100.0);
+/// The expected row of a published sample: minutes at the exchange formats' 0.01 nT, seconds
+/// at the one-second standard's 1 pT.
+fn expected(xyz: [f64; 3], f: f64, per_nt: f64) -> [Option<f64>; 4] {
+    let v = |x: f64| x.is_finite().then(|| (x * per_nt).round() / per_nt);
     [v(xyz[0]), v(xyz[1]), v(xyz[2]), v(f)]
 }
 
@@ -355,13 +356,13 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
     let take = |published: &mut BTreeMap<_, _>| {
         while let Some(r) = outputs.try_recv() {
             let batch: CorrectedBatch = codec::decode(&r.payload).unwrap();
-            let cadence = if r.key.contains("/minute/") {
-                "pt1m"
+            let (cadence, per_nt) = if r.key.contains("/minute/") {
+                ("pt1m", 100.0)
             } else {
-                "pt1s"
+                ("pt1s", 1000.0)
             };
             for s in batch.samples {
-                published.insert((cadence, s.t_ns), expected(s.xyz, s.f));
+                published.insert((cadence, s.t_ns), expected(s.xyz, s.f, per_nt));
             }
         }
     };

@@ -38,6 +38,15 @@ impl Cadence {
         }
     }
 
+    /// The values' resolution as steps per nT: 100 (0.01 nT) for minutes, 1000 (1 pT) for
+    /// seconds.
+    pub fn per_nt(self) -> f64 {
+        match self {
+            Cadence::Minute => 100.0,
+            Cadence::Second => 1000.0,
+        }
+    }
+
     /// The topic chunk, `pt1m` or `pt1s`.
     pub fn name(self) -> &'static str {
         match self {
@@ -160,11 +169,14 @@ fn number(v: f64) -> Value {
     serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
 }
 
-/// A field value at the 0.01 nT resolution of the exchange formats, `null` when missing or
-/// outside the schema's range.
-fn field_value(v: f64) -> Value {
+/// A field value at the cadence's resolution, `null` when missing or outside the schema's
+/// range: 0.01 nT for one-minute values (the exchange formats' resolution), 1 pT (0.001 nT)
+/// for one-second values (the one-second standard's resolution, which the schema's numbers
+/// carry).
+fn field_value(v: f64, cadence: Cadence) -> Value {
+    let per_nt = cadence.per_nt();
     if v.is_finite() && v.abs() <= LIMIT_NT {
-        number((v * 100.0).round() / 100.0)
+        number((v * per_nt).round() / per_nt)
     } else {
         Value::Null
     }
@@ -217,7 +229,7 @@ impl Block {
             if k == 3 && !self.values.iter().any(|v| v[3].is_finite()) {
                 continue;
             }
-            let array = self.values.iter().map(|v| field_value(v[k])).collect();
+            let array = self.values.iter().map(|v| field_value(v[k], cadence)).collect();
             document.insert(name.to_string(), Value::Array(array));
         }
         Value::Object(document).to_string()
@@ -332,6 +344,25 @@ mod tests {
             "geomagneticFieldZ": [46702.70, 46703.01, 46703.24]
         });
         assert_eq!(document, expected);
+    }
+
+    #[test]
+    fn seconds_carry_picotesla_and_minutes_hundredths() {
+        let t = at("2023-01-01T00:00:00Z");
+        let value = [17595.023_4, -329.187_6, 46702.700_49, 48_123.456_5];
+        let document = |cadence: Cadence| -> Value {
+            let blocks = blocks(cadence, [(t, value)]).unwrap();
+            serde_json::from_str(&blocks[0].payload(cadence, None)).unwrap()
+        };
+        let second = document(Cadence::Second);
+        assert_eq!(second["geomagneticFieldX"], serde_json::json!([17595.023]));
+        assert_eq!(second["geomagneticFieldY"], serde_json::json!([-329.188]));
+        assert_eq!(second["geomagneticFieldZ"], serde_json::json!([46702.7]));
+        assert_eq!(second["geomagneticFieldS"], serde_json::json!([48123.457]));
+        let minute = document(Cadence::Minute);
+        assert_eq!(minute["geomagneticFieldX"], serde_json::json!([17595.02]));
+        assert_eq!(minute["geomagneticFieldY"], serde_json::json!([-329.19]));
+        assert_eq!(minute["geomagneticFieldS"], serde_json::json!([48123.46]));
     }
 
     #[test]

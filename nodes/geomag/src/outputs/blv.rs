@@ -130,14 +130,7 @@ pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
         ));
     }
     line("*".to_string());
-    // The adopted scalar baseline: the mean of the observed ones.
-    let observed_f: Vec<f64> = b
-        .observed
-        .iter()
-        .map(|o| o.f)
-        .filter(|f| f.is_finite())
-        .collect();
-    let adopted_f = observed_f.iter().sum::<f64>() / observed_f.len() as f64;
+    let adopted_f = adopted_scalar(b.observed, year);
     let first_day = time::days_from_civil(year, 1, 1);
     let days = if time::is_leap_year(year) { 366 } else { 365 };
     for d in 0..days {
@@ -164,13 +157,7 @@ pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
             };
             ([MISSING; 3], f, delta_f)
         };
-        // A new piece of the adopted baseline starts this day: a step (a jump).
-        let step = b
-            .adopted
-            .pieces
-            .iter()
-            .filter_map(|p| p.from_ns)
-            .any(|from| (start..start + NANOS_PER_DAY).contains(&from));
+        let step = is_step_day(b.adopted, start);
         line(format!(
             "{:03} {:9.2} {:9.2} {:9.2} {:9.2} {:7.2} {}",
             d + 1,
@@ -190,6 +177,34 @@ pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
         }
     }
     out
+}
+
+/// The adopted scalar baseline of `year` (nT): the mean of that year's observed F baselines,
+/// NaN (99999.00 in the file) when the year has none.
+pub fn adopted_scalar(observed: &[Observed], year: i64) -> f64 {
+    let of_year: Vec<f64> = observed
+        .iter()
+        .filter(|o| Civil::from_nanos(o.t_ns).year == year)
+        .map(|o| o.f)
+        .filter(|f| f.is_finite())
+        .collect();
+    if of_year.is_empty() {
+        return f64::NAN;
+    }
+    of_year.iter().sum::<f64>() / of_year.len() as f64
+}
+
+/// Whether the adopted line of the day starting at `day_start_ns` is the first whose value
+/// (taken at noon) comes from a new piece of the adopted baseline: a step "between the
+/// current day and the preceding one" (marker `d`). A piece starting after noon shows first
+/// on the next day's line.
+pub fn is_step_day(adopted: &PiecewiseBaseline, day_start_ns: i64) -> bool {
+    let noon = day_start_ns + 12 * NANOS_PER_HOUR;
+    adopted
+        .pieces
+        .iter()
+        .filter_map(|p| p.from_ns)
+        .any(|from| from > noon - NANOS_PER_DAY && from <= noon)
 }
 
 /// Words of `text` in lines of at most `width` characters.
@@ -377,6 +392,108 @@ pub fn comments(matrix_seq: u64, matrix: &[[f64; 3]; 3], adoption: &str) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use geomag_calibration::{AdoptedBaseline, AdoptionModel, BaselinePiece};
+
+    fn constant(xyz: [f64; 3], from_ns: i64, to_ns: i64) -> AdoptedBaseline {
+        AdoptedBaseline {
+            model: AdoptionModel::Constant,
+            coefficients: xyz.map(|v| vec![v]),
+            valid_start_ns: from_ns,
+            valid_end_ns: to_ns,
+        }
+    }
+
+    /// Day `doy` (1-based) of `year` at `hour`:00 UTC (ns).
+    fn at(year: i64, doy: i64, hour: i64) -> i64 {
+        (time::days_from_civil(year, 1, 1) + doy - 1) * NANOS_PER_DAY + hour * NANOS_PER_HOUR
+    }
+
+    /// Two years of spots, the new piece from 18:00 on day 100 of 2020; scalar baselines of
+    /// 1.0 nT in 2020 and 3.0 nT in 2021.
+    fn two_years() -> String {
+        let jump = at(2020, 100, 18);
+        let adopted = PiecewiseBaseline {
+            pieces: vec![
+                BaselinePiece {
+                    from_ns: None,
+                    baseline: constant([10.0, 20.0, 30.0], at(2020, 1, 0), jump),
+                },
+                BaselinePiece {
+                    from_ns: Some(jump),
+                    baseline: constant([15.0, 20.0, 30.0], jump, at(2021, 365, 0)),
+                },
+            ],
+        };
+        let observed: Vec<Observed> = [(2020, 50, 1.5), (2020, 200, 0.5), (2021, 10, 3.0)]
+            .into_iter()
+            .map(|(year, doy, f)| Observed {
+                t_ns: at(year, doy, 12),
+                xyz: [10.0, 20.0, 30.0],
+                f,
+            })
+            .collect();
+        let means = BTreeMap::from([(2020, (20_000.0, 48_000.0))]);
+        let delta_f = BTreeMap::new();
+        let comments = vec!["test".to_string()];
+        to_text(
+            &Baselines {
+                station: "TST",
+                observed: &observed,
+                adopted: &adopted,
+                span_ns: (at(2020, 1, 0), at(2021, 365, 0)),
+                has_scalar: true,
+                delta_f_by_day: &delta_f,
+                annual_means: &means,
+                comments: &comments,
+            },
+            2020,
+        )
+    }
+
+    #[test]
+    fn a_piece_from_18h_is_marked_on_the_next_days_line() {
+        let file = parse(&two_years()).unwrap();
+        let marked: Vec<u32> = file
+            .adopted
+            .iter()
+            .filter(|(_, _, _, m)| *m == 'd')
+            .map(|(d, ..)| *d)
+            .collect();
+        assert_eq!(marked, vec![101]);
+        // The values change on the marked line, not before.
+        let x = |doy: u32| file.adopted[doy as usize - 1].1[0];
+        assert_eq!((x(100), x(101)), (10.0, 15.0));
+    }
+
+    #[test]
+    fn a_piece_from_noon_or_before_is_marked_on_its_own_day() {
+        let day = at(2020, 100, 0);
+        let piece = |from: i64| PiecewiseBaseline {
+            pieces: vec![
+                BaselinePiece {
+                    from_ns: None,
+                    baseline: constant([0.0; 3], day, day),
+                },
+                BaselinePiece {
+                    from_ns: Some(from),
+                    baseline: constant([1.0; 3], day, day),
+                },
+            ],
+        };
+        let noon = day + 12 * NANOS_PER_HOUR;
+        assert!(is_step_day(&piece(noon), day));
+        assert!(!is_step_day(&piece(noon), day + NANOS_PER_DAY));
+        assert!(is_step_day(&piece(day), day));
+        assert!(!is_step_day(&piece(noon + 1), day));
+        assert!(is_step_day(&piece(noon + 1), day + NANOS_PER_DAY));
+    }
+
+    #[test]
+    fn the_adopted_scalar_baseline_is_the_years_own() {
+        let file = parse(&two_years()).unwrap();
+        assert!(file.adopted.iter().all(|(_, v, _, _)| v[3] == 1.0));
+    }
 
     #[test]
     fn comments_wrap_at_53_characters() {

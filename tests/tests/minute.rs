@@ -143,6 +143,122 @@ fn a_real_day_with_gaps_is_filtered_as_the_table_says() {
     );
 }
 
+/// The manual's five- and ten-second columns, read from the shared CSV: coefficient per
+/// offset (s), both signs.
+fn scalar_table(column: usize) -> Vec<(i64, f64)> {
+    let text =
+        std::fs::read_to_string(shared("intermagnet/gaussian-1min-from-5s-10s.csv")).unwrap();
+    let half: Vec<(i64, f64)> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("offset"))
+        .filter_map(|l| {
+            let fields: Vec<&str> = l.split(',').collect();
+            let c = fields[column];
+            (!c.is_empty()).then(|| (fields[0].parse().unwrap(), c.parse().unwrap()))
+        })
+        .collect();
+    let mut taps: Vec<(i64, f64)> = half.iter().map(|(k, c)| (-k, *c)).collect();
+    taps.extend(half.iter().filter(|(k, _)| *k > 0).copied());
+    taps
+}
+
+/// The real 1-s day with F kept only where `keep(second of the day)`, 99999.00 elsewhere.
+fn with_scalar_at(keep: impl Fn(i64) -> bool) -> String {
+    let source = std::fs::read_to_string(shared("magpy/example5.sec")).unwrap();
+    let lines: Vec<String> = source
+        .lines()
+        .map(|l| {
+            if !l.starts_with("2018-") {
+                return l.to_string();
+            }
+            let h: i64 = l[11..13].parse().unwrap();
+            let m: i64 = l[14..16].parse().unwrap();
+            let sec: i64 = l[17..19].parse().unwrap();
+            if keep(h * 3600 + m * 60 + sec) {
+                l.to_string()
+            } else {
+                format!("{}{:>10}", &l[..60], "99999.00")
+            }
+        })
+        .collect();
+    lines.join("\n") + "\n"
+}
+
+/// F every 5 s, 10 s and 60 s beside the 1-s vector: F minutes are the manual's five- and
+/// ten-second columns applied here by hand (the 60-s scalar passed through), X, Y, Z the 1-s
+/// table as before.
+#[test]
+fn a_scalar_every_5_10_or_60_s_gives_the_manuals_columns() {
+    let full =
+        IagaFile::parse(&std::fs::read_to_string(shared("magpy/example5.sec")).unwrap()).unwrap();
+    let t0 = full.times_ns[0];
+    let f_at = |t: i64| -> Option<f64> {
+        let k = (t - t0) / NANOS_PER_SECOND;
+        (t >= t0 && k < 86_400).then(|| full.values[k as usize][3])
+    };
+    for (step, taps) in [
+        (5, scalar_table(1)),
+        (10, scalar_table(2)),
+        (60, vec![(0, 1.0)]),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("wic20180829vsec.sec");
+        std::fs::write(&input, with_scalar_at(|s| s % step == 0)).unwrap();
+        let files = minute_files(&[&input], &dir.path().join("out"));
+        let minutes = &files[0];
+        let total: f64 = taps.iter().map(|t| t.1).sum();
+        let mut computed = 0;
+        for (m, (t, row)) in minutes.times_ns.iter().zip(&minutes.values).enumerate() {
+            let (mut sum, mut weight) = (0.0, 0.0);
+            for (offset, w) in &taps {
+                if let Some(f) = f_at(t + offset * NANOS_PER_SECOND).filter(|f| f.is_finite()) {
+                    sum += w * f;
+                    weight += w;
+                }
+            }
+            if weight < 0.9 * total {
+                assert!(row[3].is_nan(), "{step} s, minute {m}: {}", row[3]);
+            } else {
+                computed += 1;
+                let expected = sum / weight;
+                assert!(
+                    (row[3] - expected).abs() <= 0.005 + 1e-9,
+                    "{step} s, minute {m}: F {} vs {expected}",
+                    row[3]
+                );
+            }
+            // X, Y, Z keep the 1-s filter: finite from 00:01 on.
+            assert!(m == 0 || row[..3].iter().all(|v| v.is_finite()), "{m}");
+        }
+        // The day's first minute lacks its taps before midnight (and with the ten-second
+        // column, ±50 s wide, the last one its taps after); the others are all there.
+        assert!(computed >= 1438, "{step} s: {computed} F minutes");
+    }
+}
+
+/// A 5-s scalar whose samples are 2 s off the grid (mm:02, mm:07, …) is refused, naming the
+/// file, the element, the sample and the grid; nothing is written.
+#[test]
+fn a_scalar_off_its_grid_is_refused_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("wic20180829vsec.sec");
+    std::fs::write(&input, with_scalar_at(|s| s % 5 == 2)).unwrap();
+    let out = dir.path().join("out");
+    let output = geomag(&[
+        "minute".as_ref(),
+        input.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("wic20180829vsec.sec: WIC element F: the sample at 2018-08-29T00:00:02Z is 2 s from the 5-s grid"),
+        "{stderr}"
+    );
+    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0);
+}
+
 /// Two consecutive days given together are filtered across midnight: the second day's 00:00
 /// then has all its taps.
 #[test]

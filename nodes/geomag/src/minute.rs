@@ -1,6 +1,8 @@
 //! `geomag minute`: one-minute values of 1-s IAGA-2002 files, filtered the INTERMAGNET way
-//! (`geomag_calibration::minute`), one file per UTC day. Consecutive days given together are
-//! filtered across midnight; a 1-minute (or other) input is refused.
+//! (`geomag_calibration::minute`), one file per UTC day, each element at its own cadence (a
+//! scalar every 5, 10, 30 or 60 s). Consecutive days given together are filtered across
+//! midnight; a 1-minute (or other) input is refused, and so is an element at another cadence or
+//! with a sample more than 0.5 s off its grid.
 
 use crate::outputs::{minute, PublishFlags, Staging};
 use crate::sources;
@@ -149,6 +151,14 @@ fn read(path: &Path) -> Result<IagaFile> {
             iaga2002::interval_text(interval)
         );
     }
+    let header = IagaHeader {
+        fields: Vec::new(),
+        comments: Vec::new(),
+        station: file.station.clone(),
+        elements: file.elements.clone(),
+    };
+    minute::cadences(&header, &file.times_ns, &file.values)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok(file)
 }
 

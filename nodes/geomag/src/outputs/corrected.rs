@@ -263,10 +263,12 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     );
     if super::minute::is_one_second(record.interval_ns) {
         let minute_header = super::minute::filtered_header(header);
+        let cadences = super::minute::cadences(header, &record.times_ns, &record.values)?;
         for (day_start, _) in iaga2002::utc_days(&record.times_ns) {
-            let rows = geomag_calibration::minute::minutes(
+            let rows = geomag_calibration::minute::minutes_at_cadences(
                 &record.times_ns,
                 &record.values,
+                cadences,
                 day_start,
                 day_start + geomag_messages::time::NANOS_PER_DAY,
             );

@@ -1,10 +1,11 @@
 //! One-minute IAGA-2002 files filtered from a 1-s record (INTERMAGNET's Gaussian filter,
-//! `geomag_calibration::minute`): what `geomag minute` writes, and `corrected-minute/` beside
+//! `geomag_calibration::minute`, each element at its own cadence: a scalar every 5, 10, 30 or
+//! 60 s beside the 1-s vector): what `geomag minute` writes, and `corrected-minute/` beside
 //! `corrected/` in the output of `run`, `correct` and `demo`. Read back as any IAGA-2002 file.
 
 use super::imagcdf::CdfOptions;
-use anyhow::{Context, Result};
-use geomag_calibration::minute;
+use anyhow::{anyhow, Context, Result};
+use geomag_calibration::minute::{self, Cadence};
 use geomag_formats::iaga2002::{self, IagaHeader};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use std::path::{Path, PathBuf};
@@ -18,14 +19,35 @@ pub fn is_one_second(interval_ns: i64) -> bool {
     interval_ns == NANOS_PER_SECOND
 }
 
+/// Each element's cadence in a 1-s record (`minute::cadences`), the error naming the element
+/// by the header's letter.
+///
+/// # Errors
+/// An element sampled at a cadence the filter does not take, or a sample off its grid.
+pub fn cadences(
+    header: &IagaHeader,
+    times_ns: &[i64],
+    values: &[[f64; 4]],
+) -> Result<[Cadence; 4]> {
+    minute::cadences(times_ns, values, Cadence::OneSecond).map_err(|e| {
+        let name = header
+            .elements
+            .get(e.element())
+            .cloned()
+            .unwrap_or_default();
+        anyhow!("{} element {name}: {e}", header.station)
+    })
+}
+
 /// Writes one file of one-minute values per UTC day the 1-s record covers (every minute of
-/// the day, 99999 where less than 90 % of the filter's weight is present), named
+/// the day, 99999 where less than 90 % of the filter's weight is present; each element at its
+/// own cadence, see [`cadences`]), named
 /// `<code><yyyymmdd><type>min.min`, into `dir` (created). The header is the record's own with
 /// `Data Interval Type` filtered; `fills[c]` is written for a missing value in column `c`.
 /// Samples of the days before and after, when the record has them, are used across midnight.
 ///
 /// # Errors
-/// An I/O error naming the file.
+/// An element the filter cannot take ([`cadences`]), or an I/O error naming the file.
 pub fn write_daily(
     dir: &Path,
     header: &IagaHeader,
@@ -35,11 +57,18 @@ pub fn write_daily(
     fills: [f64; 4],
     options: &CdfOptions,
 ) -> Result<Vec<PathBuf>> {
+    let cadences = cadences(header, times_ns, values)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let header = filtered_header(header).with_publication_date(options.publication_date_ns);
     let mut written = Vec::new();
     for (day_start, _) in iaga2002::utc_days(times_ns) {
-        let rows = minute::minutes(times_ns, values, day_start, day_start + NANOS_PER_DAY);
+        let rows = minute::minutes_at_cadences(
+            times_ns,
+            values,
+            cadences,
+            day_start,
+            day_start + NANOS_PER_DAY,
+        );
         let rows = covered(rows, times_ns, day_start, options.partial_days);
         let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
         let (name, header) =

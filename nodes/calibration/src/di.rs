@@ -13,8 +13,13 @@
 //! - the ordinates h, e, z are taken in the frame they are given in (an HEZ variometer: h
 //!   along the sensor's first axis, e its second), so that `H = √((h + H_b)² + e²)` and
 //!   `D = D_b + atan(e / (h + H_b))`;
-//! - the pointings fix the meridian's direction up to 180°: D is taken in (−90°, 90°], true
-//!   everywhere outside the polar caps.
+//! - D is a direction over the full circle, in (−180°, 180°]: each declination pointing is
+//!   turned to magnetic north by its position (the line of sight east or west of the meridian,
+//!   the face telling whether the circle reads it directly or half a turn away, as the marks
+//!   read with the sensor up are half a turn from those with it down), so that a polar
+//!   station's D of 120° or −150° is not folded.
+//! - the hemisphere (the sign of I) signs the inclination residuals; a reading may state it
+//!   (USGS's `hemisphere`), and a statement the evaluated I contradicts is reported.
 //!
 //! Nothing here reads a file or a clock: [`evaluate`] is a function of the [`Reading`].
 
@@ -90,6 +95,27 @@ impl Position {
             Position::SouthDown | Position::NorthDown => 1.0,
             _ => -1.0,
         }
+    }
+
+    /// What turns a declination pointing's horizontal circle reading into magnetic north as
+    /// the sensor-down marks read it (degrees): the line of sight is a quarter turn west
+    /// (`West…`) or east (`East…`) of the meridian, and a pointing on the face of the
+    /// sensor-up marks reads half a turn from the other face. USGS files name the face by
+    /// `Up`/`Down` (`EastUp` and `WestUp` share it); on MagPy's sheet (`magpy_sheet`)
+    /// `EastUp` and `WestDown` are taken on the face of the sensor-up marks, `EastDown` and
+    /// `WestUp` on the other (the NXY readings give MagPy's D so, and no other pairing
+    /// does). 0 for an inclination position.
+    fn to_north_deg(self, magpy_sheet: bool) -> f64 {
+        let (east, up_face) = match (self, magpy_sheet) {
+            (Position::EastUp, _) => (true, true),
+            (Position::EastDown, _) => (true, false),
+            (Position::WestUp, false) | (Position::WestDown, true) => (false, true),
+            (Position::WestDown, false) | (Position::WestUp, true) => (false, false),
+            _ => return 0.0,
+        };
+        let sight_to_north = if east { -90.0 } else { 90.0 };
+        let face = if up_face { -180.0 } else { 0.0 };
+        sight_to_north + face
     }
 
     /// What brings the vertical circle reading to the inclination (degrees).
@@ -192,6 +218,10 @@ pub struct Reading {
     /// Whether the positions follow the sensor-up/sensor-down sheet the collimation terms
     /// are defined on (MagPy's); USGS files name theirs by telescope face.
     pub collimation: bool,
+    /// The hemisphere the reading states (+1 north, −1 south; USGS's `hemisphere`), when it
+    /// states one: it signs the inclination residuals, and an I of the other sign is reported
+    /// ([`Evaluation::hemisphere_disagreement`]).
+    pub hemisphere: Option<f64>,
 }
 
 /// Why a reading cannot be evaluated. Each names the field at fault.
@@ -230,6 +260,17 @@ pub enum DiError {
     /// A value that is not a finite number.
     #[error("{0} is not a finite number")]
     NotFinite(&'static str),
+    /// Two declination positions see magnetic north half a turn apart: a position written
+    /// under the wrong name (east for west, or the face).
+    #[error("the {position} pointings put magnetic north {apart_deg:.1}° from the {first} pointings' (a position named wrongly?)")]
+    HalfTurn {
+        /// The position that disagrees.
+        position: Position,
+        /// The first declination position.
+        first: Position,
+        /// How far apart (degrees).
+        apart_deg: f64,
+    },
     /// The inclination iteration did not settle.
     #[error("the inclination did not converge (last change {change_deg:e}°)")]
     NotConverged {
@@ -328,8 +369,11 @@ pub struct Evaluation {
     pub inclination_deg: f64,
     /// F (nT) at the pier over the inclination pointings, pier correction applied.
     pub f_nt: f64,
-    /// +1 north of the magnetic equator, −1 south (the sign of I).
+    /// +1 north of the magnetic equator, −1 south: the reading's statement when it makes
+    /// one, else the sign of I.
     pub hemisphere: f64,
+    /// The reading states a hemisphere the evaluated I contradicts: a sentence saying so.
+    pub hemisphere_disagreement: Option<String>,
     /// The baselines.
     pub baselines: Baselines,
     /// The fluxgate's scale value (field change per residual change, 1 for a true sensor),
@@ -495,8 +539,9 @@ fn inclination_estimates(
     groups: &[Group],
     scalar: &ScalarMean,
     inclination_deg: f64,
+    stated: Option<f64>,
 ) -> Result<(Vec<f64>, Vec<f64>), DiError> {
-    let hemisphere = hemisphere_of(inclination_deg);
+    let hemisphere = stated.unwrap_or_else(|| hemisphere_of(inclination_deg));
     let mut estimates = Vec::with_capacity(groups.len());
     let mut fields = Vec::with_capacity(groups.len());
     for g in groups {
@@ -578,6 +623,7 @@ fn check_finite(reading: &Reading) -> Result<(), DiError> {
 /// [`DiError`] naming what is missing or impossible.
 pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
     check_finite(reading)?;
+    let stated = reading.hemisphere.map(f64::signum);
     let declination = groups(reading, Position::DECLINATION)?;
     let inclination = groups(reading, Position::INCLINATION)?;
     let down: Vec<f64> = reading
@@ -636,7 +682,7 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
     // Each inclination position's estimate of I at the last iteration (the collimation's).
     let mut estimates = Vec::new();
     for _ in 0..MAX_ITERATIONS {
-        let (next_estimates, fields) = inclination_estimates(&inclination, &scalar, i_deg)?;
+        let (next_estimates, fields) = inclination_estimates(&inclination, &scalar, i_deg, stated)?;
         estimates = next_estimates;
         let next_i = inclination_of(&estimates);
         f_nt = mean(fields);
@@ -660,9 +706,25 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
     let z_baseline = z_nt - i_ordinates.z;
 
     let axes = east_west_axes(&declination, h_baseline)?;
-    // The meridian is a quarter turn from the east-west axis the D pointings lie on.
-    let meridian_deg = mean_angle(axes.iter().copied(), 180.0) + 90.0;
-    let d_baseline = wrap90(meridian_deg - mark_deg + reading.azimuth_deg);
+    // Magnetic north as each position sees it, in the sensor-down face's circle: a quarter
+    // turn from the line of sight, half a turn more for a sensor-up reading.
+    let norths: Vec<f64> = declination
+        .iter()
+        .zip(&axes)
+        .map(|(g, axis)| axis + g.position.to_north_deg(reading.collimation))
+        .collect();
+    for (g, north) in declination.iter().zip(&norths) {
+        let apart = wrap180(north - norths[0]).abs();
+        if apart > 90.0 {
+            return Err(DiError::HalfTurn {
+                position: g.position,
+                first: declination[0].position,
+                apart_deg: apart,
+            });
+        }
+    }
+    let north_deg = mean_angle(norths.iter().copied(), 360.0);
+    let d_baseline = wrap180(north_deg - mark_deg + reading.azimuth_deg);
     let baselines = Baselines {
         h_nt: h_baseline,
         d_deg: d_baseline,
@@ -695,7 +757,13 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
         .min_by_key(|(p, _)| p.t_ns)
         .map(|(p, o)| (**p, *o))
         .expect("non-empty");
-    let hemisphere = hemisphere_of(i_deg);
+    let hemisphere = stated.unwrap_or_else(|| hemisphere_of(i_deg));
+    let hemisphere_disagreement = stated.filter(|s| *s != hemisphere_of(i_deg)).map(|s| {
+        format!(
+            "the reading states the {} hemisphere (hemisphere {s:+}) but I is {i_deg:.4}°",
+            if s < 0.0 { "southern" } else { "northern" }
+        )
+    });
     let spot = baselines.restate(spot_ordinates);
     // MagPy scales the declination terms by H at the reading's first pointing.
     let first_ordinates = declination
@@ -737,6 +805,7 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
         inclination_deg: i_deg,
         f_nt,
         hemisphere,
+        hemisphere_disagreement,
         baselines,
         scale_value: scale_value(reading, i_deg, f_nt),
         collimation,

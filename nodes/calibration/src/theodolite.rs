@@ -258,6 +258,7 @@ pub fn reading(
         pier_correction_nt: site.pier_correction_nt,
         scalar,
         collimation: true,
+        hemisphere: None,
     }
 }
 

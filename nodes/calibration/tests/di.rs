@@ -404,6 +404,7 @@ fn hand_built() -> Reading {
         pier_correction_nt: -22.0,
         scalar,
         collimation: false,
+        hemisphere: None,
     }
 }
 

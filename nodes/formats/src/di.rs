@@ -166,6 +166,8 @@ pub struct UsgsReading {
     pub azimuth_deg: f64,
     /// The pier correction (nT).
     pub pier_correction_nt: f64,
+    /// `hemisphere`: +1 north, −1 south, when the file states it.
+    pub hemisphere: Option<f64>,
     /// `metadata.station`.
     pub station: Option<String>,
     /// `metadata.pier_name`.
@@ -228,6 +230,13 @@ fn usgs_reading(reading: &Value) -> Result<UsgsReading, ReadingError> {
         Some(p) => p,
         None => number(&metadata, "pier_correction", "metadata.pier_correction")?.unwrap_or(0.0),
     };
+    let hemisphere = number(reading, "hemisphere", "hemisphere")?;
+    if let Some(h) = hemisphere.filter(|h| *h != 1.0 && *h != -1.0) {
+        return Err(ReadingError::new(
+            "hemisphere",
+            format!("{h}: expected 1 (north) or -1 (south)"),
+        ));
+    }
     let list = reading
         .get("measurements")
         .and_then(Value::as_array)
@@ -300,6 +309,7 @@ fn usgs_reading(reading: &Value) -> Result<UsgsReading, ReadingError> {
         measurements,
         azimuth_deg,
         pier_correction_nt,
+        hemisphere,
         station: text_of(&metadata, "station"),
         pier: text_of(&metadata, "pier_name"),
         published,
@@ -361,13 +371,17 @@ pub fn write_usgs(readings: &[UsgsReading]) -> String {
                 .iter()
                 .map(|a| serde_json::json!({"element": a.element, "absolute": number(a.absolute), "baseline": number(a.baseline)}))
                 .collect();
-            serde_json::json!({
+            let mut reading = serde_json::json!({
                 "absolutes": absolutes,
                 "azimuth": number(r.azimuth_deg),
                 "measurements": measurements,
                 "metadata": {"station": r.station, "pier_name": r.pier, "pier_correction": number(r.pier_correction_nt)},
                 "pier_correction": number(r.pier_correction_nt),
-            })
+            });
+            if let Some(h) = r.hemisphere {
+                reading["hemisphere"] = number(h);
+            }
+            reading
         })
         .collect();
     let mut text =

@@ -229,7 +229,11 @@ impl Block {
             if k == 3 && !self.values.iter().any(|v| v[3].is_finite()) {
                 continue;
             }
-            let array = self.values.iter().map(|v| field_value(v[k], cadence)).collect();
+            let array = self
+                .values
+                .iter()
+                .map(|v| field_value(v[k], cadence))
+                .collect();
             document.insert(name.to_string(), Value::Array(array));
         }
         Value::Object(document).to_string()

@@ -77,13 +77,15 @@ impl Records {
     }
 }
 
-/// The readings that were not evaluated, as warnings naming file, reading and field; an
-/// error when none was.
+/// The readings that were not evaluated, as warnings naming file, reading and field, and the
+/// evaluated readings whose stated hemisphere their I contradicts; an error when none was
+/// evaluated.
 ///
 /// # Errors
 /// No reading was evaluated.
 pub fn check(evaluated: &[Evaluated]) -> Result<Vec<String>> {
-    let warnings: Vec<String> = evaluated.iter().filter_map(Evaluated::error).collect();
+    let mut warnings: Vec<String> = evaluated.iter().filter_map(Evaluated::error).collect();
+    warnings.extend(evaluated.iter().filter_map(Evaluated::warning));
     if evaluated.iter().all(|e| e.outcome.is_err()) {
         bail!(
             "no reading could be evaluated{}{}",
@@ -139,6 +141,19 @@ impl Evaluated {
             .as_ref()
             .err()
             .map(|why| format!("{}: reading {}: {why}", self.file.display(), self.index))
+    }
+
+    /// `FILE: reading N: …` for an evaluated reading whose stated hemisphere (USGS's
+    /// `hemisphere`) its I contradicts.
+    pub fn warning(&self) -> Option<String> {
+        let e = self.outcome.as_ref().ok()?;
+        e.hemisphere_disagreement.as_ref().map(|why| {
+            format!(
+                "{}: reading {}: {why}; the stated hemisphere signed its inclination residuals",
+                self.file.display(),
+                self.index
+            )
+        })
     }
 
     /// The spot the calibration takes: the field restated at the first WestDown pointing,
@@ -384,6 +399,7 @@ fn from_usgs(path: &Path, index: usize, r: &UsgsReading, with: &Reductions) -> E
         pier_correction_nt: with.pier_correction_nt.unwrap_or(r.pier_correction_nt),
         scalar,
         collimation: false,
+        hemisphere: r.hemisphere,
     };
     evaluate_reading(
         path,
@@ -493,6 +509,7 @@ fn from_magpy(path: &Path, r: &MagPyReading, with: &Reductions) -> Evaluated {
         pier_correction_nt: with.pier_correction_nt.unwrap_or(r.delta_f_nt),
         scalar,
         collimation: true,
+        hemisphere: None,
     };
     evaluate_reading(
         path,
@@ -594,6 +611,7 @@ pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
         measurements,
         azimuth_deg: reading.azimuth_deg,
         pier_correction_nt: reading.pier_correction_nt,
+        hemisphere: reading.hemisphere,
         station: Some(station.to_string()),
         pier: Some(pier.to_string()),
         published: Vec::new(),

@@ -176,3 +176,43 @@ fn magpy_readings_give_magpys_results() {
         assert_eq!(e.pier, "2");
     }
 }
+
+/// The USGS files state `hemisphere: 1`; BOU's I is +64°: no warning. The same file stating
+/// the southern hemisphere gets a warning naming the file and the reading, and the reading is
+/// still evaluated.
+#[test]
+fn a_stated_hemisphere_contradicted_by_i_is_a_warning_naming_the_reading() {
+    let path = shared("usgs/residual/BOU20190702.json");
+    let evaluated = evaluate_files(std::slice::from_ref(&path), &Reductions::default()).unwrap();
+    assert!(evaluated.iter().all(|e| e.warning().is_none()));
+    assert_eq!(
+        geomag::readings::check(&evaluated).unwrap(),
+        Vec::<String>::new()
+    );
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    json[2]["hemisphere"] = serde_json::json!(-1);
+    let dir = tempfile::tempdir().unwrap();
+    let south = dir.path().join("BOU20190702-south.json");
+    std::fs::write(&south, json.to_string()).unwrap();
+    let evaluated = evaluate_files(std::slice::from_ref(&south), &Reductions::default()).unwrap();
+    let warnings = geomag::readings::check(&evaluated).unwrap();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(
+        warnings[0].contains(
+            "BOU20190702-south.json: reading 3: the reading states the southern hemisphere"
+        ),
+        "{}",
+        warnings[0]
+    );
+    assert!(evaluated[2].outcome.is_ok());
+    // A hemisphere that is neither 1 nor −1 is refused, naming the field.
+    json[0]["hemisphere"] = serde_json::json!(0.5);
+    std::fs::write(&south, json.to_string()).unwrap();
+    let evaluated = evaluate_files(std::slice::from_ref(&south), &Reductions::default()).unwrap();
+    let why = evaluated[0].error().unwrap();
+    assert!(
+        why.contains("hemisphere") && why.contains("expected 1 (north) or -1 (south)"),
+        "{why}"
+    );
+}

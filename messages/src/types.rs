@@ -580,11 +580,13 @@ pub enum AlertKind {
     Late,
     /// A calibration node yielded a station to another, or took one over (scale-out).
     Claim,
+    /// A record at a cadence the node cannot filter into one-minute values.
+    Cadence,
 }
 
 impl AlertKind {
     /// The name alerts are known by (README, "Automatic control"): `gap`, `jump`, `drift`, `scale`, `orientation`,
-    /// `residuals`, `silent`, `late`, `claim`.
+    /// `residuals`, `silent`, `late`, `claim`, `cadence`.
     pub fn as_str(self) -> &'static str {
         match self {
             AlertKind::Gap => "gap",
@@ -596,6 +598,7 @@ impl AlertKind {
             AlertKind::Silent => "silent",
             AlertKind::Late => "late",
             AlertKind::Claim => "claim",
+            AlertKind::Cadence => "cadence",
         }
     }
 }
@@ -750,8 +753,8 @@ impl Message for CorrectedBatch {
 
 impl Message for Alert {
     const TYPE: &'static str = "Alert";
-    const VERSION: u16 = 2;
-    const FIELDS: &'static str = "station: string, sensor, node, stream: option<string>, t_ns: i64, kind: enum { Gap, Jump, Drift, Scale, Orientation, Residuals, Silent, Late, Claim }, severity: enum { Info, Warning, Critical }, size: f64, span_ns: option<[i64; 2]>, confidence: f64, cleared: bool, text: string";
+    const VERSION: u16 = 3;
+    const FIELDS: &'static str = "station: string, sensor, node, stream: option<string>, t_ns: i64, kind: enum { Gap, Jump, Drift, Scale, Orientation, Residuals, Silent, Late, Claim, Cadence }, severity: enum { Info, Warning, Critical }, size: f64, span_ns: option<[i64; 2]>, confidence: f64, cleared: bool, text: string";
     fn topic(&self) -> Topic {
         match (&self.sensor, &self.node) {
             (Some(sensor), None) => Topic::Calibration {

@@ -561,12 +561,13 @@ fn schema_names_carry_type_and_version() {
     assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/3");
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
     assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
-    assert_eq!(Alert::schema(), "geomag/Alert/2");
+    assert_eq!(Alert::schema(), "geomag/Alert/3");
 }
 
 #[test]
-fn a_version_1_alert_decodes_as_version_2() {
-    // Version 2 appended the kind `Claim`: a version 1 body is a version 2 one.
+fn version_1_and_2_alerts_decode_as_version_3() {
+    // Version 2 appended the kind `Claim`, version 3 `Cadence`: a version 1 or 2 body is a
+    // version 3 one.
     let alert = Alert {
         station: "DOU".into(),
         sensor: None,
@@ -582,9 +583,15 @@ fn a_version_1_alert_decodes_as_version_2() {
         text: "a gap".into(),
     };
     let mut bytes = codec::encode(&alert).unwrap();
-    assert_eq!(bytes[..2], [2, 0]);
-    bytes[..2].copy_from_slice(&1u16.to_le_bytes());
-    assert_eq!(codec::decode::<Alert>(&bytes).unwrap(), alert);
+    assert_eq!(bytes[..2], [3, 0]);
+    for version in [1u16, 2] {
+        bytes[..2].copy_from_slice(&version.to_le_bytes());
+        assert_eq!(
+            codec::decode::<Alert>(&bytes).unwrap(),
+            alert,
+            "version {version}"
+        );
+    }
 }
 
 #[test]

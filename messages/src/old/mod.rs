@@ -55,10 +55,10 @@ pub(crate) fn diagnostic(version: u16, body: &[u8]) -> Older<Diagnostic> {
     (version == 1).then(|| decode::<v1::DiagnosticV1>("Diagnostic", body).map(Into::into))
 }
 
-/// `Alert` 1: version 2 added the kind `Claim` after the others, so a version 1 body is a
-/// version 2 one.
+/// `Alert` 1 and 2: version 2 added the kind `Claim` after the others, version 3 `Cadence`
+/// after it, so a version 1 or 2 body is a version 3 one.
 pub(crate) fn alert(version: u16, body: &[u8]) -> Older<Alert> {
-    (version == 1).then(|| decode("Alert", body))
+    (version == 1 || version == 2).then(|| decode("Alert", body))
 }
 
 /// `VariometerBatch` 1: no electronics temperature.

@@ -400,3 +400,31 @@ pub fn of_finding(
         ),
     }
 }
+
+/// The record of `sensor` has a nominal interval the one-minute filter cannot take (neither
+/// faster than 1 Hz, 1 s nor 1 minute): no minute is published for it. Raised once, at `t_ns`.
+pub fn unfilterable_cadence(
+    station: &str,
+    sensor: &str,
+    stream: &str,
+    t_ns: i64,
+    interval_ns: i64,
+) -> Alert {
+    let seconds = interval_ns as f64 / NANOS_PER_SECOND as f64;
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream.to_string()),
+        t_ns,
+        kind: AlertKind::Cadence,
+        severity: Severity::Warning,
+        size: seconds,
+        span_ns: None,
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "the variometer record is sampled every {seconds} s: one-minute values are filtered from a record faster than 1 Hz, of 1 s or of 1 minute; no minute is published for it"
+        ),
+    }
+}

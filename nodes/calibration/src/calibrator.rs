@@ -267,7 +267,9 @@ struct SensorState {
 }
 
 /// The one-minute values of a sensor's corrected field as they become due: the corrected
-/// samples of the last ±45 s (with the matrix each used) and the next minute to publish.
+/// samples the coming minute needs (with the matrix each used, `minute::Source::reach_ns`)
+/// and the next minute to publish. A record at a cadence the filter cannot take publishes no
+/// minute and raises one `cadence` alert.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 struct MinuteStream {
     taps: VecDeque<Tap>,
@@ -275,6 +277,8 @@ struct MinuteStream {
     next_ns: Option<i64>,
     /// The newest matrix seq seen: named by a minute without any corrected sample.
     last_seq: u64,
+    /// The `cadence` alert was raised: the record's cadence cannot be filtered.
+    refused: bool,
 }
 
 /// A corrected sample as a tap of the one-minute filter.
@@ -295,9 +299,41 @@ impl MinuteStream {
         self.taps.push_back(Tap { sample, seq, stale });
     }
 
-    /// Publishes every minute whose last tap (mm:00 + 45 s) is at or before `until_ns`.
-    fn emit(&mut self, station: &str, sensor: &str, until_ns: i64, out: &mut Vec<Output>) {
-        let reach = minute::HALF_WIDTH_S * NANOS_PER_SECOND;
+    /// Publishes every minute whose last tap is at or before `now_ns` (with `flush`, every
+    /// minute up to `now_ns`), for a record sampled every `interval_ns` (0: not known yet).
+    /// Whether it raised the `cadence` alert.
+    fn emit(
+        &mut self,
+        (station, sensor): (&str, &str),
+        now_ns: i64,
+        interval_ns: i64,
+        flush: bool,
+        out: &mut Vec<Output>,
+    ) -> bool {
+        let Some(source) = minute::Source::of(interval_ns) else {
+            if interval_ns > 0 && !std::mem::replace(&mut self.refused, true) {
+                let stream = geomag_messages::Topic::Variometer {
+                    station: station.to_string(),
+                    sensor: sensor.to_string(),
+                }
+                .to_string();
+                out.push(Output::Alert(alerts::unfilterable_cadence(
+                    station,
+                    sensor,
+                    &stream,
+                    now_ns,
+                    interval_ns,
+                )));
+                self.taps.clear();
+                return true;
+            }
+            if interval_ns > 0 {
+                self.taps.clear();
+            }
+            return false;
+        };
+        let reach = source.reach_ns();
+        let until_ns = if flush { now_ns + reach } else { now_ns };
         while let Some(centre) = self.next_ns.filter(|m| m + reach <= until_ns) {
             let window: Vec<&Tap> = self
                 .taps
@@ -312,17 +348,23 @@ impl MinuteStream {
                     [x, y, z, t.sample.f]
                 })
                 .collect();
-            let [x, y, z, f] = minute::filter_at(&times, &values, centre);
+            let [x, y, z, f] = minute::stream_minute(&times, &values, centre, source);
+            // The matrix, staleness and extrapolation of the vector's taps.
+            let vector_reach = source.vector_reach_ns();
+            let taps: Vec<&&Tap> = window
+                .iter()
+                .filter(|t| (t.sample.t_ns - centre).abs() <= vector_reach)
+                .collect();
             out.push(Output::Minute(CorrectedBatch {
                 station: station.to_string(),
                 sensor: sensor.to_string(),
-                matrix_seq: window.iter().map(|t| t.seq).max().unwrap_or(self.last_seq),
-                stale: window.iter().any(|t| t.stale),
+                matrix_seq: taps.iter().map(|t| t.seq).max().unwrap_or(self.last_seq),
+                stale: taps.iter().any(|t| t.stale),
                 samples: vec![CorrectedSample {
                     t_ns: centre,
                     xyz: [x, y, z],
                     f,
-                    extrapolated: window.iter().any(|t| t.sample.extrapolated),
+                    extrapolated: taps.iter().any(|t| t.sample.extrapolated),
                 }],
             }));
             let next = centre + NANOS_PER_MINUTE;
@@ -335,6 +377,7 @@ impl MinuteStream {
                 self.taps.pop_front();
             }
         }
+        false
     }
 }
 
@@ -691,7 +734,11 @@ impl Calibrator {
             out,
         );
         if let Some(now) = sensor.event_time_ns {
-            sensor.minutes.emit(&batch.station, &batch.sensor, now, out);
+            let interval = nominal_interval_ns(sensor);
+            let ids = (batch.station.as_str(), batch.sensor.as_str());
+            if sensor.minutes.emit(ids, now, interval, false, out) {
+                self.stats.alerts += 1;
+            }
         }
         // Keep what pairing a not-yet-due spot can still need: its neighbours and the spike
         // guard's window.
@@ -723,8 +770,11 @@ impl Calibrator {
                 }
                 // The minutes up to the last sample, with the taps there are.
                 if let Some(now) = sensor.event_time_ns {
-                    let reach = minute::HALF_WIDTH_S * NANOS_PER_SECOND;
-                    sensor.minutes.emit(station_id, sensor_id, now + reach, out);
+                    let interval = nominal_interval_ns(sensor);
+                    let ids = (station_id.as_str(), sensor_id.as_str());
+                    if sensor.minutes.emit(ids, now, interval, true, out) {
+                        self.stats.alerts += 1;
+                    }
                 }
             }
         }

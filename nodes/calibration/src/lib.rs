@@ -51,6 +51,7 @@ pub mod minute;
 pub mod monitor;
 pub mod pairing;
 pub mod robust;
+pub mod second;
 pub mod simulate;
 pub mod state;
 pub mod state_space;

@@ -224,6 +224,116 @@ pub fn element_cadence<const N: usize>(
         })
 }
 
+/// The median step between the finite samples of element `c` (ns), `None` with fewer than
+/// two.
+pub fn element_step_ns<const N: usize>(
+    times_ns: &[i64],
+    values: &[[f64; N]],
+    c: usize,
+) -> Option<i64> {
+    let present: Vec<i64> = times_ns
+        .iter()
+        .zip(values)
+        .filter(|(_, v)| v[c].is_finite())
+        .map(|(t, _)| *t)
+        .collect();
+    let mut steps: Vec<i64> = present.windows(2).map(|w| w[1] - w[0]).collect();
+    geomag_messages::time::median_step_ns(&mut steps)
+}
+
+/// How a stream of samples becomes one-minute values, by the record's nominal interval.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// Faster than 1 Hz: each element sampled faster than 1 Hz is first reduced to 1-s values
+    /// by the anti-alias filter ([`crate::second`]), then filtered as a 1-s element.
+    Faster {
+        /// The record's nominal interval (ns).
+        interval_ns: i64,
+    },
+    /// 1-s samples: the Gaussian, each element at its own cadence.
+    Seconds,
+    /// 1-min samples: passed through.
+    Minutes,
+}
+
+impl Source {
+    /// The source of a record sampled every `interval_ns`: within a tenth of 1 s or of 1 min,
+    /// or faster than 0.9 s; `None` for any other interval (2 s, 10 s, …), which the node does
+    /// not filter.
+    pub fn of(interval_ns: i64) -> Option<Source> {
+        match Cadence::from_step_ns(interval_ns) {
+            Some(Cadence::OneSecond) => Some(Source::Seconds),
+            Some(Cadence::OneMinute) => Some(Source::Minutes),
+            _ if interval_ns > 0 && interval_ns * 10 < 9 * NANOS_PER_SECOND => {
+                Some(Source::Faster { interval_ns })
+            }
+            _ => None,
+        }
+    }
+
+    /// How far from the minute the samples a value needs lie (ns): the widest column's
+    /// (±50 s of the ten-second one, ±0.5 s), plus the anti-alias filter's ±8 s when faster
+    /// than 1 Hz; 0.5 s for a 1-minute record.
+    pub fn reach_ns(self) -> i64 {
+        match self {
+            Source::Seconds => Cadence::TenSeconds.reach_ns(),
+            Source::Faster { .. } => Cadence::TenSeconds.reach_ns() + crate::second::HALF_WIDTH_NS,
+            Source::Minutes => GRID_TOLERANCE_NS,
+        }
+    }
+}
+
+impl Source {
+    /// How far from the minute the vector's samples lie (ns): ±45 s of the 1-s table, plus
+    /// ±8 s faster than 1 Hz, ±0.5 s for a 1-minute record.
+    pub fn vector_reach_ns(self) -> i64 {
+        let table = HALF_WIDTH_S * NANOS_PER_SECOND;
+        match self {
+            Source::Seconds => table,
+            Source::Faster { .. } => table + crate::second::HALF_WIDTH_NS,
+            Source::Minutes => GRID_TOLERANCE_NS,
+        }
+    }
+}
+
+/// The one-minute value at `centre_ns` of each element of a stream's samples (those within
+/// `source.reach_ns()` of it): each element at its own cadence, found among them (NaN for an
+/// element at a cadence the filter does not take); an element faster than 1 Hz reduced to 1-s
+/// values first; every element passed through for a 1-minute record.
+pub fn stream_minute<const N: usize>(
+    times_ns: &[i64],
+    values: &[[f64; N]],
+    centre_ns: i64,
+    source: Source,
+) -> [f64; N] {
+    std::array::from_fn(|c| {
+        if source == Source::Minutes {
+            return filter_element(times_ns, values, c, Cadence::OneMinute, centre_ns);
+        }
+        let step = element_step_ns(times_ns, values, c);
+        match (source, step) {
+            (Source::Faster { interval_ns }, Some(step)) if step * 10 < 9 * NANOS_PER_SECOND => {
+                let reach = HALF_WIDTH_S * NANOS_PER_SECOND;
+                let column: Vec<[f64; 1]> = values.iter().map(|v| [v[c]]).collect();
+                let seconds = crate::second::seconds(
+                    times_ns,
+                    &column,
+                    interval_ns,
+                    centre_ns - reach,
+                    centre_ns + reach + 1,
+                );
+                let (times, values): (Vec<i64>, Vec<[f64; 1]>) = seconds.into_iter().unzip();
+                filter_element(&times, &values, 0, Cadence::OneSecond, centre_ns)
+            }
+            (_, None) => filter_element(times_ns, values, c, Cadence::OneSecond, centre_ns),
+            (_, Some(step)) => match Cadence::from_step_ns(step) {
+                Some(cadence) => filter_element(times_ns, values, c, cadence, centre_ns),
+                None => f64::NAN,
+            },
+        }
+    })
+}
+
 /// The distance of `t_ns` from the nearest point of the cadence's grid (ns).
 pub fn grid_distance_ns(t_ns: i64, cadence: Cadence) -> i64 {
     let r = t_ns.rem_euclid(cadence.step_ns());

@@ -21,12 +21,13 @@ fn shared(path: &str) -> PathBuf {
     ))
 }
 
-/// The instant of a reading's spot: its first WestDown pointing.
+/// The instant of the spot of a simulated reading (on MagPy's sheet) written as a USGS file:
+/// the file's first WestDown pointing, the sheet's first WestUp (`to_usgs`).
 fn first_west_down(reading: &geomag_calibration::di::Reading) -> i64 {
     reading
         .pointings
         .iter()
-        .filter(|p| p.position == geomag_calibration::di::Position::WestDown)
+        .filter(|p| p.position == geomag_calibration::di::Position::WestUp)
         .map(|p| p.t_ns)
         .min()
         .unwrap()
@@ -645,4 +646,154 @@ async fn a_reading_without_ordinates_waits_for_the_variometer_stream() {
         );
     }
     let _ = session.close().await;
+}
+
+/// A 1-s variometer CSV (u, v, w = the reading file's h, e, z; f its F) interpolated linearly
+/// between the instants of the file's measurements, every second from the first to the last.
+fn record_from_readings(readings: &[Value]) -> String {
+    let mut rows: Vec<(i64, [f64; 4])> = Vec::new();
+    for reading in readings {
+        for m in reading["measurements"].as_array().unwrap() {
+            let (Some(t), Some(h), Some(e), Some(z), Some(f)) = (
+                m["time"].as_str(),
+                m["h"].as_f64(),
+                m["e"].as_f64(),
+                m["z"].as_f64(),
+                m["f"].as_f64(),
+            ) else {
+                continue;
+            };
+            let t_ns = geomag_messages::time::parse_iso(t).unwrap();
+            rows.push((t_ns, [h, e, z, f]));
+        }
+    }
+    rows.sort_by_key(|r| r.0);
+    rows.dedup_by_key(|r| r.0);
+    let second = 1_000_000_000;
+    let mut text = String::from("time,u,v,w,f\n");
+    for pair in rows.windows(2) {
+        let ((t0, a), (t1, b)) = (pair[0], pair[1]);
+        let mut t = t0;
+        while t < t1 {
+            let w = (t - t0) as f64 / (t1 - t0) as f64;
+            let v: Vec<String> = (0..4)
+                .map(|c| format!("{:.4}", a[c] + w * (b[c] - a[c])))
+                .collect();
+            text.push_str(&format!(
+                "{},{}\n",
+                geomag_messages::time::format_iso(t),
+                v.join(",")
+            ));
+            t += second;
+        }
+    }
+    let (t, last) = rows.last().unwrap();
+    text.push_str(&format!(
+        "{},{:.4},{:.4},{:.4},{:.4}\n",
+        geomag_messages::time::format_iso(*t),
+        last[0],
+        last[1],
+        last[2],
+        last[3]
+    ));
+    text
+}
+
+/// Each real BOU reading day run on its own with a record made of its own ordinates and F:
+/// the spots' F and the corrected field's F are both reduced to the DI pier with the files'
+/// −22 nT, so ΔF (quality.csv, the BLV's daily ΔF) is near zero, not −22 or +22 nT.
+#[test]
+fn bou_readings_give_delta_f_near_zero_with_their_own_pier_correction() {
+    for name in ["BOU20190702.json", "BOU20200422.json"] {
+        let path = shared(&format!("usgs/residual/{name}"));
+        let readings: Vec<Value> =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(readings[0]["pier_correction"], -22.0);
+        let dir = tempfile::tempdir().unwrap();
+        let record = dir.path().join("bou-record.csv");
+        std::fs::write(&record, record_from_readings(&readings)).unwrap();
+        let out = dir.path().join("out");
+        let output = geomag(&[
+            "run".as_ref(),
+            "--variometer".as_ref(),
+            record.as_os_str(),
+            "--absolutes".as_ref(),
+            path.as_os_str(),
+            "--station".as_ref(),
+            "BOU".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(output.status.success(), "{name}: {stderr}");
+        let quality = std::fs::read_to_string(out.join("quality.csv")).unwrap();
+        let header: Vec<&str> = quality.lines().next().unwrap().split(',').collect();
+        let column = header.iter().position(|h| *h == "delta_f_mean_nt").unwrap();
+        let days: Vec<Vec<&str>> = quality
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect())
+            .collect();
+        assert_eq!(days.len(), 1, "{name}: {quality}");
+        let delta_f: f64 = days[0][column].parse().unwrap();
+        println!("{name}: ΔF mean {delta_f:.3} nT");
+        assert!(delta_f.abs() < 0.5, "{name}: ΔF {delta_f} nT\n{quality}");
+        // The calibration names the pier correction its corrected F took.
+        let calibration: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
+                .unwrap();
+        assert_eq!(calibration["f_pier_correction"], -22.0, "{name}");
+        // The BLV's daily ΔF is the same value, to its two decimals.
+        let year = &name[3..7];
+        let blv = std::fs::read_to_string(out.join(format!("BOU{year}.blv"))).unwrap();
+        let day: usize = {
+            let (y, m, d) = (
+                year.parse::<i64>().unwrap(),
+                name[7..9].parse::<u32>().unwrap(),
+                name[9..11].parse::<u32>().unwrap(),
+            );
+            geomag_messages::time::day_of_year(y, m, d) as usize
+        };
+        let adopted = blv
+            .lines()
+            .skip_while(|l| l.trim() != "*")
+            .skip(1)
+            .nth(day - 1)
+            .unwrap();
+        let blv_delta_f: f64 = adopted.split_whitespace().nth(5).unwrap().parse().unwrap();
+        assert!(
+            (blv_delta_f - delta_f).abs() <= 0.005 + 1e-9,
+            "{name}: BLV ΔF {blv_delta_f} vs {delta_f}: {adopted}"
+        );
+        // --pier-correction overrides the files' value for the spots and the corrected F
+        // alike: ΔF stays near zero.
+        let out = dir.path().join("out-flag");
+        let output = geomag(&[
+            "run".as_ref(),
+            "--variometer".as_ref(),
+            record.as_os_str(),
+            "--absolutes".as_ref(),
+            path.as_os_str(),
+            "--station".as_ref(),
+            "BOU".as_ref(),
+            "--pier-correction".as_ref(),
+            "-10".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let quality = std::fs::read_to_string(out.join("quality.csv")).unwrap();
+        let line: Vec<&str> = quality.lines().nth(1).unwrap().split(',').collect();
+        let flagged: f64 = line[column].parse().unwrap();
+        assert!(
+            flagged.abs() < 0.5,
+            "{name} --pier-correction -10: ΔF {flagged}"
+        );
+        let spots = std::fs::read_to_string(out.join("baselines.csv")).unwrap();
+        assert!(!spots.is_empty());
+    }
 }

@@ -390,7 +390,7 @@ async fn delta_f_is_near_zero_after_calibration_and_far_from_it_before() {
     std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
     let out = dir.path().join("out");
     let mut args = run_args(&csv, &spots, &out);
-    args.fit.pier_correction = -PIER_NT;
+    args.fit.pier_correction = Some(-PIER_NT);
     jobs::run_files(args).await.unwrap();
     let quality = geomag::outputs::quality_csv::read(&out.join("quality.csv")).unwrap();
     assert_eq!(quality.len(), 2);

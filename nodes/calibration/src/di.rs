@@ -118,6 +118,17 @@ impl Position {
         sight_to_north + face
     }
 
+    /// The position whose first pointing is the spot's instant: USGS's `WestDown`, the same
+    /// pointing MagPy's sheet calls `WestUp` (see [`Position::to_north_deg`]), so that a
+    /// reading gives the same spot under either name.
+    pub fn of_spot(magpy_sheet: bool) -> Position {
+        if magpy_sheet {
+            Position::WestUp
+        } else {
+            Position::WestDown
+        }
+    }
+
     /// What brings the vertical circle reading to the inclination (degrees).
     fn shift_deg(self) -> f64 {
         match self {
@@ -381,7 +392,7 @@ pub struct Evaluation {
     pub scale_value: Option<f64>,
     /// The collimation terms, for readings on MagPy's sheet.
     pub collimation: Option<Collimation>,
-    /// The spot's instant: the first WestDown pointing.
+    /// The spot's instant: the first pointing of [`Position::of_spot`] (USGS's `WestDown`).
     pub spot_ns: i64,
     /// The variometer ordinates there.
     pub spot_ordinates: Ordinates,
@@ -723,7 +734,18 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
             });
         }
     }
-    let north_deg = mean_angle(norths.iter().copied(), 360.0);
+    // Averaged in the order the positions were taken, whatever their names: a reading
+    // written from MagPy's sheet to USGS's names gives the same D to the last bit.
+    let mut in_time: Vec<(i64, f64)> = declination
+        .iter()
+        .zip(&norths)
+        .map(|(g, north)| {
+            let first = g.pointings.iter().map(|(p, _)| p.t_ns).min();
+            (first.unwrap_or(i64::MAX), *north)
+        })
+        .collect();
+    in_time.sort_by_key(|(t, _)| *t);
+    let north_deg = mean_angle(in_time.iter().map(|(_, n)| *n), 360.0);
     let d_baseline = wrap180(north_deg - mark_deg + reading.azimuth_deg);
     let baselines = Baselines {
         h_nt: h_baseline,
@@ -751,7 +773,11 @@ pub fn evaluate(reading: &Reading) -> Result<Evaluation, DiError> {
     };
     let (d_start, d_end) = span(&declination);
     let (i_start, i_end) = span(&inclination);
-    let (spot_pointing, spot_ordinates) = declination[0]
+    let spot_position = Position::of_spot(reading.collimation);
+    let (spot_pointing, spot_ordinates) = declination
+        .iter()
+        .find(|g| g.position == spot_position)
+        .expect("every declination position")
         .pointings
         .iter()
         .min_by_key(|(p, _)| p.t_ns)

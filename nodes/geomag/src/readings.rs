@@ -3,7 +3,9 @@
 //! its variometer ordinates and its F, from the file where it has them, else from the
 //! station's records (`--variometer`, `--scalar`).
 
-use crate::sources::{self, SpotSeries, Strictness, VariometerSeries, UNKNOWN_STATION};
+use crate::sources::{
+    self, PierCorrection, SpotSeries, Strictness, VariometerSeries, UNKNOWN_STATION,
+};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_calibration::di::{
     evaluate, Evaluation, Mark, Ordinates, Pointing, Position, Reading, ScalarReading,
@@ -215,6 +217,7 @@ pub fn load_absolutes(
     inputs: &[PathBuf],
     variometer: &VariometerSeries,
     instrument: &str,
+    pier_correction_nt: Option<f64>,
     strictness: Strictness,
 ) -> Result<SpotSeries> {
     let mut extensions = sources::SPOT_EXTENSIONS.to_vec();
@@ -226,6 +229,7 @@ pub fn load_absolutes(
         let with = Reductions {
             variometer: Some(variometer),
             station: Some(&variometer.station),
+            pier_correction_nt,
             ..Reductions::default()
         };
         let evaluated = evaluate_files(&[path.to_path_buf()], &with)?;
@@ -241,8 +245,24 @@ pub fn load_absolutes(
                 .filter_map(|e| e.spot(DI_INSTRUMENT))
                 .collect(),
             warnings,
+            pier_corrections: pier_corrections(&evaluated, DI_INSTRUMENT),
         })
     })
+}
+
+/// The pier correction each evaluated reading's spot was reduced with.
+pub fn pier_corrections(evaluated: &[Evaluated], instrument: &str) -> Vec<PierCorrection> {
+    evaluated
+        .iter()
+        .filter(|e| e.outcome.is_ok())
+        .filter_map(|e| {
+            Some(PierCorrection {
+                instrument: instrument.to_string(),
+                pier: e.pier.clone(),
+                nt: e.reading.as_ref()?.pier_correction_nt,
+            })
+        })
+        .collect()
 }
 
 fn unreadable(path: &Path, index: usize, with: &Reductions, why: String) -> Evaluated {
@@ -562,7 +582,10 @@ pub fn evaluate_reading(
 
 /// A reading as USGS reading JSON holds it (the simulator's readings written to a file): F
 /// at each inclination pointing from the scalar reading of its instant, the scale pair as
-/// two `NorthDownScale` measurements.
+/// two `NorthDownScale` measurements. A reading on MagPy's sheet has its west positions
+/// renamed to USGS's names of the same pointings (MagPy's `WestDown` is taken on the face of
+/// the sensor-up marks, USGS's `WestUp`; and the other way round), so that the file evaluates
+/// to the same D; its spot is then at USGS's first `WestDown`, MagPy's first `WestUp`.
 pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
     let f_at = |t_ns: i64| {
         reading
@@ -595,9 +618,14 @@ pub fn to_usgs(reading: &Reading, station: &str, pier: &str) -> UsgsReading {
         })
         .collect();
     for p in &reading.pointings {
+        let position = match (reading.collimation, p.position) {
+            (true, Position::WestDown) => Position::WestUp,
+            (true, Position::WestUp) => Position::WestDown,
+            (_, position) => position,
+        };
         let name = geomag_formats::di::USGS_POSITIONS
             .into_iter()
-            .find(|n| *n == p.position.name())
+            .find(|n| *n == position.name())
             .expect("every position has a USGS name");
         let f = (!p.position.is_declination())
             .then(|| f_at(p.t_ns))

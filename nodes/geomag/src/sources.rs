@@ -405,6 +405,63 @@ pub struct SpotSeries {
     pub spots: Vec<AbsoluteSpot>,
     /// Rows dropped, spots repeated across files, a Latin-1 reading.
     pub warnings: Vec<String>,
+    /// The pier correction (nT) each DI reading's spot was reduced with, by instrument and
+    /// pier (spot CSVs carry none: their F is at their pier already).
+    pub pier_corrections: Vec<PierCorrection>,
+}
+
+/// The pier correction a DI reading's F was reduced with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PierCorrection {
+    /// The absolute instrument.
+    pub instrument: String,
+    /// The pier (may be empty).
+    pub pier: String,
+    /// Added to the scalar magnetometer's F to give F at the pier (nT).
+    pub nt: f64,
+}
+
+impl SpotSeries {
+    /// The F pier correction of the corrected field: `flag` when given, else the one value
+    /// the DI readings were reduced with (`None` without readings). Readings of several values
+    /// (several piers or instruments) give the most frequent one (the first of equals), and a
+    /// warning naming them all.
+    pub fn pier_correction(&self, flag: Option<f64>) -> (Option<f64>, Option<String>) {
+        if flag.is_some() {
+            return (flag, None);
+        }
+        let mut counts: Vec<(f64, usize, Vec<String>)> = Vec::new();
+        for p in &self.pier_corrections {
+            let name = format!("{} at pier {:?}", p.instrument, p.pier);
+            match counts.iter_mut().find(|(v, _, _)| *v == p.nt) {
+                Some((_, n, names)) => {
+                    *n += 1;
+                    if !names.contains(&name) {
+                        names.push(name);
+                    }
+                }
+                None => counts.push((p.nt, 1, vec![name])),
+            }
+        }
+        let best = counts
+            .iter()
+            .enumerate()
+            .max_by_key(|(k, (_, n, _))| (*n, std::cmp::Reverse(*k)))
+            .map(|(_, (v, _, _))| *v);
+        let warning = (counts.len() > 1).then(|| {
+            let listed: Vec<String> = counts
+                .iter()
+                .map(|(v, n, names)| format!("{v} nT ({n} readings: {})", names.join(", ")))
+                .collect();
+            format!(
+                "the DI readings have {} pier corrections, {}: the corrected F and ΔF take {} nT (the most readings'); give --pier-correction to choose",
+                counts.len(),
+                listed.join("; "),
+                best.unwrap_or(0.0)
+            )
+        });
+        (best, warning)
+    }
 }
 
 /// Loads one spot CSV.
@@ -445,6 +502,7 @@ pub fn load_spot_file(
     Ok(SpotSeries {
         spots: parsed.records,
         warnings,
+        pier_corrections: Vec::new(),
     })
 }
 
@@ -476,10 +534,12 @@ pub fn load_spots_with(
 ) -> Result<SpotSeries> {
     let mut spots: Vec<AbsoluteSpot> = Vec::new();
     let mut warnings = Vec::new();
+    let mut pier_corrections = Vec::new();
     let mut seen = std::collections::HashSet::new();
     for path in expand_inputs(inputs, extensions)? {
         let loaded = load(&path)?;
         warnings.extend(loaded.warnings);
+        pier_corrections.extend(loaded.pier_corrections);
         let before = loaded.spots.len();
         let fresh: Vec<AbsoluteSpot> = loaded
             .spots
@@ -497,7 +557,11 @@ pub fn load_spots_with(
     }
     // Stable: spots of one instant keep their files' order.
     spots.sort_by_key(|s| s.t_ns);
-    Ok(SpotSeries { spots, warnings })
+    Ok(SpotSeries {
+        spots,
+        warnings,
+        pier_corrections,
+    })
 }
 
 /// The simulated session of a seed, named after the node's ids.

@@ -102,6 +102,7 @@ impl TryFrom<&RunFlags> for RunSettings {
                 window: flags.window,
                 ..CalibratorSettings::try_from(&flags.fit)?
             },
+            pier_correction: flags.fit.pier_correction,
             adopt: flags.adopt,
             station_info: flags.station_flags.info(),
             record: flags.record.clone(),
@@ -200,7 +201,13 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
         &flags.sensor,
         strictness,
     )?;
-    let spots = crate::readings::load_absolutes(&flags.absolutes, &series, "absolute", strictness)?;
+    let spots = crate::readings::load_absolutes(
+        &flags.absolutes,
+        &series,
+        "absolute",
+        flags.fit.pier_correction,
+        strictness,
+    )?;
     let reference = match &flags.reference {
         Some(path) => Some(
             sources::load_variometer_file(path, Some(&series.station), "reference", strictness)?
@@ -262,6 +269,7 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
             estimator: flags.estimator,
             ..CalibratorSettings::default()
         },
+        pier_correction: None,
         adopt: AdoptionModel::Constant,
         station_info: StationInfo {
             name: Some("Simulated observatory".to_string()),
@@ -292,6 +300,9 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
             None => scenario.spots(),
         },
         warnings: Vec::new(),
+        pier_corrections: readings.as_ref().map_or_else(Vec::new, |evaluated| {
+            crate::readings::pier_corrections(evaluated, crate::readings::DI_INSTRUMENT)
+        }),
     };
     let mut outcome = super::run(&series, &spots, Some(&reference), &settings, &flags.out).await?;
     if let Some(evaluated) = &readings {

@@ -44,8 +44,13 @@ pub const JOB_BATCH: usize = 60;
 /// Settings of a run.
 #[derive(Debug, Clone)]
 pub struct RunSettings {
-    /// The calibration node's settings (`run` defaults to `--window all`).
+    /// The calibration node's settings (`run` defaults to `--window all`); its F pier
+    /// correction is replaced by the run's ([`RunSettings::pier_correction`], else the DI
+    /// readings').
     pub calibrator: CalibratorSettings,
+    /// `--pier-correction`: the F pier correction of the DI readings, the corrected field and
+    /// ΔF; `None`: the DI readings' own (0 without readings).
+    pub pier_correction: Option<f64>,
     /// The adopted baseline model.
     pub adopt: AdoptionModel,
     /// Header metadata for the corrected files.
@@ -389,12 +394,23 @@ pub async fn run(
     settings: &RunSettings,
     out: &Path,
 ) -> Result<RunOutcome> {
-    let input_warnings: Vec<String> = series
+    let mut input_warnings: Vec<String> = series
         .warnings
         .iter()
         .chain(&spots.warnings)
         .cloned()
         .collect();
+    // One F pier correction for the corrected field, ΔF and the spots: the flag, else the DI
+    // readings' own.
+    let (pier_correction, pier_warning) = spots.pier_correction(settings.pier_correction);
+    input_warnings.extend(pier_warning);
+    let settings = &RunSettings {
+        calibrator: CalibratorSettings {
+            f_pier_correction_nt: pier_correction.unwrap_or(0.0),
+            ..settings.calibrator.clone()
+        },
+        ..settings.clone()
+    };
     let spots = spots.spots.as_slice();
     if series.samples.is_empty() {
         bail!("the variometer input holds no sample");

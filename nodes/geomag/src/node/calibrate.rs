@@ -102,9 +102,11 @@ pub struct FitFlags {
     /// Largest condition number of the centred, scaled design.
     #[arg(long, default_value_t = 1000.0)]
     pub max_condition: f64,
-    /// Added to F in the corrected field (nT).
-    #[arg(long, default_value_t = 0.0, value_name = "NT")]
-    pub pier_correction: f64,
+    /// Added to F in the corrected field (nT): the scalar magnetometer's F reduced to the
+    /// absolute pier. `run`: also replaces the DI reading files' own values (default: the
+    /// readings' value); `calibrate`: default 0 (the node does not see the reading files).
+    #[arg(long, value_name = "NT", allow_hyphen_values = true)]
+    pub pier_correction: Option<f64>,
     /// Smallest baseline step alerted as a jump (nT).
     #[arg(long, default_value_t = 2.0, value_name = "NT")]
     pub jump_threshold: f64,
@@ -171,7 +173,7 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
             .with_excursion_nt(flags.excursion)?
             .with_max_excursion_uncertainty_nt(flags.max_excursion_uncertainty)?
             .with_robust(flags.robust);
-        if !flags.pier_correction.is_finite() {
+        if flags.pier_correction.is_some_and(|p| !p.is_finite()) {
             bail!("--pier-correction must be a finite number of nT");
         }
         let positive = |value: f64, flag: &str| {
@@ -209,7 +211,7 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
         let state = state_settings(flags)?;
         Ok(CalibratorSettings {
             fit,
-            f_pier_correction_nt: flags.pier_correction,
+            f_pier_correction_nt: flags.pier_correction.unwrap_or(0.0),
             monitor,
             estimator: flags.estimator,
             state,

@@ -75,7 +75,7 @@ fn reading_json(e: &Evaluated) -> ReadingJson {
     let first_west_down = e.reading.as_ref().and_then(|r| {
         r.pointings
             .iter()
-            .filter(|p| p.position == Position::WestDown)
+            .filter(|p| p.position == Position::of_spot(r.collimation))
             .map(|p| p.t_ns)
             .min()
     });

@@ -417,3 +417,94 @@ fn corrected_minute_is_the_filter_of_corrected() {
         "{stderr}"
     );
 }
+
+/// `correct` on a 10 Hz record: `corrected/` holds its 1-s values from the anti-alias filter
+/// (the 2 Hz and 3.3 Hz components gone, the slow field kept), `corrected-minute/` their
+/// minutes.
+#[test]
+fn a_10_hz_record_gives_1_s_corrected_files_and_their_minutes() {
+    use std::f64::consts::PI;
+    let dir = tempfile::tempdir().unwrap();
+    let t0 = geomag_messages::time::parse_iso("2020-01-01T00:00:00Z").unwrap();
+    let slow = |s: f64| {
+        [
+            20_000.0 + 5.0 * (2.0 * PI * 0.01 * s).sin(),
+            100.0 + 2.0 * (2.0 * PI * 0.005 * s).cos(),
+            45_000.0 + 0.5 * s / 60.0,
+        ]
+    };
+    let mut csv = String::from("time,u,v,w,f\n");
+    for k in 0..30 * 60 * 10 {
+        let s = k as f64 / 10.0;
+        let [u, v, w] = slow(s);
+        let u = u + 3.0 * (2.0 * PI * 2.0 * s).sin();
+        let v = v + (2.0 * PI * 3.3 * s + 0.4).sin();
+        csv.push_str(&format!(
+            "{},{u:.4},{v:.4},{w:.4},49000.0\n",
+            geomag_messages::time::format_iso(t0 + k * NANOS_PER_SECOND / 10)
+        ));
+    }
+    let record = dir.path().join("fast.csv");
+    std::fs::write(&record, csv).unwrap();
+    let calibration = crate::util::small_calibration(dir.path());
+    let out = dir.path().join("out");
+    let flags: CorrectFlags = crate::util::flags([
+        "--variometer",
+        record.to_str().unwrap(),
+        "--calibration",
+        calibration.to_str().unwrap(),
+        "--station",
+        "TST",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    jobs::correct_files(flags).unwrap();
+    let corrected = crate::util::corrected_files(&out);
+    assert_eq!(
+        corrected.len(),
+        1,
+        "{:?}",
+        corrected.iter().map(|c| &c.0).collect::<Vec<_>>()
+    );
+    let file = IagaFile::parse(std::str::from_utf8(&corrected[0].1).unwrap()).unwrap();
+    assert!(
+        file.header_value("Data Interval Type")
+            .is_some_and(|v| v.starts_with("1-second")),
+        "{:?}",
+        file.header_value("Data Interval Type")
+    );
+    let m = [[1.0, 0.01, 0.0], [-0.01, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let offset = [10.0, -5.0, 2.0];
+    let mut compared = 0;
+    for (t, row) in file.times_ns.iter().zip(&file.values) {
+        assert_eq!(t % NANOS_PER_SECOND, 0);
+        let s = (t - t0) as f64 / 1e9;
+        if !(8.0..=1790.0).contains(&s) {
+            continue;
+        }
+        let v = slow(s);
+        for c in 0..3 {
+            let expected = m[c][0] * v[0] + m[c][1] * v[1] + m[c][2] * v[2] + offset[c];
+            assert!(
+                (row[c] - expected).abs() < 0.02,
+                "{s} s, element {c}: {} vs {expected}",
+                row[c]
+            );
+        }
+        compared += 1;
+    }
+    assert!(compared > 1700, "{compared} seconds compared");
+    let minutes: Vec<_> = std::fs::read_dir(out.join("corrected-minute"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(minutes.len(), 1);
+    let minute = IagaFile::parse(&std::fs::read_to_string(&minutes[0]).unwrap()).unwrap();
+    // The minutes from 00:01 to 00:28 have all their taps.
+    let finite = minute
+        .values
+        .iter()
+        .filter(|v| v[..3].iter().all(|x| x.is_finite()))
+        .count();
+    assert!(finite >= 28, "{finite} minutes");
+}

@@ -353,7 +353,7 @@ mod tests {
     #[test]
     fn seconds_carry_picotesla_and_minutes_hundredths() {
         let t = at("2023-01-01T00:00:00Z");
-        let value = [17595.023_4, -329.187_6, 46702.700_49, 48_123.456_5];
+        let value = [17_595.023_4, -329.187_6, 46_702.700_49, 48_123.456_5];
         let document = |cadence: Cadence| -> Value {
             let blocks = blocks(cadence, [(t, value)]).unwrap();
             serde_json::from_str(&blocks[0].payload(cadence, None)).unwrap()

@@ -25,7 +25,7 @@ pub struct StationInfo {
 fn header(
     series: &VariometerSeries,
     info: &StationInfo,
-    interval_ns: i64,
+    (sampling_ns, interval_ns): (i64, i64),
     calibration: &AppliedCalibration,
 ) -> IagaHeader {
     let from_file = |key: &str| {
@@ -68,7 +68,7 @@ fn header(
         ),
         (
             "Digital Sampling",
-            from_file("Digital Sampling").unwrap_or_else(|| iaga2002::sampling_text(interval_ns)),
+            from_file("Digital Sampling").unwrap_or_else(|| iaga2002::sampling_text(sampling_ns)),
         ),
         ("Data Interval Type", interval),
         ("Data Type", "provisional".to_string()),
@@ -76,15 +76,22 @@ fn header(
     let seq = calibration
         .seq
         .map_or(String::new(), |s| format!(" seq {s}"));
+    let mut comments = vec![
+        format!("Corrected by geomag: M·v + baseline, calibration{seq}"),
+        format!("F pier correction {} nT", calibration.f_pier_correction_nt),
+    ];
+    if sampling_ns != interval_ns {
+        comments.push(format!(
+            "1-s values from the {} record: anti-alias filter, Kaiser-windowed sinc, 0.35 Hz, +-8 s",
+            iaga2002::interval_text(sampling_ns)
+        ));
+    }
     IagaHeader {
         fields: fields
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
             .collect(),
-        comments: vec![
-            format!("Corrected by geomag: M·v + baseline, calibration{seq}"),
-            format!("F pier correction {} nT", calibration.f_pier_correction_nt),
-        ],
+        comments,
         station: series.station.clone(),
         elements: ["X", "Y", "Z", "F"].map(String::from),
     }
@@ -110,7 +117,9 @@ pub struct Corrected {
 }
 
 /// The corrected record of `series`: F is the input's F plus the pier correction, or not
-/// recorded when the input has no F.
+/// recorded when the input has no F. A record faster than 1 Hz gives its 1-s values, each
+/// element reduced by the anti-alias filter (`geomag_calibration::second`) from the corrected
+/// samples; its temperatures are the samples' at the whole seconds.
 pub fn field(
     series: &VariometerSeries,
     calibration: &AppliedCalibration,
@@ -125,7 +134,7 @@ pub fn field(
         MISSING,
         if has_f { MISSING } else { NOT_RECORDED },
     ];
-    let values = series
+    let values: Vec<[f64; 4]> = series
         .samples
         .iter()
         .map(|s| {
@@ -139,9 +148,23 @@ pub fn field(
             ]
         })
         .collect();
+    let times_ns: Vec<i64> = series.samples.iter().map(|s| s.t_ns).collect();
+    if let Some(geomag_calibration::minute::Source::Faster { .. }) =
+        geomag_calibration::minute::Source::of(interval_ns)
+    {
+        return one_second(
+            series,
+            info,
+            calibration,
+            &times_ns,
+            &values,
+            fills,
+            interval_ns,
+        );
+    }
     Corrected {
-        header: header(series, info, interval_ns, calibration),
-        times_ns: series.samples.iter().map(|s| s.t_ns).collect(),
+        header: header(series, info, (interval_ns, interval_ns), calibration),
+        times_ns,
         values,
         fills,
         interval_ns,
@@ -151,6 +174,51 @@ pub fn field(
             .iter()
             .map(|s| s.temperature_electronics_c)
             .collect(),
+    }
+}
+
+/// The 1-s corrected record of a record faster than 1 Hz (see [`field`]).
+fn one_second(
+    series: &VariometerSeries,
+    info: &StationInfo,
+    calibration: &AppliedCalibration,
+    times_ns: &[i64],
+    values: &[[f64; 4]],
+    fills: [f64; 4],
+    sampling_ns: i64,
+) -> Corrected {
+    let second = geomag_messages::time::NANOS_PER_SECOND;
+    let (Some(first), Some(last)) = (times_ns.first(), times_ns.last()) else {
+        return Corrected {
+            header: header(series, info, (sampling_ns, second), calibration),
+            times_ns: Vec::new(),
+            values: Vec::new(),
+            fills,
+            interval_ns: second,
+            temperature: Vec::new(),
+            temperature_electronics: Vec::new(),
+        };
+    };
+    let rows = geomag_calibration::second::seconds(times_ns, values, sampling_ns, *first, last + 1);
+    let at_second = |t: i64, of: fn(&geomag_messages::VariometerSample) -> f64| {
+        times_ns
+            .binary_search(&t)
+            .map_or(f64::NAN, |k| of(&series.samples[k]))
+    };
+    Corrected {
+        header: header(series, info, (sampling_ns, second), calibration),
+        temperature: rows
+            .iter()
+            .map(|(t, _)| at_second(*t, |s| s.temperature_c))
+            .collect(),
+        temperature_electronics: rows
+            .iter()
+            .map(|(t, _)| at_second(*t, |s| s.temperature_electronics_c))
+            .collect(),
+        times_ns: rows.iter().map(|(t, _)| *t).collect(),
+        values: rows.into_iter().map(|(_, v)| v).collect(),
+        fills,
+        interval_ns: second,
     }
 }
 

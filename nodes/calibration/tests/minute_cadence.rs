@@ -1,7 +1,7 @@
 //! The node's `minute` stream at each record cadence: a 1-minute record's own values passed
 //! through (no NaN), a 10 Hz record reduced to 1-s values by the anti-alias filter before the
-//! Gaussian, and a cadence it cannot filter (10 s) raising one `cadence` alert and publishing
-//! no minute.
+//! Gaussian, a 1-s record with a 5-s scalar (the manual's five-second column for F), and a
+//! cadence it cannot filter (10 s) raising one `cadence` alert and publishing no minute.
 
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{minute, second, Calibrator, CalibratorSettings, Output};
@@ -147,4 +147,71 @@ fn a_record_every_10_s_raises_one_cadence_alert_and_publishes_no_minute() {
         "{}",
         alerts[0].text
     );
+}
+
+/// A 1-s record whose scalar is sampled every 5 s: the node filters F with the manual's
+/// five-second column (by hand here), X, Y, Z with the 1-s table as before.
+#[test]
+fn a_scalar_every_5_s_in_a_1_s_record_gets_the_five_second_column() {
+    use geomag_calibration::feed::Record;
+    let mut scenario = Scenario::paper_case(9);
+    scenario.duration_ns = 2 * 3600 * NANOS_PER_SECOND;
+    scenario.spots.first_ns = NANOS_PER_MINUTE;
+    scenario.spots.interval_ns = 10 * NANOS_PER_MINUTE;
+    let records: Vec<Record> = scenario
+        .records(60)
+        .into_iter()
+        .map(|r| match r {
+            Record::Variometer(mut b) => {
+                for s in &mut b.samples {
+                    if s.t_ns % (5 * NANOS_PER_SECOND) != 0 {
+                        s.f = f64::NAN;
+                    }
+                }
+                Record::Variometer(b)
+            }
+            other => other,
+        })
+        .collect();
+    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut out = Vec::new();
+    for record in records {
+        node.on_record(record, &mut out);
+    }
+    node.flush(&mut out);
+    let corrected = corrected(&out);
+    let minutes = minutes(&out);
+    let (times, values): (Vec<i64>, Vec<[f64; 4]>) = corrected.iter().copied().unzip();
+    let mut compared = 0;
+    for (t, v) in &minutes {
+        if *t - 50 * NANOS_PER_SECOND < times[0]
+            || *t + 50 * NANOS_PER_SECOND > *times.last().unwrap()
+        {
+            continue;
+        }
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for k in -9i64..=9 {
+            let at = t + k * 5 * NANOS_PER_SECOND;
+            let w = minute::FIVE_SECOND[k.unsigned_abs() as usize];
+            if let Ok(i) = times.binary_search(&at) {
+                if values[i][3].is_finite() {
+                    sum += w * values[i][3];
+                    weight += w;
+                }
+            }
+        }
+        assert!(v[3].is_finite(), "F NaN at {t}");
+        assert!(
+            (v[3] - sum / weight).abs() < 1e-9,
+            "{t}: F {} vs {}",
+            v[3],
+            sum / weight
+        );
+        let xyz = minute::filter_at(&times, &values, *t);
+        for c in 0..3 {
+            assert_eq!(v[c], xyz[c], "{t} element {c}");
+        }
+        compared += 1;
+    }
+    assert!(compared >= 60, "{compared} minutes compared");
 }

@@ -433,8 +433,10 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
         .filter(|k| got[*k].0.iter().any(|r| r[..3].iter().any(Option::is_some)))
         .collect();
     assert!(extra.is_empty(), "values never published: {extra:?}");
+    // QoS 1 resends what was unacknowledged at the stop: at most the window of 32 messages,
+    // each of at most 60 instants (a one-second message of a minute's batch).
     assert!(
-        duplicates <= 2 * 32,
+        duplicates <= 32 * 60,
         "duplicates only for what was in flight at the stop: {duplicates}"
     );
     // The day's first message carries the station's metadata.

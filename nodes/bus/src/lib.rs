@@ -31,6 +31,19 @@ pub async fn open(config: zenoh::Config) -> Result<zenoh::Session, BusError> {
         .map_err(|e| BusError::Open(e.to_string()))
 }
 
+/// The locators `session` listens on (`tcp/127.0.0.1:40123`): with a listener on port 0, the
+/// port the OS gave it. An unspecified address (`tcp/[::]:7447`) gives one locator per
+/// interface but loopback.
+pub async fn locators(session: &zenoh::Session) -> Vec<String> {
+    session
+        .info()
+        .locators()
+        .await
+        .iter()
+        .map(ToString::to_string)
+        .collect()
+}
+
 /// Waits until the session is connected to a peer or a router, at most `wait`.
 ///
 /// # Errors

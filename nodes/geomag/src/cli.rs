@@ -290,15 +290,20 @@ fn connect_check(bus: &geomag_bus::BusArgs) -> ConnectCheck {
     bus.connect_wait().map(|wait| (bus.connect.clone(), wait))
 }
 
-/// Opens a session with `config`, waits for its connect endpoints to answer (a node; a
-/// router keeps trying), runs a node on it, and closes the session whatever the node's
-/// outcome.
+/// Opens a session with `config`, says on stderr where it listens (`listening on
+/// LOCATOR…`, when it does: with port 0, the port the OS gave it), waits for its connect
+/// endpoints to answer (a node; a router keeps trying), runs a node on it, and closes the
+/// session whatever the node's outcome.
 async fn on_bus<T>(
     config: zenoh::Config,
     connect: ConnectCheck,
     body: impl AsyncFnOnce(&zenoh::Session) -> Result<T>,
 ) -> Result<T> {
     let session = geomag_bus::open(config).await?;
+    let locators = geomag_bus::locators(&session).await;
+    if !locators.is_empty() {
+        eprintln!("listening on {}", locators.join(" "));
+    }
     if let Some((endpoints, wait)) = connect {
         if let Err(e) = geomag_bus::wait_connected(&session, &endpoints, wait).await {
             node::close(session).await;

@@ -338,7 +338,10 @@ fn the_demo_runs_on_di_readings() {
 /// the same matrices.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
-    use crate::util::{bounded, endpoint, free_port, probe, wait_listening, Process};
+    use crate::util::{
+        bounded_for, endpoint, probe, until_recorded, Process, Seen, ANY_PORT, RECORDER_LOG,
+        SESSION_TIMEOUT,
+    };
     use geomag_formats::csv::write_spots;
     use geomag_messages::time::NANOS_PER_DAY;
     use geomag_messages::{
@@ -379,13 +382,12 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     let last_t = samples.last().unwrap().t_ns;
 
     // Every process meets at one router, which knows every subscription.
-    let port = free_port();
     let router = Process::geomag(
         "router",
         LOG,
-        &["router", "-l", &endpoint(port), "--no-multicast-scouting"],
+        &["router", "-l", ANY_PORT, "--no-multicast-scouting"],
     );
-    wait_listening(port).await;
+    let port = router.port().await;
     let at_router = |args: &[&str]| {
         let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
         all.extend([
@@ -417,41 +419,78 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     };
     let node = calibrate();
     let recording = dir.path().join("session.mcap");
+    // The recorder keeps the inputs (what is replayed below), and says every 100 ms how many
+    // messages it has written.
     let recorder = Process::geomag(
         "record process",
-        LOG,
+        RECORDER_LOG,
         &at_router(&[
             "record",
             "--overflow",
             "block",
+            "--keys",
+            "geomag/SIM/variometer/*",
+            "--keys",
+            "geomag/SIM/absolute/*",
+            "--status-every",
+            "100ms",
             "--out",
             recording.to_str().unwrap(),
         ]),
     );
+    // What the sources publish, counted on the test's side (key expressions of its own, so
+    // that the tokens below are the node's and the recorder's).
+    let inputs = probe(
+        &session,
+        &["geomag/*/variometer/LEMI025", "geomag/*/absolute/**"],
+    )
+    .await;
     // Sources start once the node and the recorder subscribe (their subscribers' liveliness
     // tokens at the router): what is published before would reach neither.
-    until_subscribed(&session, &[INPUTS[0], INPUTS[1], "geomag/**"]).await;
+    until_subscribed(
+        &session,
+        &[
+            INPUTS[0],
+            INPUTS[1],
+            "geomag/SIM/variometer/*",
+            "geomag/SIM/absolute/*",
+        ],
+    )
+    .await;
     let wait_for_end = |outputs: geomag_bus::Inbox| async move {
         let mut matrices: Vec<CalibrationMatrix> = Vec::new();
         let mut di_status = None;
-        bounded("the corrected field of the last sample", async {
-            loop {
-                let received = outputs.recv().await.unwrap();
-                if received.key.ends_with("/matrix") {
-                    matrices.push(codec::decode(&received.payload).unwrap());
-                } else if received.key.ends_with("/baseline") {
-                    let b: BaselinePoint = codec::decode(&received.payload).unwrap();
-                    if b.t_ns == spot_ns {
-                        di_status = Some(b.status);
-                    }
-                } else if received.key.contains("/corrected/") {
-                    let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
-                    if batch.samples.last().map(|s| s.t_ns) == Some(last_t) {
-                        break;
+        let seen = Seen::new();
+        bounded_for(
+            SESSION_TIMEOUT,
+            "the corrected field of the last sample",
+            &seen,
+            async {
+                loop {
+                    let received = outputs.recv().await.unwrap();
+                    if received.key.ends_with("/matrix") {
+                        matrices.push(codec::decode(&received.payload).unwrap());
+                    } else if received.key.ends_with("/baseline") {
+                        let b: BaselinePoint = codec::decode(&received.payload).unwrap();
+                        if b.t_ns == spot_ns {
+                            di_status = Some(b.status);
+                        }
+                    } else if received.key.contains("/corrected/") {
+                        let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                        if let Some(last) = batch.samples.last() {
+                            seen.note(format!(
+                                "{} matrices, corrected up to {}",
+                                matrices.len(),
+                                geomag_messages::time::format_iso(last.t_ns)
+                            ));
+                        }
+                        if batch.samples.last().map(|s| s.t_ns) == Some(last_t) {
+                            break;
+                        }
                     }
                 }
-            }
-        })
+            },
+        )
         .await;
         (matrices, di_status)
     };
@@ -493,8 +532,30 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         Some(BaselineStatus::Used),
         "the reading typed in is fitted"
     );
-    // The recorder drains what is in flight, then every input must be in the file.
-    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    // Every input published, as the test's own subscription counts them: each sample and
+    // each spot once. The recorder has written as many messages before it stops.
+    let (mut batches, mut input_samples, mut input_spots) = (0, 0, 0);
+    crate::util::until("every input at the test's subscription", || {
+        while let Some(received) = inputs.try_recv() {
+            batches += 1;
+            if received.key.contains("/variometer/") {
+                input_samples +=
+                    codec::decode::<geomag_messages::VariometerBatch>(&received.payload)
+                        .unwrap()
+                        .samples
+                        .len();
+            } else {
+                input_spots += 1;
+            }
+        }
+        if input_samples == samples.len() && input_spots == scenario.spots().len() + 1 {
+            Ok(())
+        } else {
+            Err(format!("{input_samples} samples and {input_spots} spots"))
+        }
+    })
+    .await;
+    until_recorded(&recorder, batches).await;
     recorder.stop().await;
     node.stop().await;
     let recorded = geomag::recording::read(&recording).unwrap();
@@ -557,7 +618,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
 /// with the variometer values it was reduced with.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_reading_without_ordinates_waits_for_the_variometer_stream() {
-    use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
+    use crate::util::{bounded, connected, endpoint, probe, Process, ANY_PORT};
     use geomag_messages::time::NANOS_PER_DAY;
     use geomag_messages::{codec, AbsoluteSpot};
 
@@ -582,7 +643,6 @@ async fn a_reading_without_ordinates_waits_for_the_variometer_stream() {
     let file = dir.path().join("reading.json");
     std::fs::write(&file, write_usgs(&[usgs])).unwrap();
 
-    let port = free_port();
     let source = format!("di:{}", file.display());
     let mut absolute = Process::geomag(
         "absolute process",
@@ -596,11 +656,11 @@ async fn a_reading_without_ordinates_waits_for_the_variometer_stream() {
             "--pace",
             "max",
             "-l",
-            &endpoint(port),
+            ANY_PORT,
             "--no-multicast-scouting",
         ],
     );
-    wait_listening(port).await;
+    let port = absolute.port().await;
     let session = connected(port).await;
     let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
     let csv = format!("csv:{}", variometer.display());

@@ -1,7 +1,7 @@
 //! Following a logger: `geomag variometer --follow` on daily IAGA-2002 files as a logger writes
 //! them, across midnight, a SIGKILL and a restart, a half-written line and a rewritten file.
 
-use crate::util::{bounded, endpoint, free_port, listening, probe, Process};
+use crate::util::{bounded, endpoint, listening, probe, until_file, Process};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
 use geomag_messages::time::{parse_iso, NANOS_PER_SECOND};
 use geomag_messages::{codec, VariometerBatch};
@@ -72,6 +72,19 @@ fn day(start: &str, seconds: i64) -> Day {
     }
 }
 
+/// Waits until a variometer follower's state file says the sample at `t_ns` is published.
+async fn until_published(state: &Path, t_ns: i64) {
+    let line = format!("last_published_ns {t_ns}");
+    until_file(&format!("{line:?} in {}", state.display()), state, |text| {
+        if text.contains(&line) {
+            Ok(())
+        } else {
+            Err(format!("{text:?}"))
+        }
+    })
+    .await;
+}
+
 fn append(path: &Path, text: &str) {
     let mut file = std::fs::OpenOptions::new()
         .create(true)
@@ -101,8 +114,7 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
     let file2 = logger.join("log20260701vsec.sec");
     append(&file1, &header1);
 
-    let port = free_port();
-    let session = listening(port).await;
+    let (session, port) = listening().await;
     let batches = probe(&session, &["geomag/LOG/variometer/*"]).await;
     let source = format!("iaga2002:{}", logger.display());
     let state_arg = state.to_str().unwrap().to_string();
@@ -148,8 +160,9 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
         .await;
         (samples, arrivals)
     });
-    // The logger writes a line every 20 ms; line 31 is written in two halves 0.5 s apart; the
-    // follower is killed after line 40 and started again.
+    // The logger writes a line every 20 ms; line 31 is written in two halves 0.5 s apart (a
+    // deliberate pause: the follower sees the half line alone); the follower is killed once
+    // its state says line 41 is published, and started again.
     let mut appended = Vec::new();
     for (k, line) in lines1.iter().enumerate() {
         if k == 30 {
@@ -162,7 +175,7 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
         }
         appended.push(Instant::now());
         if k == 40 {
-            tokio::time::sleep(Duration::from_millis(600)).await;
+            until_published(&state.join("variometer.state"), expected1[40].0).await;
             follower_process.kill().await;
             follower_process = follower();
         }
@@ -174,6 +187,7 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
         append(&file2, line);
         appended.push(Instant::now());
         if k == 29 {
+            // A deliberate pause before the rewrite: the follower reads the file it replaces.
             tokio::time::sleep(Duration::from_millis(500)).await;
             let rewritten = logger.join("rewrite.tmp");
             append(&rewritten, &header2);
@@ -218,8 +232,7 @@ async fn a_followed_logger_is_published_once_across_midnight_a_kill_and_a_rewrit
 async fn followed_spots_and_readings_are_published_once() {
     use geomag_messages::AbsoluteSpot;
     let dir = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let session = listening(port).await;
+    let (session, port) = listening().await;
     let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
     let received = tokio::spawn(async move {
         let mut got: Vec<(i64, String)> = Vec::new();
@@ -270,12 +283,23 @@ async fn followed_spots_and_readings_are_published_once() {
         append(&csv, &line(k));
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Killed once its state holds the 4 spots.
+    let state_file = state.join("absolute.state");
+    until_file("4 spots in the follower's state", &state_file, |text| {
+        let spots = text.lines().filter(|l| !l.starts_with('#')).count();
+        if spots == 4 {
+            Ok(())
+        } else {
+            Err(format!("{spots} spots"))
+        }
+    })
+    .await;
     process.kill().await;
     let process = follower();
     for k in 4..8 {
         let l = line(k);
         if k == 7 {
+            // A deliberate pause, longer than the follower's poll: it sees the half line alone.
             append(&csv, &l[..12]);
             tokio::time::sleep(Duration::from_millis(1500)).await;
             append(&csv, &l[12..]);
@@ -309,7 +333,8 @@ async fn followed_spots_and_readings_are_published_once() {
     .unwrap();
     let file = readings.join("BOU20190702.json");
     append(&file, &fixture[..fixture.len() / 2]);
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // The rest once the follower has found the file unreadable as it stands.
+    di.until_text("BOU20190702.json").await;
     append(&file, &fixture[fixture.len() / 2..]);
 
     let (got, duplicate) = received.await.unwrap();
@@ -336,8 +361,7 @@ async fn a_followed_csv_is_published_once() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("vario.csv");
     let state = dir.path().join("state");
-    let port = free_port();
-    let session = listening(port).await;
+    let (session, port) = listening().await;
     let batches = probe(&session, &["geomag/CSV/variometer/*"]).await;
     let t0 = parse_iso("2026-07-01T00:00:00Z").unwrap();
     let received = tokio::spawn(async move {
@@ -384,6 +408,7 @@ async fn a_followed_csv_is_published_once() {
             2 * k
         );
         if k == 20 {
+            // A deliberate pause: the follower sees the half line alone.
             append(&file, &line[..10]);
             tokio::time::sleep(Duration::from_millis(500)).await;
             append(&file, &line[10..]);
@@ -391,7 +416,7 @@ async fn a_followed_csv_is_published_once() {
             append(&file, &line);
         }
         if k == 35 {
-            tokio::time::sleep(Duration::from_millis(500)).await;
+            until_published(&state.join("variometer.state"), t0 + k * NANOS_PER_SECOND).await;
             process.kill().await;
             process = follower();
         }
@@ -404,67 +429,18 @@ async fn a_followed_csv_is_published_once() {
     let _ = session.close().await;
 }
 
-/// A process's standard error, line by line, as it writes it (echoed to the test's own).
-struct Stderr(tokio::sync::mpsc::UnboundedReceiver<String>, Vec<String>);
-
-impl Stderr {
-    fn of(process: &mut Process) -> Stderr {
-        use std::io::BufRead;
-        let stderr = process.take_stderr();
-        let (sender, lines) = tokio::sync::mpsc::unbounded_channel();
-        std::thread::spawn(move || {
-            for line in std::io::BufReader::new(stderr).lines() {
-                let Ok(line) = line else { break };
-                eprintln!("{line}");
-                if sender.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Stderr(lines, Vec::new())
-    }
-
-    /// Waits (bounded) for a line containing `text`.
-    async fn until(&mut self, text: &str) {
-        let Stderr(lines, seen) = self;
-        if seen.iter().any(|l| l.contains(text)) {
-            return;
-        }
-        bounded(&format!("a log line with {text:?}"), async {
-            loop {
-                let line = lines.recv().await.expect("the process's stderr");
-                let found = line.contains(text);
-                seen.push(line);
-                if found {
-                    return;
-                }
-            }
-        })
-        .await;
-    }
-
-    /// The lines seen so far containing `text`.
-    fn count(&mut self, text: &str) -> usize {
-        while let Ok(line) = self.0.try_recv() {
-            self.1.push(line);
-        }
-        self.1.iter().filter(|l| l.contains(text)).count()
-    }
-}
-
 /// A follower started before its logger (a service that comes up first) on an empty
 /// directory: it says once that it waits, its status line says what for, and when the logger
-/// starts writing 3 s later every sample arrives once, in order.
+/// starts writing after that every sample arrives once, in order.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_follower_on_an_empty_directory_waits_for_its_logger() {
     let dir = tempfile::tempdir().unwrap();
     let logger = dir.path().join("logger");
     std::fs::create_dir(&logger).unwrap();
-    let port = free_port();
-    let session = listening(port).await;
+    let (session, port) = listening().await;
     let batches = probe(&session, &["geomag/LOG/variometer/*"]).await;
     let source = format!("iaga2002:{}", logger.display());
-    let mut follower = Process::start(
+    let follower = Process::start(
         "follower",
         &crate::util::geomag_binary(),
         "info,zenoh=warn,zenoh_ext=warn",
@@ -481,15 +457,12 @@ async fn a_follower_on_an_empty_directory_waits_for_its_logger() {
             &endpoint(port),
             "--no-multicast-scouting",
         ],
-        std::process::Stdio::piped(),
     );
-    let mut stderr = Stderr::of(&mut follower);
     let waiting = format!("waiting for {}/{{code}}%Y%m%d*", logger.display());
-    stderr.until(&format!("{waiting} to appear")).await;
-    // The logger comes up 3 s after its follower.
-    tokio::time::sleep(Duration::from_secs(3)).await;
-    stderr
-        .until(&format!("samples out 0, spots out 0, {waiting}"))
+    follower.until_text(&format!("{waiting} to appear")).await;
+    // The logger comes up once the follower's status line says what it waits for.
+    follower
+        .until_text(&format!("samples out 0, spots out 0, {waiting}"))
         .await;
 
     let Day {
@@ -523,21 +496,18 @@ async fn a_follower_on_an_empty_directory_waits_for_its_logger() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     let times = received.await.unwrap();
-    stderr.until("following").await;
+    follower.until_text("following").await;
+    let waits = follower.count_text(&format!("{waiting} to appear"));
     follower.stop().await;
     let want: Vec<i64> = expected.iter().map(|(t, _)| *t).collect();
     assert_eq!(times, want, "every sample once, in order");
-    assert_eq!(
-        stderr.count(&format!("{waiting} to appear")),
-        1,
-        "the wait is logged once"
-    );
+    assert_eq!(waits, 1, "the wait is logged once");
     let _ = session.close().await;
 }
 
 /// `absolute --follow` started before anything is written: on a directory without DI readings
-/// and on a spot CSV that does not exist yet; the readings and the CSV written 3 s later are
-/// published, every spot once.
+/// and on a spot CSV that does not exist yet; the readings and the CSV written once each
+/// follower's status line says what it waits for are published, every spot once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn spot_followers_wait_for_their_readings_and_their_csv() {
     use geomag_messages::AbsoluteSpot;
@@ -545,11 +515,10 @@ async fn spot_followers_wait_for_their_readings_and_their_csv() {
     let readings = dir.path().join("readings");
     std::fs::create_dir(&readings).unwrap();
     let csv = dir.path().join("autodif.csv");
-    let port = free_port();
-    let session = listening(port).await;
+    let (session, port) = listening().await;
     let spots = probe(&session, &["geomag/SIM/absolute/*"]).await;
     let follower = |what: &str, source: String| {
-        let mut process = Process::start(
+        Process::start(
             what,
             &crate::util::geomag_binary(),
             "info,zenoh=warn,zenoh_ext=warn",
@@ -558,28 +527,28 @@ async fn spot_followers_wait_for_their_readings_and_their_csv() {
                 "--source",
                 &source,
                 "--follow",
+                "--status-every",
+                "1s",
                 "-e",
                 &endpoint(port),
                 "--no-multicast-scouting",
             ],
-            std::process::Stdio::piped(),
-        );
-        let stderr = Stderr::of(&mut process);
-        (process, stderr)
+        )
     };
-    let (di, mut di_log) = follower("reading follower", format!("di:{}", readings.display()));
-    let (autodif, mut autodif_log) = follower("spot follower", format!("csv:{}", csv.display()));
-    di_log
-        .until(&format!(
-            "waiting for a DI reading file in {} to appear",
-            readings.display()
-        ))
+    let di = follower("reading follower", format!("di:{}", readings.display()));
+    let autodif = follower("spot follower", format!("csv:{}", csv.display()));
+    let di_waits = format!("waiting for a DI reading file in {}", readings.display());
+    let autodif_waits = format!("waiting for {}", csv.display());
+    di.until_text(&format!("{di_waits} to appear")).await;
+    autodif
+        .until_text(&format!("{autodif_waits} to appear"))
         .await;
-    autodif_log
-        .until(&format!("waiting for {} to appear", csv.display()))
+    // The observers and the AutoDIF start once each follower's status line says what it
+    // waits for.
+    di.until_text(&format!("spots out 0, {di_waits}")).await;
+    autodif
+        .until_text(&format!("spots out 0, {autodif_waits}"))
         .await;
-    // The observers and the AutoDIF start 3 s later.
-    tokio::time::sleep(Duration::from_secs(3)).await;
     let fixture = std::fs::read_to_string(format!(
         "{}/../../shared/data/usgs/residual/BOU20190702.json",
         env!("CARGO_MANIFEST_DIR")
@@ -603,8 +572,8 @@ async fn spot_followers_wait_for_their_readings_and_their_csv() {
         got
     })
     .await;
-    di_log.until("following").await;
-    autodif_log.until("following").await;
+    di.until_text("following").await;
+    autodif.until_text("following").await;
     di.stop().await;
     autodif.stop().await;
     let mut unique = got.clone();
@@ -643,26 +612,22 @@ async fn a_follower_on_a_missing_directory_exits_1() {
             format!("di:{}", typo.display()),
         ],
     ];
+    // An endpoint no one listens on (a port this test holds): the path is refused before
+    // the bus is tried.
+    let held = crate::util::refusing_port();
+    let silent = endpoint(held.port);
     for mut args in cases {
-        // An endpoint no one listens on: the path is refused before the bus is tried.
         args.extend([
             "--follow".into(),
             "-e".into(),
-            endpoint(free_port()),
+            silent.clone(),
             "--no-multicast-scouting".into(),
         ]);
-        let mut process = Process::start(
-            args.join(" "),
-            &crate::util::geomag_binary(),
-            "warn",
-            &args,
-            std::process::Stdio::piped(),
-        );
-        let mut stderr = Stderr::of(&mut process);
+        let mut process = Process::geomag(args.join(" "), "warn", &args);
         let status = process.wait().await;
         assert_eq!(status.code(), Some(1), "{args:?}");
-        stderr
-            .until(&format!("{}: no such directory", typo.display()))
+        process
+            .until_text(&format!("{}: no such directory", typo.display()))
             .await;
     }
 }

@@ -4,15 +4,13 @@
 //! below, across a broker stop mid-session; a wrong password is refused, exit 1.
 
 use crate::util::{
-    bounded, endpoint, free_port, probe, router_client, until_subscribed, wait_listening,
-    Authority, Process,
+    bounded, endpoint, probe, router_client, until, until_subscribed, Authority, Process, ANY_PORT,
 };
 use geomag_messages::{codec, CorrectedBatch};
 use rumqttc::{AsyncClient, Event, MqttOptions, Packet, QoS, TlsConfiguration, Transport};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -62,10 +60,37 @@ fn mosquitto_binary() -> PathBuf {
 }
 
 /// A Mosquitto broker on loopback with TLS, a password file and a persistent store.
+///
+/// Mosquitto cannot listen on a TCP port of the OS's choosing and tell it: it listens on a
+/// Unix socket, and the broker's TCP port is one the test holds from start to end, each
+/// connection relayed byte for byte (TLS end to end) to that socket. While the broker is
+/// down, a connection is accepted and closed at once.
 struct Broker {
     dir: tempfile::TempDir,
     port: u16,
     process: Option<Process>,
+    relay: tokio::task::JoinHandle<()>,
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        self.relay.abort();
+    }
+}
+
+/// Relays each connection to `listener` to the Unix socket at `socket`.
+async fn relay(listener: tokio::net::TcpListener, socket: PathBuf) {
+    loop {
+        let Ok((mut tcp, _)) = listener.accept().await else {
+            continue;
+        };
+        let socket = socket.clone();
+        tokio::spawn(async move {
+            if let Ok(mut unix) = tokio::net::UnixStream::connect(&socket).await {
+                let _ = tokio::io::copy_bidirectional(&mut tcp, &mut unix).await;
+            }
+        });
+    }
 }
 
 impl Broker {
@@ -93,28 +118,37 @@ impl Broker {
                 .expect("mosquitto_passwd (package mosquitto)");
             assert!(status.success());
         }
-        let port = free_port();
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        listener.set_nonblocking(true).unwrap();
+        let listener = tokio::net::TcpListener::from_std(listener).unwrap();
+        let relay = tokio::spawn(relay(listener, dir.path().join("mqtt.sock")));
         let d = dir.path().display();
         std::fs::create_dir_all(dir.path().join("store")).unwrap();
         let config = format!(
-            "user root\nlistener {port} 127.0.0.1\ncafile {d}/ca.pem\ncertfile {d}/broker.pem\nkeyfile {d}/broker-key.pem\nallow_anonymous false\npassword_file {d}/passwords\npersistence true\npersistence_location {d}/store/\nautosave_interval 1\nlog_dest stderr\n"
+            "user root\nlistener 0 {d}/mqtt.sock\ncafile {d}/ca.pem\ncertfile {d}/broker.pem\nkeyfile {d}/broker-key.pem\nallow_anonymous false\npassword_file {d}/passwords\npersistence true\npersistence_location {d}/store/\nautosave_interval 1\nlog_dest stderr\n"
         );
         std::fs::write(dir.path().join("mosquitto.conf"), config).unwrap();
         Broker {
             dir,
             port,
             process: None,
+            relay,
         }
     }
 
     async fn start(&mut self) {
         let config = self.dir.path().join("mosquitto.conf");
         let args = ["-c".to_string(), config.display().to_string()];
-        self.process = Some(
-            Process::start("mosquitto", &mosquitto_binary(), "", &args, Stdio::null())
-                .lenient_exit(),
-        );
-        wait_listening(self.port).await;
+        self.process =
+            Some(Process::start("mosquitto", &mosquitto_binary(), "", &args).lenient_exit());
+        let socket = self.dir.path().join("mqtt.sock");
+        until("the broker listening on its socket", || {
+            std::os::unix::net::UnixStream::connect(&socket)
+                .map(drop)
+                .map_err(|e| format!("{}: {e}", socket.display()))
+        })
+        .await;
     }
 
     async fn stop(&mut self) {
@@ -285,9 +319,8 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
     broker.start().await;
     let received = checker(&broker);
 
-    let port = free_port();
-    let router = Process::geomag("router", LOG, &["router", "-l", &endpoint(port)]);
-    wait_listening(port).await;
+    let router = Process::geomag("router", LOG, &["router", "-l", ANY_PORT]);
+    let port = router.port().await;
     let e = endpoint(port);
     let _calibrate = Process::geomag(
         "calibrate",
@@ -365,21 +398,30 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
             }
         }
     };
-    bounded("a tenth of the day delivered", async {
-        while received.lock().unwrap().len() < 150 {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    })
+    until(
+        "a tenth of the day delivered (150 messages at the checker)",
+        || match received.lock().unwrap().len() {
+            n if n >= 150 => Ok(()),
+            n => Err(format!("{n} messages")),
+        },
+    )
     .await;
     take(&mut published);
     let before = published.len();
     broker.stop().await;
+    // A deliberate outage, timed: the broker down 3 s.
     tokio::time::sleep(Duration::from_secs(3)).await;
     take(&mut published);
     let during = published.len() - before;
     broker.start().await;
     let mut replay = replay;
-    assert!(replay.wait().await.success(), "replay exits 0");
+    assert!(
+        replay
+            .wait_within(crate::util::SESSION_TIMEOUT)
+            .await
+            .success(),
+        "replay exits 0"
+    );
     assert!(
         during > 0,
         "the calibration node published while the broker was down"
@@ -387,13 +429,19 @@ async fn every_minute_and_second_reaches_the_broker_once_across_a_broker_restart
 
     // Everything published, minutes and seconds, reaches the checker: all of it delivered,
     // and nothing new published for 2 s.
-    bounded("every message at the checker", async {
+    let seen = crate::util::Seen::new();
+    crate::util::bounded_seeing("every message at the checker", &seen, async {
         let mut settled = 0;
         loop {
             let known = published.len();
             take(&mut published);
             let got = delivered(&received.lock().unwrap());
             let all = published.keys().all(|k| got.contains_key(k));
+            seen.note(format!(
+                "{} of {} published instants delivered",
+                published.keys().filter(|k| got.contains_key(*k)).count(),
+                published.len()
+            ));
             settled = if all && known == published.len() {
                 settled + 1
             } else {

@@ -388,8 +388,7 @@ async fn a_silent_variometer_is_alerted_on_the_live_clock_and_clears_when_data_r
     use geomag_bus::{Overflow, TypedPublisher};
     use geomag_messages::{Alert, AlertKind, Message, VariometerBatch};
     let scenario = Scenario::paper_case(5);
-    let port = crate::util::free_port();
-    let node_session = listening(port).await;
+    let (node_session, port) = listening().await;
     let alerts = probe(&node_session, &["geomag/*/calibration/*/alert"]).await;
     let node = geomag::node::calibrate::start_embedded(
         &node_session,

@@ -1,6 +1,6 @@
 //! The real binary: separate processes talking over TCP loopback.
 
-use crate::util::{bounded, connected, endpoint, free_port, probe, wait_listening, Process};
+use crate::util::{bounded, connected, endpoint, probe, Process, ANY_PORT};
 use geomag_messages::{codec, CalibrationMatrix, CorrectedBatch, Model};
 
 /// The log level of the processes.
@@ -8,8 +8,6 @@ const LOG: &str = "warn";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
-    let port = free_port();
-    let listen = endpoint(port);
     let calibrate = Process::geomag(
         "calibrate process",
         LOG,
@@ -18,12 +16,12 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
             "--overflow",
             "block",
             "-l",
-            &listen,
+            ANY_PORT,
             "--no-multicast-scouting",
         ],
     );
-
-    wait_listening(port).await;
+    let port = calibrate.port().await;
+    let listen = endpoint(port);
     // A probe connected to the calibration process collects what it publishes.
     let session = connected(port).await;
     let probe = probe(
@@ -99,13 +97,12 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
 async fn the_router_carries_samples_between_clients() {
     use geomag_bus::{BusArgs, TypedPublisher};
     use geomag_messages::AbsoluteSpot;
-    let port = free_port();
     let router = Process::geomag(
         "router",
         LOG,
-        &["router", "-l", &endpoint(port), "--no-multicast-scouting"],
+        &["router", "-l", ANY_PORT, "--no-multicast-scouting"],
     );
-    wait_listening(port).await;
+    let port = router.port().await;
     let client = |_: ()| BusArgs {
         mode: Some("client".into()),
         connect: vec![endpoint(port)],
@@ -162,7 +159,9 @@ async fn output_of(args: &[&str]) -> std::process::Output {
 /// with an error naming it; a source whose samples no subscriber ever matched exits non-zero.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_silent_endpoint_and_an_unheard_source_exit_non_zero() {
-    let silent = endpoint(free_port());
+    // The silent end: a port this test holds, where nothing listens.
+    let held = crate::util::refusing_port();
+    let silent = endpoint(held.port);
     let started = std::time::Instant::now();
     let output = bounded(
         "the node to give up",
@@ -194,7 +193,7 @@ async fn a_silent_endpoint_and_an_unheard_source_exit_non_zero() {
             "--source",
             "sim",
             "-l",
-            &endpoint(free_port()),
+            ANY_PORT,
             "--no-multicast-scouting",
         ]),
     )
@@ -205,4 +204,5 @@ async fn a_silent_endpoint_and_an_unheard_source_exit_non_zero() {
         stderr.contains("no subscriber ever matched what was published"),
         "{stderr}"
     );
+    drop(held);
 }

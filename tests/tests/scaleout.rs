@@ -4,7 +4,8 @@
 
 use crate::nodes::pure;
 use crate::util::{
-    bounded, endpoint, free_port, probe, router_client, until_subscribed, wait_listening, Process,
+    bounded, bounded_for, endpoint, probe, router_client, until_recorded, until_subscribed,
+    Process, Seen, ANY_PORT, RECORDER_LOG, SESSION_TIMEOUT,
 };
 use geomag::node::feeder::{self, Pace};
 use geomag_bus::Retention;
@@ -24,9 +25,8 @@ const LOG: &str = "warn,zenoh=error,zenoh_ext=error";
 /// corrected once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
-    let port = free_port();
-    let router = Process::geomag("router", LOG, &["router", "-l", &endpoint(port)]);
-    wait_listening(port).await;
+    let router = Process::geomag("router", LOG, &["router", "-l", ANY_PORT]);
+    let port = router.port().await;
     let e = endpoint(port);
     let node = |id: &str, stations: &str| {
         Process::geomag(
@@ -56,7 +56,7 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     let recording = dir.path().join("scale-out.mcap");
     let recorder = Process::geomag(
         "record",
-        LOG,
+        RECORDER_LOG,
         &[
             "record",
             "--out",
@@ -64,7 +64,7 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
             "--overflow",
             "block",
             "--status-every",
-            "off",
+            "100ms",
             "-e",
             &e,
             "--no-multicast-scouting",
@@ -76,6 +76,8 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
         &["geomag/*/calibration/*/matrix", "geomag/*/corrected/*"],
     )
     .await;
+    // Everything the recorder subscribes to (`geomag/**`), counted.
+    let everything = probe(&session, &["geomag/*/**"]).await;
     let stations = ["A1", "A2", "A3", "B1", "B2", "B3"];
     let subscriptions: Vec<String> = ["A1", "B1"]
         .iter()
@@ -138,21 +140,62 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
         }
         None
     };
-    let mut finished = std::collections::BTreeSet::new();
-    bounded("every station's last sample corrected", async {
-        while finished.len() < stations.len() {
-            if let Some(station) = take(outputs.recv().await.unwrap()) {
-                finished.insert(station);
-            }
+    // Matrices received per station (`take` holds the matrices themselves).
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    let count = |counts: &mut BTreeMap<String, usize>, received: &geomag_bus::Received| {
+        if received.key.ends_with("/matrix") {
+            let station = Topic::parse(&received.key).unwrap().station().to_string();
+            *counts.entry(station).or_default() += 1;
         }
-    })
+    };
+    let mut finished = std::collections::BTreeSet::new();
+    let seen = Seen::new();
+    bounded_for(
+        SESSION_TIMEOUT,
+        "every station's last sample corrected",
+        &seen,
+        async {
+            while finished.len() < stations.len() {
+                let received = outputs.recv().await.unwrap();
+                count(&mut counts, &received);
+                if let Some(station) = take(received) {
+                    finished.insert(station);
+                    seen.note(format!("the last sample corrected at {finished:?}"));
+                }
+            }
+        },
+    )
     .await;
     a.stop().await;
     b.stop().await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    while let Some(received) = outputs.try_recv() {
-        take(received);
+    // The stopped nodes' last matrices (their pending spots fitted): as many as the state
+    // machine gives each station alone.
+    let expected: BTreeMap<String, Vec<Vec<u8>>> = scenarios
+        .iter()
+        .map(|s| (s.station.clone(), pure(&s.records(60))))
+        .collect();
+    crate::util::until("every station's matrices at the probe", || {
+        while let Some(received) = outputs.try_recv() {
+            count(&mut counts, &received);
+            take(received);
+        }
+        let counts: Vec<(&String, usize, usize)> = expected
+            .iter()
+            .map(|(s, e)| (s, counts.get(s).copied().unwrap_or(0), e.len()))
+            .collect();
+        if counts.iter().all(|(_, got, want)| got >= want) {
+            Ok(())
+        } else {
+            Err(format!("matrices (station, got, expected): {counts:?}"))
+        }
+    })
+    .await;
+    // The recorder has written as many messages as the probe of the same keys received.
+    let mut messages = 0;
+    while everything.try_recv().is_some() {
+        messages += 1;
     }
+    until_recorded(&recorder, messages).await;
     recorder.stop().await;
     router.stop().await;
 
@@ -213,11 +256,11 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
     }
 
     for s in &scenarios {
-        let expected = pure(&s.records(60));
+        let expected = &expected[&s.station];
         assert!(expected.len() > 10, "{}: a day of matrices", s.station);
         assert_eq!(
             matrices.get(&s.station),
-            Some(&expected),
+            Some(expected),
             "{}: every matrix once, the single node's",
             s.station
         );
@@ -244,9 +287,8 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
 /// listed every time, each with its answer.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn status_lists_the_primary_and_the_standby_every_time_in_peer_and_client_mode() {
-    let port = free_port();
-    let router = Process::geomag("router", LOG, &["router", "-l", &endpoint(port)]);
-    wait_listening(port).await;
+    let router = Process::geomag("router", LOG, &["router", "-l", ANY_PORT]);
+    let port = router.port().await;
     let e = endpoint(port);
     let node = |id: &str, standby: bool| {
         let mut args = vec![

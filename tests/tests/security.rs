@@ -5,15 +5,11 @@
 //! directory `/etc/geomag/tls/` becomes the test's directory and, where a test uses another
 //! station, `DOU`/`dou` become that station's name. Endpoints are given with `-l`/`-e`.
 
-use crate::util::{bounded, free_port, geomag_binary, probe, wait_listening, Authority, Process};
+use crate::util::{bounded, probe, until_recorded, Authority, Process};
 use geomag_bus::BusArgs;
 use geomag_messages::{codec, AbsoluteSpot, VariometerBatch};
 use std::collections::BTreeMap;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 use zenoh_ext::{
     AdvancedPublisherBuilderExt, AdvancedSubscriberBuilderExt, CacheConfig, HistoryConfig,
@@ -37,6 +33,9 @@ fn template(name: &str) -> PathBuf {
 fn tls(port: u16) -> String {
     format!("tls/127.0.0.1:{port}")
 }
+
+/// A TLS endpoint on loopback whose port the OS chooses when the router binds it.
+const TLS_ANY_PORT: &str = "tls/127.0.0.1:0";
 
 /// The deployment's certificates, in a temporary directory: a CA, the two routers, the site's
 /// identity, the calibration service's, the recorder's, and a foreign CA with a certificate
@@ -96,9 +95,10 @@ impl Pki {
     }
 }
 
-/// `geomag router -c <config> -l tls/…:<port> [-e tls/…:<upstream>]`, once it listens.
-async fn router(config: &Path, port: u16, upstream: Option<u16>) -> Process {
-    router_with(config, port, upstream, Acl::AsCommitted).await
+/// `geomag router -c <config> -l tls/127.0.0.1:0 [-e tls/…:<upstream>]`, once it listens; its
+/// port.
+async fn router(config: &Path, upstream: Option<u16>) -> (Process, u16) {
+    router_with(config, upstream, Acl::AsCommitted).await
 }
 
 /// A router's access control: as its configuration says, or opened (to test the other
@@ -110,10 +110,9 @@ enum Acl {
 }
 
 /// `router`, its access control as `acl` says.
-async fn router_with(config: &Path, port: u16, upstream: Option<u16>, acl: Acl) -> Process {
+async fn router_with(config: &Path, upstream: Option<u16>, acl: Acl) -> (Process, u16) {
     let config = config.to_str().unwrap().to_string();
-    let listen = tls(port);
-    let mut args = vec!["router", "-c", &config, "-l", &listen];
+    let mut args = vec!["router", "-c", &config, "-l", TLS_ANY_PORT];
     let connect = upstream.map(tls);
     if let Some(connect) = &connect {
         args.extend(["-e", connect.as_str()]);
@@ -121,9 +120,13 @@ async fn router_with(config: &Path, port: u16, upstream: Option<u16>, acl: Acl) 
     if acl == Acl::Opened {
         args.extend(["--cfg", "access_control/enabled:false"]);
     }
-    let process = Process::geomag(format!("router on {port}"), SECURITY_LOG, &args);
-    wait_listening(port).await;
-    process
+    let what = match upstream {
+        Some(upstream) => format!("router linked to {upstream}"),
+        None => "router".to_string(),
+    };
+    let process = Process::geomag(what, SECURITY_LOG, &args);
+    let port = process.port().await;
+    (process, port)
 }
 
 /// The two sites: the central router, and the station's site router linked to it.
@@ -143,13 +146,10 @@ impl Sites {
     /// The two sites, each router's access control as given.
     async fn start_with(station: &str, site_acl: Acl, central_acl: Acl) -> Sites {
         let pki = Pki::new(station);
-        let central_port = free_port();
         let central_config = pki.config("central-router.json5");
-        let central = router_with(&central_config, central_port, None, central_acl).await;
-        let site_port = free_port();
-        let site = router_with(
+        let (central, central_port) = router_with(&central_config, None, central_acl).await;
+        let (site, site_port) = router_with(
             &pki.config("site-router.json5"),
-            site_port,
             Some(central_port),
             site_acl,
         )
@@ -192,8 +192,7 @@ fn cfg_file(key: &str, path: &Path) -> String {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_tls_only_router_refuses_tcp_and_certificates_of_another_ca() {
     let pki = Pki::new(TEMPLATE_STATION);
-    let port = free_port();
-    let _central = router(&pki.config("central-router.json5"), port, None).await;
+    let (_central, port) = router(&pki.config("central-router.json5"), None).await;
     let calibration = pki.config("calibration-node.json5");
 
     // A plain TCP client on the router's port: no session.
@@ -287,32 +286,30 @@ async fn each_routers_access_control_alone_keeps_a_site_to_its_own_raw_streams()
 }
 
 /// A TLS-only router given a `tcp/` listener besides refuses to start (exit non-zero), rather
-/// than open a plain port.
+/// than open a plain port: it never says it listens.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tls_only_router_refuses_a_tcp_listener_at_start() {
     let pki = Pki::new(TEMPLATE_STATION);
     let config = pki.config("central-router.json5");
-    let (tls_port, tcp_port) = (free_port(), free_port());
-    let mut router = Process::start(
+    let mut router = Process::geomag(
         "router with a tcp/ listener",
-        &geomag_binary(),
         SECURITY_LOG,
         &[
-            "router".to_string(),
-            "-c".to_string(),
-            config.display().to_string(),
-            "-l".to_string(),
-            tls(tls_port),
-            "-l".to_string(),
-            crate::util::endpoint(tcp_port),
+            "router",
+            "-c",
+            config.to_str().unwrap(),
+            "-l",
+            TLS_ANY_PORT,
+            "-l",
+            crate::util::ANY_PORT,
         ],
-        Stdio::null(),
     );
     let status = router.wait().await;
     assert!(!status.success(), "the router started with a tcp/ listener");
-    assert!(
-        std::net::TcpStream::connect(("127.0.0.1", tcp_port)).is_err(),
-        "nothing listens on the tcp/ port"
+    assert_eq!(
+        router.count_text("listening on"),
+        0,
+        "the router announced a listener"
     );
 }
 
@@ -446,26 +443,6 @@ fn sample_times(path: &Path) -> BTreeMap<String, Vec<i64>> {
     times
 }
 
-/// Reads a process's log lines, echoes them, and keeps the last "messages written" count of
-/// the recorder's status line.
-fn follow_written(stderr: std::process::ChildStderr) -> Arc<AtomicU64> {
-    let written = Arc::new(AtomicU64::new(0));
-    let count = written.clone();
-    std::thread::spawn(move || {
-        for line in std::io::BufReader::new(stderr).lines() {
-            let Ok(line) = line else { break };
-            eprintln!("{line}");
-            if let Some((_, rest)) = line.split_once("messages written ") {
-                let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
-                if let Ok(n) = digits.parse() {
-                    count.store(n, Ordering::SeqCst);
-                }
-            }
-        }
-    });
-    written
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_routers() {
     const STATION: &str = "SIM";
@@ -486,9 +463,8 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
     let out = sites.pki.path("recorded.mcap");
     let central = tls(sites.central_port);
     let recorder_config = sites.pki.config("recorder-node.json5");
-    let mut recorder = Process::start(
+    let mut recorder = Process::geomag(
         "recorder",
-        &geomag_binary(),
         SECURITY_LOG,
         &[
             "record",
@@ -505,9 +481,7 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
             "-e",
             &central,
         ],
-        Stdio::piped(),
     );
-    let written = follow_written(recorder.take_stderr());
 
     // The recorder's subscription has crossed both routers when a site publisher sees it.
     let site_config = sites.pki.config("site-node.json5");
@@ -539,14 +513,15 @@ async fn a_replay_at_one_site_is_recorded_whole_at_the_other_through_secure_rout
             &site,
         ],
     );
-    assert!(replay.wait().await.success(), "replay through the site");
+    assert!(
+        replay
+            .wait_within(crate::util::SESSION_TIMEOUT)
+            .await
+            .success(),
+        "replay through the site"
+    );
 
-    bounded("the recorder to write every message", async {
-        while written.load(Ordering::SeqCst) < expected_messages {
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    })
-    .await;
+    until_recorded(&recorder, expected_messages).await;
     recorder.terminate();
     assert!(
         recorder.wait().await.success(),

@@ -4,22 +4,24 @@
 //! faults: site A's router restarted, a cut longer than the publishers' cache, the calibration
 //! node killed and restarted from its state.
 
-use crate::util::{bounded, endpoint, free_port, probe, until_subscribed, wait_listening, Process};
+use crate::util::{
+    bounded, bounded_for, endpoint, probe, until_recorded, until_subscribed, Process, Seen,
+    ANY_PORT, RECORDER_LOG, SESSION_TIMEOUT,
+};
 use geomag::recording::{self, Recorded};
-use geomag_messages::time::parse_iso;
+use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{
     codec, Alert, AlertKind, CalibrationMatrix, CorrectedBatch, VariometerBatch,
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Duration;
 
 /// The replayed span of the committed recording (from its start): 24 spots, 720 batches.
 const END: &str = "2025-06-01T12:00:00Z";
-/// 1 000× real time: the 12 hours take 43 s.
-const RATE: &str = "1000";
-/// Longer than any outage below in data time (a few seconds × 1 000), so that what the
+/// 2 000× real time: the 12 hours take 22 s.
+const RATE: &str = "2000";
+/// Longer than any outage below in data time (a few seconds × 2 000), so that what the
 /// caches deliver late, in whatever order across streams, is never a late spot.
 const LATENESS: &str = "3h";
 const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
@@ -47,27 +49,45 @@ fn at_site(port: u16, args: &[&str]) -> Vec<String> {
     all
 }
 
-/// A router with a committed configuration: `geomag router`, or the stock `zenohd` named by
-/// `GEOMAG_ZENOHD` (`deploy/check-zenohd.sh`), which takes the same `-c`, `-l` and `-e`.
-fn router(what: &'static str, config: &str, listen: u16, connect: Option<u16>) -> Process {
-    let mut args = vec!["-c".into(), repo(config), "-l".into(), endpoint(listen)];
+/// A router with a committed configuration listening on `listen`: `geomag router`, or the
+/// stock `zenohd` named by `GEOMAG_ZENOHD` (`deploy/check-zenohd.sh`), which takes the same
+/// `-c`, `-l` and `-e` and tells its locators in its log.
+fn router(what: &'static str, config: &str, listen: &str, connect: Option<u16>) -> Process {
+    let mut args = vec!["-c".into(), repo(config), "-l".into(), listen.to_string()];
     if let Some(port) = connect {
         args.extend(["-e".into(), endpoint(port)]);
     }
     match std::env::var_os("GEOMAG_ZENOHD") {
-        Some(zenohd) => {
-            Process::start(what, Path::new(&zenohd), "warn", &args, Stdio::inherit()).lenient_exit()
-        }
+        Some(zenohd) => Process::start(
+            what,
+            Path::new(&zenohd),
+            "warn,zenoh::net::runtime::orchestrator=info",
+            &args,
+        )
+        .lenient_exit(),
         None => Process::geomag(what, "warn", &[vec!["router".into()], args].concat()),
     }
 }
 
-fn router_b(port_b: u16) -> Process {
-    router("router B", "deploy/site-router.json5", port_b, None)
+/// Site B's router on `listen` ([`ANY_PORT`] at first, its own port when restarted).
+fn router_b(listen: &str) -> Process {
+    router("router B", "deploy/site-router.json5", listen, None)
 }
 
-fn router_a(port_a: u16, port_b: u16) -> Process {
-    router("router A", "deploy/link-router.json5", port_a, Some(port_b))
+/// Site A's router on `listen`, linked to site B's on `port_b`.
+fn router_a(listen: &str, port_b: u16) -> Process {
+    router("router A", "deploy/link-router.json5", listen, Some(port_b))
+}
+
+/// A router started again on the port it had (the other site and the nodes know it): once
+/// it listens there.
+async fn restarted(router: Process, port: u16) -> Process {
+    assert_eq!(
+        router.port().await,
+        port,
+        "the router listens on its port again"
+    );
+    router
 }
 
 fn calibrate(port_b: u16, state: Option<&Path>) -> Process {
@@ -95,11 +115,12 @@ fn calibrate_as(port_b: u16, state: Option<&Path>, extra: &[&str]) -> Process {
     Process::geomag("calibrate at B", "warn", &at_site(port_b, &args))
 }
 
+/// The recorder at site B, its status lines every 100 ms: how many messages it has written.
 fn record(port_b: u16, out: &Path) -> Process {
     let out = out.display().to_string();
     Process::geomag(
         "record at B",
-        "warn",
+        RECORDER_LOG,
         &at_site(
             port_b,
             &[
@@ -109,17 +130,22 @@ fn record(port_b: u16, out: &Path) -> Process {
                 "--overflow",
                 "block",
                 "--status-every",
-                "off",
+                "100ms",
             ],
         ),
     )
 }
 
 fn replay(port_a: u16, cache: Option<&str>) -> Process {
+    replay_at(port_a, cache, RATE)
+}
+
+/// [`replay`] at `rate`.
+fn replay_at(port_a: u16, cache: Option<&str>, rate: &str) -> Process {
     let recording = repo("recordings/demo-1day.mcap");
     let mut args = vec![
         "replay", &recording, "--keys", INPUTS[0], "--keys", INPUTS[1], "--end", END, "--rate",
-        RATE,
+        rate,
     ];
     if let Some(cache) = cache {
         args.extend(["--cache", cache]);
@@ -148,17 +174,18 @@ struct Sites {
     recorder: Process,
     /// Site B's view: corrected batches and matrices as they arrive.
     probe: geomag_bus::Inbox,
+    /// Everything the recorder subscribes to, at site B: counted.
+    everything: geomag_bus::Inbox,
     _probe_session: zenoh::Session,
 }
 
 impl Sites {
     async fn start(state: bool) -> Sites {
         let dir = tempfile::tempdir().unwrap();
-        let (port_a, port_b) = (free_port(), free_port());
-        let router_b = router_b(port_b);
-        wait_listening(port_b).await;
-        let router_a = router_a(port_a, port_b);
-        wait_listening(port_a).await;
+        let router_b = router_b(ANY_PORT);
+        let port_b = router_b.port().await;
+        let router_a = router_a(ANY_PORT, port_b);
+        let port_a = router_a.port().await;
         let state_dir = dir.path().join("state");
         let calibrate = calibrate(port_b, state.then_some(state_dir.as_path()));
         let recorder = record(port_b, &dir.path().join("b.mcap"));
@@ -168,6 +195,8 @@ impl Sites {
             &["geomag/SIM/corrected/*", "geomag/SIM/calibration/*/matrix"],
         )
         .await;
+        // `geomag/*/**`, not the recorder's `geomag/**`: its token below is the recorder's.
+        let everything = crate::util::probe(&probe_session, &["geomag/*/**"]).await;
         let site_a = client_of(port_a).await;
         // Site B's calibration node (the variometer keys) and recorder (`geomag/**`).
         until_subscribed(&site_a, &["geomag/*/variometer/*", "geomag/**"]).await;
@@ -181,6 +210,7 @@ impl Sites {
             calibrate: Some(calibrate),
             recorder,
             probe,
+            everything,
             _probe_session: probe_session,
         }
     }
@@ -193,19 +223,32 @@ impl Sites {
     /// returns the matrices seen on the way, in arrival order.
     async fn until_last_sample_corrected(&self, matrices: &mut Vec<CalibrationMatrix>) {
         let last = end_ns() - 1_000_000_000;
-        bounded("the corrected field of the last sample at site B", async {
-            loop {
-                let received = self.probe.recv().await.unwrap();
-                if received.key.ends_with("/matrix") {
-                    matrices.push(codec::decode(&received.payload).unwrap());
-                } else {
-                    let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
-                    if batch.samples.last().is_some_and(|s| s.t_ns >= last) {
-                        return;
+        let seen = Seen::new();
+        bounded_for(
+            SESSION_TIMEOUT,
+            "the corrected field of the last sample at site B",
+            &seen,
+            async {
+                loop {
+                    let received = self.probe.recv().await.unwrap();
+                    if received.key.ends_with("/matrix") {
+                        matrices.push(codec::decode(&received.payload).unwrap());
+                    } else {
+                        let batch: CorrectedBatch = codec::decode(&received.payload).unwrap();
+                        if let Some(newest) = batch.samples.last() {
+                            seen.note(format!(
+                                "{} matrices, corrected up to {}",
+                                matrices.len(),
+                                format_iso(newest.t_ns)
+                            ));
+                        }
+                        if batch.samples.last().is_some_and(|s| s.t_ns >= last) {
+                            return;
+                        }
                     }
                 }
-            }
-        })
+            },
+        )
         .await;
     }
 
@@ -214,11 +257,14 @@ impl Sites {
     async fn finish(mut self, last_seq: Option<u64>) -> Vec<Recorded> {
         self.calibrate.take().unwrap().stop().await;
         if let Some(last_seq) = last_seq {
-            bounded("the last matrix at site B", async {
+            let seen = Seen::new();
+            let what = format!("matrix seq {last_seq} at site B");
+            crate::util::bounded_seeing(&what, &seen, async {
                 loop {
                     let received = self.probe.recv().await.unwrap();
                     if received.key.ends_with("/matrix") {
                         let m: CalibrationMatrix = codec::decode(&received.payload).unwrap();
+                        seen.note(format!("matrix seq {}", m.seq));
                         if m.seq >= last_seq {
                             return;
                         }
@@ -227,8 +273,13 @@ impl Sites {
             })
             .await;
         }
-        // The recorder subscribes to `geomag/**` like the probe, through the same router.
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        // The recorder subscribes to what the counting probe does, through the same router:
+        // it has written as many messages before it stops.
+        let mut messages = 0;
+        while self.everything.try_recv().is_some() {
+            messages += 1;
+        }
+        until_recorded(&self.recorder, messages).await;
         self.recorder.stop().await;
         if let Some(router_a) = self.router_a.take() {
             router_a.stop().await;
@@ -337,11 +388,12 @@ fn claim_alerts(recorded: &[Recorded]) -> Vec<Alert> {
 /// Site A's router stopped for `down` in the middle of the replay, then started again on
 /// its port.
 async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
+    // A deliberate outage, timed: `after` into the replay, for `down`.
     tokio::time::sleep(after).await;
     sites.router_a.take().unwrap().kill().await;
     tokio::time::sleep(down).await;
-    sites.router_a = Some(router_a(sites.port_a, sites.port_b));
-    wait_listening(sites.port_a).await;
+    let again = router_a(&endpoint(sites.port_a), sites.port_b);
+    sites.router_a = Some(restarted(again, sites.port_a).await);
 }
 
 /// Site B's router (the subscribers' side) killed `after` into the replay and started again
@@ -350,6 +402,7 @@ async fn restart_router_a(sites: &mut Sites, after: Duration, down: Duration) {
 async fn restart_router_b(sites: &mut Sites, after: Duration, down: Duration) -> usize {
     let site_a = client_of(sites.port_a).await;
     let published = probe(&site_a, &[VARIOMETER]).await;
+    // A deliberate outage, timed: `after` into the replay, for `down`.
     tokio::time::sleep(after).await;
     let count = |published: &geomag_bus::Inbox| {
         let mut samples = 0;
@@ -365,8 +418,8 @@ async fn restart_router_b(sites: &mut Sites, after: Duration, down: Duration) ->
     sites.router_b.take().unwrap().kill().await;
     tokio::time::sleep(down).await;
     let during = count(&published);
-    sites.router_b = Some(router_b(sites.port_b));
-    wait_listening(sites.port_b).await;
+    let again = router_b(&endpoint(sites.port_b));
+    sites.router_b = Some(restarted(again, sites.port_b).await);
     let _ = site_a.close().await;
     during
 }
@@ -409,24 +462,24 @@ async fn site_b_records_every_sample_published_at_site_a() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_router_restart_within_the_cache_loses_nothing() {
-    // 2 s down at 1 000×: half an hour of data published while site A has no router.
-    let (after, down) = (Duration::from_secs(15), Duration::from_secs(2));
+    // 2 s down at 2 000×: over an hour of data published while site A has no router.
+    let (after, down) = (Duration::from_secs(7), Duration::from_secs(2));
     replay_and_check_nothing_lost(Some((Outage::RouterA, after, down))).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_restart_of_the_subscribers_router_loses_nothing() {
-    // Site B's router down 2 s at 1 000×: its nodes reconnect and recover from site A's caches.
-    let (after, down) = (Duration::from_secs(15), Duration::from_secs(2));
+    // Site B's router down 2 s at 2 000×: its nodes reconnect and recover from site A's caches.
+    let (after, down) = (Duration::from_secs(7), Duration::from_secs(2));
     replay_and_check_nothing_lost(Some((Outage::RouterB, after, down))).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_cut_longer_than_the_cache_is_reported_as_exactly_its_gap() {
     let mut sites = Sites::start(false).await;
-    // 20 batches (20 min of data) per key, against a cut of about 5 s (over an hour of data).
+    // 20 batches (20 min of data) per key, against a cut of about 3 s (over 1.5 h of data).
     let mut replay = replay(sites.port_a, Some("20"));
-    restart_router_a(&mut sites, Duration::from_secs(15), Duration::from_secs(5)).await;
+    restart_router_a(&mut sites, Duration::from_secs(7), Duration::from_secs(3)).await;
     sites.until_last_sample_corrected(&mut Vec::new()).await;
     assert!(replay.wait().await.success(), "replay ends by itself");
     let recorded = sites.finish(None).await;
@@ -469,15 +522,19 @@ async fn a_cut_longer_than_the_cache_is_reported_as_exactly_its_gap() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_killed_calibration_node_restarts_from_its_state_and_continues_the_sequence() {
     let mut sites = Sites::start(true).await;
-    let mut replay = replay(sites.port_a, None);
+    // At 1 000×: at 2 000× on a loaded machine, the restarted node was once seen to miss 26
+    // minutes of samples the caches held ("no longer in the publishers' caches").
+    let mut replay = replay_at(sites.port_a, None, "1000");
     let reference = reference_matrices();
     // Kill the node once it has published a few matrices.
     let mut before = Vec::new();
-    bounded("three matrices before the kill", async {
+    let seen = Seen::new();
+    crate::util::bounded_seeing("three matrices before the kill", &seen, async {
         while before.len() < 3 {
             let received = sites.probe.recv().await.unwrap();
             if received.key.ends_with("/matrix") {
                 before.push(codec::decode::<CalibrationMatrix>(&received.payload).unwrap());
+                seen.note(format!("{} matrices", before.len()));
             }
         }
     })
@@ -537,15 +594,19 @@ async fn a_restart_from_a_state_older_than_the_caches_is_reported_as_exactly_its
             corrected.extend(batch.samples.iter().map(|s| s.t_ns));
         }
     };
-    // Two hours of data corrected (7 s at 1 000×), then the node stops; its state ends at the
+    // Two hours of data corrected (4 s at 2 000×), then the node stops; its state ends at the
     // last sample it received.
     let start = parse_iso("2025-06-01T00:00:00Z").unwrap();
-    bounded("two hours corrected before the stop", async {
+    let seen = Seen::new();
+    crate::util::bounded_seeing("two hours corrected before the stop", &seen, async {
         while corrected
             .last()
             .is_none_or(|t| *t < start + 2 * 3_600_000_000_000)
         {
             take(sites.probe.recv().await.unwrap(), &mut corrected);
+            if let Some(newest) = corrected.last() {
+                seen.note(format!("corrected up to {}", format_iso(*newest)));
+            }
         }
     })
     .await;
@@ -553,15 +614,25 @@ async fn a_restart_from_a_state_older_than_the_caches_is_reported_as_exactly_its
     while let Some(received) = sites.probe.try_recv() {
         take(received, &mut corrected);
     }
-    // 5 s down: over 80 minutes of data, beyond the 20 the caches hold.
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // A deliberate outage, timed: 3 s down, over 90 minutes of data, beyond the 20 the
+    // caches hold.
+    tokio::time::sleep(Duration::from_secs(3)).await;
     sites.calibrate = Some(calibrate(sites.port_b, Some(&sites.state_dir())));
     let last = end_ns() - 1_000_000_000;
-    bounded("the last sample corrected after the restart", async {
-        while corrected.last().is_none_or(|t| *t < last) {
-            take(sites.probe.recv().await.unwrap(), &mut corrected);
-        }
-    })
+    let seen = Seen::new();
+    bounded_for(
+        SESSION_TIMEOUT,
+        "the last sample corrected after the restart",
+        &seen,
+        async {
+            while corrected.last().is_none_or(|t| *t < last) {
+                take(sites.probe.recv().await.unwrap(), &mut corrected);
+                if let Some(newest) = corrected.last() {
+                    seen.note(format!("corrected up to {}", format_iso(*newest)));
+                }
+            }
+        },
+    )
     .await;
     assert!(replay.wait().await.success(), "replay ends by itself");
     let recorded = sites.finish(None).await;
@@ -612,11 +683,14 @@ async fn a_standby_takes_over_a_killed_primary_with_no_gap_and_no_duplicate() {
     let matrices = |n: usize| {
         let probe = &sites.probe;
         async move {
-            let mut seen = 0;
-            bounded("matrices from the primary", async {
-                while seen < n {
+            let mut got = 0;
+            let seen = Seen::new();
+            let what = format!("{n} matrices from the primary");
+            crate::util::bounded_seeing(&what, &seen, async {
+                while got < n {
                     let received = probe.recv().await.unwrap();
-                    seen += usize::from(received.key.ends_with("/matrix"));
+                    got += usize::from(received.key.ends_with("/matrix"));
+                    seen.note(format!("{got} matrices"));
                 }
             })
             .await;

@@ -10,17 +10,22 @@ use rcgen::{
 use std::collections::HashMap;
 use std::ffi::OsStr;
 use std::future::Future;
-use std::net::TcpListener;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-/// Every wait in these tests is bounded by this.
-pub const TIMEOUT: Duration = Duration::from_secs(120);
+/// Every wait in these tests is bounded by this, unless it names a longer bound of its own.
+pub const TIMEOUT: Duration = Duration::from_secs(30);
 
-/// The wait for a bus-fed calibration node to correct its input's last sample: sessions of
-/// days, slower when the machine is loaded (seen over 60 s for a test that takes 5 s alone).
-const NODE_TIMEOUT: Duration = Duration::from_secs(300);
+/// The bound of a wait through a whole simulated session (days of data through the bus to
+/// a calibration node): slower when the machine is loaded (seen over 60 s for a test that
+/// takes 5 s alone). Such a wait reports how far the session got.
+pub const SESSION_TIMEOUT: Duration = Duration::from_secs(300);
+
+/// How often a polled condition is checked.
+const POLL: Duration = Duration::from_millis(20);
 
 /// A command's flags parsed from `args`, as they follow the command's name on a command line
 /// (the declared defaults for the rest; a command that writes files gets the tests'
@@ -42,13 +47,32 @@ pub fn flags<T: clap::Args + clap::FromArgMatches>(
     T::from_arg_matches(&matches).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// A free TCP port on loopback.
-pub fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
+/// A loopback endpoint whose port the OS chooses when the listener binds: the listener holds
+/// it from then on, and tells its port (a session: [`port_of`]; a process: [`Process::port`]).
+pub const ANY_PORT: &str = "tcp/127.0.0.1:0";
+
+/// A loopback port held bound but not listening, for as long as the socket lives: a
+/// connection to it is refused, and no other process can take it meanwhile.
+pub struct RefusingPort {
+    _socket: socket2::Socket,
+    pub port: u16,
+}
+
+pub fn refusing_port() -> RefusingPort {
+    use socket2::{Domain, Socket, Type};
+    let socket = Socket::new(Domain::IPV4, Type::STREAM, None).unwrap();
+    let any: std::net::SocketAddr = "127.0.0.1:0".parse().unwrap();
+    socket.bind(&any.into()).unwrap();
+    let port = socket
         .local_addr()
         .unwrap()
-        .port()
+        .as_socket()
+        .expect("an IP address")
+        .port();
+    RefusingPort {
+        _socket: socket,
+        port,
+    }
 }
 
 /// The endpoint of a loopback port.
@@ -56,10 +80,34 @@ pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// A peer session listening on `port`, scouting off.
-pub async fn listening(port: u16) -> zenoh::Session {
-    let config = BusArgs::peer(&[endpoint(port)], &[]).to_config().unwrap();
-    geomag_bus::open(config).await.unwrap()
+/// The port of a locator or endpoint (`tcp/127.0.0.1:40123`, `tls/[::1]:7447`).
+pub fn port_in(locator: &str) -> u16 {
+    let address = locator.split('#').next().unwrap_or(locator);
+    address
+        .rsplit(':')
+        .next()
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no port in {locator:?}"))
+}
+
+/// The port `session` listens on (its first listener's).
+pub async fn port_of(session: &zenoh::Session) -> u16 {
+    let locators = geomag_bus::locators(session).await;
+    port_in(
+        locators
+            .first()
+            .unwrap_or_else(|| panic!("the session listens on nothing")),
+    )
+}
+
+/// A peer session listening on a loopback port of the OS's choosing, scouting off; the port.
+pub async fn listening() -> (zenoh::Session, u16) {
+    let config = BusArgs::peer(&[ANY_PORT.to_string()], &[])
+        .to_config()
+        .unwrap();
+    let session = geomag_bus::open(config).await.unwrap();
+    let port = port_of(&session).await;
+    (session, port)
 }
 
 /// A peer session connected to `port`, scouting off.
@@ -76,11 +124,87 @@ pub async fn probe(session: &zenoh::Session, keys: &[&str]) -> Inbox {
         .unwrap()
 }
 
-/// Awaits a future with the test timeout.
-pub async fn bounded<F: std::future::Future>(what: &str, f: F) -> F::Output {
-    tokio::time::timeout(TIMEOUT, f)
-        .await
-        .unwrap_or_else(|_| panic!("timed out after {TIMEOUT:?}: {what}"))
+/// What a wait saw last, told when it times out: a loop notes its progress as it goes.
+#[derive(Debug, Clone, Default)]
+pub struct Seen(Arc<Mutex<String>>);
+
+impl Seen {
+    pub fn new() -> Seen {
+        Seen::default()
+    }
+
+    /// Records what the wait sees now (replacing what it saw before).
+    pub fn note(&self, what: impl Into<String>) {
+        *self.0.lock().unwrap() = what.into();
+    }
+
+    fn told(&self) -> String {
+        let seen = self.0.lock().unwrap();
+        if seen.is_empty() {
+            "nothing yet".to_string()
+        } else {
+            seen.clone()
+        }
+    }
+}
+
+/// Awaits `f` at most [`TIMEOUT`]; a timeout panics naming `what`, the condition waited for.
+pub async fn bounded<F: Future>(what: &str, f: F) -> F::Output {
+    bounded_seeing(what, &Seen::new(), f).await
+}
+
+/// [`bounded`], and a timeout also says what `seen` last noted.
+pub async fn bounded_seeing<F: Future>(what: &str, seen: &Seen, f: F) -> F::Output {
+    bounded_for(TIMEOUT, what, seen, f).await
+}
+
+/// Awaits `f` at most `limit`; a timeout panics naming `what` and what `seen` last noted.
+pub async fn bounded_for<F: Future>(limit: Duration, what: &str, seen: &Seen, f: F) -> F::Output {
+    match tokio::time::timeout(limit, f).await {
+        Ok(out) => out,
+        Err(_) => panic!(
+            "timed out after {limit:?} waiting for {what}; saw {}",
+            seen.told()
+        ),
+    }
+}
+
+/// Polls `check` until it gives `Ok`, at most [`TIMEOUT`]; its `Err` says what it saw, told
+/// on a timeout.
+pub async fn until<T>(what: &str, check: impl FnMut() -> Result<T, String>) -> T {
+    until_within(TIMEOUT, what, check).await
+}
+
+/// [`until`], at most `limit`.
+pub async fn until_within<T>(
+    limit: Duration,
+    what: &str,
+    mut check: impl FnMut() -> Result<T, String>,
+) -> T {
+    let seen = Seen::new();
+    bounded_for(limit, what, &seen, async {
+        loop {
+            match check() {
+                Ok(out) => return out,
+                Err(saw) => seen.note(saw),
+            }
+            tokio::time::sleep(POLL).await;
+        }
+    })
+    .await
+}
+
+/// Waits until the file at `path` holds what `check` looks for (`Err`: what it holds instead).
+pub async fn until_file<T>(
+    what: &str,
+    path: &Path,
+    mut check: impl FnMut(&str) -> Result<T, String>,
+) -> T {
+    until(what, || match std::fs::read_to_string(path) {
+        Ok(text) => check(&text),
+        Err(e) => Err(format!("{}: {e}", path.display())),
+    })
+    .await
 }
 
 /// The `geomag` command under test: its main.rs built by cargo as a binary of this package.
@@ -100,41 +224,97 @@ pub fn geomag_command() -> std::process::Command {
 }
 
 /// A child process of a test, killed and reaped when dropped: a failed assertion leaves no
-/// process behind.
+/// process behind. Its standard error is read as it writes it, each line echoed to the
+/// test's own (prefixed with the process's name) and kept: the tests wait on its lines (the
+/// port it listens on, a status line) rather than for a while.
 pub struct Process {
     what: String,
     child: Child,
     /// Whether SIGTERM must give exit status 0 (the stock `zenohd` has its own convention).
     clean_exit: bool,
+    stderr: Lines,
+}
+
+/// The lines a process has written to its standard error so far, and whether it closed it.
+#[derive(Debug, Clone, Default)]
+struct Lines(Arc<Mutex<(Vec<String>, bool)>>);
+
+impl Lines {
+    /// Reads `stderr` on a thread of its own until it closes.
+    fn read(what: &str, stderr: std::process::ChildStderr) -> Lines {
+        let lines = Lines::default();
+        let kept = lines.clone();
+        let what = what.to_string();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                eprintln!("[{what}] {line}");
+                kept.0.lock().unwrap().0.push(line);
+            }
+            kept.0.lock().unwrap().1 = true;
+        });
+        lines
+    }
+}
+
+/// A line without its terminal colours (a stock router's log).
+fn plain(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let mut chars = line.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The locators a line of a process's standard error announces: the binary under test's
+/// `listening on LOCATOR…`, or a stock router's `Zenoh can be reached at: LOCATOR`.
+fn announced(line: &str) -> Vec<String> {
+    let line = plain(line);
+    if let Some(rest) = line.strip_prefix("listening on ") {
+        return rest.split_whitespace().map(str::to_string).collect();
+    }
+    match line.split_once("Zenoh can be reached at: ") {
+        Some((_, locator)) => vec![locator.trim().to_string()],
+        None => Vec::new(),
+    }
 }
 
 impl Process {
-    /// Starts the binary under test with `args`: stdout discarded, stderr shown, the log level
-    /// `log`.
+    /// Starts the binary under test with `args` and the log level `log`.
     pub fn geomag(what: impl Into<String>, log: &str, args: &[impl AsRef<OsStr>]) -> Process {
-        Process::start(what, &geomag_binary(), log, args, Stdio::inherit())
+        Process::start(what, &geomag_binary(), log, args)
     }
 
-    /// Starts `program` with `args` and the log level `log`, stderr going to `stderr`.
+    /// Starts `program` with `args` and the log level `log` (`RUST_LOG`); stdout discarded.
     pub fn start(
         what: impl Into<String>,
         program: &Path,
         log: &str,
         args: &[impl AsRef<OsStr>],
-        stderr: Stdio,
     ) -> Process {
         let what = what.into();
-        let child = Command::new(program)
+        let mut child = Command::new(program)
             .args(args)
             .env("RUST_LOG", log)
             .stdout(Stdio::null())
-            .stderr(stderr)
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {what}: {e}"));
+        let stderr = Lines::read(&what, child.stderr.take().expect("stderr piped"));
         Process {
             what,
             child,
             clean_exit: true,
+            stderr,
         }
     }
 
@@ -144,9 +324,55 @@ impl Process {
         self
     }
 
-    /// The standard error, when started with `Stdio::piped()`.
-    pub fn take_stderr(&mut self) -> std::process::ChildStderr {
-        self.child.stderr.take().expect("stderr piped, taken once")
+    /// Waits (bounded) for a line of the process's standard error that `check` picks, and
+    /// gives what `check` made of it. A process that closes its standard error (exits)
+    /// without one fails the wait at once.
+    pub async fn until_line<T>(&self, what: &str, mut check: impl FnMut(&str) -> Option<T>) -> T {
+        let mut read = 0;
+        until(&format!("{what} (in the stderr of {})", self.what), || {
+            let (lines, closed) = &*self.stderr.0.lock().unwrap();
+            for line in &lines[read..] {
+                if let Some(out) = check(line) {
+                    return Ok(out);
+                }
+            }
+            read = lines.len();
+            let last = lines
+                .last()
+                .map_or("no line".to_string(), |l| format!("last line {l:?}"));
+            if *closed {
+                panic!("{} ended without {what}; {last}", self.what);
+            }
+            Err(last)
+        })
+        .await
+    }
+
+    /// Waits for a line containing `text`.
+    pub async fn until_text(&self, text: &str) {
+        self.until_line(&format!("a line with {text:?}"), |l| {
+            l.contains(text).then_some(())
+        })
+        .await;
+    }
+
+    /// The lines written so far containing `text`.
+    pub fn count_text(&self, text: &str) -> usize {
+        let (lines, _) = &*self.stderr.0.lock().unwrap();
+        lines.iter().filter(|l| l.contains(text)).count()
+    }
+
+    /// The locators the process says it listens on, once it has bound them.
+    pub async fn locators(&self) -> Vec<String> {
+        self.until_line("the locators it listens on", |l| {
+            Some(announced(l)).filter(|l| !l.is_empty())
+        })
+        .await
+    }
+
+    /// The port of the first locator the process listens on, once it has bound it.
+    pub async fn port(&self) -> u16 {
+        port_in(&self.locators().await[0])
     }
 
     /// Sends `signal` (`-TERM`, `-KILL`, …) with kill(1).
@@ -163,14 +389,23 @@ impl Process {
 
     /// Waits (bounded) for the process to end; its exit status.
     pub async fn wait(&mut self) -> ExitStatus {
+        self.wait_within(TIMEOUT).await
+    }
+
+    /// Waits at most `limit` for the process to end (a source publishing a whole session).
+    pub async fn wait_within(&mut self, limit: Duration) -> ExitStatus {
         let what = format!("{} to exit", self.what);
         let child = &mut self.child;
-        bounded(&what, async {
-            loop {
-                if let Some(status) = child.try_wait().unwrap() {
-                    return status;
-                }
-                tokio::time::sleep(Duration::from_millis(50)).await;
+        let stderr = &self.stderr;
+        until_within(limit, &what, || match child.try_wait().unwrap() {
+            Some(status) => Ok(status),
+            None => {
+                let (lines, _) = &*stderr.0.lock().unwrap();
+                Err(lines
+                    .last()
+                    .map_or("it still running, nothing on its stderr".to_string(), |l| {
+                        format!("it still running, its last line {l:?}")
+                    }))
             }
         })
         .await
@@ -203,14 +438,27 @@ impl Drop for Process {
     }
 }
 
-/// Waits until something listens on a loopback port (a process starting up).
-pub async fn wait_listening(port: u16) {
-    bounded("a listener on the port", async {
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    })
-    .await;
+/// The log level of a recorder whose status lines a test reads (with `--status-every`).
+pub const RECORDER_LOG: &str = "warn,geomag::node::record=info";
+
+/// The count of a recorder's status line (`status: messages written N, …`).
+pub fn written_in(line: &str) -> Option<u64> {
+    let rest = line.split_once("messages written ")?.1;
+    rest.split(|c: char| !c.is_ascii_digit())
+        .next()?
+        .parse()
+        .ok()
+}
+
+/// Waits until a recorder (started with `--status-every` and [`RECORDER_LOG`]) says it has
+/// written at least `n` messages.
+pub async fn until_recorded(recorder: &Process, n: u64) {
+    recorder
+        .until_line(
+            &format!("a status line of {n} messages written or more"),
+            |l| written_in(l).filter(|w| *w >= n),
+        )
+        .await;
 }
 
 /// Runs a fresh calibration node in a session of its own, lets `feed` publish from another
@@ -229,8 +477,7 @@ where
     // their lateness (seen as a spot missing, or a last sample never corrected).
     static ONE_NODE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
     let _turn = ONE_NODE_AT_A_TIME.lock().await;
-    let port = free_port();
-    let node_session = listening(port).await;
+    let (node_session, port) = listening().await;
     let probe = probe(
         &node_session,
         &[
@@ -250,7 +497,13 @@ where
     .await
     .unwrap();
     let source = connected(port).await;
-    bounded("publishing", feed(source.clone())).await;
+    bounded_for(
+        SESSION_TIMEOUT,
+        "the feed to publish the session",
+        &Seen::new(),
+        feed(source.clone()),
+    )
+    .await;
 
     let mut seen = Vec::new();
     let mut reached: HashMap<String, bool> =
@@ -258,7 +511,7 @@ where
     // The newest corrected instant per station: on a timeout it tells a slow node (behind)
     // from a lost message (stuck).
     let mut newest: HashMap<String, i64> = HashMap::new();
-    let waited = tokio::time::timeout(NODE_TIMEOUT, async {
+    let waited = tokio::time::timeout(SESSION_TIMEOUT, async {
         while reached.values().any(|r| !r) {
             let received = probe.recv().await.unwrap();
             if received.key.contains("/corrected/") {
@@ -289,7 +542,7 @@ where
             })
             .collect();
         panic!(
-            "timed out after {NODE_TIMEOUT:?}: the corrected field of the last sample ({} messages seen; {})",
+            "timed out after {SESSION_TIMEOUT:?}: the corrected field of the last sample ({} messages seen; {})",
             seen.len(),
             progress.join("; ")
         );
@@ -395,7 +648,9 @@ pub async fn router_client(port: u16) -> zenoh::Session {
 /// started before that would publish to no one.
 pub async fn until_subscribed(session: &zenoh::Session, keys: &[&str]) {
     let prefixes: Vec<String> = keys.iter().map(|k| format!("{k}/@adv/sub/")).collect();
-    bounded("the subscribers' liveliness tokens", async {
+    let noted = Seen::new();
+    let what = format!("the subscribers' liveliness tokens on {keys:?}");
+    bounded_seeing(&what, &noted, async {
         loop {
             let replies = session
                 .liveliness()
@@ -414,6 +669,13 @@ pub async fn until_subscribed(session: &zenoh::Session, keys: &[&str]) {
             if seen.iter().all(|s| *s) {
                 return;
             }
+            let missing: Vec<&str> = keys
+                .iter()
+                .zip(&seen)
+                .filter(|(_, s)| !**s)
+                .map(|(k, _)| *k)
+                .collect();
+            noted.note(format!("no token yet on {missing:?}"));
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     })

@@ -2,9 +2,7 @@
 //! counting", "Out-of-sample checks"), through the calibration node's own path: batches, pairing, the
 //! window, the robust rule, the determinacy rule.
 
-mod common;
-
-use common::{alerts, diagnostics, draw, matrices, run};
+use crate::common::{alerts, diagnostics, draw, matrices, run};
 use geomag_calibration::decompose::std_errors;
 use geomag_calibration::lsq::prediction_std_error_at;
 use geomag_calibration::simulate::{Scenario, Storm};

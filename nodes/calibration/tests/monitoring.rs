@@ -2,9 +2,7 @@
 //! stream, on simulated 4-day sessions through the calibration node (fault-free sessions:
 //! `guards.rs`).
 
-mod common;
-
-use common::{alerts, matrices, run, worst_error_after};
+use crate::common::{alerts, matrices, run, worst_error_after};
 use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::simulate::{Scenario, Tilt};
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};

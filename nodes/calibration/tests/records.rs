@@ -7,9 +7,7 @@
 //! than the gap-alert duration raise a `gap` alert; a spike at a spot instant makes that spot
 //! uncovered with reason `spike`.
 
-mod common;
-
-use common::{alerts, matrices};
+use crate::common::{alerts, matrices};
 use geomag_calibration::feed::{batches, merged};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::{Calibrator, CalibratorSettings, Output};

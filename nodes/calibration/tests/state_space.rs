@@ -88,11 +88,9 @@ fn exact_case_reduces_to_batch_least_squares() {
     check(&reordered.posterior().unwrap(), "reordered");
 }
 
-mod common;
-
 /// The simulated corpus through the calibration node, both estimators on the same inputs.
 mod corpus {
-    use super::common::{alerts, draw, feed_with_spots, matrices, run_with};
+    use crate::common::{alerts, draw, feed_with_spots, matrices, run_with};
     use geomag_calibration::feed::Record;
     use geomag_calibration::lsq::{fit_component, fit_mean};
     use geomag_calibration::simulate::{Scenario, Storm, Tilt};

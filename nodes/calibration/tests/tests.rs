@@ -1,0 +1,40 @@
+//! Integration tests of the calibration science: one binary, a module per area.
+
+// Simulated sessions through the calibration node, shared by the node-level suites.
+mod common;
+
+// The calibration node's state machine: event-time semantics, determinism, many stations.
+mod calibrator;
+
+// The DI-flux evaluation: simulated geometry, the formulas written out, refused readings.
+mod di;
+
+// The real Dourbes AutoDIF day: the 19:41 blunder rejected by the default rule.
+mod dourbes;
+
+// The refusal rule, the offsets-only fallback, quiet windows and detection verdicts.
+mod fit_rules;
+
+// Published least-squares solutions, reproduced.
+mod golden;
+
+// The science guards, through the calibration node's own path.
+mod guards;
+
+// Readings typed in later: a DI spot days after its instant, fitted within its lateness.
+mod late_readings;
+
+// Automatic control: baseline jumps, a developing tilt, a gain change, a silent stream.
+mod monitoring;
+
+// Real records at the calibration node: a logger's glitches, fed at 1 Hz.
+mod records;
+
+// The fit recovers simulated instruments, and its uncertainties are honest.
+mod recovery;
+
+// A node restarted from its state: one `gap` alert naming exactly the span it missed.
+mod restart_gap;
+
+// The state-space estimate against what it must reduce to, and the window method.
+mod state_space;

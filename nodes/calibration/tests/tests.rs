@@ -3,6 +3,9 @@
 // Simulated sessions through the calibration node, shared by the node-level suites.
 mod common;
 
+// The anti-alias filter to one-second values, against the one-second standard.
+mod anti_alias;
+
 // The calibration node's state machine: event-time semantics, determinism, many stations.
 mod calibrator;
 
@@ -24,8 +27,14 @@ mod guards;
 // Readings typed in later: a DI spot days after its instant, fitted within its lateness.
 mod late_readings;
 
+// The node's minute stream at each record cadence.
+mod minute_cadence;
+
 // Automatic control: baseline jumps, a developing tilt, a gain change, a silent stream.
 mod monitoring;
+
+// Declination over the full circle: polar DI-flux readings.
+mod polar_di;
 
 // Real records at the calibration node: a logger's glitches, fed at 1 Hz.
 mod records;

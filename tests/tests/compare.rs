@@ -205,3 +205,52 @@ fn compare_refuses_what_it_cannot_compare() {
     );
     assert!(!out.join("daily.csv").exists());
 }
+
+/// `--uncertainty DIR`: A − B over A's per-minute σ. A is B plus ±1 nT alternating in X, ±2
+/// nT in Y and 0.5 nT in Z; with σ = 0.5, 1 and 1 nT, the RMS ratios are 2, 2 and 0.5.
+#[test]
+fn compare_with_the_uncertainty_reports_the_differences_over_sigma() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let first = parse_iso("2025-06-29T00:00:00Z").unwrap();
+    let sign = |t: i64| {
+        if ((t - first) / NANOS_PER_MINUTE) % 2 == 0 {
+            1.0
+        } else {
+            -1.0
+        }
+    };
+    write_days(&a, |t| [sign(t), 2.0 * sign(t), 0.5]);
+    write_days(&b, |_| [0.0; 3]);
+    let sigma = dir.path().join("uncertainty");
+    std::fs::create_dir_all(&sigma).unwrap();
+    let mut text = "time,sigma_x,sigma_y,sigma_z\n".to_string();
+    for k in 0..4 * 1440 {
+        let t = first + k * NANOS_PER_MINUTE;
+        text += &format!(
+            "{},0.500,1.000,1.000\n",
+            geomag_messages::time::format_iso(t)
+        );
+    }
+    std::fs::write(sigma.join("sim.csv"), text).unwrap();
+    let output = crate::util::geomag_command()
+        .args([
+            "compare".as_ref(),
+            a.as_os_str(),
+            b.as_os_str(),
+            "--uncertainty".as_ref(),
+            sigma.as_os_str(),
+            "--out".as_ref(),
+            dir.path().join("out").as_os_str(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}");
+    assert!(
+        stdout.contains(
+            "RMS of (A - B)/sigma(A) X 2.000 Y 2.000 Z 0.500 over 5760, 5760, 5760 instants"
+        ),
+        "{stdout}"
+    );
+}

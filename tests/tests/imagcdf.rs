@@ -671,7 +671,7 @@ fn truncated_and_bit_flipped_files_of_other_writers_never_panic() {
                 for e in &cdf.elements {
                     assert_eq!(e.values.len(), cdf.times_of(e).len());
                 }
-                let _ = geomag::outputs::imagcdf::to_iaga2002(&cdf, false);
+                let _ = geomag::outputs::imagcdf::to_iaga2002(&cdf, false, None);
             }
             Err(e) => {
                 outcomes[1] += 1;
@@ -754,4 +754,104 @@ fn partial_days_write_the_covered_span_named_as_a_fragment() {
     assert_eq!(whole[0].file_name().unwrap(), "bou_20200101_pt1s_1.cdf");
     let read = cdflib(&whole[0]);
     assert_eq!(instants(&read, "DataTimes").len(), 86_400);
+}
+
+/// `--publication-level 3 --standard-level full` on `correct`: the IAGA-2002 files say
+/// quasi-definitive (letter q), the ImagCDF files carry level 3 in their attribute and name;
+/// the one-minute file claims `INTERMAGNET_1-Minute_QD`, the 1-s one no standard (none covers
+/// 1-s quasi-definitive data); cdflib reads both. `convert` and `minute` keep the input's level
+/// unless asked; a partial claim needs its text.
+#[test]
+fn publication_levels_and_claims_label_every_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let calibration = crate::util::small_calibration(dir.path());
+    let out = dir.path().join("qd");
+    run_ok(&[
+        "correct".as_ref(),
+        "--variometer".as_ref(),
+        shared("magpy/example5.sec").as_os_str(),
+        "--calibration".as_ref(),
+        calibration.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--imagcdf".as_ref(),
+        "--publication-level".as_ref(),
+        "3".as_ref(),
+        "--standard-level".as_ref(),
+        "full".as_ref(),
+    ]);
+    for path in [
+        "corrected/wic20180829qsec.sec",
+        "corrected-minute/wic20180829qmin.min",
+    ] {
+        let file = IagaFile::parse(&std::fs::read_to_string(out.join(path)).unwrap()).unwrap();
+        assert_eq!(
+            file.header_value("Data Type").map(str::trim),
+            Some("quasi-definitive"),
+            "{path}"
+        );
+    }
+    let minute = cdflib(&out.join("imagcdf/wic_20180829_pt1m_3.cdf"));
+    let global = |read: &Value, name: &str| read["globals"][name][0].clone();
+    assert_eq!(global(&minute, "PublicationLevel"), "3");
+    assert_eq!(global(&minute, "StandardLevel"), "Full");
+    assert_eq!(global(&minute, "StandardName"), "INTERMAGNET_1-Minute_QD");
+    assert_eq!(numbers(&minute, "GeomagneticFieldX").len(), 1440);
+    let second = cdflib(&out.join("imagcdf/wic_20180829_pt1s_3.cdf"));
+    assert_eq!(global(&second, "PublicationLevel"), "3");
+    assert_eq!(global(&second, "StandardLevel"), "None");
+    assert!(second["globals"].get("StandardName").is_none());
+
+    // convert keeps the level it reads, or writes the one asked for.
+    let kept = convert(
+        &out.join("imagcdf/wic_20180829_pt1m_3.cdf"),
+        "iaga2002",
+        &dir.path().join("kept"),
+    );
+    assert_eq!(kept.file_name().unwrap(), "wic20180829qmin.min");
+    let definitive = dir.path().join("definitive");
+    run_ok(&[
+        "convert".as_ref(),
+        out.join("corrected-minute/wic20180829qmin.min").as_os_str(),
+        "--to".as_ref(),
+        "imagcdf".as_ref(),
+        "--out".as_ref(),
+        definitive.as_os_str(),
+        "--publication-level".as_ref(),
+        "4".as_ref(),
+        "--standard-level".as_ref(),
+        "partial".as_ref(),
+        "--partial-standard".as_ref(),
+        "IMOM-11,IMOM-12".as_ref(),
+    ]);
+    let read = cdflib(&definitive.join("wic_20180829_pt1m_4.cdf"));
+    assert_eq!(global(&read, "StandardName"), "INTERMAGNET_1-Minute");
+    assert_eq!(global(&read, "PartialStandDesc"), "IMOM-11,IMOM-12");
+
+    // minute: the 1-s input's level (q) unless asked.
+    let minutes = dir.path().join("minutes");
+    run_ok(&[
+        "minute".as_ref(),
+        out.join("corrected/wic20180829qsec.sec").as_os_str(),
+        "--out".as_ref(),
+        minutes.as_os_str(),
+    ]);
+    assert!(minutes.join("wic20180829qmin.min").exists());
+
+    let refused = crate::util::geomag_command()
+        .args([
+            "convert".as_ref(),
+            out.join("corrected/wic20180829qsec.sec").as_os_str(),
+            "--to".as_ref(),
+            "imagcdf".as_ref(),
+            "--out".as_ref(),
+            dir.path().join("refused").as_os_str(),
+            "--standard-level".as_ref(),
+            "partial".as_ref(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--partial-standard"));
+    assert!(!dir.path().join("refused").exists());
 }

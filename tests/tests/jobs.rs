@@ -213,6 +213,22 @@ async fn run_with_the_state_estimate_writes_its_states_and_correct_reproduces_th
         corrected_files(&out),
         "correct --states reproduces run's corrected files byte for byte"
     );
+    // The per-sample uncertainty: a row per minute, the same from run and from correct.
+    let sigma =
+        |dir: &Path, day: &str| std::fs::read_to_string(dir.join("uncertainty").join(day)).unwrap();
+    for day in ["xxx20250601.csv", "xxx20250602.csv"] {
+        let text = sigma(&out, day);
+        assert_eq!(text, sigma(&again, day), "{day}");
+        assert_eq!(text.lines().next(), Some("time,sigma_x,sigma_y,sigma_z"));
+        assert_eq!(text.lines().count(), 1441, "{day}");
+    }
+    let daily = &json["uncertainty"]["daily_max"];
+    for day in ["2025-06-01", "2025-06-02"] {
+        for c in ["x", "y", "z"] {
+            let s = daily[day][c].as_f64().unwrap();
+            assert!(s > 0.0 && s < 1.0, "{day} {c}: {s} nT");
+        }
+    }
     // Without the states, the final matrix and the adopted baseline: other bits.
     let plain = dir.path().join("plain");
     jobs::correct_files(correct_args(&csv, &out.join("calibration.json"), &plain)).unwrap();
@@ -883,4 +899,129 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
         worst.iter().all(|w| *w < 1.0),
         "a step in corrected/: {worst:?}"
     );
+}
+
+/// `run --as-streamed` applies what the calibration node streamed: its ImagCDF values are the
+/// recorded corrected topic's, unrounded, and missing before the node's first matrix. The
+/// whole span's estimate (the smoother, `run` without the flag) is closer to the truth.
+/// `--start/--end` limit the files, not the estimate; levels 3 and 4 refuse the flag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_the_truth() {
+    let scenario = two_days();
+    let dir = tempfile::tempdir().unwrap();
+    let samples: Vec<_> = scenario.variometer_samples().collect();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(&csv, write_variometer(&samples)).unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    let truth: Vec<_> = (0..scenario.sample_count())
+        .map(|k| scenario.reference_sample(k))
+        .collect();
+    let reference = dir.path().join("reference.csv");
+    std::fs::write(&reference, write_variometer(&truth)).unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "--variometer".as_ref(),
+            csv.as_os_str(),
+            "--absolutes".as_ref(),
+            spots.as_os_str(),
+            "--reference".as_ref(),
+            reference.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--estimator".as_ref(),
+            "state".as_ref(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        flags::<RunFlags>(args)
+    };
+    let streamed_out = dir.path().join("streamed");
+    let recording = dir.path().join("session.mcap");
+    let mut args = run(&streamed_out, &["--as-streamed", "--imagcdf"]);
+    args.record = Some(recording.clone());
+    let streamed = jobs::run_files(args).await.unwrap();
+    let mut stream = std::collections::HashMap::new();
+    for message in geomag::recording::read(&recording).unwrap() {
+        if message.key.contains("/corrected/") {
+            let batch: geomag_messages::CorrectedBatch =
+                geomag_messages::codec::decode(&message.payload).unwrap();
+            stream.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
+        }
+    }
+    assert!(
+        stream.len() > samples.len() / 2,
+        "{} streamed",
+        stream.len()
+    );
+    let mut compared = 0;
+    for day in ["xxx_20250601_pt1s_2.cdf", "xxx_20250602_pt1s_2.cdf"] {
+        let cdf = geomag_formats::imagcdf::read(
+            &std::fs::read(streamed_out.join("imagcdf").join(day)).unwrap(),
+        )
+        .unwrap();
+        for (k, t) in cdf.times_ns.iter().enumerate() {
+            match stream.get(t) {
+                Some(xyz) => {
+                    for c in 0..3 {
+                        assert_eq!(
+                            cdf.elements[c].values[k].to_bits(),
+                            xyz[c].to_bits(),
+                            "{day} {k}"
+                        );
+                    }
+                    compared += 1;
+                }
+                None => assert!(
+                    cdf.elements[0].values[k].is_nan(),
+                    "{day} {k}: not streamed"
+                ),
+            }
+        }
+    }
+    assert_eq!(compared, stream.len());
+
+    let smoothed = jobs::run_files(run(&dir.path().join("smoothed"), &[]))
+        .await
+        .unwrap();
+    let (streamed_rms, smoothed_rms) = (
+        streamed.reference.unwrap().rms,
+        smoothed.reference.unwrap().rms,
+    );
+    for c in 0..3 {
+        assert!(
+            smoothed_rms[c] < streamed_rms[c],
+            "component {c}: smoothed {smoothed_rms:?} nT, streamed {streamed_rms:?} nT"
+        );
+    }
+
+    // The second day only: its files, from the same estimate.
+    let day_two = dir.path().join("day-two");
+    jobs::run_files(run(&day_two, &["--start", "2025-06-02T00:00:00Z"]))
+        .await
+        .unwrap();
+    let files: Vec<String> = std::fs::read_dir(day_two.join("corrected"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(files, ["xxx20250602psec.sec"]);
+    let read = |dir: &Path| std::fs::read(dir.join("corrected/xxx20250602psec.sec")).unwrap();
+    assert_eq!(read(&day_two), read(&dir.path().join("smoothed")));
+    let minute =
+        |dir: &Path| std::fs::read(dir.join("corrected-minute/xxx20250602pmin.min")).unwrap();
+    assert_eq!(
+        minute(&day_two),
+        minute(&dir.path().join("smoothed")),
+        "the first minutes filtered across midnight"
+    );
+
+    let err = jobs::run_files(run(
+        &dir.path().join("refused"),
+        &["--as-streamed", "--publication-level", "3"],
+    ))
+    .await
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(err.contains("--as-streamed"), "{err}");
+    assert!(!dir.path().join("refused").exists());
 }

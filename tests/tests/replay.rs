@@ -403,6 +403,12 @@ fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
 const PUBLISH: geomag::outputs::imagcdf::CdfOptions = geomag::outputs::imagcdf::CdfOptions {
     publication_date_ns: 1_577_836_800_000_000_000,
     partial_days: false,
+    level: None,
+    claim: geomag::outputs::level::Claim {
+        level: geomag::outputs::level::StandardLevel::None,
+        partial: None,
+    },
+    span: None,
 };
 
 /// (message encoding, schema encoding) of every channel, read with the mcap crate.

@@ -485,7 +485,7 @@ impl Calibrator {
             .get(sensor)?
             .estimate
             .as_deref()?;
-        Track::of(estimate)
+        Track::of(estimate, &self.settings.state)
     }
 
     /// The station/sensor pairs served, in order.

@@ -33,6 +33,29 @@ pub fn differences(a: &[(i64, [f64; 3])], b: &[(i64, [f64; 3])]) -> Vec<(i64, [f
     out
 }
 
+/// Per component, the RMS of A − B over A's predicted 1σ at each instant (`sigma_at`: NaN or
+/// none where unknown; such instants are skipped), and the count: near 1 when A's uncertainty
+/// is honest and B is known much better than A.
+pub fn normalised_rms(
+    diffs: &[(i64, [f64; 3])],
+    sigma_at: impl Fn(i64) -> Option<[f64; 3]>,
+) -> ([f64; 3], [usize; 3]) {
+    let (mut sum, mut n) = ([0.0; 3], [0usize; 3]);
+    for (t, d) in diffs {
+        let Some(sigma) = sigma_at(*t) else {
+            continue;
+        };
+        for c in 0..3 {
+            let z = d[c] / sigma[c];
+            if z.is_finite() {
+                sum[c] += z * z;
+                n[c] += 1;
+            }
+        }
+    }
+    ([0, 1, 2].map(|c| (sum[c] / n[c] as f64).sqrt()), n)
+}
+
 /// The differences of one component over one period.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PeriodStats {
@@ -207,5 +230,17 @@ mod tests {
             ("2025-07", false)
         );
         assert_eq!(verdicts[1].means[1], 6.0);
+    }
+
+    #[test]
+    fn differences_over_their_sigma_are_summarised_per_component() {
+        let diffs = [
+            (0, [1.0, -2.0, 0.5]),
+            (1, [-1.0, 2.0, f64::NAN]),
+            (2, [3.0; 3]),
+        ];
+        let (rms, n) = normalised_rms(&diffs, |t| (t < 2).then_some([0.5, 2.0, 0.25]));
+        assert_eq!(rms, [2.0, 1.0, 2.0]);
+        assert_eq!(n, [2, 2, 1]);
     }
 }

@@ -809,6 +809,13 @@ pub fn student_gate(z: f64, dof: f64) -> f64 {
             / (384.0 * nu * nu * nu)
 }
 
+/// gᵀ·C·g.
+pub fn quadratic_form(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
+    (0..4)
+        .map(|i| (0..4).map(|j| g[i] * c[i][j] * g[j]).sum::<f64>())
+        .sum()
+}
+
 /// `(u − u_ref, 1)`.
 fn regressors(u: &[f64; 3], reference: &[f64; 3]) -> [f64; 4] {
     [
@@ -1010,11 +1017,20 @@ pub struct Track {
     pub reference: [f64; 3],
     /// In time order, at least one.
     pub points: Vec<TrackPoint>,
+    /// The random walks' variance per day of (m1, m2, m3, b) (dimensionless², nT²): the
+    /// covariance between and beyond the points ([`Track::covariance_at`]).
+    pub drift_per_day: [f64; 4],
+}
+
+/// The random walks' variance per day of (m1, m2, m3, b) under `settings`.
+pub fn drift_per_day(settings: &StateSettings) -> [f64; 4] {
+    let m = settings.matrix_drift_per_sqrt_day.powi(2);
+    [m, m, m, settings.offset_drift_nt_per_sqrt_day.powi(2)]
 }
 
 impl Track {
     /// The estimator's track: one point at the start and one per spot it used since.
-    pub fn of(estimator: &StateEstimator) -> Option<Track> {
+    pub fn of(estimator: &StateEstimator, settings: &StateSettings) -> Option<Track> {
         let reference = estimator.reference()?;
         let smoothed = estimator.smoothed();
         let points: Vec<TrackPoint> = estimator
@@ -1027,7 +1043,11 @@ impl Track {
                 smoothed,
             })
             .collect();
-        (!points.is_empty()).then_some(Track { reference, points })
+        (!points.is_empty()).then_some(Track {
+            reference,
+            points,
+            drift_per_day: drift_per_day(settings),
+        })
     }
 
     /// The smoothed state per component at `t_ns`: (m1, m2, m3, b).
@@ -1046,6 +1066,56 @@ impl Track {
         [0, 1, 2].map(|k| {
             let (ma, mb) = (mean(k, a), mean(k, b));
             [0, 1, 2, 3].map(|i| ma[i] + f * (mb[i] - ma[i]))
+        })
+    }
+
+    /// The smoothed covariance of (m1, m2, m3, b) per component at `t_ns`. Between two points
+    /// a, b at the fraction f of the way: (1 − f)·C_a + f·C_b + f(1 − f)·Δt·Q, the random walk's
+    /// bridge between the two estimates (their cross-covariance bounded by the convex
+    /// combination, so the result errs high); beyond an end, C_end + |t − t_end|·Q.
+    pub fn covariance_at(&self, t_ns: i64) -> [[[f64; 4]; 4]; 3] {
+        let points = &self.points;
+        let after = points.partition_point(|p| p.t_ns <= t_ns);
+        let days = |ns: i64| ns as f64 / NANOS_PER_DAY as f64;
+        let walked = |c: [[f64; 4]; 4], variance_days: f64| {
+            let mut c = c;
+            for i in 0..4 {
+                c[i][i] += self.drift_per_day[i] * variance_days;
+            }
+            c
+        };
+        let covariance = |k: usize, p: &TrackPoint| p.smoothed[k].covariance;
+        if after == 0 {
+            let first = &points[0];
+            return [0, 1, 2].map(|k| walked(covariance(k, first), days(first.t_ns - t_ns)));
+        }
+        if after == points.len() {
+            let last = &points[after - 1];
+            return [0, 1, 2].map(|k| walked(covariance(k, last), days(t_ns - last.t_ns)));
+        }
+        let (a, b) = (&points[after - 1], &points[after]);
+        let f = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+        [0, 1, 2].map(|k| {
+            let (ca, cb) = (covariance(k, a), covariance(k, b));
+            let mixed =
+                [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| (1.0 - f) * ca[i][j] + f * cb[i][j]));
+            walked(mixed, f * (1.0 - f) * days(b.t_ns - a.t_ns))
+        })
+    }
+
+    /// The 1σ of each corrected component (nT) of the variometer reading `u` at `t_ns`:
+    /// √(gᵀ·C(t)·g) with g = (u − u_ref, 1) and C(t) of [`Track::covariance_at`]. NaN where
+    /// `u` has a missing component.
+    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3]) -> [f64; 3] {
+        let g = regressors(u, &self.reference);
+        let covariance = self.covariance_at(t_ns);
+        covariance.map(|c| {
+            let variance = quadratic_form(&c, &g);
+            if variance.is_nan() {
+                f64::NAN
+            } else {
+                variance.max(0.0).sqrt()
+            }
         })
     }
 

@@ -202,7 +202,11 @@ mod corpus {
     /// The offsets wandering as a random walk of 0.25 nT/√day per component (INTERMAGNET's
     /// 5 nT/year long-term stability), in hourly steps, on the random instruments with storms.
     fn wandering(seed: u64) -> Scenario {
-        let mut s = Scenario::random_case(seed);
+        wander(Scenario::random_case(seed), seed)
+    }
+
+    /// `s` with its offsets wandering as in [`wandering`] over its whole duration.
+    fn wander(mut s: Scenario, seed: u64) -> Scenario {
         let hours = s.duration_ns / NANOS_PER_HOUR;
         let step_sd = 0.25 / 24f64.sqrt();
         s.variometer.jumps = (1..hours)
@@ -368,30 +372,29 @@ mod corpus {
         (node, out)
     }
 
-    /// The smoothed state estimate's corrected field (what `run` writes): squared errors
-    /// from `from_ns` on.
-    fn smoothed_corrected_squares(
+    /// Per component, the smoothed corrected field's error over its per-sample uncertainty
+    /// (`Track::sigma_at`) at one sample drawn from `from_ns` on.
+    fn sample_errors(
         scenario: &Scenario,
         records: &[Record],
         track: &Track,
         from_ns: i64,
-    ) -> (f64, usize) {
-        let (mut sum, mut n) = (0.0, 0);
-        for r in records {
-            let Record::Variometer(batch) = r else {
-                continue;
-            };
-            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
-                let (m, o) = track.transform_at(s.t_ns);
-                let truth = scenario.true_field(s.t_ns);
-                for c in 0..3 {
-                    let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
-                    sum += (x - truth[c]).powi(2);
-                    n += 1;
-                }
-            }
-        }
-        (sum, n)
+    ) -> [f64; 3] {
+        let samples: Vec<_> = records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Variometer(b) => Some(b.samples.iter().filter(|s| s.t_ns >= from_ns)),
+                _ => None,
+            })
+            .flatten()
+            .collect();
+        [0, 1, 2].map(|c| {
+            let k = (draw(scenario.seed ^ 0x51C3A, c as u64) * samples.len() as f64) as usize;
+            let s = samples[k.min(samples.len() - 1)];
+            let (m, o) = track.transform_at(s.t_ns);
+            let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
+            (x - scenario.true_field(s.t_ns)[c]) / track.sigma_at(s.t_ns, &s.uvw)[c]
+        })
     }
 
     /// The true transform `x = M·u + o` at `t_ns`: the tilt rotates both.
@@ -448,10 +451,15 @@ mod corpus {
         })
     }
 
-    /// Squared errors of the corrected field against the truth from `from_ns` on.
-    fn corrected_squares(scenario: &Scenario, out: &[Output], from_ns: i64) -> (f64, usize) {
-        let mut sum = 0.0;
-        let mut n = 0;
+    /// The squared errors of all components and their count.
+    fn total((sum, n): ([f64; 3], usize)) -> (f64, usize) {
+        (sum.iter().sum(), 3 * n)
+    }
+
+    /// Per component, the squared errors of the streamed corrected field from `from_ns` on,
+    /// and the count.
+    fn streamed_squares(scenario: &Scenario, out: &[Output], from_ns: i64) -> ([f64; 3], usize) {
+        let (mut sum, mut n) = ([0.0; 3], 0);
         for o in out {
             let Output::Corrected(batch) = o else {
                 continue;
@@ -459,9 +467,61 @@ mod corpus {
             for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
                 let truth = scenario.true_field(s.t_ns);
                 for c in 0..3 {
-                    sum += (s.xyz[c] - truth[c]).powi(2);
-                    n += 1;
+                    sum[c] += (s.xyz[c] - truth[c]).powi(2);
                 }
+                n += 1;
+            }
+        }
+        (sum, n)
+    }
+
+    /// Per component, the squared errors of `track`'s corrected field from `from_ns` on.
+    fn track_squares(
+        scenario: &Scenario,
+        records: &[Record],
+        track: &Track,
+        from_ns: i64,
+    ) -> ([f64; 3], usize) {
+        transform_squares(scenario, records, from_ns, |t| track.transform_at(t))
+    }
+
+    /// Per component, the squared errors of the adjusted-style field (recomputed at each
+    /// UTC day's noon) from `from_ns` on.
+    fn adjusted_squares(
+        scenario: &Scenario,
+        records: &[Record],
+        pairs: &[SpotPair],
+        from_ns: i64,
+    ) -> ([f64; 3], usize) {
+        let mut daily = std::collections::BTreeMap::new();
+        transform_squares(scenario, records, from_ns, |t| {
+            let day = t.div_euclid(NANOS_PER_DAY);
+            *daily
+                .entry(day)
+                .or_insert_with(|| adjusted_style(pairs, day * NANOS_PER_DAY + NANOS_PER_DAY / 2))
+        })
+    }
+
+    /// Per component, the squared errors of `M·u + o` (`transform_at(t)`) from `from_ns` on.
+    fn transform_squares(
+        scenario: &Scenario,
+        records: &[Record],
+        from_ns: i64,
+        mut transform_at: impl FnMut(i64) -> ([[f64; 3]; 3], [f64; 3]),
+    ) -> ([f64; 3], usize) {
+        let (mut sum, mut n) = ([0.0; 3], 0);
+        for r in records {
+            let Record::Variometer(batch) = r else {
+                continue;
+            };
+            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
+                let (m, o) = transform_at(s.t_ns);
+                let truth = scenario.true_field(s.t_ns);
+                for c in 0..3 {
+                    let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
+                    sum[c] += (x - truth[c]).powi(2);
+                }
+                n += 1;
             }
         }
         (sum, n)
@@ -537,36 +597,6 @@ mod corpus {
         }
     }
 
-    /// Its corrected field, recomputed daily at each UTC day's noon: squared errors from
-    /// `from_ns` on.
-    fn adjusted_corrected_squares(
-        scenario: &Scenario,
-        records: &[Record],
-        pairs: &[SpotPair],
-        from_ns: i64,
-    ) -> (f64, usize) {
-        let mut daily = std::collections::BTreeMap::new();
-        let (mut sum, mut n) = (0.0, 0);
-        for r in records {
-            let Record::Variometer(batch) = r else {
-                continue;
-            };
-            for s in batch.samples.iter().filter(|s| s.t_ns >= from_ns) {
-                let day = s.t_ns.div_euclid(NANOS_PER_DAY);
-                let (m, o) = *daily.entry(day).or_insert_with(|| {
-                    adjusted_style(pairs, day * NANOS_PER_DAY + NANOS_PER_DAY / 2)
-                });
-                let truth = scenario.true_field(s.t_ns);
-                for c in 0..3 {
-                    let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
-                    sum += (x - truth[c]).powi(2);
-                    n += 1;
-                }
-            }
-        }
-        (sum, n)
-    }
-
     /// One class's figures per estimator (window, state, adjusted-style): RMS error at ±200 nT
     /// of the final matrix, RMS error of the corrected field, and the normalised errors of the
     /// state estimate.
@@ -575,12 +605,16 @@ mod corpus {
         /// Window, state (streamed: filtered), adjusted-style, state smoothed (`run`).
         corrected_rms: [f64; 4],
         normalised: Vec<f64>,
+        /// (smoothed corrected − truth)/σ of the per-sample uncertainty, one sample per seed and
+        /// component.
+        sample_normalised: Vec<f64>,
     }
 
     fn figures(class: &Class) -> Figures {
         let mut excursion = [(0.0, 0usize); 3];
         let mut corrected = [(0.0, 0usize); 4];
         let mut normalised = Vec::new();
+        let mut sample_normalised = Vec::new();
         for seed in 1..=SEEDS {
             let scenario = (class.session)(seed);
             let records = feed(&scenario, class.inputs);
@@ -616,12 +650,13 @@ mod corpus {
                 excursion[2].0 += e * e;
                 excursion[2].1 += 1;
             }
-            let (sum, count) = adjusted_corrected_squares(&scenario, &records, &pairs, from_ns);
+            let (sum, count) = total(adjusted_squares(&scenario, &records, &pairs, from_ns));
             corrected[2].0 += sum;
             corrected[2].1 += count;
-            let (sum, count) = smoothed_corrected_squares(&scenario, &records, &track, from_ns);
+            let (sum, count) = total(track_squares(&scenario, &records, &track, from_ns));
             corrected[3].0 += sum;
             corrected[3].1 += count;
+            sample_normalised.extend(sample_errors(&scenario, &records, &track, from_ns));
             if matches!(class.inputs, Inputs::LateDi) {
                 let readings: Vec<i64> = records
                     .iter()
@@ -657,7 +692,7 @@ mod corpus {
                         }
                     }
                 }
-                let (sum, count) = corrected_squares(&scenario, out, from_ns);
+                let (sum, count) = total(streamed_squares(&scenario, out, from_ns));
                 corrected[k].0 += sum;
                 corrected[k].1 += count;
             }
@@ -666,6 +701,7 @@ mod corpus {
             excursion_rms: excursion.map(|(s, n)| (s / n as f64).sqrt()),
             corrected_rms: corrected.map(|(s, n)| (s / n as f64).sqrt()),
             normalised,
+            sample_normalised,
         }
     }
 
@@ -685,6 +721,7 @@ mod corpus {
     #[test]
     fn the_state_estimate_is_at_least_as_good_as_the_window_on_every_class() {
         let mut normalised = Vec::new();
+        let mut sample_normalised = Vec::new();
         let mut failures = Vec::new();
         eprintln!(
             "| class | ±200 nT: window, state, adjusted | corrected: window, state, adjusted, state smoothed |"
@@ -727,17 +764,23 @@ mod corpus {
                 ));
             }
             normalised.extend(f.normalised);
+            sample_normalised.extend(f.sample_normalised);
         }
-        let rms2 = normalised.iter().map(|z| z * z).sum::<f64>() / normalised.len() as f64;
-        let (lo, hi) = chi2_mean_interval(normalised.len());
-        eprintln!(
-            "normalised errors: mean square {rms2:.3} over {} (χ² interval {lo:.3}–{hi:.3})",
-            normalised.len()
-        );
-        if !(lo..=hi).contains(&rms2) {
-            failures.push(format!(
-                "normalised errors: mean square {rms2:.3} outside {lo:.3}–{hi:.3}"
-            ));
+        for (what, errors) in [
+            ("normalised errors at ±100, ±200 nT", &normalised),
+            ("normalised per-sample errors", &sample_normalised),
+        ] {
+            let rms2 = errors.iter().map(|z| z * z).sum::<f64>() / errors.len() as f64;
+            let (lo, hi) = chi2_mean_interval(errors.len());
+            eprintln!(
+                "{what}: mean square {rms2:.3} over {} (χ² interval {lo:.3}–{hi:.3})",
+                errors.len()
+            );
+            if !(lo..=hi).contains(&rms2) {
+                failures.push(format!(
+                    "{what}: mean square {rms2:.3} outside {lo:.3}–{hi:.3}"
+                ));
+            }
         }
         assert!(failures.is_empty(), "{failures:#?}");
     }
@@ -784,5 +827,148 @@ mod corpus {
         );
         assert!(false_alarms.is_empty(), "{false_alarms:#?}");
         assert!(false_verdicts.iter().all(|n| *n <= 2), "{false_verdicts:?}");
+    }
+
+    /// The publication levels on one estimate: 60-day sessions whose offsets wander as a
+    /// random walk. Level 4 is the smoother over all 60 days; level 3 the smoother over the
+    /// inputs up to 10 days after the first month (day 40), applied to that month. The
+    /// smoothed field is closer to the truth than the streamed (filtered) one, and its RMS
+    /// error at most half the USGS-adjusted-style fit's; per seed, the first month's mean of
+    /// level 3 − level 4 is within 3× its predicted SD (a month shares one state error: the
+    /// SD is bounded by the month's mean of √(σ₃² − σ₄²), the variance of the difference of
+    /// two nested estimates); the per-sample normalised errors (corrected − truth)/σ of both,
+    /// one draw per seed and component, have a mean square inside the χ² 0.001–0.999
+    /// interval.
+    #[test]
+    fn sixty_days_give_honest_levels_from_one_estimate() {
+        const SEEDS_60: u64 = 6;
+        let (mut streamed, mut smoothed, mut adjusted) =
+            ([(0.0, 0usize); 3], [(0.0, 0usize); 3], [(0.0, 0usize); 3]);
+        let mut normalised = [Vec::new(), Vec::new()];
+        let mut failures = Vec::new();
+        eprintln!("| seed | month 1: mean of level 3 − level 4 (nT) | 3 × predicted SD (nT) |");
+        for seed in 1..=SEEDS_60 {
+            let mut scenario = Scenario::random_case(seed);
+            scenario.duration_ns = 60 * NANOS_PER_DAY;
+            let scenario = wander(scenario, seed);
+            let month_end = scenario.start_ns + 30 * NANOS_PER_DAY;
+            let records = feed(&scenario, Inputs::AsSimulated);
+            let (definitive_node, out) = run_keeping(&records, Estimator::State);
+            let definitive = definitive_node
+                .track(&scenario.station, &scenario.sensor)
+                .expect("the state estimate started");
+            let early: Vec<Record> = records
+                .iter()
+                .filter(|r| r.t_ns() <= month_end + 10 * NANOS_PER_DAY)
+                .cloned()
+                .collect();
+            let (qd_node, _) = run_keeping(&early, Estimator::State);
+            let qd = qd_node
+                .track(&scenario.station, &scenario.sensor)
+                .expect("the state estimate started");
+            let from_ns = definitive.points[0].t_ns;
+            for (sums, (sum, n)) in [
+                (&mut streamed, streamed_squares(&scenario, &out, from_ns)),
+                (
+                    &mut smoothed,
+                    track_squares(&scenario, &records, &definitive, from_ns),
+                ),
+                (
+                    &mut adjusted,
+                    adjusted_squares(&scenario, &records, &used_pairs(&out, &records), from_ns),
+                ),
+            ] {
+                for c in 0..3 {
+                    sums[c].0 += sum[c];
+                    sums[c].1 += n;
+                }
+            }
+            // The first month: level 3 − level 4 and its predicted SD, per component.
+            let month: Vec<&geomag_messages::VariometerSample> = records
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Variometer(b) => Some(b.samples.iter()),
+                    _ => None,
+                })
+                .flatten()
+                .filter(|s| (from_ns..month_end).contains(&s.t_ns))
+                .collect();
+            let corrected = |track: &Track, s: &geomag_messages::VariometerSample| {
+                let (m, o) = track.transform_at(s.t_ns);
+                [0, 1, 2].map(|c| (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c])
+            };
+            // The smoother scales each track's covariances by its own final noise estimate σ̂²:
+            // the variances are compared on level 4's.
+            let factor =
+                |track: &Track, c: usize| track.points[0].smoothed[c].scale.variance_factor();
+            let rescale = [0, 1, 2].map(|c| factor(&definitive, c) / factor(&qd, c));
+            let (mut mean, mut sd) = ([0.0; 3], [0.0; 3]);
+            for s in &month {
+                let (x3, x4) = (corrected(&qd, s), corrected(&definitive, s));
+                let (s3, s4) = (
+                    qd.sigma_at(s.t_ns, &s.uvw),
+                    definitive.sigma_at(s.t_ns, &s.uvw),
+                );
+                for c in 0..3 {
+                    mean[c] += (x3[c] - x4[c]) / month.len() as f64;
+                    let variance = s3[c].powi(2) * rescale[c] - s4[c].powi(2);
+                    sd[c] += variance.max(0.0).sqrt() / month.len() as f64;
+                }
+            }
+            eprintln!(
+                "| {seed} | {:+.5}, {:+.5}, {:+.5} | {:.5}, {:.5}, {:.5} | {rescale:.4?}",
+                mean[0],
+                mean[1],
+                mean[2],
+                3.0 * sd[0],
+                3.0 * sd[1],
+                3.0 * sd[2]
+            );
+            for c in 0..3 {
+                if mean[c].abs() > 3.0 * sd[c] {
+                    failures.push(format!(
+                        "seed {seed} component {c}: level 3 − level 4 {:.4} nT beyond 3 × {:.4} nT",
+                        mean[c], sd[c]
+                    ));
+                }
+            }
+            for (k, track) in [&qd, &definitive].into_iter().enumerate() {
+                for c in 0..3 {
+                    let i = (draw(seed ^ 0x60DA, (3 * k + c) as u64) * month.len() as f64) as usize;
+                    let s = month[i.min(month.len() - 1)];
+                    let error = corrected(track, s)[c] - scenario.true_field(s.t_ns)[c];
+                    normalised[k].push(error / track.sigma_at(s.t_ns, &s.uvw)[c]);
+                }
+            }
+        }
+        let rms = |sums: [(f64, usize); 3]| sums.map(|(s, n)| (s / n as f64).sqrt());
+        let (streamed, smoothed, adjusted) = (rms(streamed), rms(smoothed), rms(adjusted));
+        eprintln!(
+            "corrected RMS (nT) X, Y, Z: streamed {streamed:.3?}, smoothed {smoothed:.3?}, adjusted-style {adjusted:.3?} (Peltier & Chulliat: QD − definitive monthly means ≤ 0.3 nT)"
+        );
+        for c in 0..3 {
+            if !(smoothed[c] < streamed[c] && smoothed[c] <= 0.5 * adjusted[c]) {
+                failures.push(format!(
+                    "component {c}: smoothed {:.3} nT vs streamed {:.3} nT and half the adjusted-style {:.3} nT",
+                    smoothed[c],
+                    streamed[c],
+                    0.5 * adjusted[c]
+                ));
+            }
+        }
+        for (name, errors) in ["level 3", "level 4"].iter().zip(&normalised) {
+            let rms2 = errors.iter().map(|z| z * z).sum::<f64>() / errors.len() as f64;
+            let (lo, hi) = chi2_mean_interval(errors.len());
+            eprintln!(
+                "{name}: normalised per-sample errors, mean square {rms2:.3} over {} (χ² interval {lo:.3}–{hi:.3})",
+                errors.len()
+            );
+            if !(lo..=hi).contains(&rms2) {
+                failures.push(format!(
+                    "{name}: mean square {rms2:.3} outside {lo:.3}–{hi:.3}"
+                ));
+            }
+        }
+        assert!(failures.is_empty(), "{failures:#?}");
     }
 }

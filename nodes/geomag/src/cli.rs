@@ -288,6 +288,9 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             let comparison = crate::compare::compare(&flags)?;
             print_written(&comparison.written);
             println!("{} instants compared", comparison.instants);
+            if let Some(line) = comparison.normalised_line() {
+                println!("{line}");
+            }
             for line in comparison.verdict_lines() {
                 println!("{line}");
             }

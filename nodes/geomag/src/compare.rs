@@ -7,7 +7,7 @@ use crate::outputs::Staging;
 use crate::sources;
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_calibration::compare::{
-    differences, period_stats, qd_verdicts, MonthVerdict, Period, PeriodStats,
+    differences, normalised_rms, period_stats, qd_verdicts, MonthVerdict, Period, PeriodStats,
     QD_MONTHLY_MEAN_TOLERANCE_NT,
 };
 use geomag_formats::iaga2002::{IagaFile, VectorFrame};
@@ -36,6 +36,10 @@ pub struct CompareFlags {
     /// Output directory (`daily.csv`, `monthly.csv`).
     #[arg(long)]
     pub out: PathBuf,
+    /// A's `uncertainty/` (the per-minute 1σ `run` and `correct` write): print the RMS of the
+    /// differences over A's predicted σ, per component.
+    #[arg(long, value_name = "DIR")]
+    pub uncertainty: Option<PathBuf>,
 }
 
 /// What `compare` found.
@@ -47,6 +51,9 @@ pub struct Comparison {
     pub months: Vec<MonthVerdict>,
     /// Instants compared.
     pub instants: usize,
+    /// With `--uncertainty`: per component, the RMS of A − B over A's σ and the instants it
+    /// covers.
+    pub normalised: Option<([f64; 3], [usize; 3])>,
 }
 
 impl Comparison {
@@ -65,6 +72,15 @@ impl Comparison {
                 )
             })
             .collect()
+    }
+
+    /// The line of `--uncertainty`, if asked.
+    pub fn normalised_line(&self) -> Option<String> {
+        let (rms, n) = self.normalised?;
+        Some(format!(
+            "RMS of (A - B)/sigma(A) X {:.3} Y {:.3} Z {:.3} over {}, {}, {} instants (1 when A's uncertainty is honest and B is much better known; above 1: A's sigma is too small or B's errors count too)",
+            rms[0], rms[1], rms[2], n[0], n[1], n[2]
+        ))
     }
 
     /// Whether every month passes.
@@ -116,6 +132,16 @@ pub fn compare(flags: &CompareFlags) -> Result<Comparison> {
             flags.b.display()
         );
     }
+    let normalised = match &flags.uncertainty {
+        Some(dir) => {
+            let sigma = read_uncertainty(dir)?;
+            let minute = geomag_messages::time::NANOS_PER_MINUTE;
+            Some(normalised_rms(&diffs, |t| {
+                sigma.get(&(t.div_euclid(minute) * minute)).copied()
+            }))
+        }
+        None => None,
+    };
     let daily = period_stats(&diffs, Period::Day);
     let monthly = period_stats(&diffs, Period::Month);
     let staging = Staging::new(&flags.out)?;
@@ -129,7 +155,61 @@ pub fn compare(flags: &CompareFlags) -> Result<Comparison> {
         written,
         months: qd_verdicts(&monthly),
         instants: diffs.len(),
+        normalised,
     })
+}
+
+/// The per-minute σ of an `uncertainty/` directory (its `.csv` files), by minute start.
+fn read_uncertainty(dir: &Path) -> Result<std::collections::BTreeMap<i64, [f64; 3]>> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        bail!(
+            "{}: no uncertainty CSV (time,sigma_x,sigma_y,sigma_z)",
+            dir.display()
+        );
+    }
+    let mut sigma = std::collections::BTreeMap::new();
+    for path in paths {
+        let text = sources::read_text(&path)?;
+        let table =
+            geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(&path)))?;
+        let names = ["time", "sigma_x", "sigma_y", "sigma_z"];
+        let Some(cols) = names
+            .iter()
+            .map(|n| table.column(n))
+            .collect::<Option<Vec<usize>>>()
+        else {
+            bail!(
+                "{}:{}: expected the columns time,sigma_x,sigma_y,sigma_z",
+                path.display(),
+                table.header_line
+            );
+        };
+        for (line, fields) in &table.rows {
+            let t = geomag_messages::time::parse_iso(&fields[cols[0]])
+                .map_err(|e| anyhow!("{}:{line}: field time: {e}", path.display()))?;
+            let mut row = [f64::NAN; 3];
+            for c in 0..3 {
+                let text = fields[cols[c + 1]].trim();
+                if !text.is_empty() {
+                    row[c] = text.parse().map_err(|_| {
+                        anyhow!(
+                            "{}:{line}: field {}: not a number: {text:?}",
+                            path.display(),
+                            names[c + 1]
+                        )
+                    })?;
+                }
+            }
+            sigma.insert(t, row);
+        }
+    }
+    Ok(sigma)
 }
 
 /// `period,component,mean,sd,max_abs,n` (nT; an empty sd for a single value).
@@ -237,7 +317,7 @@ fn read_publication(path: &Path) -> Result<Vec<IagaFile>> {
             let bytes =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             let cdf = imagcdf::read(&bytes).map_err(|e| anyhow!(e.in_file(path)))?;
-            to_iaga2002(&cdf, true)
+            to_iaga2002(&cdf, true, None)
                 .with_context(|| path.display().to_string())?
                 .into_iter()
                 .map(|(name, text)| {

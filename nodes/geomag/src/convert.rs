@@ -1,7 +1,7 @@
 //! `geomag convert`: IAGA-2002 ⇄ ImagCDF 1.3 (the mapping: [`crate::outputs::imagcdf`]).
 
 use crate::outputs::imagcdf::{file_name, from_iaga2002, to_iaga2002};
-use crate::outputs::{PublishFlags, Staging};
+use crate::outputs::{LevelFlags, PublishFlags, Staging};
 use crate::sources;
 use anyhow::{anyhow, Context, Result};
 use geomag_formats::iaga2002::IagaFile;
@@ -23,6 +23,9 @@ pub struct ConvertFlags {
     /// Publication date and day coverage.
     #[command(flatten)]
     pub publish: PublishFlags,
+    /// Publication level (default: the input's own) and standard claim.
+    #[command(flatten)]
+    pub level: LevelFlags,
 }
 
 /// Runs `geomag convert`: returns the files written.
@@ -31,7 +34,7 @@ pub struct ConvertFlags {
 /// An unreadable or malformed input (naming it) or an output that cannot be written; nothing
 /// is written then.
 pub fn convert(flags: &ConvertFlags) -> Result<Vec<PathBuf>> {
-    let options = flags.publish.options()?;
+    let options = flags.level.apply(flags.publish.options()?, None)?;
     let mut outputs: Vec<(String, Vec<u8>)> = Vec::new();
     for path in &flags.files {
         if flags.to == "imagcdf" {
@@ -46,7 +49,7 @@ pub fn convert(flags: &ConvertFlags) -> Result<Vec<PathBuf>> {
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             let cdf = imagcdf::read(&bytes).map_err(|e| anyhow!(e.in_file(path)))?;
             outputs.extend(
-                to_iaga2002(&cdf, options.partial_days)
+                to_iaga2002(&cdf, options.partial_days, options.level)
                     .with_context(|| path.display().to_string())?,
             );
         }

@@ -4,7 +4,7 @@
 //! midnight; a 1-minute (or other) input is refused, and so is an element at another cadence or
 //! with a sample more than 0.5 s off its grid.
 
-use crate::outputs::{minute, PublishFlags, Staging};
+use crate::outputs::{minute, LevelFlags, PublishFlags, Staging};
 use crate::sources;
 use anyhow::{anyhow, bail, Result};
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
@@ -27,12 +27,14 @@ pub struct MinuteFlags {
     /// Publication date and day coverage.
     #[command(flatten)]
     pub publish: PublishFlags,
+    /// Publication level (default: the input's `Data Type`) and standard claim.
+    #[command(flatten)]
+    pub level: LevelFlags,
 }
 
 /// One station's 1-s record, from one or more files.
 struct Record {
     header: IagaHeader,
-    type_letter: char,
     rows: BTreeMap<i64, [f64; 4]>,
     /// Columns with a value somewhere (else written as not recorded).
     recorded: [bool; 4],
@@ -63,7 +65,6 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
                 station: file.station.clone(),
                 elements: file.elements.clone(),
             },
-            type_letter: type_letter(&file),
             rows: BTreeMap::new(),
             recorded: [false; 4],
         });
@@ -84,7 +85,7 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
             }
         }
     }
-    let options = flags.publish.options()?;
+    let options = flags.level.apply(flags.publish.options()?, None)?;
     let staging = Staging::new(&flags.out)?;
     let mut written = Vec::new();
     for record in records.values() {
@@ -96,7 +97,6 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
         written.extend(minute::write_daily(
             &staging.path(""),
             &record.header,
-            record.type_letter,
             &times,
             &values,
             fills,
@@ -160,14 +160,4 @@ fn read(path: &Path) -> Result<IagaFile> {
     minute::cadences(&header, &file.times_ns, &file.values)
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok(file)
-}
-
-/// The file-name letter of the record's data type (`v`ariation, `p`rovisional,
-/// `q`uasi-definitive, `d`efinitive), `v` when the header names none of them.
-fn type_letter(file: &IagaFile) -> char {
-    file.header_value("Data Type")
-        .and_then(|t| t.trim().chars().next())
-        .map(|c| c.to_ascii_lowercase())
-        .filter(|c| matches!(c, 'v' | 'p' | 'q' | 'd'))
-        .unwrap_or('v')
 }

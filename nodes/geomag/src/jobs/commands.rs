@@ -1,12 +1,14 @@
 //! The file commands' flags and what each does with them: `run`, `correct`, `demo`.
 
 use super::{RunOutcome, RunSettings};
+use crate::flag::Instant;
 use crate::node::calibrate::FitFlags;
 use crate::outputs::corrected::StationInfo;
-use crate::outputs::PublishFlags;
+use crate::outputs::level::Level;
+use crate::outputs::{LevelFlags, PublishFlags};
 use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
 use crate::sources::{self, Strictness};
-use anyhow::Result;
+use anyhow::{bail, Result};
 use clap::Args;
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
@@ -92,11 +94,50 @@ pub struct RunFlags {
     /// Publication date and day coverage.
     #[command(flatten)]
     pub publish: PublishFlags,
+    /// Publication level (default 2, adjusted) and standard claim.
+    #[command(flatten)]
+    pub level: LevelFlags,
+    /// corrected/ applies, at each sample, what the calibration node streamed for these
+    /// inputs (the filtered estimate under `state`; the matrices in use, drift lines included,
+    /// under `window`) instead of the whole span's estimate (the smoother; the final matrix
+    /// and adopted baseline). Level 2 only.
+    #[arg(long)]
+    pub as_streamed: bool,
+    /// First instant of the corrected time series written (inclusive), ISO-8601 UTC. Limits
+    /// the outputs (corrected/, corrected-minute/, imagcdf/), not the inputs: the estimate
+    /// and the one-minute filter use the whole record and every absolute.
+    #[arg(long, value_name = "ISO-8601")]
+    pub start: Option<Instant>,
+    /// End of the corrected time series written (exclusive), ISO-8601 UTC.
+    #[arg(long, value_name = "ISO-8601")]
+    pub end: Option<Instant>,
 }
 
 impl TryFrom<&RunFlags> for RunSettings {
     type Error = anyhow::Error;
     fn try_from(flags: &RunFlags) -> Result<Self> {
+        let level = flags.level.level(Some(Level::Provisional));
+        if flags.as_streamed && level > Some(Level::Provisional) {
+            bail!(
+                "--as-streamed applies what the node streamed in real time, adjusted data (level 2); a quasi-definitive or definitive file (--publication-level 3 or 4) applies the whole span's estimate: drop --as-streamed"
+            );
+        }
+        let span = match (flags.start, flags.end) {
+            (None, None) => None,
+            (start, end) => {
+                let (start, end) = (
+                    start.map_or(i64::MIN, |t| t.0),
+                    end.map_or(i64::MAX, |t| t.0),
+                );
+                if start >= end {
+                    bail!("--start must be before --end");
+                }
+                Some((start, end))
+            }
+        };
+        let publish = flags
+            .level
+            .apply(flags.publish.options()?, Some(Level::Provisional))?;
         Ok(RunSettings {
             calibrator: CalibratorSettings {
                 window: flags.window,
@@ -108,7 +149,8 @@ impl TryFrom<&RunFlags> for RunSettings {
             record: flags.record.clone(),
             strictness: strictness(flags.strict),
             imagcdf: flags.imagcdf,
-            publish: flags.publish.options()?,
+            publish: crate::outputs::imagcdf::CdfOptions { span, ..publish },
+            as_streamed: flags.as_streamed,
         })
     }
 }
@@ -147,6 +189,9 @@ pub struct CorrectFlags {
     /// Publication date and day coverage.
     #[command(flatten)]
     pub publish: PublishFlags,
+    /// Publication level (default 2, adjusted) and standard claim.
+    #[command(flatten)]
+    pub level: LevelFlags,
 }
 
 /// Flags of `geomag demo`.
@@ -241,7 +286,9 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
         &flags.out,
         strictness,
         flags.imagcdf,
-        &flags.publish.options()?,
+        &flags
+            .level
+            .apply(flags.publish.options()?, Some(Level::Provisional))?,
     )
 }
 
@@ -285,6 +332,7 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         ),
         strictness: Strictness::Tolerant,
         imagcdf: false,
+        as_streamed: false,
         publish: crate::outputs::PublishFlags {
             publication_date: flags.publication_date.clone(),
             partial_days: false,

@@ -19,7 +19,7 @@ use crate::outputs::{
     blv, BASELINES_CSV, CALIBRATION_JSON, CORRECTED_DIR, CORRECTED_MINUTE_DIR, IMAGCDF_DIR,
     PLOTS_DIR, QUALITY_CSV,
 };
-use crate::outputs::{quality_csv, states_csv, Staging, STATES_CSV};
+use crate::outputs::{quality_csv, states_csv, uncertainty, Staging, STATES_CSV};
 use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
@@ -33,7 +33,7 @@ use geomag_calibration::{
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    Diagnostic, Estimator, Model, Topic, VariometerSample,
+    CorrectedBatch, Diagnostic, Estimator, Model, Topic, VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -61,8 +61,11 @@ pub struct RunSettings {
     pub strictness: Strictness,
     /// Whether to write `imagcdf/` (`--imagcdf`).
     pub imagcdf: bool,
-    /// Publication date and day coverage of the IAGA-2002 and ImagCDF files.
+    /// Publication date and day coverage, level, claim and span of the IAGA-2002 and ImagCDF
+    /// files.
     pub publish: crate::outputs::imagcdf::CdfOptions,
+    /// corrected/ applies what the node streamed (`--as-streamed`), not the span's estimate.
+    pub as_streamed: bool,
 }
 
 /// Refuses to write anything when warnings are errors.
@@ -103,6 +106,9 @@ pub struct RunOutcome {
     pub reference: Option<ReferenceComparison>,
     /// The node's counters.
     pub report: Report,
+    /// Per UTC day, the largest 1σ (nT) of the corrected X, Y, Z (`uncertainty/`); empty when
+    /// none was written.
+    pub uncertainty_daily_max: BTreeMap<i64, [f64; 3]>,
     /// Files written.
     pub written: Vec<PathBuf>,
 }
@@ -114,15 +120,20 @@ struct NodeOutputs {
     diagnostics: Vec<Diagnostic>,
     alerts: Vec<Alert>,
     report: Report,
+    /// X, Y, Z of each sample as the node streamed it on the corrected topic, by time (only
+    /// when asked: `run --as-streamed`).
+    streamed: HashMap<i64, [f64; 3]>,
 }
 
 /// Publishes the inputs merged in data-time order into a calibration node on the embedded bus
-/// and collects what it publishes; with `record`, a recorder writes every topic there.
+/// and collects what it publishes (the corrected stream too with `streamed`); with `record`, a
+/// recorder writes every topic there.
 async fn calibrate_on_embedded_bus(
     series: &VariometerSeries,
     spots: &[AbsoluteSpot],
     settings: &CalibratorSettings,
     record: Option<&Path>,
+    streamed: bool,
 ) -> Result<NodeOutputs> {
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
     let recorder = match record {
@@ -144,8 +155,17 @@ async fn calibrate_on_embedded_bus(
         }
         None => None,
     };
-    let outputs = format!("geomag/{}/calibration/{}/*", series.station, series.sensor);
-    let collector = Inbox::subscribe(&session, &[outputs], 1 << 20, Overflow::Block).await?;
+    let mut outputs = vec![format!(
+        "geomag/{}/calibration/{}/*",
+        series.station, series.sensor
+    )];
+    if streamed {
+        outputs.push(format!(
+            "geomag/{}/corrected/{}",
+            series.station, series.sensor
+        ));
+    }
+    let collector = Inbox::subscribe(&session, &outputs, 1 << 20, Overflow::Block).await?;
     let config = CalibrateConfig {
         stations: series.station.clone(),
         calibrator: settings.clone(),
@@ -182,6 +202,7 @@ async fn calibrate_on_embedded_bus(
     }
     let (mut matrices, mut baselines, mut diagnostics, mut alerts) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut streamed = HashMap::new();
     while let Some(received) = collector.try_recv() {
         match Topic::parse(&received.key)? {
             Topic::Calibration {
@@ -200,6 +221,10 @@ async fn calibrate_on_embedded_bus(
                 stream: CalibrationStream::Alert,
                 ..
             } => alerts.push(codec::decode(&received.payload)?),
+            Topic::Corrected { .. } => {
+                let batch: CorrectedBatch = codec::decode(&received.payload)?;
+                streamed.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
+            }
             _ => {}
         }
     }
@@ -210,6 +235,7 @@ async fn calibrate_on_embedded_bus(
         diagnostics,
         alerts,
         report,
+        streamed,
     })
 }
 
@@ -447,6 +473,7 @@ pub async fn run(
         spots,
         &settings.calibrator,
         partial_record.as_deref(),
+        settings.as_streamed,
     )
     .await;
     let NodeOutputs {
@@ -455,6 +482,7 @@ pub async fn run(
         diagnostics,
         alerts,
         report,
+        streamed,
     } = match result {
         Ok(r) => r,
         Err(e) => {
@@ -560,9 +588,23 @@ pub async fn run(
         sensor: Some(series.sensor.clone()),
         variometer_reference: matrix.variometer_reference,
         states: track.clone(),
+        covariance: Some(matrix.covariance)
+            .filter(|c| c.iter().flatten().flatten().all(|x| x.is_finite())),
+    };
+    // The per-sample uncertainty is the whole span's estimate's: none for what was streamed.
+    let uncertainty = (!settings.as_streamed)
+        .then(|| uncertainty::per_minute(&series.samples, &applied, &settings.publish))
+        .flatten();
+    let uncertainty_daily_max = uncertainty
+        .as_ref()
+        .map(uncertainty::daily_max)
+        .unwrap_or_default();
+    let corrected_field = if settings.as_streamed {
+        corrected::streamed(series, &applied, &settings.station_info, &streamed)
+    } else {
+        corrected::field(series, &applied, &settings.station_info)
     };
     // ΔF of the corrected record, per day with spots.
-    let corrected_field = corrected::field(series, &applied, &settings.station_info);
     let delta_f_nt: Vec<f64> = corrected_field
         .values
         .iter()
@@ -605,7 +647,17 @@ pub async fn run(
         .map(|(day, [mean, _])| (*day, *mean))
         .collect();
     let annual_means = annual_means(&corrected_field);
-    let blv_comments = blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name());
+    let mut blv_comments = blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name());
+    if let Some(largest) = uncertainty_daily_max
+        .values()
+        .copied()
+        .reduce(|a, b| [0, 1, 2].map(|c| a[c].max(b[c])))
+    {
+        blv_comments.push(format!(
+            "Uncertainty of the corrected data (1 sigma of the calibration applied, largest over the run, per minute in uncertainty/): X {:.3} Y {:.3} Z {:.3} nT.",
+            largest[0], largest[1], largest[2]
+        ));
+    }
 
     warnings.extend(run_warnings(
         &matrices,
@@ -622,6 +674,7 @@ pub async fn run(
         f_pier_correction_nt: settings.calibrator.f_pier_correction_nt,
         reference,
         warnings: &warnings,
+        uncertainty_daily_max: &uncertainty_daily_max,
     };
     staging.write(
         CALIBRATION_JSON,
@@ -649,6 +702,14 @@ pub async fn run(
         corrected::write_imagcdf(&staging.path(IMAGCDF_DIR), &corrected_field, publish)?
     } else {
         Vec::new()
+    };
+    let uncertainty_files = match &uncertainty {
+        Some(minutes) => uncertainty::write_daily(
+            &staging.path(uncertainty::UNCERTAINTY_DIR),
+            &series.station,
+            minutes,
+        )?,
+        None => Vec::new(),
     };
     let baseline_files = blv::write(
         &staging.path(""),
@@ -687,6 +748,7 @@ pub async fn run(
                 .chain(&corrected)
                 .chain(&corrected_minute)
                 .chain(&imagcdf_files)
+                .chain(&uncertainty_files)
                 .chain(&plots)
                 .map(|p| staging.final_path(p)),
         )
@@ -711,6 +773,7 @@ pub async fn run(
         quality,
         reference,
         report,
+        uncertainty_daily_max,
         written,
     })
 }
@@ -751,6 +814,13 @@ pub fn correct(
             &staging.path(IMAGCDF_DIR),
             &record,
             publish,
+        )?);
+    }
+    if let Some(minutes) = uncertainty::per_minute(&series.samples, calibration, publish) {
+        written.extend(uncertainty::write_daily(
+            &staging.path(uncertainty::UNCERTAINTY_DIR),
+            &series.station,
+            &minutes,
         )?);
     }
     let written = written.iter().map(|p| staging.final_path(p)).collect();

@@ -291,6 +291,22 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
             if d.within(geomag_calibration::baseline::ONE_MINUTE_LIMIT_NT) { "pass" } else { "fail" }
         );
     }
+    if !outcome.uncertainty_daily_max.is_empty() {
+        let _ = writeln!(
+            s,
+            "Per-sample uncertainty of the corrected field (1σ of the calibration, largest of the day; uncertainty/):"
+        );
+        for (day, sigma) in &outcome.uncertainty_daily_max {
+            let _ = writeln!(
+                s,
+                "  {}: X {:.3} Y {:.3} Z {:.3} nT",
+                crate::outputs::uncertainty::day_name(*day),
+                sigma[0],
+                sigma[1],
+                sigma[2]
+            );
+        }
+    }
     for path in &outcome.written {
         let _ = writeln!(s, "Wrote {}", path.display());
     }

@@ -51,6 +51,8 @@ pub struct CalibrationFile<'a> {
     pub reference: Option<ReferenceComparison>,
     /// Sentences an operator must read (also printed as `WARNING:` lines).
     pub warnings: &'a [String],
+    /// Per UTC day, the largest 1σ of the corrected X, Y, Z (nT), `uncertainty.daily_max`.
+    pub uncertainty_daily_max: &'a std::collections::BTreeMap<i64, [f64; 3]>,
 }
 
 /// Per component X, Y, Z as `{x, y, z}`.
@@ -125,6 +127,14 @@ impl CalibrationFile<'_> {
         if let Some(r) = &self.reference {
             doc["reference"] = json!({"rms": r.rms, "max": r.max});
         }
+        if !self.uncertainty_daily_max.is_empty() {
+            let days: Map<String, Value> = self
+                .uncertainty_daily_max
+                .iter()
+                .map(|(day, sigma)| (super::uncertainty::day_name(*day), xyz(sigma)))
+                .collect();
+            doc["uncertainty"] = json!({"daily_max": days});
+        }
         doc
     }
 }
@@ -151,6 +161,9 @@ pub struct AppliedCalibration {
     /// The state estimate through the span (`states.csv`): when given, its smoothed
     /// estimate is applied instead of `matrix` and the baseline.
     pub states: Option<Track>,
+    /// The fit's covariance per component of (m1, m2, m3, offset), uncentred, if given
+    /// (calibration.json `covariance`): the per-sample uncertainty without `states`.
+    pub covariance: Option<[[[f64; 4]; 4]; 3]>,
 }
 
 impl AppliedCalibration {
@@ -167,6 +180,53 @@ impl AppliedCalibration {
             None => (self.matrix, self.baseline_at(t_ns)),
         }
     }
+
+    /// The 1σ of each corrected component (nT) of the variometer reading `u` at `t_ns`: the
+    /// state track's (its covariance at `t_ns`, see `Track::sigma_at`), else the fit's
+    /// √(gᵀ·C·g) with g = (u, 1), the same at every time; `None` when neither is known. NaN
+    /// where `u` has a missing component.
+    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3]) -> Option<[f64; 3]> {
+        if let Some(track) = &self.states {
+            return Some(track.sigma_at(t_ns, u));
+        }
+        let covariance = self.covariance.as_ref()?;
+        let g = [u[0], u[1], u[2], 1.0];
+        Some(covariance.map(|c| {
+            let variance = geomag_calibration::state_space::quadratic_form(&c, &g);
+            if variance.is_nan() {
+                f64::NAN
+            } else {
+                variance.max(0.0).sqrt()
+            }
+        }))
+    }
+}
+
+/// calibration.json's `covariance` `{x, y, z}` (4×4 each); `None` when absent, null or
+/// holding a value that is not a number (an identity matrix's unknowns).
+fn read_covariance(v: Option<&Value>) -> Result<Option<[[[f64; 4]; 4]; 3]>> {
+    let Some(v @ Value::Object(_)) = v else {
+        return Ok(None);
+    };
+    let mut out = [[[0.0; 4]; 4]; 3];
+    for (k, name) in ["x", "y", "z"].iter().enumerate() {
+        let rows = v[*name]
+            .as_array()
+            .filter(|rows| rows.len() == 4)
+            .with_context(|| format!("covariance.{name}: expected 4 rows"))?;
+        for (i, row) in rows.iter().enumerate() {
+            let Some(row) = row.as_array().filter(|r| r.len() == 4) else {
+                bail!("covariance.{name}[{i}]: expected 4 numbers");
+            };
+            for (j, x) in row.iter().enumerate() {
+                match x.as_f64() {
+                    Some(x) if x.is_finite() => out[k][i][j] = x,
+                    _ => return Ok(None),
+                }
+            }
+        }
+    }
+    Ok(Some(out))
 }
 
 fn numbers(v: &Value, what: &str) -> Result<Vec<f64>> {
@@ -279,6 +339,7 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
             Some(v) => Some(triple(v, "variometer_reference")?),
         },
         states: None,
+        covariance: read_covariance(obj.get("covariance"))?,
     })
 }
 

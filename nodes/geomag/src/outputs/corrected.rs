@@ -3,10 +3,12 @@
 
 use super::calibration_json::AppliedCalibration;
 use super::imagcdf::CdfOptions;
+use super::level::Level;
 use crate::sources::{self, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_calibration::apply;
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// Station metadata for the header, from the input file or flags.
@@ -116,6 +118,29 @@ pub struct Corrected {
     pub temperature_electronics: Vec<f64>,
 }
 
+impl Corrected {
+    /// The samples `options` write (its span, `run --start/--end`), the header kept.
+    pub fn within(&self, options: &CdfOptions) -> Corrected {
+        let keep: Vec<usize> = (0..self.times_ns.len())
+            .filter(|k| options.keeps(self.times_ns[*k]))
+            .collect();
+        let pick = |column: &[f64]| -> Vec<f64> {
+            keep.iter()
+                .map(|k| column.get(*k).copied().unwrap_or(f64::NAN))
+                .collect()
+        };
+        Corrected {
+            header: self.header.clone(),
+            times_ns: keep.iter().map(|k| self.times_ns[*k]).collect(),
+            values: keep.iter().map(|k| self.values[*k]).collect(),
+            fills: self.fills,
+            interval_ns: self.interval_ns,
+            temperature: pick(&self.temperature),
+            temperature_electronics: pick(&self.temperature_electronics),
+        }
+    }
+}
+
 /// The corrected record of `series`: F is the input's F plus the pier correction, or not
 /// recorded when the input has no F. A record faster than 1 Hz gives its 1-s values, each
 /// element reduced by the anti-alias filter (`geomag_calibration::second`) from the corrected
@@ -124,6 +149,35 @@ pub fn field(
     series: &VariometerSeries,
     calibration: &AppliedCalibration,
     info: &StationInfo,
+) -> Corrected {
+    assemble(series, calibration, info, Vec::new(), |s| {
+        let (matrix, offset) = calibration.transform_at(s.t_ns);
+        apply(&matrix, &offset, &s.uvw)
+    })
+}
+
+/// The corrected record of `series` as the calibration node streamed it (`run
+/// --as-streamed`): X, Y, Z of each sample from `streamed` (by its time; missing where the node
+/// corrected none, before its first matrix), F as in [`field`]; reduced to 1 s the same way.
+pub fn streamed(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+    streamed: &HashMap<i64, [f64; 3]>,
+) -> Corrected {
+    let comment = "Applied as streamed: each sample corrected by the estimate the calibration node held at its time".to_string();
+    assemble(series, calibration, info, vec![comment], |s| {
+        streamed.get(&s.t_ns).copied().unwrap_or([f64::NAN; 3])
+    })
+}
+
+/// The corrected record of `series` with X, Y, Z from `xyz` ([`field`], [`streamed`]).
+fn assemble(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+    info: &StationInfo,
+    comments: Vec<String>,
+    xyz: impl Fn(&geomag_messages::VariometerSample) -> [f64; 3],
 ) -> Corrected {
     let interval_ns =
         geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
@@ -138,8 +192,7 @@ pub fn field(
         .samples
         .iter()
         .map(|s| {
-            let (matrix, offset) = calibration.transform_at(s.t_ns);
-            let xyz = apply(&matrix, &offset, &s.uvw);
+            let xyz = xyz(s);
             [
                 xyz[0],
                 xyz[1],
@@ -149,10 +202,10 @@ pub fn field(
         })
         .collect();
     let times_ns: Vec<i64> = series.samples.iter().map(|s| s.t_ns).collect();
-    if let Some(geomag_calibration::minute::Source::Faster { .. }) =
+    let mut record = if let Some(geomag_calibration::minute::Source::Faster { .. }) =
         geomag_calibration::minute::Source::of(interval_ns)
     {
-        return one_second(
+        one_second(
             series,
             info,
             calibration,
@@ -160,21 +213,24 @@ pub fn field(
             &values,
             fills,
             interval_ns,
-        );
-    }
-    Corrected {
-        header: header(series, info, (interval_ns, interval_ns), calibration),
-        times_ns,
-        values,
-        fills,
-        interval_ns,
-        temperature: series.samples.iter().map(|s| s.temperature_c).collect(),
-        temperature_electronics: series
-            .samples
-            .iter()
-            .map(|s| s.temperature_electronics_c)
-            .collect(),
-    }
+        )
+    } else {
+        Corrected {
+            header: header(series, info, (interval_ns, interval_ns), calibration),
+            times_ns,
+            values,
+            fills,
+            interval_ns,
+            temperature: series.samples.iter().map(|s| s.temperature_c).collect(),
+            temperature_electronics: series
+                .samples
+                .iter()
+                .map(|s| s.temperature_electronics_c)
+                .collect(),
+        }
+    };
+    record.header.comments.extend(comments);
+    record
 }
 
 /// The 1-s corrected record of a record faster than 1 Hz (see [`field`]).
@@ -231,8 +287,9 @@ fn one_second(
 /// I/O errors, naming the file.
 pub fn write_daily(dir: &Path, record: &Corrected, options: &CdfOptions) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let header = record
-        .header
+    let record = &record.within(options);
+    let header = options
+        .label(&record.header)
         .with_publication_date(options.publication_date_ns);
     let mut written = Vec::new();
     for (day_start, range) in iaga2002::utc_days(&record.times_ns) {
@@ -247,7 +304,8 @@ pub fn write_daily(dir: &Path, record: &Corrected, options: &CdfOptions) -> Resu
             .iter()
             .map(|k| k.map_or([f64::NAN; 4], |k| record.values[k]))
             .collect();
-        let (name, header) = day_file(&header, day_start, &times, 'p', record.interval_ns);
+        let letter = Level::of_header(&header).letter();
+        let (name, header) = day_file(&header, day_start, &times, letter, record.interval_ns);
         let path = dir.join(name);
         std::fs::write(&path, iaga2002::write(&header, &times, &rows, record.fills))
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -292,7 +350,6 @@ pub fn write_minutes(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     super::minute::write_daily(
         dir,
         &record.header,
-        'p',
         &record.times_ns,
         &record.values,
         record.fills,
@@ -310,7 +367,6 @@ pub fn write_minutes(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
 /// file.
 pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let options = *options;
     let header = &record.header;
     let file = |header: &IagaHeader, times: Vec<i64>, values: Vec<[f64; 4]>| iaga2002::IagaFile {
         header: header.fields.clone(),
@@ -321,36 +377,29 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
         values,
         skipped: Vec::new(),
     };
+    let within = record.within(options);
     let mut cdfs = super::imagcdf::from_iaga2002(
-        &file(header, record.times_ns.clone(), record.values.clone()),
+        &file(header, within.times_ns, within.values),
         &[
-            ("sensor", record.temperature.as_slice()),
-            ("electronics", record.temperature_electronics.as_slice()),
+            ("sensor", within.temperature.as_slice()),
+            ("electronics", within.temperature_electronics.as_slice()),
         ],
-        &options,
+        options,
     );
     if super::minute::is_one_second(record.interval_ns) {
         let minute_header = super::minute::filtered_header(header);
         let cadences = super::minute::cadences(header, &record.times_ns, &record.values)?;
-        for (day_start, _) in iaga2002::utc_days(&record.times_ns) {
-            let rows = geomag_calibration::minute::minutes_at_cadences(
-                &record.times_ns,
-                &record.values,
-                cadences,
-                day_start,
-                day_start + geomag_messages::time::NANOS_PER_DAY,
-            );
-            let (times, values): (Vec<i64>, Vec<[f64; 4]>) =
-                super::minute::covered(rows, &record.times_ns, day_start, options.partial_days)
-                    .into_iter()
-                    .unzip();
+        for (_, rows) in
+            super::minute::daily_minutes(&record.times_ns, &record.values, cadences, options)
+        {
+            let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
             if times.is_empty() {
                 continue;
             }
             cdfs.extend(super::imagcdf::from_iaga2002(
                 &file(&minute_header, times, values),
                 &[],
-                &options,
+                options,
             ));
         }
     }

@@ -4,43 +4,47 @@
 //! Data Interval Type, Reported, Data Type, the column names, comments) is kept in extra global
 //! attributes, so that a file converted there and back has the same data lines and header.
 
+use super::level::{Claim, Level};
 use anyhow::{bail, Result};
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
 use geomag_formats::imagcdf::{self, Element, ImagCdf, Temperature, Value};
 use geomag_messages::time::{Civil, NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
-
-/// The ImagCDF publication level of an IAGA-2002 Data Type.
-fn publication_level(data_type: &str) -> &'static str {
-    match data_type.trim().to_ascii_lowercase().chars().next() {
-        Some('p') | Some('a') => "2",
-        Some('q') => "3",
-        Some('d') => "4",
-        _ => "1",
-    }
-}
-
-/// The IAGA-2002 Data Type of a publication level.
-fn data_type(level: &str) -> &'static str {
-    match level {
-        "2" => "provisional",
-        "3" => "quasi-definitive",
-        "4" => "definitive",
-        _ => "variation",
-    }
-}
 
 /// A header value as a number (99999.0 when it is not one).
 fn number(text: Option<&str>) -> f64 {
     text.and_then(|t| t.trim().parse().ok()).unwrap_or(99999.0)
 }
 
-/// How the ImagCDF files of a record are written.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How the IAGA-2002 and ImagCDF files of a record are written.
+#[derive(Debug, Clone, PartialEq)]
 pub struct CdfOptions {
     /// `PublicationDate` (Unix ns) when the source has none of its own.
     pub publication_date_ns: i64,
     /// Only the span each day's samples cover (`--partial-days`), not the whole UTC day.
     pub partial_days: bool,
+    /// The publication level written (`--publication-level`); `None`: the source's own.
+    pub level: Option<Level>,
+    /// The standard claimed (`--standard-level`).
+    pub claim: Claim,
+    /// Only the instants in `[start, end)` are written (`run --start/--end`); `None`: all.
+    /// Samples beyond it still feed the one-minute filter.
+    pub span: Option<(i64, i64)>,
+}
+
+impl CdfOptions {
+    /// `header` with the level these options write (unchanged when they keep the source's).
+    pub fn label(&self, header: &IagaHeader) -> IagaHeader {
+        match self.level {
+            Some(level) => level.label(header),
+            None => header.clone(),
+        }
+    }
+
+    /// Whether an instant is written (within [`CdfOptions::span`]).
+    pub fn keeps(&self, t_ns: i64) -> bool {
+        self.span
+            .is_none_or(|(start, end)| (start..end).contains(&t_ns))
+    }
 }
 
 /// The date a file is published: `--publication-date`, else `SOURCE_DATE_EPOCH` (seconds),
@@ -260,6 +264,9 @@ fn global_attributes(
     let code = header("IAGA Code").unwrap_or_else(|| file.station.clone());
     let recorded: String = elements.iter().map(|e| e.code.as_str()).collect();
     // The file's own publication date when it has one: a file read and written back keeps it.
+    let level = options
+        .level
+        .unwrap_or_else(|| Level::of_data_type(&header("Data Type").unwrap_or_default()));
     let published = header("Publication Date")
         .and_then(|d| publication_date(Some(d.trim())).ok())
         .unwrap_or(options.publication_date_ns);
@@ -272,10 +279,7 @@ fn global_attributes(
         ("Title".into(), text("Geomagnetic time series data".into())),
         ("IagaCode".into(), text(code.to_ascii_uppercase())),
         ("ElementsRecorded".into(), text(recorded)),
-        (
-            "PublicationLevel".into(),
-            text(publication_level(&header("Data Type").unwrap_or_default()).into()),
-        ),
+        ("PublicationLevel".into(), text(level.digit().into())),
         ("PublicationDate".into(), vec![Value::Time(published)]),
         (
             "ObservatoryName".into(),
@@ -305,8 +309,15 @@ fn global_attributes(
     if let Some(orientation) = header("Sensor Orientation").and_then(|o| orientation_code(&o)) {
         global.push(("VectorSensOrient".into(), text(orientation)));
     }
+    let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
+    global.extend(
+        options
+            .claim
+            .attributes(level, interval)
+            .into_iter()
+            .map(|(name, value)| (name.to_string(), text(value))),
+    );
     global.extend([
-        ("StandardLevel".into(), text("None".into())),
         ("Source".into(), text("institute".into())),
         (
             "LeapSecondLastUpdated".into(),
@@ -321,7 +332,11 @@ fn global_attributes(
         ("Reported", "Reported"),
         ("Data Type", "DataType"),
     ] {
-        if let Some(value) = header(key) {
+        let value = match (key, options.level) {
+            ("Data Type", Some(level)) => Some(level.data_type().to_string()),
+            _ => header(key),
+        };
+        if let Some(value) = value {
             global.push((attribute.into(), text(value)));
         }
     }
@@ -374,11 +389,16 @@ pub fn file_name(cdf: &ImagCdf) -> String {
 /// ImagCDF → IAGA-2002, one file per UTC day, every sample of the day (99999.00 where
 /// missing; with `partial_days` the covered span, with the manual's `Start Time` and
 /// `Duration-in-seconds` comments): `(name, bytes)`. An `S` (or `G`) goes to the F (G) column;
-/// a scalar at its own times appears on its own seconds.
+/// a scalar at its own times appears on its own seconds. `level`: the level written, else the
+/// file's own.
 ///
 /// # Errors
 /// No IagaCode, no time or no element.
-pub fn to_iaga2002(cdf: &ImagCdf, partial_days: bool) -> Result<Vec<(String, Vec<u8>)>> {
+pub fn to_iaga2002(
+    cdf: &ImagCdf,
+    partial_days: bool,
+    level: Option<Level>,
+) -> Result<Vec<(String, Vec<u8>)>> {
     let Some(code) = cdf.text("IagaCode") else {
         bail!("no IagaCode global attribute");
     };
@@ -396,8 +416,15 @@ pub fn to_iaga2002(cdf: &ImagCdf, partial_days: bool) -> Result<Vec<(String, Vec
         _ => String::new(),
     };
     let text = |name: &str| cdf.text(name).map(str::to_string);
-    let level = text("PublicationLevel").unwrap_or_else(|| "1".into());
-    let data_type_text = text("DataType").unwrap_or_else(|| data_type(&level).into());
+    // The level asked for, else the file's own (its IAGA-2002 Data Type kept when it has one).
+    let data_type_text = match level {
+        Some(level) => level.data_type().to_string(),
+        None => text("DataType").unwrap_or_else(|| {
+            Level::of_digit(&text("PublicationLevel").unwrap_or_default())
+                .data_type()
+                .to_string()
+        }),
+    };
     // The four columns: the recorded elements as the IAGA-2002 file named them (or the CDF's
     // codes), a column the CDF has no variable for written as not recorded.
     let names: Vec<String> = match text("StationElements") {
@@ -516,11 +543,7 @@ pub fn to_iaga2002(cdf: &ImagCdf, partial_days: bool) -> Result<Vec<(String, Vec
         station: code.to_string(),
         elements,
     };
-    let letter = data_type_text
-        .trim()
-        .chars()
-        .next()
-        .map_or('v', |c| c.to_ascii_lowercase());
+    let letter = Level::of_data_type(&data_type_text).letter();
     let mut out = Vec::new();
     for (day, range) in iaga2002::utc_days(&cdf.times_ns) {
         let (times, on) = iaga2002::day_grid(&cdf.times_ns, range, day, interval, partial_days);

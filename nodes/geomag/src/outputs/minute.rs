@@ -4,6 +4,7 @@
 //! `corrected/` in the output of `run`, `correct` and `demo`. Read back as any IAGA-2002 file.
 
 use super::imagcdf::CdfOptions;
+use super::level::Level;
 use anyhow::{anyhow, Context, Result};
 use geomag_calibration::minute::{self, Cadence};
 use geomag_formats::iaga2002::{self, IagaHeader};
@@ -51,7 +52,6 @@ pub fn cadences(
 pub fn write_daily(
     dir: &Path,
     header: &IagaHeader,
-    type_letter: char,
     times_ns: &[i64],
     values: &[[f64; 4]],
     fills: [f64; 4],
@@ -59,17 +59,12 @@ pub fn write_daily(
 ) -> Result<Vec<PathBuf>> {
     let cadences = cadences(header, times_ns, values)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let header = filtered_header(header).with_publication_date(options.publication_date_ns);
+    let header = options
+        .label(&filtered_header(header))
+        .with_publication_date(options.publication_date_ns);
+    let type_letter = Level::of_header(&header).letter();
     let mut written = Vec::new();
-    for (day_start, _) in iaga2002::utc_days(times_ns) {
-        let rows = minute::minutes_at_cadences(
-            times_ns,
-            values,
-            cadences,
-            day_start,
-            day_start + NANOS_PER_DAY,
-        );
-        let rows = covered(rows, times_ns, day_start, options.partial_days);
+    for (day_start, rows) in daily_minutes(times_ns, values, cadences, options) {
         let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
         let (name, header) =
             super::corrected::day_file(&header, day_start, &times, type_letter, NANOS_PER_MINUTE);
@@ -79,6 +74,43 @@ pub fn write_daily(
         written.push(path);
     }
     Ok(written)
+}
+
+/// One day's minutes: `(minute start, X, Y, Z, F)`.
+pub type MinuteRows = Vec<(i64, [f64; 4])>;
+
+/// The one-minute values of a 1-s record, per UTC day `(day start, rows)`: every minute of
+/// each day the record has samples in (within `options.span`), or with `partial_days` the
+/// covered minutes; a minute outside the span is missing. The filter uses every sample given,
+/// the span's neighbours included.
+pub fn daily_minutes(
+    times_ns: &[i64],
+    values: &[[f64; 4]],
+    cadences: [Cadence; 4],
+    options: &CdfOptions,
+) -> Vec<(i64, MinuteRows)> {
+    let kept: Vec<i64> = times_ns
+        .iter()
+        .copied()
+        .filter(|t| options.keeps(*t))
+        .collect();
+    iaga2002::utc_days(&kept)
+        .into_iter()
+        .map(|(day_start, _)| {
+            let rows = minute::minutes_at_cadences(
+                times_ns,
+                values,
+                cadences,
+                day_start,
+                day_start + NANOS_PER_DAY,
+            );
+            let rows = covered(rows, &kept, day_start, options.partial_days)
+                .into_iter()
+                .map(|(t, v)| (t, if options.keeps(t) { v } else { [f64::NAN; 4] }))
+                .collect();
+            (day_start, rows)
+        })
+        .collect()
 }
 
 /// A day's minutes, or with `partial` only those within the span the record's samples of that

@@ -9,18 +9,22 @@
 //! - [`minute`]: one-minute IAGA-2002 files filtered from a 1-s record;
 //! - [`blv`]: `<CODE><YYYY>.blv`, the INTERMAGNET baseline file (IBFV2.00);
 //! - [`imagcdf`]: ImagCDF files of an IAGA-2002 record (`imagcdf/`, `geomag convert`);
+//! - [`level`]: the publication level and standard claim the files carry;
 //! - [`readings`]: `readings.json` and `spots.csv` of DI-flux readings (`geomag di`);
-//! - [`states_csv`]: `states.csv` (the state estimate at each spot, filtered and smoothed).
+//! - [`states_csv`]: `states.csv` (the state estimate at each spot, filtered and smoothed);
+//! - [`uncertainty`]: `uncertainty/`, the per-sample 1σ of the corrected field, per minute.
 
 pub mod baselines_csv;
 pub mod blv;
 pub mod calibration_json;
 pub mod corrected;
 pub mod imagcdf;
+pub mod level;
 pub mod minute;
 pub mod quality_csv;
 pub mod readings;
 pub mod states_csv;
+pub mod uncertainty;
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
@@ -48,6 +52,67 @@ impl PublishFlags {
         Ok(imagcdf::CdfOptions {
             publication_date_ns: imagcdf::publication_date(self.publication_date.as_deref())?,
             partial_days: self.partial_days,
+            level: None,
+            claim: level::Claim::default(),
+            span: None,
+        })
+    }
+}
+
+/// The publication level and the standard claimed (`run`, `correct`, `minute`, `convert`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct LevelFlags {
+    /// The INTERMAGNET publication level the files carry: 2 adjusted (IAGA-2002 `Data Type`
+    /// provisional, file letter p), 3 quasi-definitive (q), 4 definitive (d); ImagCDF's
+    /// `PublicationLevel` and file-name digit. A label the observatory assigns. Default: 2
+    /// for `run` and `correct`, the input's own for `minute` and `convert`.
+    #[arg(long, value_name = "2|3|4", value_parser = clap::value_parser!(u8).range(2..=4))]
+    pub publication_level: Option<u8>,
+    /// The producer's claim of conformity to the INTERMAGNET standard of the product, written
+    /// as ImagCDF's `StandardLevel` and `StandardName` in the files a standard covers (1-s and
+    /// 1-min definitive, 1-min quasi-definitive); the others say `None`.
+    #[arg(long, value_enum, default_value_t, value_name = "none|partial|full")]
+    pub standard_level: level::StandardLevel,
+    /// With `--standard-level partial`: the sections of the standard met, as the manual
+    /// names them (e.g. `IMOM-01,IMOM-16`), written as `PartialStandDesc`.
+    #[arg(long, value_name = "TEXT")]
+    pub partial_standard: Option<String>,
+}
+
+impl LevelFlags {
+    /// The level these flags ask for, else `default` (`None`: each input's own).
+    pub fn level(&self, default: Option<level::Level>) -> Option<level::Level> {
+        self.publication_level
+            .and_then(level::Level::of_number)
+            .or(default)
+    }
+
+    /// `options` with the level (else `default`) and the claim.
+    ///
+    /// # Errors
+    /// `--standard-level partial` without `--partial-standard`, or the text without it.
+    pub fn apply(
+        &self,
+        options: imagcdf::CdfOptions,
+        default: Option<level::Level>,
+    ) -> Result<imagcdf::CdfOptions> {
+        let partial = self.standard_level == level::StandardLevel::Partial;
+        match (partial, &self.partial_standard) {
+            (true, None) => anyhow::bail!(
+                "--standard-level partial needs --partial-standard TEXT: the sections of the standard the data meet (e.g. IMOM-01,IMOM-16)"
+            ),
+            (false, Some(_)) => anyhow::bail!(
+                "--partial-standard describes a partial claim: it needs --standard-level partial"
+            ),
+            _ => {}
+        }
+        Ok(imagcdf::CdfOptions {
+            level: self.level(default),
+            claim: level::Claim {
+                level: self.standard_level,
+                partial: self.partial_standard.clone(),
+            },
+            ..options
         })
     }
 }

@@ -2,9 +2,13 @@
 //! (the first row is the start, at the last start-up spot): the time, `u_ref`, and per
 //! component X, Y, Z the filtered (from the spots up to the row) and smoothed (from all the
 //! spots) state — m1, m2, m3 (dimensionless) and b, the field at `u_ref` (nT) — with their 1-σ
-//! standard errors. `geomag correct --states` applies its smoothed columns as `run` does:
-//! linear in time between rows, the end rows' values beyond them. Numbers are written in
-//! Rust's shortest round-trip form, so a file reads back to the same bits.
+//! standard errors; then the smoothed covariances off the diagonal (`x_cov_m1_b_smoothed`: of m1
+//! and b) and the random walks' rates (`offset_drift_nt_per_sqrt_day`,
+//! `matrix_drift_per_sqrt_day`), which give the per-sample uncertainty between rows. `geomag
+//! correct --states` applies its smoothed columns as `run` does: linear in time between rows,
+//! the end rows' values beyond them (a file without the covariance columns reads with the
+//! diagonal only and no drift). Numbers are written in Rust's shortest round-trip form, so a
+//! file reads back to the same bits.
 
 use anyhow::{anyhow, bail, Result};
 use geomag_calibration::state_space::{Posterior, Scale, Track, TrackPoint};
@@ -15,6 +19,23 @@ use std::path::Path;
 const COMPONENTS: [&str; 3] = ["x", "y", "z"];
 const STATES: [&str; 4] = ["m1", "m2", "m3", "b"];
 const KINDS: [&str; 2] = ["filtered", "smoothed"];
+
+/// The pairs (i, j), i < j, of the off-diagonal covariance columns.
+const OFF_DIAGONAL: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+
+/// The columns after the states and standard errors: the smoothed off-diagonal covariances and
+/// the two drift rates.
+fn covariance_header() -> Vec<String> {
+    let mut names = Vec::new();
+    for c in COMPONENTS {
+        for (i, j) in OFF_DIAGONAL {
+            names.push(format!("{c}_cov_{}_{}_smoothed", STATES[i], STATES[j]));
+        }
+    }
+    names.push("offset_drift_nt_per_sqrt_day".to_string());
+    names.push("matrix_drift_per_sqrt_day".to_string());
+    names
+}
 
 /// The column names, in order.
 pub fn header() -> Vec<String> {
@@ -40,7 +61,11 @@ pub fn header() -> Vec<String> {
 /// The file's text.
 pub fn to_csv(track: &Track) -> String {
     let mut out = header().join(",");
+    out.push(',');
+    out.push_str(&covariance_header().join(","));
     out.push('\n');
+    let offset_drift = track.drift_per_day[3].sqrt();
+    let matrix_drift = track.drift_per_day[0].sqrt();
     let [u, v, w] = track.reference;
     for point in &track.points {
         let _ = write!(out, "{},{u},{v},{w}", format_iso(point.t_ns));
@@ -54,6 +79,12 @@ pub fn to_csv(track: &Track) -> String {
                 }
             }
         }
+        for k in 0..3 {
+            for (i, j) in OFF_DIAGONAL {
+                let _ = write!(out, ",{}", point.smoothed[k].covariance[i][j]);
+            }
+        }
+        let _ = write!(out, ",{offset_drift},{matrix_drift}");
         out.push('\n');
     }
     out
@@ -81,6 +112,10 @@ pub fn read(path: &Path) -> Result<Track> {
             names.join(",")
         );
     };
+    // The covariance columns: all or none (a file of an earlier version).
+    let extra = covariance_header();
+    let extra_cols: Option<Vec<usize>> = extra.iter().map(|n| table.column(n)).collect();
+    let mut drift: Option<[f64; 2]> = None;
     let mut reference: Option<[f64; 3]> = None;
     let mut points: Vec<TrackPoint> = Vec::with_capacity(table.rows.len());
     for (line, fields) in &table.rows {
@@ -133,6 +168,29 @@ pub fn read(path: &Path) -> Result<Track> {
             filtered.push(read(first)?);
             smoothed.push(read(first + 8)?);
         }
+        if let Some(extra_cols) = &extra_cols {
+            let value = |i: usize| -> Result<f64> {
+                let text = fields[extra_cols[i]].as_str();
+                text.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| {
+                        anyhow!(
+                            "{}:{line}: field {}: not a finite number: {text:?}",
+                            path.display(),
+                            extra[i]
+                        )
+                    })
+            };
+            for k in 0..3 {
+                for (n, (i, j)) in OFF_DIAGONAL.iter().enumerate() {
+                    let c = value(6 * k + n)?;
+                    smoothed[k].covariance[*i][*j] = c;
+                    smoothed[k].covariance[*j][*i] = c;
+                }
+            }
+            drift = Some([value(18)?, value(19)?]);
+        }
         points.push(TrackPoint {
             t_ns,
             filtered: [filtered[0], filtered[1], filtered[2]],
@@ -142,5 +200,11 @@ pub fn read(path: &Path) -> Result<Track> {
     let Some(reference) = reference else {
         bail!("{}: no state row", path.display());
     };
-    Ok(Track { reference, points })
+    let [offset, matrix] = drift.unwrap_or([0.0; 2]);
+    let m = matrix * matrix;
+    Ok(Track {
+        reference,
+        points,
+        drift_per_day: [m, m, m, offset * offset],
+    })
 }

@@ -200,12 +200,14 @@ fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecE
         CorrectedBatch::TYPE => (CorrectedBatch::TYPE, CorrectedBatch::VERSION),
         _ => return None,
     };
-    // Per version, the fixed bytes of a sample after its time, and whether the batch has a
-    // matrix seq and a stale flag before its samples (and a flag after each sample).
+    // Per version, the fixed bytes of a sample after its time, whether the batch has a matrix
+    // seq and a stale flag before its samples (and a flag after each sample), and the fixed
+    // bytes after the flag (the uncertainty).
     let layout = |version: u16| match (schema_type, version) {
-        (VariometerBatch::TYPE, 2) => Some((6 * 8, false)),
-        (VariometerBatch::TYPE, 1) => Some((5 * 8, false)),
-        (CorrectedBatch::TYPE, 1) => Some((4 * 8, true)),
+        (VariometerBatch::TYPE, 2) => Some((6 * 8, false, 0)),
+        (VariometerBatch::TYPE, 1) => Some((5 * 8, false, 0)),
+        (CorrectedBatch::TYPE, 2) => Some((4 * 8, true, 3 * 8)),
+        (CorrectedBatch::TYPE, 1) => Some((4 * 8, true, 0)),
         _ => None,
     };
     Some((|| {
@@ -216,7 +218,7 @@ fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecE
             });
         }
         let found = codec::version(bytes)?;
-        let Some((fixed, flag)) = layout(found) else {
+        let Some((fixed, flag, header)) = layout(found) else {
             return Err(CodecError::UnknownVersion {
                 schema_type,
                 found,
@@ -231,6 +233,7 @@ fn batch_log_time_ns(type_name: &str, bytes: &[u8]) -> Option<Result<i64, CodecE
                 walk.varint()?;
                 walk.boolean()?;
             }
+            walk.take(header)?;
             walk.timed_records(fixed, flag)
         })()
         .ok_or(CodecError::Decode {

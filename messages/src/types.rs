@@ -549,6 +549,10 @@ pub struct CorrectedBatch {
     pub matrix_seq: u64,
     /// The matrix is older than the configured age.
     pub stale: bool,
+    /// Per X, Y, Z, the largest 1σ of the batch's corrected samples (nT): the uncertainty of
+    /// the estimate in use at each sample (README, `uncertainty/`); NaN where unknown (the
+    /// minute topic's, a matrix without a covariance).
+    pub sigma_nt: [f64; 3],
     /// Samples in increasing time.
     pub samples: Vec<CorrectedSample>,
 }
@@ -740,8 +744,11 @@ impl Message for Diagnostic {
 
 impl Message for CorrectedBatch {
     const TYPE: &'static str = "CorrectedBatch";
-    const VERSION: u16 = 1;
-    const FIELDS: &'static str = "station, sensor: string, matrix_seq: u64, stale: bool, samples: [ { t_ns: i64, xyz: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), extrapolated: bool } ]";
+    const VERSION: u16 = 2;
+    const FIELDS: &'static str = "station, sensor: string, matrix_seq: u64, stale: bool, sigma_nt: [f64; 3] (nT, the batch's largest 1σ per X, Y, Z, NaN = unknown), samples: [ { t_ns: i64, xyz: [f64; 3] (nT, NaN = missing), f: f64 (nT, NaN = none), extrapolated: bool } ]";
+    fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
+        crate::old::corrected_batch(version, body)
+    }
     fn topic(&self) -> Topic {
         Topic::Corrected {
             station: self.station.clone(),

@@ -318,14 +318,16 @@ fn corrected() -> impl Strategy<Value = CorrectedBatch> {
         id(),
         any::<u64>(),
         any::<bool>(),
+        triple(),
         prop::collection::vec(sample, 0..40),
     )
         .prop_map(
-            |(station, sensor, matrix_seq, stale, samples)| CorrectedBatch {
+            |(station, sensor, matrix_seq, stale, sigma_nt, samples)| CorrectedBatch {
                 station,
                 sensor,
                 matrix_seq,
                 stale,
+                sigma_nt,
                 samples,
             },
         )
@@ -683,8 +685,9 @@ fn log_time_of_other_schemas_decodes() {
 }
 
 /// Version 1 payloads, as the first-stage recording holds them (the last matrix, baseline,
-/// diagnostic and spot of `recordings/demo-1day.mcap` before version 2), decode into the
-/// current types with the fields version 1 did not carry unknown.
+/// diagnostic and spot of `recordings/demo-1day.mcap` before version 2; its last corrected
+/// batch before `CorrectedBatch` 2), decode into the current types with the fields version 1
+/// did not carry unknown.
 #[test]
 fn version_1_payloads_still_decode() {
     let read = |name: &str| {
@@ -734,6 +737,14 @@ fn version_1_payloads_still_decode() {
     assert_eq!(
         AnyMessage::log_time_of("geomag/VariometerBatch/1", &read("VariometerBatch")).unwrap(),
         batch.samples[0].t_ns
+    );
+
+    let corrected: CorrectedBatch = codec::decode(&read("CorrectedBatch")).unwrap();
+    assert_eq!(corrected.station, "SIM");
+    assert!(corrected.sigma_nt.iter().all(|s| s.is_nan()));
+    assert_eq!(
+        AnyMessage::log_time_of("geomag/CorrectedBatch/1", &read("CorrectedBatch")).unwrap(),
+        corrected.samples[0].t_ns
     );
 
     let spot: AbsoluteSpot = codec::decode(&read("AbsoluteSpot")).unwrap();

@@ -222,6 +222,32 @@ async fn run_with_the_state_estimate_writes_its_states_and_correct_reproduces_th
         assert_eq!(text.lines().next(), Some("time,sigma_x,sigma_y,sigma_z"));
         assert_eq!(text.lines().count(), 1441, "{day}");
     }
+    // The baseline file under the state estimate: its adopted lines are the smoothed b(t) at
+    // noon, its comments say so.
+    let blv = geomag::outputs::blv::read(&out.join("XXX2025.blv")).unwrap();
+    let track = geomag::outputs::states_csv::read(&out.join("states.csv")).unwrap();
+    let comments = blv.comments.join(" ");
+    assert!(comments.contains("state estimate"), "{comments}");
+    assert!(
+        comments.contains("Adopted baseline uncertainty (1 sigma of b(t) at noon"),
+        "{comments}"
+    );
+    for (doy, adopted, _, marker) in &blv.adopted[151..153] {
+        let noon = geomag_messages::time::parse_iso("2025-01-01T12:00:00Z").unwrap()
+            + (*doy as i64 - 1) * NANOS_PER_DAY;
+        let b = track.state_at(noon);
+        for c in 0..3 {
+            assert!(
+                (adopted[c] - b[c][3]).abs() <= 0.005 + 1e-9,
+                "day {doy} {c}"
+            );
+        }
+        assert_eq!(*marker, 'c');
+    }
+    assert!(
+        blv.observed.len() >= rows.len() - 1,
+        "an observed line per spot used"
+    );
     let daily = &json["uncertainty"]["daily_max"];
     for day in ["2025-06-01", "2025-06-02"] {
         for c in ["x", "y", "z"] {

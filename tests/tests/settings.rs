@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 20] = [
+    const CANDIDATES: [&str; 21] = [
         "7",
         "2.5",
         "7s",
@@ -188,6 +188,7 @@ fn sample_value(arg: &clap::Arg) -> String {
         "3",
         "mqtts://x",
         "state",
+        "full",
     ];
     let long = arg.get_long().unwrap();
     let default: Vec<String> = arg

@@ -6,7 +6,8 @@ mod v1;
 mod v2;
 
 use crate::types::{
-    AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, Diagnostic, VariometerBatch,
+    AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
+    VariometerBatch,
 };
 use crate::CodecError;
 
@@ -64,4 +65,9 @@ pub(crate) fn alert(version: u16, body: &[u8]) -> Older<Alert> {
 /// `VariometerBatch` 1: no electronics temperature.
 pub(crate) fn variometer_batch(version: u16, body: &[u8]) -> Older<VariometerBatch> {
     (version == 1).then(|| decode::<v1::VariometerBatchV1>("VariometerBatch", body).map(Into::into))
+}
+
+/// `CorrectedBatch` 1: no uncertainty (NaN).
+pub(crate) fn corrected_batch(version: u16, body: &[u8]) -> Older<CorrectedBatch> {
+    (version == 1).then(|| decode::<v1::CorrectedBatchV1>("CorrectedBatch", body).map(Into::into))
 }

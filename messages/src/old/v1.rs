@@ -4,8 +4,8 @@
 
 use super::v2::{BaselinePointV2, CalibrationMatrixV2};
 use crate::types::{
-    AbsoluteSpot, BaselineStatus, ComponentDetection, Decomposition, Diagnostic, Model, Refusal,
-    VariometerBatch, VariometerSample,
+    AbsoluteSpot, BaselineStatus, ComponentDetection, CorrectedBatch, CorrectedSample,
+    Decomposition, Diagnostic, Model, Refusal, VariometerBatch, VariometerSample,
 };
 use serde::Deserialize;
 
@@ -180,6 +180,29 @@ impl From<VariometerBatchV1> for VariometerBatch {
                     temperature_electronics_c: f64::NAN,
                 })
                 .collect(),
+        }
+    }
+}
+
+/// `geomag/CorrectedBatch/1`: no `sigma_nt`.
+#[derive(Deserialize)]
+pub(crate) struct CorrectedBatchV1 {
+    station: String,
+    sensor: String,
+    matrix_seq: u64,
+    stale: bool,
+    samples: Vec<CorrectedSample>,
+}
+
+impl From<CorrectedBatchV1> for CorrectedBatch {
+    fn from(v: CorrectedBatchV1) -> CorrectedBatch {
+        CorrectedBatch {
+            station: v.station,
+            sensor: v.sensor,
+            matrix_seq: v.matrix_seq,
+            stale: v.stale,
+            sigma_nt: [f64::NAN; 3],
+            samples: v.samples,
         }
     }
 }

@@ -360,6 +360,8 @@ impl MinuteStream {
                 sensor: sensor.to_string(),
                 matrix_seq: taps.iter().map(|t| t.seq).max().unwrap_or(self.last_seq),
                 stale: taps.iter().any(|t| t.stale),
+                // The filter's output carries no uncertainty of its own.
+                sigma_nt: [f64::NAN; 3],
                 samples: vec![CorrectedSample {
                     t_ns: centre,
                     xyz: [x, y, z],
@@ -613,6 +615,7 @@ impl Calibrator {
             }
         }
         let mut corrected: Vec<CorrectedSample> = Vec::new();
+        let mut corrected_sigma = [f64::NAN; 3];
         let mut corrected_with = sensor.current.as_ref().map(|m| (m.seq, m.t_ns));
         let stream = batch.topic().key();
         for sample in batch.samples {
@@ -689,7 +692,7 @@ impl Calibrator {
                     &batch.station,
                     &batch.sensor,
                     corrected_with,
-                    &mut corrected,
+                    (&mut corrected, &mut corrected_sigma),
                     out,
                 );
                 corrected_with = newest;
@@ -718,6 +721,11 @@ impl Calibrator {
             }
             self.stats.samples += 1;
             if let Some(matrix) = &sensor.current {
+                let sigma = sigma(settings, matrix, &sample);
+                for c in 0..3 {
+                    // f64::max keeps a number over NaN.
+                    corrected_sigma[c] = corrected_sigma[c].max(sigma[c]);
+                }
                 let sample = correct(settings, matrix, &sample);
                 let stale = sample.t_ns - matrix.t_ns > settings.stale_after_ns;
                 sensor.minutes.push(sample, matrix.seq, stale);
@@ -730,7 +738,7 @@ impl Calibrator {
             &batch.station,
             &batch.sensor,
             corrected_with,
-            &mut corrected,
+            (&mut corrected, &mut corrected_sigma),
             out,
         );
         if let Some(now) = sensor.event_time_ns {
@@ -1551,6 +1559,52 @@ fn innovation_of(
     }
 }
 
+/// The 1σ (nT) of each component of a sample corrected with `matrix`: √(gᵀ·C·g). Under the
+/// state estimate C is the matrix's state covariance grown by the random walks since its
+/// instant (the filter's prediction) and g = (u − u_ref, 1, 0 …); else C is the fit's
+/// covariance over (m1, m2, m3, offset) and g = (u, 1). NaN where unknown.
+pub fn sigma(
+    settings: &CalibratorSettings,
+    matrix: &CalibrationMatrix,
+    sample: &VariometerSample,
+) -> [f64; 3] {
+    let u = &sample.uvw;
+    let root = |variance: f64| {
+        if variance.is_nan() {
+            f64::NAN
+        } else {
+            variance.max(0.0).sqrt()
+        }
+    };
+    match (
+        &matrix.variometer_reference,
+        matrix.state_covariance.as_slice(),
+    ) {
+        (Some(reference), [x, y, z]) if [x, y, z].iter().all(|c| c.len() >= 4) => {
+            let days = (sample.t_ns - matrix.t_ns).max(0) as f64 / NANOS_PER_DAY as f64;
+            let drift = crate::state_space::drift_per_day(&settings.state);
+            let g = [
+                u[0] - reference[0],
+                u[1] - reference[1],
+                u[2] - reference[2],
+                1.0,
+            ];
+            [x, y, z].map(|c| {
+                let c: [[f64; 4]; 4] = [0, 1, 2, 3].map(|i| {
+                    [0, 1, 2, 3].map(|j| c[i][j] + if i == j { drift[i] * days } else { 0.0 })
+                });
+                root(crate::state_space::quadratic_form(&c, &g))
+            })
+        }
+        _ => {
+            let g = [u[0], u[1], u[2], 1.0];
+            matrix
+                .covariance
+                .map(|c| root(crate::state_space::quadratic_form(&c, &g)))
+        }
+    }
+}
+
 /// Corrects one sample with a published matrix (the formula of [`apply`]).
 pub fn correct(
     settings: &CalibratorSettings,
@@ -1578,9 +1632,10 @@ fn flush_corrected(
     station: &str,
     sensor: &str,
     matrix: Option<(u64, i64)>,
-    samples: &mut Vec<CorrectedSample>,
+    (samples, sigma): (&mut Vec<CorrectedSample>, &mut [f64; 3]),
     out: &mut Vec<Output>,
 ) {
+    let sigma_nt = std::mem::replace(sigma, [f64::NAN; 3]);
     let (Some((seq, matrix_t_ns)), Some(last)) = (matrix, samples.last()) else {
         return;
     };
@@ -1590,6 +1645,7 @@ fn flush_corrected(
         sensor: sensor.to_string(),
         matrix_seq: seq,
         stale: last.t_ns - matrix_t_ns > settings.stale_after_ns,
+        sigma_nt,
         samples: std::mem::take(samples),
     }));
 }

@@ -837,14 +837,14 @@ mod corpus {
     /// level 3 − level 4 is within 3× its predicted SD (a month shares one state error: the
     /// SD is bounded by the month's mean of √(σ₃² − σ₄²), the variance of the difference of
     /// two nested estimates); the per-sample normalised errors (corrected − truth)/σ of both,
-    /// one draw per seed and component, have a mean square inside the χ² 0.001–0.999
-    /// interval.
+    /// one draw per seed and component, and the stream's (a batch's largest error over its
+    /// `sigma_nt`), have a mean square inside the χ² 0.001–0.999 interval.
     #[test]
     fn sixty_days_give_honest_levels_from_one_estimate() {
         const SEEDS_60: u64 = 6;
         let (mut streamed, mut smoothed, mut adjusted) =
             ([(0.0, 0usize); 3], [(0.0, 0usize); 3], [(0.0, 0usize); 3]);
-        let mut normalised = [Vec::new(), Vec::new()];
+        let mut normalised = [Vec::new(), Vec::new(), Vec::new()];
         let mut failures = Vec::new();
         eprintln!("| seed | month 1: mean of level 3 − level 4 (nT) | 3 × predicted SD (nT) |");
         for seed in 1..=SEEDS_60 {
@@ -932,6 +932,24 @@ mod corpus {
                     ));
                 }
             }
+            // Level 2, the stream: a batch's sigma_nt over its largest error.
+            let batches: Vec<&geomag_messages::CorrectedBatch> = out
+                .iter()
+                .filter_map(|o| match o {
+                    Output::Corrected(b) if b.samples[0].t_ns >= from_ns => Some(b),
+                    _ => None,
+                })
+                .collect();
+            for c in 0..3 {
+                let i = (draw(seed ^ 0x5717, c as u64) * batches.len() as f64) as usize;
+                let batch = batches[i.min(batches.len() - 1)];
+                let error = batch
+                    .samples
+                    .iter()
+                    .map(|s| (s.xyz[c] - scenario.true_field(s.t_ns)[c]).abs())
+                    .fold(0.0, f64::max);
+                normalised[2].push(error / batch.sigma_nt[c]);
+            }
             for (k, track) in [&qd, &definitive].into_iter().enumerate() {
                 for c in 0..3 {
                     let i = (draw(seed ^ 0x60DA, (3 * k + c) as u64) * month.len() as f64) as usize;
@@ -956,7 +974,14 @@ mod corpus {
                 ));
             }
         }
-        for (name, errors) in ["level 3", "level 4"].iter().zip(&normalised) {
+        for (name, errors) in [
+            "level 3",
+            "level 4",
+            "level 2 (streamed: a batch's largest error over its sigma_nt)",
+        ]
+        .iter()
+        .zip(&normalised)
+        {
             let rms2 = errors.iter().map(|z| z * z).sum::<f64>() / errors.len() as f64;
             let (lo, hi) = chi2_mean_interval(errors.len());
             eprintln!(

@@ -518,6 +518,8 @@ pub async fn run(
         .map(|b| FinalStatus::of(b, &matrix))
         .collect();
     let (mut times_used, mut values_used, mut weights_used) = (Vec::new(), Vec::new(), Vec::new());
+    // The variometer value paired with each used spot (the state's BLV columns).
+    let mut variometer_used = Vec::new();
     for (b, final_status) in baselines.iter_mut().zip(&final_statuses) {
         b.matrix_seq = matrix.seq;
         let Some(spot) = spots_by_time.get(&b.t_ns) else {
@@ -535,6 +537,7 @@ pub async fn run(
         if *final_status == FinalStatus::Used || earlier_piece {
             times_used.push(b.t_ns);
             values_used.push(b.after);
+            variometer_used.push(v);
             weights_used.push(spot.sigma.map_or([1.0; 3], |s| s.map(|s| 1.0 / (s * s))));
         }
     }
@@ -631,12 +634,27 @@ pub async fn run(
         None => Vec::new(),
     };
     let reference = reference.and_then(|r| compare_with_reference(&corrected_field, r));
+    // Under the state estimate the data are m(t)·(u − u_ref) + b(t): a spot's observed
+    // baseline is spot − m(t)·(u − u_ref) there, the b(t) it implies.
     let observed: Vec<blv::Observed> = times_used
         .iter()
         .zip(&values_used)
-        .map(|(t, xyz)| blv::Observed {
+        .zip(&variometer_used)
+        .map(|((t, after), v)| blv::Observed {
             t_ns: *t,
-            xyz: *xyz,
+            xyz: match &track {
+                Some(track) => {
+                    let spot = spots_by_time[t].xyz;
+                    let state = track.state_at(*t);
+                    [0, 1, 2].map(|k| {
+                        spot[k]
+                            - (0..3)
+                                .map(|j| state[k][j] * (v[j] - track.reference[j]))
+                                .sum::<f64>()
+                    })
+                }
+                None => *after,
+            },
             f: spots_by_time
                 .get(t)
                 .map_or(f64::NAN, |spot| spot.f - scalar_at(&series.samples, *t)),
@@ -647,7 +665,10 @@ pub async fn run(
         .map(|(day, [mean, _])| (*day, *mean))
         .collect();
     let annual_means = annual_means(&corrected_field);
-    let mut blv_comments = blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name());
+    let mut blv_comments = match &track {
+        Some(track) => blv::state_comments(track),
+        None => blv::comments(matrix.seq, &matrix.matrix, &settings.adopt.name()),
+    };
     if let Some(largest) = uncertainty_daily_max
         .values()
         .copied()
@@ -716,7 +737,10 @@ pub async fn run(
         &blv::Baselines {
             station: &series.station,
             observed: &observed,
-            adopted: &adopted,
+            adopted: match &track {
+                Some(track) => blv::Adopted::States(track),
+                None => blv::Adopted::Pieces(&adopted),
+            },
             span_ns: (
                 series.samples.first().map_or(0, |s| s.t_ns),
                 series.samples.last().map_or(0, |s| s.t_ns),

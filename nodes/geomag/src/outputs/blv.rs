@@ -10,6 +10,7 @@
 //! for ΔF) not observed.
 
 use anyhow::{bail, Context, Result};
+use geomag_calibration::state_space::Track;
 use geomag_calibration::PiecewiseBaseline;
 use geomag_messages::time::{self, Civil, NANOS_PER_DAY, NANOS_PER_HOUR};
 use std::collections::BTreeMap;
@@ -24,6 +25,8 @@ pub const NOT_OBSERVED: f64 = 88888.0;
 pub const DELTA_F_MISSING: f64 = 999.0;
 /// ΔF not observed.
 pub const DELTA_F_NOT_OBSERVED: f64 = 888.0;
+/// The comment defining the F baseline and ΔF columns.
+const F_BASELINE_COMMENT: &str = "F baseline: absolute F - scalar F, no pier correction; adopted: the mean of the observed. Delta F: daily mean of |X, Y, Z| - F.";
 /// Longest comment line.
 pub const COMMENT_WIDTH: usize = 53;
 
@@ -38,6 +41,33 @@ pub struct Observed {
     pub f: f64,
 }
 
+/// The adopted baseline a file's daily lines take at noon.
+#[derive(Debug, Clone, Copy)]
+pub enum Adopted<'a> {
+    /// The window's: a fit of the observed baselines, one piece between jumps.
+    Pieces(&'a PiecewiseBaseline),
+    /// The state estimate's: the smoothed b(t), the field at u_ref (continuous: no `d`).
+    States(&'a Track),
+}
+
+impl Adopted<'_> {
+    /// X, Y, Z at `t_ns` (nT).
+    pub fn at(&self, t_ns: i64) -> [f64; 3] {
+        match self {
+            Adopted::Pieces(pieces) => pieces.at(t_ns),
+            Adopted::States(track) => track.state_at(t_ns).map(|s| s[3]),
+        }
+    }
+
+    /// Whether the day starting at `day_start_ns` is marked `d` ([`is_step_day`]).
+    pub fn is_step_day(&self, day_start_ns: i64) -> bool {
+        match self {
+            Adopted::Pieces(pieces) => is_step_day(pieces, day_start_ns),
+            Adopted::States(_) => false,
+        }
+    }
+}
+
 /// What the files of a run are made of.
 pub struct Baselines<'a> {
     /// IAGA code.
@@ -45,7 +75,7 @@ pub struct Baselines<'a> {
     /// The observed baselines, in time order.
     pub observed: &'a [Observed],
     /// The adopted baseline of X, Y, Z.
-    pub adopted: &'a PiecewiseBaseline,
+    pub adopted: Adopted<'a>,
     /// First and last instants of the record: days outside get 99999.00.
     pub span_ns: (i64, i64),
     /// Whether the record carries a scalar F (else F baselines and ΔF are not observed).
@@ -157,7 +187,7 @@ pub fn to_text(b: &Baselines<'_>, year: i64) -> String {
             };
             ([MISSING; 3], f, delta_f)
         };
-        let step = is_step_day(b.adopted, start);
+        let step = b.adopted.is_step_day(start);
         line(format!(
             "{:03} {:9.2} {:9.2} {:9.2} {:9.2} {:7.2} {}",
             d + 1,
@@ -376,7 +406,7 @@ pub fn comments(matrix_seq: u64, matrix: &[[f64; 3]; 3], adoption: &str) -> Vec<
         format!(
             "Adopted baseline: a {adoption} least-squares fit of the observed baselines, one piece between jumps (d marks a new piece)."
         ),
-        "F baseline: absolute F - scalar F, no pier correction; adopted: the mean of the observed. Delta F: daily mean of |X, Y, Z| - F.".to_string(),
+        F_BASELINE_COMMENT.to_string(),
         format!("M (rows to X, Y, Z from U, V, W), seq {matrix_seq}:"),
     ];
     for row in matrix {
@@ -386,6 +416,40 @@ pub fn comments(matrix_seq: u64, matrix: &[[f64; 3]; 3], adoption: &str) -> Vec<
         }
         out.push(text.trim_start().to_string());
     }
+    out
+}
+
+/// The comments of a file under the state estimate: its model, the columns' definitions, u_ref
+/// and m at the record's end.
+pub fn state_comments(track: &Track) -> Vec<String> {
+    let [u, v, w] = track.reference;
+    let end = track.points.last().map_or(0, |p| p.t_ns);
+    let state = track.state_at(end);
+    let mut out = vec![
+        "Written by geomag under the state estimate: data = m(t).(u - u_ref) + baseline, m(t) and the baseline b(t) smoothed over the run's spots.".to_string(),
+        "Observed baselines are spot - m(t).(u - u_ref) at the spot, the b(t) it implies; adopted: the smoothed b(t) at noon.".to_string(),
+        F_BASELINE_COMMENT.to_string(),
+        format!("u_ref (U, V, W): {u:.2} {v:.2} {w:.2} nT. m (rows to X, Y, Z from U, V, W) at the last spot:"),
+    ];
+    for row in state {
+        let mut text = String::new();
+        for m in &row[..3] {
+            let _ = write!(text, " {m:12.8}");
+        }
+        out.push(text.trim_start().to_string());
+    }
+    // The adopted baseline's uncertainty: b(t)'s 1σ at each noon of the run, the largest.
+    let first_noon =
+        track.points[0].t_ns.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY + 12 * NANOS_PER_HOUR;
+    let largest = (0..)
+        .map(|d| first_noon + d * NANOS_PER_DAY)
+        .take_while(|noon| *noon <= end + NANOS_PER_DAY)
+        .map(|noon| track.covariance_at(noon).map(|c| c[3][3].max(0.0).sqrt()))
+        .fold([0.0f64; 3], |a, b| [0, 1, 2].map(|k| a[k].max(b[k])));
+    out.push(format!(
+        "Adopted baseline uncertainty (1 sigma of b(t) at noon, the largest of the run): X {:.3} Y {:.3} Z {:.3} nT.",
+        largest[0], largest[1], largest[2]
+    ));
     out
 }
 
@@ -440,7 +504,7 @@ mod tests {
             &Baselines {
                 station: "TST",
                 observed: &observed,
-                adopted: &adopted,
+                adopted: Adopted::Pieces(&adopted),
                 span_ns: (at(2020, 1, 0), at(2021, 365, 0)),
                 has_scalar: true,
                 delta_f_by_day: &delta_f,

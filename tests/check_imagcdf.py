@@ -6,6 +6,7 @@ import json
 import sys
 
 import cdflib
+import numpy
 
 
 def plain(value):
@@ -32,7 +33,9 @@ def main(path):
     for name in info.zVariables:
         data = cdf.varget(name)
         if name.endswith("Times"):
-            times = [str(t) for t in cdflib.cdfepoch.encode_tt2000(data)]
+            # cdflib's own TT2000 conversion, vectorised (its per-value encode_tt2000 gives the
+            # same text and takes 15 s on a 1-s day).
+            times = numpy.datetime_as_string(cdflib.cdfepoch.to_datetime(data), unit="ns").tolist()
             out["time_variables"][name] = times
             if name in ("DataTimes", "GeomagneticVectorTimes"):
                 out["times"] = times

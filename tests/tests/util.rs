@@ -647,25 +647,11 @@ pub async fn router_client(port: u16) -> zenoh::Session {
 /// `keys`, the key expressions the subscribers declared (`geomag/*/variometer/*`): sources
 /// started before that would publish to no one.
 pub async fn until_subscribed(session: &zenoh::Session, keys: &[&str]) {
-    let prefixes: Vec<String> = keys.iter().map(|k| format!("{k}/@adv/sub/")).collect();
     let noted = Seen::new();
     let what = format!("the subscribers' liveliness tokens on {keys:?}");
     bounded_seeing(&what, &noted, async {
         loop {
-            let replies = session
-                .liveliness()
-                .get("geomag/**/@adv/sub/**")
-                .await
-                .unwrap();
-            let mut seen = vec![false; prefixes.len()];
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    let key = sample.key_expr().as_str();
-                    for (prefix, seen) in prefixes.iter().zip(&mut seen) {
-                        *seen |= key.starts_with(prefix.as_str());
-                    }
-                }
-            }
+            let seen = geomag_bus::subscribed(session, keys).await.unwrap();
             if seen.iter().all(|s| *s) {
                 return;
             }

@@ -108,6 +108,9 @@ pub struct Report {
     pub figures: Vec<Figure>,
     /// Whether verdicts are printed (a measurement, not a check run).
     pub measure: bool,
+    /// The figures that could not complete, with why: the others still run, and the run
+    /// ends in an error naming these.
+    pub failures: Vec<String>,
 }
 
 impl Report {
@@ -129,6 +132,19 @@ impl Report {
             verdict(f.met)
         );
         self.figures.push(f);
+    }
+
+    /// A figure that could not complete: printed and kept, the run goes on.
+    fn failed(&mut self, name: &str, error: &anyhow::Error) {
+        println!("{name:<58} FAILED: {error:#}");
+        self.figures.push(Figure {
+            name: name.to_string(),
+            value: "failed".to_string(),
+            beside: format!("{error:#}"),
+            target: String::new(),
+            met: Some(false),
+        });
+        self.failures.push(format!("{name}: {error:#}"));
     }
 
     /// The table.
@@ -389,12 +405,23 @@ pub async fn wait_matching(publisher: &zenoh::pubsub::Publisher<'_>) -> Result<(
     Ok(())
 }
 
+/// The key expressions the calibration node and the recorder subscribe: a source waits for
+/// each by name (the recorder alone matches every key).
+const CROSS_PROCESS_SUBSCRIPTIONS: [&str; 3] =
+    ["geomag/*/variometer/*", "geomag/*/absolute/*", "geomag/**"];
+
+/// How long the node's corrected field may stop arriving before the figure fails.
+const CORRECTED_SILENCE: Duration = Duration::from_secs(60);
+
 /// Replays `selection` from this process through a router into a calibration node and a
 /// recorder in processes of their own; ends when the recorder has finished its file after
-/// the node's last corrected sample (`expected_corrected`, from the in-process run).
+/// the node's last corrected sample (`expected_corrected`, from the in-process run). Before
+/// publishing it waits for the node's and the recorder's subscriptions by name (their
+/// liveliness tokens).
 ///
 /// # Errors
-/// A process or put failed, or the recording lacks messages.
+/// A process or put failed, a subscription did not appear within 30 s, or the corrected field
+/// stopped arriving for [`CORRECTED_SILENCE`]: the error says what each process saw.
 pub fn pipeline_across_processes(
     runtime: &tokio::runtime::Runtime,
     router: &str,
@@ -423,6 +450,12 @@ pub fn pipeline_across_processes(
                 .map_err(zerr("corrected subscriber"))?
         };
         let publishers = declare_raw_publishers(&session, selection).await?;
+        geomag_bus::wait_subscribed(
+            &session,
+            &CROSS_PROCESS_SUBSCRIPTIONS,
+            Duration::from_secs(30),
+        )
+        .await?;
         wait_all_matching(&publishers).await?;
         let fence = session
             .declare_publisher(FENCE)
@@ -431,23 +464,40 @@ pub fn pipeline_across_processes(
             .map_err(zerr("fence"))?;
         let t0 = Instant::now();
         put_all(&publishers, selection).await?;
-        if corrected.load(Ordering::Relaxed) < expected_corrected {
-            tokio::time::timeout(Duration::from_secs(600), done.notified())
-                .await
-                .context("the corrected field stopped arriving")?;
-        }
+        // Complete, or silent for CORRECTED_SILENCE: the fence stops the children either way.
+        let mut last = corrected.load(Ordering::Relaxed);
+        let complete = loop {
+            if last >= expected_corrected {
+                break true;
+            }
+            let _ = tokio::time::timeout(CORRECTED_SILENCE, done.notified()).await;
+            let now = corrected.load(Ordering::Relaxed);
+            if now == last {
+                break now >= expected_corrected;
+            }
+            last = now;
+        };
         fence
             .put(Vec::<u8>::new())
             .await
             .map_err(zerr("fence put"))?;
-        anyhow::Ok(t0)
+        anyhow::Ok((t0, complete))
     })?;
-    let recorded = field(&recorder.done()?, "messages").unwrap_or(0);
-    let elapsed = elapsed_until_fence.elapsed();
+    let (t0, complete) = elapsed_until_fence;
+    let recorder_done = recorder.done()?;
+    let recorded = field(&recorder_done, "messages").unwrap_or(0);
+    let elapsed = t0.elapsed();
     let node_done = node.done()?;
     runtime
         .block_on(async { session.close().await })
         .map_err(zerr("closing"))?;
+    if !complete {
+        bail!(
+            "the corrected field stopped arriving: {} of {expected_corrected} corrected samples received in {:?}, none for {CORRECTED_SILENCE:?}; the node saw {node_done:?}, the recorder {recorder_done:?}",
+            corrected.load(Ordering::Relaxed),
+            elapsed
+        );
+    }
     let samples = field(&node_done, "samples").unwrap_or(0);
     Ok((elapsed, samples, recorded))
 }
@@ -1257,37 +1307,46 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         inproc.elapsed.as_nanos() as f64 / samples as f64
     );
 
-        let (cross, cross_samples, cross_recorded) = pipeline_across_processes(
+        let name = format!(
+            "replay, across processes via a router, {} samples/message",
+            sizes.batch
+        );
+        let cross = pipeline_across_processes(
             &runtime,
             &router_ep,
             &replay.selection,
             inproc.node.stats.corrected,
             &dir.path().join("cross.mcap"),
-        )?;
-        if cross_samples != samples {
-            bail!("the node process took {cross_samples} of {samples} samples");
+        )
+        .and_then(|(cross, cross_samples, cross_recorded)| {
+            if cross_samples != samples {
+                bail!("the node process took {cross_samples} of {samples} samples");
+            }
+            let raw_cross = raw_across_processes(&runtime, &router_ep, &replay.selection)?;
+            Ok((cross, cross_recorded, raw_cross))
+        });
+        match cross {
+            Ok((cross, cross_recorded, raw_cross)) => {
+                let cross_rate = rate(samples, cross);
+                let raw_cross_rate = rate(samples, raw_cross);
+                report.add(
+                    &name,
+                    format!("{} samples/s", mega(cross_rate)),
+                    format!(
+                        "raw zenoh via the router {} samples/s ({:.0} %)",
+                        mega(raw_cross_rate),
+                        100.0 * cross_rate / raw_cross_rate
+                    ),
+                    "≥ 1 M samples/s",
+                    Some(cross_rate >= 1e6),
+                );
+                println!(
+                    "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
+                    inproc.recorded, cross_recorded
+                );
+            }
+            Err(e) => report.failed(&name, &e),
         }
-        let raw_cross = raw_across_processes(&runtime, &router_ep, &replay.selection)?;
-        let cross_rate = rate(samples, cross);
-        let raw_cross_rate = rate(samples, raw_cross);
-        report.add(
-            &format!(
-                "replay, across processes via a router, {} samples/message",
-                sizes.batch
-            ),
-            format!("{} samples/s", mega(cross_rate)),
-            format!(
-                "raw zenoh via the router {} samples/s ({:.0} %)",
-                mega(raw_cross_rate),
-                100.0 * cross_rate / raw_cross_rate
-            ),
-            "≥ 1 M samples/s",
-            Some(cross_rate >= 1e6),
-        );
-        println!(
-            "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
-            inproc.recorded, cross_recorded
-        );
 
         // The live case: one sample per message.
         let live = replayable(dir.path(), "live.mcap", sizes.live_days, 1)?;
@@ -1315,26 +1374,35 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
             "≥ 50 % of raw",
             Some(a >= 0.5 * b),
         );
-        let (live_cross, _, _) = pipeline_across_processes(
+        let name = "live case, 1 sample/message, across processes via a router";
+        let live_cross = pipeline_across_processes(
             &runtime,
             &router_ep,
             &live.selection,
             live_in.node.stats.corrected,
             &dir.path().join("live-cross.mcap"),
-        )?;
-        let live_raw_cross = raw_across_processes(&runtime, &router_ep, &live.selection)?;
-        let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
-        report.add(
-            "live case, 1 sample/message, across processes via a router",
-            format!("{} messages/s", mega(a)),
-            format!(
-                "raw zenoh via the router {} messages/s ({:.0} %)",
-                mega(b),
-                100.0 * a / b
-            ),
-            "≥ 50 % of raw",
-            Some(a >= 0.5 * b),
-        );
+        )
+        .and_then(|(live_cross, _, _)| {
+            let live_raw_cross = raw_across_processes(&runtime, &router_ep, &live.selection)?;
+            Ok((live_cross, live_raw_cross))
+        });
+        match live_cross {
+            Ok((live_cross, live_raw_cross)) => {
+                let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
+                report.add(
+                    name,
+                    format!("{} messages/s", mega(a)),
+                    format!(
+                        "raw zenoh via the router {} messages/s ({:.0} %)",
+                        mega(b),
+                        100.0 * a / b
+                    ),
+                    "≥ 50 % of raw",
+                    Some(a >= 0.5 * b),
+                );
+            }
+            Err(e) => report.failed(name, &e),
+        }
         drop(live);
     }
 
@@ -1460,5 +1528,12 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
     router.stop()?;
     println!("\n{}", report.table());
     println!("(value: measured in this run; ceilings beside it measured in this run unless marked quoted)");
+    if !report.failures.is_empty() {
+        bail!(
+            "{} figure(s) could not complete:\n  {}",
+            report.failures.len(),
+            report.failures.join("\n  ")
+        );
+    }
     Ok(report)
 }

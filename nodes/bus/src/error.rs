@@ -28,6 +28,14 @@ pub enum BusError {
         /// How long it waited.
         waited: std::time::Duration,
     },
+    /// Subscribers a source waits for did not appear in time.
+    #[error("no subscriber's liveliness token on {keys} within {waited:?}")]
+    NotSubscribed {
+        /// The key expressions still without one.
+        keys: String,
+        /// How long it waited.
+        waited: std::time::Duration,
+    },
     /// A message could not be encoded.
     #[error(transparent)]
     Codec(#[from] geomag_messages::CodecError),

@@ -230,3 +230,62 @@ impl Inbox {
         self.subscribers.clear();
     }
 }
+
+/// Which of `keys` (the key expressions subscribers declared, e.g. `geomag/*/variometer/*`)
+/// have an advanced subscriber somewhere, as `session` sees their liveliness tokens
+/// (`<key>/@adv/sub/…`) now: one liveliness query. A source that starts before its
+/// subscribers' tokens are seen publishes to no one.
+pub async fn subscribed(session: &zenoh::Session, keys: &[&str]) -> Result<Vec<bool>, BusError> {
+    let prefixes: Vec<String> = keys.iter().map(|k| format!("{k}/@adv/sub/")).collect();
+    let replies = session
+        .liveliness()
+        .get("geomag/**/@adv/sub/**")
+        .await
+        .map_err(|e| BusError::Zenoh {
+            what: "liveliness query",
+            key: "geomag/**/@adv/sub/**".to_string(),
+            reason: e.to_string(),
+        })?;
+    let mut seen = vec![false; prefixes.len()];
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            let key = sample.key_expr().as_str();
+            for (prefix, seen) in prefixes.iter().zip(&mut seen) {
+                *seen |= key.starts_with(prefix.as_str());
+            }
+        }
+    }
+    Ok(seen)
+}
+
+/// Waits until every one of `keys` has an advanced subscriber ([`subscribed`]), polling every
+/// 50 ms, or `timeout` passes.
+///
+/// # Errors
+/// The keys still without a subscriber at the timeout, named; a failed query.
+pub async fn wait_subscribed(
+    session: &zenoh::Session,
+    keys: &[&str],
+    timeout: std::time::Duration,
+) -> Result<(), BusError> {
+    let deadline = tokio::time::Instant::now() + timeout;
+    loop {
+        let seen = subscribed(session, keys).await?;
+        if seen.iter().all(|s| *s) {
+            return Ok(());
+        }
+        if tokio::time::Instant::now() >= deadline {
+            let missing: Vec<&str> = keys
+                .iter()
+                .zip(&seen)
+                .filter(|(_, s)| !**s)
+                .map(|(k, _)| *k)
+                .collect();
+            return Err(BusError::NotSubscribed {
+                keys: format!("{missing:?}"),
+                waited: timeout,
+            });
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}

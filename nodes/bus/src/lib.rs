@@ -16,7 +16,7 @@ pub mod shutdown;
 
 pub use args::{BusArgs, Period};
 pub use error::BusError;
-pub use inbox::{Inbox, Overflow, Received};
+pub use inbox::{subscribed, wait_subscribed, Inbox, Overflow, Received};
 pub use publish::{
     wait_until, Cache, PeriodOf, Publishers, RawPublishers, Retention, TypedPublisher,
 };

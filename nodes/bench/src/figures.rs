@@ -1121,19 +1121,52 @@ pub fn correct_whole_process(dir: &Path, runs: usize) -> Result<(f64, Option<f64
     Ok((median(&ours), binary_time))
 }
 
+/// The numpy the bench installs when python3 lacks it, as `.ci/run` installs its packages.
+const NUMPY: &str = "numpy==2.4.6";
+
+/// Makes sure python3 imports numpy, installing [`NUMPY`] with pip when it does not; why not
+/// when it cannot.
+fn ensure_numpy() -> std::result::Result<(), String> {
+    let importable = || {
+        std::process::Command::new("python3")
+            .args(["-c", "import numpy"])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if importable() {
+        return Ok(());
+    }
+    println!("numpy missing: installing {NUMPY} with pip");
+    let install = std::process::Command::new("python3")
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            NUMPY,
+        ])
+        .output()
+        .map_err(|e| format!("python3 does not run: {e}"))?;
+    if install.status.success() && importable() {
+        Ok(())
+    } else {
+        Err(format!(
+            "pip could not install {NUMPY}: {}",
+            String::from_utf8_lossy(&install.stderr).trim()
+        ))
+    }
+}
+
 /// The committed minimal numpy script doing the same job, whole process, median of `runs` (s);
-/// None when python3 with numpy is not installed.
+/// `Err` saying why when numpy cannot be installed ([`ensure_numpy`]).
 ///
 /// # Errors
 /// The script ran and failed.
-pub fn numpy_whole_process(dir: &Path, runs: usize) -> Result<Option<f64>> {
-    let has_numpy = std::process::Command::new("python3")
-        .args(["-c", "import numpy"])
-        .stderr(std::process::Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has_numpy {
-        return Ok(None);
+pub fn numpy_whole_process(dir: &Path, runs: usize) -> Result<std::result::Result<f64, String>> {
+    if let Err(why) = ensure_numpy() {
+        return Ok(Err(why));
     }
     let (day, calibration) = correct_inputs(dir)?;
     let script = PathBuf::from(format!(
@@ -1154,7 +1187,7 @@ pub fn numpy_whole_process(dir: &Path, runs: usize) -> Result<Option<f64>> {
             bail!("{} failed: {status}", script.display());
         }
     }
-    Ok(Some(median(&times)))
+    Ok(Ok(median(&times)))
 }
 
 /// Median time (s) to parse the 1 Hz IAGA-2002 day already in memory, over `runs`.
@@ -1231,22 +1264,16 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
             "≥ 20× MagPy",
             Some(MAGPY_S / whole >= 20.0),
         );
+        let name = "geomag correct vs the minimal numpy script (whole process)";
         match numpy_s {
-            Some(n) => report.add(
-                "geomag correct vs the minimal numpy script (whole process)",
+            Ok(n) => report.add(
+                name,
                 format!("{:.1}×", n / whole),
                 format!("numpy script {:.3} s, measured", n),
-                "≥ 5×",
-                Some(n / whole >= 5.0),
+                "≥ 10×",
+                Some(n / whole >= 10.0),
             ),
-            None => report.add(
-                "geomag correct vs the minimal numpy script (whole process)",
-                format!("{:.1}×", 0.73 / whole),
-                "numpy not installed: 0.73 s quoted (measured on a 2-core machine of this kind)"
-                    .to_string(),
-                "≥ 5×",
-                Some(0.73 / whole >= 5.0),
-            ),
+            Err(why) => report.add(name, "not measured".to_string(), why, "≥ 10×", None),
         }
     }
 

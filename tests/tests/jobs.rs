@@ -1051,3 +1051,125 @@ async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_
     assert!(err.contains("--as-streamed"), "{err}");
     assert!(!dir.path().join("refused").exists());
 }
+
+/// The publication levels' session at a 60 s cadence: 60 days whose offsets wander as a random
+/// walk (0.25 nT/√day, INTERMAGNET's 5 nT/year, in hourly steps). `run --as-streamed` writes,
+/// unrounded (ImagCDF), exactly the corrected stream the node published (the run's recording),
+/// and the smoothed run (the whole span's estimate) is closer to the truth in X, Y and Z.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn sixty_days_at_a_minute_cadence_as_streamed_and_smoothed() {
+    let mut scenario = Scenario::paper_case(62);
+    scenario.duration_ns = 60 * NANOS_PER_DAY;
+    scenario.sample_interval_ns = 60_000_000_000;
+    // Standard normal draws: splitmix64 and Box–Muller, the test's own.
+    let mut state = 0x5EED_0060_u64;
+    let mut uniform = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut normal = move || {
+        let (a, b) = (1.0 - uniform(), uniform());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    };
+    let hour = NANOS_PER_DAY / 24;
+    let step_sd = 0.25 / 24f64.sqrt();
+    scenario.variometer.jumps = (1..60 * 24)
+        .map(|h| {
+            (
+                scenario.start_ns + h * hour,
+                [0; 3].map(|_| step_sd * normal()),
+            )
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("variometer.csv");
+    std::fs::write(
+        &csv,
+        write_variometer(&scenario.variometer_samples().collect::<Vec<_>>()),
+    )
+    .unwrap();
+    let spots = dir.path().join("spots.csv");
+    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+    let truth: Vec<_> = (0..scenario.sample_count())
+        .map(|k| scenario.reference_sample(k))
+        .collect();
+    let reference = dir.path().join("reference.csv");
+    std::fs::write(&reference, write_variometer(&truth)).unwrap();
+    let args = |out: &Path, extra: &[&str]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "--variometer".as_ref(),
+            csv.as_os_str(),
+            "--absolutes".as_ref(),
+            spots.as_os_str(),
+            "--reference".as_ref(),
+            reference.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--estimator".as_ref(),
+            "state".as_ref(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        flags::<RunFlags>(args)
+    };
+    let streamed_out = dir.path().join("streamed");
+    let recording = dir.path().join("session.mcap");
+    let mut streamed_args = args(&streamed_out, &["--as-streamed", "--imagcdf"]);
+    streamed_args.record = Some(recording.clone());
+    let streamed = jobs::run_files(streamed_args).await.unwrap();
+    let mut stream = std::collections::HashMap::new();
+    for message in geomag::recording::read(&recording).unwrap() {
+        if message.key.contains("/corrected/") {
+            let batch: geomag_messages::CorrectedBatch =
+                geomag_messages::codec::decode(&message.payload).unwrap();
+            stream.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
+        }
+    }
+    let mut compared = 0;
+    let mut days: Vec<PathBuf> = std::fs::read_dir(streamed_out.join("imagcdf"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    days.sort();
+    assert_eq!(days.len(), 60);
+    for day in &days {
+        let cdf = geomag_formats::imagcdf::read(&std::fs::read(day).unwrap()).unwrap();
+        for (k, t) in cdf.times_ns.iter().enumerate() {
+            match stream.get(t) {
+                Some(xyz) => {
+                    for c in 0..3 {
+                        assert_eq!(
+                            cdf.elements[c].values[k].to_bits(),
+                            xyz[c].to_bits(),
+                            "{} {k}",
+                            day.display()
+                        );
+                    }
+                    compared += 1;
+                }
+                None => assert!(cdf.elements[0].values[k].is_nan()),
+            }
+        }
+    }
+    assert_eq!(compared, stream.len());
+    assert!(compared > 80_000, "{compared} samples streamed");
+
+    let smoothed = jobs::run_files(args(&dir.path().join("smoothed"), &[]))
+        .await
+        .unwrap();
+    let (streamed_rms, smoothed_rms) = (
+        streamed.reference.unwrap().rms,
+        smoothed.reference.unwrap().rms,
+    );
+    eprintln!(
+        "corrected − truth RMS (nT): streamed {streamed_rms:.3?}, smoothed {smoothed_rms:.3?}"
+    );
+    for c in 0..3 {
+        assert!(
+            smoothed_rms[c] < streamed_rms[c],
+            "component {c}: smoothed {smoothed_rms:?} nT, streamed {streamed_rms:?} nT"
+        );
+    }
+}

@@ -44,6 +44,9 @@ mod plots;
 // `--settings FILE.toml`.
 mod settings;
 
+// docs/reference.md's flag lists against the command line.
+mod reference;
+
 // Scale-out: several calibration nodes sharing the stations.
 mod scaleout;
 

@@ -549,8 +549,8 @@ pub struct CorrectedBatch {
     pub matrix_seq: u64,
     /// The matrix is older than the configured age.
     pub stale: bool,
-    /// Per X, Y, Z, the largest 1σ of the batch's corrected samples (nT): the uncertainty of
-    /// the estimate in use at each sample (README, `uncertainty/`); NaN where unknown (the
+    /// Per X, Y, Z, the largest 1σ of the batch's corrected samples (nT): the uncertainty of the
+    /// estimate in use at each sample (docs/reference.md, `uncertainty/`); NaN where unknown (the
     /// minute topic's, a matrix without a covariance).
     pub sigma_nt: [f64; 3],
     /// Samples in increasing time.
@@ -591,7 +591,7 @@ pub enum AlertKind {
 }
 
 impl AlertKind {
-    /// The name alerts are known by (README, "Automatic control"): `gap`, `jump`, `drift`, `scale`, `orientation`,
+    /// The name alerts are known by (docs/guide.md, "Automatic control"): `gap`, `jump`, `drift`, `scale`, `orientation`,
     /// `residuals`, `silent`, `late`, `claim`, `cadence`.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -94,7 +94,7 @@ fn check(source: &Path, expected_name: &str) {
     let read = cdflib(&cdf_path);
     let global = |name: &str| read["globals"][name][0].clone();
     let header = |key: &str| iaga.header_value(key).unwrap().to_string();
-    // Global attributes from the header, per README's table.
+    // Global attributes from the header, per docs/guide.md's table ("ImagCDF").
     assert_eq!(global("FormatVersion"), "1.3");
     assert_eq!(global("IagaCode"), header("IAGA Code").to_uppercase());
     assert_eq!(global("ObservatoryName"), header("Station Name"));

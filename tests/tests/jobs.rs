@@ -65,8 +65,8 @@ pub(crate) fn assert_matches_truth(json: &Value, scenario: &Scenario) {
     }
 }
 
-/// calibration.json's determinacy fields (README, "Output files of `run`"), consistent with
-/// each other: the covariance's diagonal gives the published standard errors.
+/// calibration.json's determinacy fields (docs/reference.md, "Output files of `run`"), consistent
+/// with each other: the covariance's diagonal gives the published standard errors.
 fn assert_second_stage_fields(json: &Value) {
     for (c, name) in ["x", "y", "z"].iter().enumerate() {
         let covariance = &json["covariance"][name];

@@ -1,6 +1,6 @@
 //! Real records in: the messy-records corpus, built at test time from the shared real files
-//! and the simulator, one test per case with its documented behaviour (README, "Real
-//! records"). The glitches at the calibration node itself are in
+//! and the simulator, one test per case with its documented behaviour (docs/guide.md, "Input
+//! files"). The glitches at the calibration node itself are in
 //! `nodes/calibration/tests/records.rs`.
 
 use crate::util::corrected_files;

@@ -1,4 +1,4 @@
-//! Several calibration nodes sharing a deployment's stations (README "Scaling out"), as
+//! Several calibration nodes sharing a deployment's stations (docs/sites.md "Scaling out"), as
 //! processes at one router on loopback. The standby's takeover and a second primary's refusal
 //! run across the two sites (`sites.rs`).
 
@@ -283,7 +283,7 @@ async fn two_primaries_with_disjoint_station_sets_publish_each_station_once() {
 }
 
 /// `geomag status` behind one router with a primary and a standby serving a station, in peer
-/// mode (`-e ROUTER`, README's own example) and in client mode, ten times each: both nodes
+/// mode (`-e ROUTER`, docs/sites.md's own example) and in client mode, ten times each: both nodes
 /// listed every time, each with its answer.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn status_lists_the_primary_and_the_standby_every_time_in_peer_and_client_mode() {
@@ -356,7 +356,7 @@ async fn status_lists_the_primary_and_the_standby_every_time_in_peer_and_client_
 
     for mode in ["peer", "client"] {
         for run in 0..10 {
-            // Peer mode is zenoh's default: README's `geomag status -e ROUTER`.
+            // Peer mode is zenoh's default: docs/sites.md's `geomag status -e ROUTER`.
             let mut args = vec!["status".to_string()];
             if mode == "client" {
                 args.extend(["-m".to_string(), "client".to_string()]);

@@ -1114,7 +1114,7 @@ fn state_history_ns(settings: &CalibratorSettings) -> i64 {
     settings.longest_lateness() + NANOS_PER_DAY
 }
 
-/// A due spot under the state estimate (README, "State estimate"): before the start it
+/// A due spot under the state estimate (docs/guide.md, "State estimate"): before the start it
 /// waits and the offsets alone are published, as under the window; from the start on it is
 /// filtered, goes through the monitor (whose events re-open states), and the posterior is
 /// published.

@@ -4,7 +4,7 @@
 //! on MagPy's sheet, its collimation terms.
 //!
 //! The conventions are those of USGS geomag-algorithms (`residual`) and MagPy
-//! (`absolutes`), which agree on every formula used here (README, "DI-flux readings"):
+//! (`absolutes`), which agree on every formula used here (docs/guide.md, "DI-flux readings"):
 //! - each pointing is corrected by its residual and the variometer at its own instant, then
 //!   the pointings of one position are averaged;
 //! - the inclination is iterated with F reduced to each I pointing,

@@ -1,5 +1,5 @@
 //! The calibration fit: robust per-component least squares of paper Eq. 12, the refusal rule,
-//! and the offsets-only fallback (README, "Concepts": "Refusal and fallback").
+//! and the offsets-only fallback (docs/guide.md, "Concepts": "Refusal and fallback").
 
 use crate::baseline;
 use crate::decompose::decompose;
@@ -34,7 +34,7 @@ impl SpotPair {
     }
 }
 
-/// Settings of the fit, with the defaults README's "Concepts" states.
+/// Settings of the fit, with the defaults docs/guide.md's "Concepts" states.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct FitSettings {
     min_spots: usize,
@@ -522,7 +522,7 @@ fn weighted_means(pairs: &[&SpotPair]) -> [[f64; 3]; 3] {
     })
 }
 
-/// Fits the calibration to the spot pairs of a window (README, "Concepts": "Refusal and
+/// Fits the calibration to the spot pairs of a window (docs/guide.md, "Concepts": "Refusal and
 /// fallback" and "Robust rule, before counting").
 ///
 /// The robust rule runs first, on the full model wherever it can be fitted, and the kept
@@ -801,7 +801,7 @@ fn offsets_on(
     })
 }
 
-/// While a baseline drift lasts (README, "Automatic control"): an offsets-only fit's offsets
+/// While a baseline drift lasts (docs/guide.md, "Automatic control"): an offsets-only fit's offsets
 /// become, per component, a weighted line in time through the baselines `spot − M·v` of
 /// `pairs` (the few most recent spots), evaluated at `epoch_ns` and carrying its rate, so that
 /// the corrected field follows the drift between spots instead of lagging behind a mean. A

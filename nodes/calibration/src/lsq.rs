@@ -115,7 +115,7 @@ pub fn prediction_std_error_at(covariance: &[[f64; 4]; 4], x: [f64; 3]) -> f64 {
     variance.max(0.0).sqrt()
 }
 
-/// The excursion uncertainty (README, "Concepts": "Two uncertainties of
+/// The excursion uncertainty (docs/guide.md, "Concepts": "Two uncertainties of
 /// the corrected field"): the largest 1-σ
 /// uncertainty of the predicted component for an excursion of ±`excursion_nt` from `mean`
 /// along U, V or W.

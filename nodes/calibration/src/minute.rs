@@ -139,7 +139,7 @@ impl Cadence {
         (-n..=n).map(|k| self.coefficient(k)).sum()
     }
 
-    /// As the README and messages name it: `1 s`, `5 s`, `10 s`, `30 s`, `60 s`.
+    /// As docs/reference.md and messages name it: `1 s`, `5 s`, `10 s`, `30 s`, `60 s`.
     pub fn name(self) -> String {
         format!("{} s", self.step_s())
     }

@@ -1,4 +1,4 @@
-//! The science guards (README, "Concepts": "Refusal and fallback", "Robust rule, before
+//! The science guards (docs/guide.md, "Concepts": "Refusal and fallback", "Robust rule, before
 //! counting", "Out-of-sample checks"), through the calibration node's own path: batches, pairing, the
 //! window, the robust rule, the determinacy rule.
 

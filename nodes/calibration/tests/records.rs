@@ -1,4 +1,4 @@
-//! Real records at the calibration node (README, "Concepts": "Pairing"): the glitches a
+//! Real records at the calibration node (docs/guide.md, "Concepts": "Pairing"): the glitches a
 //! logger makes, fed at 1 Hz through the node as the bus delivers them.
 //!
 //! Glitches that carry no information (a duplicated time, one sample 1 ms after another, a

@@ -713,11 +713,11 @@ mod corpus {
         (q(-3.090), q(3.090))
     }
 
-    /// README's table: per class the errors of both estimators and of a USGS-adjusted-style
-    /// fit; the state estimate within 1.1× the window's everywhere, better where a window
-    /// forgets (storm then quiet) or refits across a change (jump, tilt), its smoothed
-    /// corrected field better than the adjusted-style one across a change, and its covariance
-    /// honest.
+    /// docs/guide.md's table ("State estimate"): per class the errors of both estimators and of a
+    /// USGS-adjusted-style fit; the state estimate within 1.1× the window's everywhere, better
+    /// where a window forgets (storm then quiet) or refits across a change (jump, tilt), its
+    /// smoothed corrected field better than the adjusted-style one across a change, and its
+    /// covariance honest.
     #[test]
     fn the_state_estimate_is_at_least_as_good_as_the_window_on_every_class() {
         let mut normalised = Vec::new();
@@ -788,7 +788,7 @@ mod corpus {
     /// 50 fault-free sessions of 4 days (200 station-days), storms of random depth on random
     /// instruments: no jump and no drift alert under the state estimate; scale and
     /// orientation alerts (a slope beyond 4 SE and beyond INTERMAGNET's tolerance) within
-    /// README's bound of one per 100 station-days under either estimator.
+    /// docs/guide.md's bound of one per 100 station-days under either estimator.
     #[test]
     fn two_hundred_station_days_raise_no_false_jump_or_drift() {
         let mut false_alarms = Vec::new();

@@ -1,4 +1,4 @@
-//! The two CSV inputs (README, "Input files"), read and written with the `csv` crate.
+//! The two CSV inputs (docs/guide.md, "Input files"), read and written with the `csv` crate.
 //!
 //! - **Variometer CSV**: `time,u,v,w` with optional `f`, `temperature` (sensor, °C),
 //!   `temperature_electronics` (°C); empty, `NaN`, 99999 or

@@ -1,5 +1,5 @@
 //! `geomag di`: DI-flux readings (USGS reading JSON or MagPy DI text) evaluated into
-//! `readings.json` and `spots.csv` (README, "DI-flux readings").
+//! `readings.json` and `spots.csv` (docs/guide.md, "DI-flux readings").
 
 use crate::outputs::readings::{readings_json, spots, spots_csv, READINGS_JSON, SPOTS_CSV};
 use crate::outputs::Staging;

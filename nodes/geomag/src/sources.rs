@@ -13,7 +13,7 @@ use geomag_messages::{AbsoluteSpot, VariometerSample};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-/// The station id of a file that names none (README, "Input files").
+/// The station id of a file that names none (docs/guide.md, "Input files").
 pub const UNKNOWN_STATION: &str = "XXX";
 
 /// Where variometer samples come from.

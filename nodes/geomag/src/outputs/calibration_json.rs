@@ -1,6 +1,6 @@
-//! `calibration.json`: the calibration a run found (`format: geomag-calibration/1`; README,
-//! "Outputs"). Numbers are written with full f64 precision (shortest
-//! round-trip form), so they read back exactly; a value that is not a number is `null`.
+//! `calibration.json`: the calibration a run found (`format: geomag-calibration/1`;
+//! docs/reference.md, "Output files of `run`"). Numbers are written with full f64 precision
+//! (shortest round-trip form), so they read back exactly; a value that is not a number is `null`.
 
 use anyhow::{bail, Context, Result};
 use geomag_calibration::decompose::{std_errors, CONVENTION};

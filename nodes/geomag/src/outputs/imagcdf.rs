@@ -1,8 +1,8 @@
 //! ImagCDF files from IAGA-2002 records and back: what `geomag convert` writes, and `imagcdf/`
-//! beside `corrected/` for `run --imagcdf` and `correct --imagcdf`. The header keys map to
-//! global attributes as README's table says; what ImagCDF has no place for (Digital Sampling,
-//! Data Interval Type, Reported, Data Type, the column names, comments) is kept in extra global
-//! attributes, so that a file converted there and back has the same data lines and header.
+//! beside `corrected/` for `run --imagcdf` and `correct --imagcdf`. The header keys map to global
+//! attributes as docs/guide.md's table ("ImagCDF") says; what ImagCDF has no place for (Digital
+//! Sampling, Data Interval Type, Reported, Data Type, the column names, comments) is kept in extra
+//! global attributes, so that a file converted there and back has the same data lines and header.
 
 use super::level::{Claim, Level};
 use anyhow::{bail, Result};
@@ -253,7 +253,7 @@ fn at_own_times(
     }
 }
 
-/// The global attributes of an IAGA-2002 file's ImagCDF (README's table).
+/// The global attributes of an IAGA-2002 file's ImagCDF (docs/guide.md's table, "ImagCDF").
 fn global_attributes(
     file: &IagaFile,
     elements: &[Element],

@@ -2,7 +2,7 @@
 //!
 //! A silent variometer stops the calibration node's event time, so the state machine cannot
 //! see it; only the shell, watching the wall clock, can. These alerts are outside the
-//! determinism contract (README, "Determinism"): a replay raises them only if it pauses.
+//! determinism contract (docs/contracts.md, "Determinism"): a replay raises them only if it pauses.
 //! The clock is passed in, so the rules are tested without waiting.
 
 use geomag_messages::keys::Topic;

@@ -1,6 +1,7 @@
 //! docs/reference.md against the command line's own declarations: under each `### geomag
 //! <command>` heading every long flag of that command is named as `--flag`, and no flag the
-//! command does not have; README's commands table has a row per command.
+//! command does not have; README's commands table has a row per command; the state format's
+//! version is written once, in docs/contracts.md, as `geomag_calibration::state` has it.
 
 use clap::CommandFactory;
 use geomag::cli::Cli;
@@ -139,5 +140,31 @@ fn readme_lists_every_command() {
             readme.contains(&row),
             "README.md's commands table has no row {row}"
         );
+    }
+}
+
+#[test]
+fn the_state_format_version_is_written_once_in_contracts() {
+    let version = geomag_calibration::state::FORMAT_VERSION;
+    let contracts = doc("docs/contracts.md");
+    assert!(
+        contracts.contains(&format!("The state's format version is {version} ")),
+        "docs/contracts.md does not state the state format version {version}"
+    );
+    for name in [
+        "README.md",
+        "ARCHITECTURE.md",
+        "docs/guide.md",
+        "docs/observatory.md",
+        "docs/sites.md",
+        "docs/reference.md",
+    ] {
+        let text = doc(name).to_lowercase();
+        for restated in ["state format is", "format version is"] {
+            assert!(
+                !text.contains(restated),
+                "{name} restates the state format version (\"{restated}\"): refer to docs/contracts.md"
+            );
+        }
     }
 }

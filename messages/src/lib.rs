@@ -6,8 +6,9 @@
 //!
 //! # Layout
 //! - [`types`]: the message types (`VariometerBatch`, `AbsoluteSpot`, `CalibrationMatrix`,
-//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`), each implementing the
-//!   [`Message`] trait that names its schema and version.
+//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`); each implements the
+//!   [`Message`] trait that names its schema and version (in a private module of its own,
+//!   beside the earlier layouts it still decodes).
 //! - the registry: the one list of message types, from which [`AnyMessage`] (decoding by
 //!   schema name, log times, serialisation) and [`schemas`] derive.
 //! - [`codec`]: the one wire format (version first, then bincode 2 `standard()`), with a decode
@@ -36,6 +37,7 @@ mod old;
 mod registry;
 pub mod time;
 pub mod types;
+mod versions;
 
 pub use codec::{CodecError, MAX_PAYLOAD_BYTES};
 pub use keys::{KeyError, Topic};

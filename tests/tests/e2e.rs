@@ -52,3 +52,6 @@ mod scaleout;
 
 // Security across sites: TLS-only routers, identities, access control (deploy/secure/).
 mod security;
+
+// The architecture's claims, from the source: no two modules of a crate import each other.
+mod architecture;

@@ -268,7 +268,7 @@ fn write_iaga(
             let sub = dir.join(file_stem(key));
             std::fs::create_dir_all(&sub)
                 .with_context(|| format!("cannot create {}", sub.display()))?;
-            let (name, header) = crate::outputs::corrected::day_file(
+            let (name, header) = geomag_formats::iaga2002::day_file(
                 &header,
                 day_start,
                 &day_times,

@@ -1,5 +1,6 @@
 //! UTC days of a record, their regular grid, the manual's file names and interval texts.
 
+use super::write::IagaHeader;
 use geomag_messages::time::{Civil, NANOS_PER_DAY, NANOS_PER_SECOND};
 
 /// Splits times (in increasing order) into UTC days: `(day start, index range)` per day.
@@ -138,4 +139,27 @@ pub fn interval_text(interval_ns: i64) -> String {
     } else {
         format!("{seconds}-second")
     }
+}
+
+/// A day file's name and header: the day's name when `times` cover the whole UTC day, else
+/// the manual's part-day name with the `Start Time` and `Duration-in-seconds` comments.
+pub fn day_file(
+    header: &IagaHeader,
+    day_start: i64,
+    times: &[i64],
+    type_letter: char,
+    interval_ns: i64,
+) -> (String, IagaHeader) {
+    let whole =
+        times.first() == Some(&day_start) && times.len() as i64 * interval_ns == NANOS_PER_DAY;
+    if whole || times.is_empty() {
+        let name = daily_file_name(&header.station, day_start, type_letter, interval_ns);
+        return (name, header.clone());
+    }
+    let mut header = header.clone();
+    header
+        .comments
+        .extend(partial_day_comments(times, interval_ns));
+    let name = fragment_file_name(&header.station, times[0], type_letter, interval_ns);
+    (name, header)
 }

@@ -3,7 +3,7 @@
 use super::{RunOutcome, RunSettings};
 use crate::flag::Instant;
 use crate::node::calibrate::FitFlags;
-use crate::outputs::corrected::StationInfo;
+use crate::outputs::corrected::{StationFlags, StationInfo};
 use crate::outputs::level::Level;
 use crate::outputs::{LevelFlags, PublishFlags};
 use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
@@ -16,34 +16,6 @@ use geomag_calibration::{AdoptionModel, CalibratorSettings, Window};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_SECOND};
 use geomag_messages::{CalibrationMatrix, Estimator, Model};
 use std::path::{Path, PathBuf};
-
-/// Station metadata flags for the corrected files' headers.
-#[derive(Debug, Clone, Args)]
-pub struct StationFlags {
-    /// Station name (default: from the input header).
-    #[arg(long)]
-    pub station_name: Option<String>,
-    /// Geodetic latitude, degrees (default: from the input header).
-    #[arg(long)]
-    pub latitude: Option<String>,
-    /// Geodetic longitude, degrees (default: from the input header).
-    #[arg(long)]
-    pub longitude: Option<String>,
-    /// Elevation, m (default: from the input header).
-    #[arg(long)]
-    pub elevation: Option<String>,
-}
-
-impl StationFlags {
-    fn info(&self) -> StationInfo {
-        StationInfo {
-            name: self.station_name.clone(),
-            latitude: self.latitude.clone(),
-            longitude: self.longitude.clone(),
-            elevation: self.elevation.clone(),
-        }
-    }
-}
 
 /// Flags of `geomag run`.
 #[derive(Debug, Clone, Args)]

@@ -5,9 +5,7 @@
 mod commands;
 pub mod report;
 
-pub use commands::{
-    correct_files, demo, run_files, CorrectFlags, DemoFlags, RunFlags, StationFlags,
-};
+pub use commands::{correct_files, demo, run_files, CorrectFlags, DemoFlags, RunFlags};
 
 use crate::node::calibrate::{self, CalibrateConfig, Report};
 use crate::node::feeder::{self, Pace};

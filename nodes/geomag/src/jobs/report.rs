@@ -300,7 +300,7 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
             let _ = writeln!(
                 s,
                 "  {}: X {:.3} Y {:.3} Z {:.3} nT",
-                crate::outputs::uncertainty::day_name(*day),
+                &geomag_messages::time::format_iso(*day)[..10],
                 sigma[0],
                 sigma[1],
                 sigma[2]

@@ -13,7 +13,7 @@ pub mod outbox;
 
 use super::{log_refused, signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
-use crate::jobs::StationFlags;
+use crate::outputs::corrected::StationFlags;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use geomag_bus::{BusArgs, Inbox, Overflow};

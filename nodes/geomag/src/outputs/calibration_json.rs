@@ -131,7 +131,7 @@ impl CalibrationFile<'_> {
             let days: Map<String, Value> = self
                 .uncertainty_daily_max
                 .iter()
-                .map(|(day, sigma)| (super::uncertainty::day_name(*day), xyz(sigma)))
+                .map(|(day, sigma)| (format_iso(*day)[..10].to_string(), xyz(sigma)))
                 .collect();
             doc["uncertainty"] = json!({"daily_max": days});
         }

@@ -24,6 +24,35 @@ pub struct StationInfo {
     pub elevation: Option<String>,
 }
 
+/// Station metadata flags for the corrected files' headers.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StationFlags {
+    /// Station name (default: from the input header).
+    #[arg(long)]
+    pub station_name: Option<String>,
+    /// Geodetic latitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub latitude: Option<String>,
+    /// Geodetic longitude, degrees (default: from the input header).
+    #[arg(long)]
+    pub longitude: Option<String>,
+    /// Elevation, m (default: from the input header).
+    #[arg(long)]
+    pub elevation: Option<String>,
+}
+
+impl StationFlags {
+    /// The metadata these flags give.
+    pub fn info(&self) -> StationInfo {
+        StationInfo {
+            name: self.station_name.clone(),
+            latitude: self.latitude.clone(),
+            longitude: self.longitude.clone(),
+            elevation: self.elevation.clone(),
+        }
+    }
+}
+
 fn header(
     series: &VariometerSeries,
     info: &StationInfo,
@@ -305,36 +334,14 @@ pub fn write_daily(dir: &Path, record: &Corrected, options: &CdfOptions) -> Resu
             .map(|k| k.map_or([f64::NAN; 4], |k| record.values[k]))
             .collect();
         let letter = Level::of_header(&header).letter();
-        let (name, header) = day_file(&header, day_start, &times, letter, record.interval_ns);
+        let (name, header) =
+            iaga2002::day_file(&header, day_start, &times, letter, record.interval_ns);
         let path = dir.join(name);
         std::fs::write(&path, iaga2002::write(&header, &times, &rows, record.fills))
             .with_context(|| format!("cannot write {}", path.display()))?;
         written.push(path);
     }
     Ok(written)
-}
-
-/// A day file's name and header: the day's name when `times` cover the whole UTC day, else
-/// the manual's part-day name with the `Start Time` and `Duration-in-seconds` comments.
-pub fn day_file(
-    header: &IagaHeader,
-    day_start: i64,
-    times: &[i64],
-    type_letter: char,
-    interval_ns: i64,
-) -> (String, IagaHeader) {
-    let whole = times.first() == Some(&day_start)
-        && times.len() as i64 * interval_ns == geomag_messages::time::NANOS_PER_DAY;
-    if whole || times.is_empty() {
-        let name = iaga2002::daily_file_name(&header.station, day_start, type_letter, interval_ns);
-        return (name, header.clone());
-    }
-    let mut header = header.clone();
-    header
-        .comments
-        .extend(iaga2002::partial_day_comments(times, interval_ns));
-    let name = iaga2002::fragment_file_name(&header.station, times[0], type_letter, interval_ns);
-    (name, header)
 }
 
 /// Writes the one-minute values of the corrected field into `dir` (`corrected-minute/`), one

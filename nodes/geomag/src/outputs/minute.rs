@@ -67,7 +67,7 @@ pub fn write_daily(
     for (day_start, rows) in daily_minutes(times_ns, values, cadences, options) {
         let (times, values): (Vec<i64>, Vec<[f64; 4]>) = rows.into_iter().unzip();
         let (name, header) =
-            super::corrected::day_file(&header, day_start, &times, type_letter, NANOS_PER_MINUTE);
+            iaga2002::day_file(&header, day_start, &times, type_letter, NANOS_PER_MINUTE);
         let path = dir.join(name);
         std::fs::write(&path, iaga2002::write(&header, &times, &values, fills))
             .with_context(|| format!("cannot write {}", path.display()))?;

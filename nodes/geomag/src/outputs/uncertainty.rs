@@ -54,12 +54,6 @@ pub fn daily_max(minutes: &BTreeMap<i64, [f64; 3]>) -> BTreeMap<i64, [f64; 3]> {
     days
 }
 
-/// The date of a day start, `YYYY-MM-DD` (calibration.json's keys, the report).
-pub fn day_name(day_ns: i64) -> String {
-    let c = Civil::from_nanos(day_ns);
-    format!("{:04}-{:02}-{:02}", c.year, c.month, c.day)
-}
-
 /// Writes one file per UTC day into `dir` (created): every minute that has a sample, σ with
 /// three decimals (pT resolution, as the corrected files' 0.01 nT calls for), empty where a
 /// component is missing.
@@ -154,7 +148,7 @@ mod tests {
         }
         let days = daily_max(&minutes);
         assert_eq!(days.len(), 1);
-        assert_eq!(day_name(*days.keys().next().unwrap()), "1970-01-01");
+        assert_eq!(*days.keys().next().unwrap(), 0);
         let dir = tempfile::tempdir().unwrap();
         let written = write_daily(dir.path(), "TST", &minutes).unwrap();
         let text = std::fs::read_to_string(&written[0]).unwrap();

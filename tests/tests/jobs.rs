@@ -10,6 +10,7 @@ use geomag_formats::iaga2002::{self, IagaHeader, MISSING};
 use geomag_messages::time::NANOS_PER_DAY;
 use geomag_messages::Estimator;
 use serde_json::Value;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 fn shared(path: &str) -> PathBuf {
@@ -927,32 +928,47 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
     );
 }
 
-/// `run --as-streamed` applies what the calibration node streamed: its ImagCDF values are the
-/// recorded corrected topic's, unrounded, and missing before the node's first matrix. The
-/// whole span's estimate (the smoother, `run` without the flag) is closer to the truth.
-/// `--start/--end` limit the files, not the estimate; levels 3 and 4 refuse the flag.
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_the_truth() {
-    let scenario = two_days();
-    let dir = tempfile::tempdir().unwrap();
-    let samples: Vec<_> = scenario.variometer_samples().collect();
-    let csv = dir.path().join("variometer.csv");
-    std::fs::write(&csv, write_variometer(&samples)).unwrap();
-    let spots = dir.path().join("spots.csv");
-    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
-    let truth: Vec<_> = (0..scenario.sample_count())
-        .map(|k| scenario.reference_sample(k))
-        .collect();
-    let reference = dir.path().join("reference.csv");
-    std::fs::write(&reference, write_variometer(&truth)).unwrap();
-    let run = |out: &Path, extra: &[&str]| {
+/// A simulated session's files for `run --estimator state`: the variometer, the spots and the
+/// true field as the reference.
+struct StateSession {
+    dir: tempfile::TempDir,
+    csv: PathBuf,
+    spots: PathBuf,
+    reference: PathBuf,
+}
+
+impl StateSession {
+    fn new(scenario: &Scenario) -> StateSession {
+        let dir = tempfile::tempdir().unwrap();
+        let (csv, spots, reference) = (
+            dir.path().join("variometer.csv"),
+            dir.path().join("spots.csv"),
+            dir.path().join("reference.csv"),
+        );
+        let samples: Vec<_> = scenario.variometer_samples().collect();
+        std::fs::write(&csv, write_variometer(&samples)).unwrap();
+        std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
+        let truth: Vec<_> = (0..scenario.sample_count())
+            .map(|k| scenario.reference_sample(k))
+            .collect();
+        std::fs::write(&reference, write_variometer(&truth)).unwrap();
+        StateSession {
+            dir,
+            csv,
+            spots,
+            reference,
+        }
+    }
+
+    /// `run --estimator state` on the session into `out`, with `extra` flags.
+    fn args(&self, out: &Path, extra: &[&str]) -> RunFlags {
         let mut args: Vec<&std::ffi::OsStr> = vec![
             "--variometer".as_ref(),
-            csv.as_os_str(),
+            self.csv.as_os_str(),
             "--absolutes".as_ref(),
-            spots.as_os_str(),
+            self.spots.as_os_str(),
             "--reference".as_ref(),
-            reference.as_os_str(),
+            self.reference.as_os_str(),
             "--out".as_ref(),
             out.as_os_str(),
             "--estimator".as_ref(),
@@ -960,31 +976,33 @@ async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_
         ];
         args.extend(extra.iter().map(std::ffi::OsStr::new));
         flags::<RunFlags>(args)
-    };
-    let streamed_out = dir.path().join("streamed");
-    let recording = dir.path().join("session.mcap");
-    let mut args = run(&streamed_out, &["--as-streamed", "--imagcdf"]);
-    args.record = Some(recording.clone());
-    let streamed = jobs::run_files(args).await.unwrap();
-    let mut stream = std::collections::HashMap::new();
-    for message in geomag::recording::read(&recording).unwrap() {
-        if message.key.contains("/corrected/") {
-            let batch: geomag_messages::CorrectedBatch =
-                geomag_messages::codec::decode(&message.payload).unwrap();
-            stream.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
-        }
     }
-    assert!(
-        stream.len() > samples.len() / 2,
-        "{} streamed",
-        stream.len()
-    );
+
+    /// `run --as-streamed --imagcdf` into `out`, recorded: its outcome and the corrected
+    /// stream the node published (X, Y, Z by time, from the recording).
+    async fn streamed(&self, out: &Path) -> (jobs::RunOutcome, HashMap<i64, [f64; 3]>) {
+        let recording = self.dir.path().join("session.mcap");
+        let mut args = self.args(out, &["--as-streamed", "--imagcdf"]);
+        args.record = Some(recording.clone());
+        let outcome = jobs::run_files(args).await.unwrap();
+        let mut stream = HashMap::new();
+        for message in geomag::recording::read(&recording).unwrap() {
+            if message.key.contains("/corrected/") {
+                let batch: geomag_messages::CorrectedBatch =
+                    geomag_messages::codec::decode(&message.payload).unwrap();
+                stream.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
+            }
+        }
+        (outcome, stream)
+    }
+}
+
+/// Every value of the ImagCDF `files` is the stream's at its time, bit for bit, or missing
+/// where nothing was streamed: the count of values compared.
+fn files_against_the_stream(files: &[PathBuf], stream: &HashMap<i64, [f64; 3]>) -> usize {
     let mut compared = 0;
-    for day in ["xxx_20250601_pt1s_2.cdf", "xxx_20250602_pt1s_2.cdf"] {
-        let cdf = geomag_formats::imagcdf::read(
-            &std::fs::read(streamed_out.join("imagcdf").join(day)).unwrap(),
-        )
-        .unwrap();
+    for file in files {
+        let cdf = geomag_formats::imagcdf::read(&std::fs::read(file).unwrap()).unwrap();
         for (k, t) in cdf.times_ns.iter().enumerate() {
             match stream.get(t) {
                 Some(xyz) => {
@@ -992,21 +1010,44 @@ async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_
                         assert_eq!(
                             cdf.elements[c].values[k].to_bits(),
                             xyz[c].to_bits(),
-                            "{day} {k}"
+                            "{} {k}",
+                            file.display()
                         );
                     }
                     compared += 1;
                 }
                 None => assert!(
                     cdf.elements[0].values[k].is_nan(),
-                    "{day} {k}: not streamed"
+                    "{} {k}: not streamed",
+                    file.display()
                 ),
             }
         }
     }
-    assert_eq!(compared, stream.len());
+    compared
+}
 
-    let smoothed = jobs::run_files(run(&dir.path().join("smoothed"), &[]))
+/// `run --as-streamed` applies what the calibration node streamed: its ImagCDF values are the
+/// recorded corrected topic's, unrounded, and missing before the node's first matrix. The
+/// whole span's estimate (the smoother, `run` without the flag) is closer to the truth.
+/// `--start/--end` limit the files, not the estimate; levels 3 and 4 refuse the flag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_the_truth() {
+    let scenario = two_days();
+    let session = StateSession::new(&scenario);
+    let dir = &session.dir;
+    let streamed_out = dir.path().join("streamed");
+    let (streamed, stream) = session.streamed(&streamed_out).await;
+    assert!(
+        stream.len() as u64 > scenario.sample_count() / 2,
+        "{} streamed",
+        stream.len()
+    );
+    let days = ["xxx_20250601_pt1s_2.cdf", "xxx_20250602_pt1s_2.cdf"]
+        .map(|day| streamed_out.join("imagcdf").join(day));
+    assert_eq!(files_against_the_stream(&days, &stream), stream.len());
+
+    let smoothed = jobs::run_files(session.args(&dir.path().join("smoothed"), &[]))
         .await
         .unwrap();
     let (streamed_rms, smoothed_rms) = (
@@ -1022,7 +1063,7 @@ async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_
 
     // The second day only: its files, from the same estimate.
     let day_two = dir.path().join("day-two");
-    jobs::run_files(run(&day_two, &["--start", "2025-06-02T00:00:00Z"]))
+    jobs::run_files(session.args(&day_two, &["--start", "2025-06-02T00:00:00Z"]))
         .await
         .unwrap();
     let files: Vec<String> = std::fs::read_dir(day_two.join("corrected"))
@@ -1040,7 +1081,7 @@ async fn run_as_streamed_applies_the_nodes_stream_and_the_smoother_is_closer_to_
         "the first minutes filtered across midnight"
     );
 
-    let err = jobs::run_files(run(
+    let err = jobs::run_files(session.args(
         &dir.path().join("refused"),
         &["--as-streamed", "--publication-level", "3"],
     ))
@@ -1084,79 +1125,20 @@ async fn sixty_days_at_a_minute_cadence_as_streamed_and_smoothed() {
             )
         })
         .collect();
-    let dir = tempfile::tempdir().unwrap();
-    let csv = dir.path().join("variometer.csv");
-    std::fs::write(
-        &csv,
-        write_variometer(&scenario.variometer_samples().collect::<Vec<_>>()),
-    )
-    .unwrap();
-    let spots = dir.path().join("spots.csv");
-    std::fs::write(&spots, write_spots(&scenario.spots())).unwrap();
-    let truth: Vec<_> = (0..scenario.sample_count())
-        .map(|k| scenario.reference_sample(k))
-        .collect();
-    let reference = dir.path().join("reference.csv");
-    std::fs::write(&reference, write_variometer(&truth)).unwrap();
-    let args = |out: &Path, extra: &[&str]| {
-        let mut args: Vec<&std::ffi::OsStr> = vec![
-            "--variometer".as_ref(),
-            csv.as_os_str(),
-            "--absolutes".as_ref(),
-            spots.as_os_str(),
-            "--reference".as_ref(),
-            reference.as_os_str(),
-            "--out".as_ref(),
-            out.as_os_str(),
-            "--estimator".as_ref(),
-            "state".as_ref(),
-        ];
-        args.extend(extra.iter().map(std::ffi::OsStr::new));
-        flags::<RunFlags>(args)
-    };
-    let streamed_out = dir.path().join("streamed");
-    let recording = dir.path().join("session.mcap");
-    let mut streamed_args = args(&streamed_out, &["--as-streamed", "--imagcdf"]);
-    streamed_args.record = Some(recording.clone());
-    let streamed = jobs::run_files(streamed_args).await.unwrap();
-    let mut stream = std::collections::HashMap::new();
-    for message in geomag::recording::read(&recording).unwrap() {
-        if message.key.contains("/corrected/") {
-            let batch: geomag_messages::CorrectedBatch =
-                geomag_messages::codec::decode(&message.payload).unwrap();
-            stream.extend(batch.samples.iter().map(|s| (s.t_ns, s.xyz)));
-        }
-    }
-    let mut compared = 0;
+    let session = StateSession::new(&scenario);
+    let streamed_out = session.dir.path().join("streamed");
+    let (streamed, stream) = session.streamed(&streamed_out).await;
     let mut days: Vec<PathBuf> = std::fs::read_dir(streamed_out.join("imagcdf"))
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
     days.sort();
     assert_eq!(days.len(), 60);
-    for day in &days {
-        let cdf = geomag_formats::imagcdf::read(&std::fs::read(day).unwrap()).unwrap();
-        for (k, t) in cdf.times_ns.iter().enumerate() {
-            match stream.get(t) {
-                Some(xyz) => {
-                    for c in 0..3 {
-                        assert_eq!(
-                            cdf.elements[c].values[k].to_bits(),
-                            xyz[c].to_bits(),
-                            "{} {k}",
-                            day.display()
-                        );
-                    }
-                    compared += 1;
-                }
-                None => assert!(cdf.elements[0].values[k].is_nan()),
-            }
-        }
-    }
+    let compared = files_against_the_stream(&days, &stream);
     assert_eq!(compared, stream.len());
     assert!(compared > 80_000, "{compared} samples streamed");
 
-    let smoothed = jobs::run_files(args(&dir.path().join("smoothed"), &[]))
+    let smoothed = jobs::run_files(session.args(&session.dir.path().join("smoothed"), &[]))
         .await
         .unwrap();
     let (streamed_rms, smoothed_rms) = (

@@ -1568,39 +1568,29 @@ pub fn sigma(
     matrix: &CalibrationMatrix,
     sample: &VariometerSample,
 ) -> [f64; 3] {
+    use crate::state_space::{drift_per_day, sigma};
     let u = &sample.uvw;
-    let root = |variance: f64| {
-        if variance.is_nan() {
-            f64::NAN
-        } else {
-            variance.max(0.0).sqrt()
-        }
-    };
     match (
         &matrix.variometer_reference,
         matrix.state_covariance.as_slice(),
     ) {
         (Some(reference), [x, y, z]) if [x, y, z].iter().all(|c| c.len() >= 4) => {
             let days = (sample.t_ns - matrix.t_ns).max(0) as f64 / NANOS_PER_DAY as f64;
-            let drift = crate::state_space::drift_per_day(&settings.state);
             let g = [
                 u[0] - reference[0],
                 u[1] - reference[1],
                 u[2] - reference[2],
                 1.0,
             ];
+            let drift = drift_per_day(&settings.state);
             [x, y, z].map(|c| {
-                let c: [[f64; 4]; 4] = [0, 1, 2, 3].map(|i| {
-                    [0, 1, 2, 3].map(|j| c[i][j] + if i == j { drift[i] * days } else { 0.0 })
-                });
-                root(crate::state_space::quadratic_form(&c, &g))
+                let c = [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| c[i][j]));
+                sigma(&c, &g, &drift, days)
             })
         }
         _ => {
             let g = [u[0], u[1], u[2], 1.0];
-            matrix
-                .covariance
-                .map(|c| root(crate::state_space::quadratic_form(&c, &g)))
+            matrix.covariance.map(|c| sigma(&c, &g, &[0.0; 4], 0.0))
         }
     }
 }

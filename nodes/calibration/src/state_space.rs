@@ -810,10 +810,23 @@ pub fn student_gate(z: f64, dof: f64) -> f64 {
 }
 
 /// gᵀ·C·g.
-pub fn quadratic_form(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
+fn quadratic_form(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
     (0..4)
         .map(|i| (0..4).map(|j| g[i] * c[i][j] * g[j]).sum::<f64>())
         .sum()
+}
+
+/// The 1σ of g·s for a state s of covariance `c`, plus random walks of `drift_per_day` over
+/// `days`: √(gᵀ·C·g + days·Σ drift_i·g_i²) (nT). NaN where g or C has a missing value (a
+/// NaN, unlike a negative rounding residue, is not clamped to 0).
+pub fn sigma(c: &[[f64; 4]; 4], g: &[f64; 4], drift_per_day: &[f64; 4], days: f64) -> f64 {
+    let walked: f64 = (0..4).map(|i| drift_per_day[i] * g[i] * g[i]).sum();
+    let variance = quadratic_form(c, g) + days * walked;
+    if variance.is_nan() {
+        f64::NAN
+    } else {
+        variance.max(0.0).sqrt()
+    }
 }
 
 /// `(u − u_ref, 1)`.
@@ -1108,15 +1121,8 @@ impl Track {
     /// `u` has a missing component.
     pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3]) -> [f64; 3] {
         let g = regressors(u, &self.reference);
-        let covariance = self.covariance_at(t_ns);
-        covariance.map(|c| {
-            let variance = quadratic_form(&c, &g);
-            if variance.is_nan() {
-                f64::NAN
-            } else {
-                variance.max(0.0).sqrt()
-            }
-        })
+        self.covariance_at(t_ns)
+            .map(|c| sigma(&c, &g, &self.drift_per_day, 0.0))
     }
 
     /// The matrix and offsets (`x = M·u + o`) at `t_ns`.

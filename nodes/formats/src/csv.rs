@@ -146,6 +146,11 @@ impl Table {
             .iter()
             .position(|h| h.eq_ignore_ascii_case(name))
     }
+
+    /// The indexes of `names`, in their order; `None` when one is missing.
+    pub fn columns<S: AsRef<str>>(&self, names: &[S]) -> Option<Vec<usize>> {
+        names.iter().map(|n| self.column(n.as_ref())).collect()
+    }
     fn require(&self, name: &str) -> Result<usize, FormatError> {
         self.column(name).ok_or_else(|| {
             FormatError::at(

@@ -179,11 +179,7 @@ fn read_uncertainty(dir: &Path) -> Result<std::collections::BTreeMap<i64, [f64; 
         let table =
             geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(&path)))?;
         let names = ["time", "sigma_x", "sigma_y", "sigma_z"];
-        let Some(cols) = names
-            .iter()
-            .map(|n| table.column(n))
-            .collect::<Option<Vec<usize>>>()
-        else {
+        let Some(cols) = table.columns(&names) else {
             bail!(
                 "{}:{}: expected the columns time,sigma_x,sigma_y,sigma_z",
                 path.display(),

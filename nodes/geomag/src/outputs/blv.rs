@@ -409,14 +409,21 @@ pub fn comments(matrix_seq: u64, matrix: &[[f64; 3]; 3], adoption: &str) -> Vec<
         F_BASELINE_COMMENT.to_string(),
         format!("M (rows to X, Y, Z from U, V, W), seq {matrix_seq}:"),
     ];
-    for row in matrix {
-        let mut text = String::new();
-        for m in row {
-            let _ = write!(text, " {m:12.8}");
-        }
-        out.push(text.trim_start().to_string());
-    }
+    out.extend(matrix_lines(matrix.iter().copied()));
     out
+}
+
+/// A matrix's rows as comment lines, each coefficient `{:12.8}`.
+fn matrix_lines(rows: impl IntoIterator<Item = [f64; 3]>) -> Vec<String> {
+    rows.into_iter()
+        .map(|row| {
+            let mut text = String::new();
+            for m in row {
+                let _ = write!(text, " {m:12.8}");
+            }
+            text.trim_start().to_string()
+        })
+        .collect()
 }
 
 /// The comments of a file under the state estimate: its model, the columns' definitions, u_ref
@@ -431,13 +438,7 @@ pub fn state_comments(track: &Track) -> Vec<String> {
         F_BASELINE_COMMENT.to_string(),
         format!("u_ref (U, V, W): {u:.2} {v:.2} {w:.2} nT. m (rows to X, Y, Z from U, V, W) at the last spot:"),
     ];
-    for row in state {
-        let mut text = String::new();
-        for m in &row[..3] {
-            let _ = write!(text, " {m:12.8}");
-        }
-        out.push(text.trim_start().to_string());
-    }
+    out.extend(matrix_lines(state.map(|row| [row[0], row[1], row[2]])));
     // The adopted baseline's uncertainty: b(t)'s 1σ at each noon of the run, the largest.
     let first_noon =
         track.points[0].t_ns.div_euclid(NANOS_PER_DAY) * NANOS_PER_DAY + 12 * NANOS_PER_HOUR;

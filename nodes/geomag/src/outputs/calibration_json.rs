@@ -191,14 +191,7 @@ impl AppliedCalibration {
         }
         let covariance = self.covariance.as_ref()?;
         let g = [u[0], u[1], u[2], 1.0];
-        Some(covariance.map(|c| {
-            let variance = geomag_calibration::state_space::quadratic_form(&c, &g);
-            if variance.is_nan() {
-                f64::NAN
-            } else {
-                variance.max(0.0).sqrt()
-            }
-        }))
+        Some(covariance.map(|c| geomag_calibration::state_space::sigma(&c, &g, &[0.0; 4], 0.0)))
     }
 }
 

@@ -8,6 +8,7 @@ use crate::sources::{self, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_calibration::apply;
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -130,6 +131,7 @@ fn header(
 
 /// The corrected record, as `corrected/` writes it: computed once, written as `corrected/`,
 /// `corrected-minute/` and `imagcdf/`, and read for ΔF and the difference figure.
+#[derive(Clone)]
 pub struct Corrected {
     /// The header of `corrected/`.
     pub header: IagaHeader,
@@ -148,8 +150,12 @@ pub struct Corrected {
 }
 
 impl Corrected {
-    /// The samples `options` write (its span, `run --start/--end`), the header kept.
-    pub fn within(&self, options: &CdfOptions) -> Corrected {
+    /// The samples `options` write (its span, `run --start/--end`), the header kept: the
+    /// record itself when no span limits it.
+    pub fn within(&self, options: &CdfOptions) -> Cow<'_, Corrected> {
+        if options.span.is_none() {
+            return Cow::Borrowed(self);
+        }
         let keep: Vec<usize> = (0..self.times_ns.len())
             .filter(|k| options.keeps(self.times_ns[*k]))
             .collect();
@@ -158,7 +164,7 @@ impl Corrected {
                 .map(|k| column.get(*k).copied().unwrap_or(f64::NAN))
                 .collect()
         };
-        Corrected {
+        Cow::Owned(Corrected {
             header: self.header.clone(),
             times_ns: keep.iter().map(|k| self.times_ns[*k]).collect(),
             values: keep.iter().map(|k| self.values[*k]).collect(),
@@ -166,7 +172,7 @@ impl Corrected {
             interval_ns: self.interval_ns,
             temperature: pick(&self.temperature),
             temperature_electronics: pick(&self.temperature_electronics),
-        }
+        })
     }
 }
 
@@ -386,7 +392,7 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     };
     let within = record.within(options);
     let mut cdfs = super::imagcdf::from_iaga2002(
-        &file(header, within.times_ns, within.values),
+        &file(header, within.times_ns.clone(), within.values.clone()),
         &[
             ("sensor", within.temperature.as_slice()),
             ("electronics", within.temperature_electronics.as_slice()),

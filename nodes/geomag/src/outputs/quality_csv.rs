@@ -50,11 +50,7 @@ pub fn read(path: &Path) -> Result<Vec<DailyQuality>> {
     let text = crate::sources::read_text(path)?;
     let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
     let names: Vec<&str> = HEADER.split(',').collect();
-    let Some(cols) = names
-        .iter()
-        .map(|n| table.column(n))
-        .collect::<Option<Vec<usize>>>()
-    else {
+    let Some(cols) = table.columns(&names) else {
         bail!(
             "{}:{}: missing columns: expected {HEADER}",
             path.display(),

@@ -100,11 +100,7 @@ pub fn read(path: &Path) -> Result<Track> {
     let text = crate::sources::read_text(path)?;
     let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
     let names = header();
-    let Some(cols) = names
-        .iter()
-        .map(|n| table.column(n))
-        .collect::<Option<Vec<usize>>>()
-    else {
+    let Some(cols) = table.columns(&names) else {
         bail!(
             "{}:{}: missing columns: expected {}",
             path.display(),
@@ -114,7 +110,7 @@ pub fn read(path: &Path) -> Result<Track> {
     };
     // The covariance columns: all or none (a file of an earlier version).
     let extra = covariance_header();
-    let extra_cols: Option<Vec<usize>> = extra.iter().map(|n| table.column(n)).collect();
+    let extra_cols = table.columns(&extra);
     let mut drift: Option<[f64; 2]> = None;
     let mut reference: Option<[f64; 3]> = None;
     let mut points: Vec<TrackPoint> = Vec::with_capacity(table.rows.len());

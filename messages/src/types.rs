@@ -308,9 +308,53 @@ pub struct CalibrationMatrix {
     /// `b = offset + matrix·u_ref`; `None` under the window estimator.
     pub variometer_reference: Option<[f64; 3]>,
     /// Per component X, Y, Z, the covariance of the state estimate's whole state (m1, m2, m3,
-    /// b at `variometer_reference`, then any further terms), row by row; empty under the
-    /// window estimator.
+    /// b at `variometer_reference`, then the κ of `temperature_terms` in their order), row by
+    /// row; empty under the window estimator.
     pub state_covariance: Vec<Vec<Vec<f64>>>,
+    /// The state estimate's temperature terms, one per temperature the record carries (sensor
+    /// first): `x_k += κ_k·(T − reference_c)`; empty under the window estimator or
+    /// `--temperature off`.
+    pub temperature_terms: Vec<TemperatureTerm>,
+}
+
+/// Which variometer temperature a term is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Temperature {
+    /// The sensor's (`VariometerSample::temperature_c`).
+    Sensor,
+    /// The electronics' (`VariometerSample::temperature_electronics_c`).
+    Electronics,
+}
+
+impl Temperature {
+    /// Both, in state order.
+    pub const ALL: [Temperature; 2] = [Temperature::Sensor, Temperature::Electronics];
+
+    /// The name calibration.json and the CSV files use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Temperature::Sensor => "sensor",
+            Temperature::Electronics => "electronics",
+        }
+    }
+
+    /// Its index in a `[sensor, electronics]` pair.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// One temperature term of a calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TemperatureTerm {
+    /// Of which temperature.
+    pub temperature: Temperature,
+    /// `T_ref` (°C): the temperature at which the term is 0.
+    pub reference_c: f64,
+    /// κ per X, Y, Z (nT/°C).
+    pub coefficient_nt_per_c: [f64; 3],
+    /// 1-σ standard errors of κ (nT/°C).
+    pub std_error_nt_per_c: [f64; 3],
 }
 
 impl CalibrationMatrix {
@@ -383,6 +427,9 @@ pub struct BaselinePoint {
     pub uncovered_reason: Option<UncoveredReason>,
     /// Why a rejected spot was rejected (`None` otherwise).
     pub rejected_reason: Option<RejectedReason>,
+    /// The variometer's sensor and electronics temperatures at the spot (°C); NaN where the
+    /// record has none within `--temperature-gap`.
+    pub temperature: [f64; 2],
 }
 
 /// Why a spot was rejected.

@@ -48,8 +48,8 @@ impl Message for AbsoluteSpot {
 
 impl Message for CalibrationMatrix {
     const TYPE: &'static str = "CalibrationMatrix";
-    const VERSION: u16 = 3;
-    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 }, Undetermined { new, current: [f64; 3] (nT) }, Implausible { scale, non_orthogonality_deg: [f64; 3] } }>, covariance: [[[f64; 4]; 4]; 3] (per X, Y, Z over m1, m2, m3, offset), excursion_nt: f64, excursion_uncertainty: [f64; 3] (nT), offset_rate_nt_per_day: [f64; 3], estimator: enum { Window, State }, variometer_reference: option<[f64; 3]> (nT), state_covariance: [[[f64]]] (per X, Y, Z over m1, m2, m3, b, …)";
+    const VERSION: u16 = 4;
+    const FIELDS: &'static str = "station, sensor: string, seq: u64, t_ns: i64, model: enum { Full, OffsetsOnly }, window_ns: [i64; 2], matrix: [[f64; 3]; 3], offset: [f64; 3] (nT), std_error_matrix: [[f64; 3]; 3], std_error_offset: [f64; 3], residual_rms: [f64; 3], field_uncertainty: [f64; 3], condition_number: [f64; 3], spots_used: u32, spots_rejected_ns: [i64], spots_uncovered_ns: [i64], variometer_range: [[f64; 2]; 3], decomposition: { scale: [f64; 3], alpha_deg, beta_deg, gamma_deg: f64, non_orthogonality_deg: [f64; 3], reflection: bool }, refusal: option<enum { TooFewSpots { got, need: u32 }, IllConditioned { condition_number, limit: f64 }, FieldUncertainty { uncertainty_nt, limit_nt: f64 }, Undetermined { new, current: [f64; 3] (nT) }, Implausible { scale, non_orthogonality_deg: [f64; 3] } }>, covariance: [[[f64; 4]; 4]; 3] (per X, Y, Z over m1, m2, m3, offset), excursion_nt: f64, excursion_uncertainty: [f64; 3] (nT), offset_rate_nt_per_day: [f64; 3], estimator: enum { Window, State }, variometer_reference: option<[f64; 3]> (nT), state_covariance: [[[f64]]] (per X, Y, Z over m1, m2, m3, b, then each temperature term's κ), temperature_terms: [ { temperature: enum { Sensor, Electronics }, reference_c: f64 (°C), coefficient_nt_per_c: [f64; 3], std_error_nt_per_c: [f64; 3] (nT/°C) } ]";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
         crate::old::calibration_matrix(version, body)
     }
@@ -67,8 +67,8 @@ impl Message for CalibrationMatrix {
 
 impl Message for BaselinePoint {
     const TYPE: &'static str = "BaselinePoint";
-    const VERSION: u16 = 3;
-    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64, innovation: [f64; 3] (nT, NaN = none), uncovered_reason: option<enum { Gap, Missing, Outside, Spike }>, rejected_reason: option<enum { Robust, Outlier }>";
+    const VERSION: u16 = 4;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64, status: enum { Used, Rejected, Uncovered, Late }, before: [f64; 3] (nT), after: [f64; 3] (nT), matrix_seq: u64, innovation: [f64; 3] (nT, NaN = none), uncovered_reason: option<enum { Gap, Missing, Outside, Spike }>, rejected_reason: option<enum { Robust, Outlier }>, temperature: [f64; 2] (°C, sensor and electronics at the spot, NaN = none)";
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
         crate::old::baseline_point(version, body)
     }

@@ -153,6 +153,7 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
             any::<bool>(),
             prop::option::of(triple()),
             prop::collection::vec(prop::collection::vec(any_f64(), 0..6), 0..6),
+            prop::collection::vec((any::<bool>(), any_f64(), triple(), triple()), 0..3),
         ),
     )
         .prop_map(
@@ -163,7 +164,7 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                 (spots_rejected_ns, spots_uncovered_ns, variometer_range),
                 (decomposition, refusal),
                 (block, excursion_nt, excursion_uncertainty, offset_rate_nt_per_day),
-                (state, variometer_reference, state_block),
+                (state, variometer_reference, state_block, terms),
             )| {
                 CalibrationMatrix {
                     station,
@@ -202,6 +203,21 @@ fn matrix() -> impl Strategy<Value = CalibrationMatrix> {
                     },
                     variometer_reference,
                     state_covariance: vec![state_block.clone(), state_block, Vec::new()],
+                    temperature_terms: terms
+                        .into_iter()
+                        .map(
+                            |(sensor, reference_c, coefficient, std_error)| TemperatureTerm {
+                                temperature: if sensor {
+                                    Temperature::Sensor
+                                } else {
+                                    Temperature::Electronics
+                                },
+                                reference_c,
+                                coefficient_nt_per_c: coefficient,
+                                std_error_nt_per_c: std_error,
+                            },
+                        )
+                        .collect(),
                 }
             },
         )
@@ -236,6 +252,7 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
             Just(RejectedReason::Robust),
             Just(RejectedReason::Outlier)
         ]),
+        [any_f64(), any_f64()],
     )
         .prop_map(
             |(
@@ -249,6 +266,7 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
                 innovation,
                 uncovered_reason,
                 rejected_reason,
+                temperature,
             )| BaselinePoint {
                 station,
                 sensor,
@@ -260,6 +278,7 @@ fn baseline() -> impl Strategy<Value = BaselinePoint> {
                 innovation,
                 uncovered_reason,
                 rejected_reason,
+                temperature,
             },
         )
 }
@@ -559,8 +578,8 @@ fn a_huge_length_prefix_is_refused_without_allocating() {
 #[test]
 fn schema_names_carry_type_and_version() {
     assert_eq!(VariometerBatch::schema(), "geomag/VariometerBatch/2");
-    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/3");
-    assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/3");
+    assert_eq!(CalibrationMatrix::schema(), "geomag/CalibrationMatrix/4");
+    assert_eq!(BaselinePoint::schema(), "geomag/BaselinePoint/4");
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
     assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
     assert_eq!(Alert::schema(), "geomag/Alert/3");
@@ -787,4 +806,25 @@ fn version_2_payloads_still_decode() {
         (baseline.status == BaselineStatus::Rejected).then_some(RejectedReason::Robust)
     );
     assert!(baseline.innovation.iter().all(|i| i.is_finite()));
+}
+
+/// Version 3 payloads (the last matrix and baseline of `recordings/demo-1day.mcap` before
+/// version 4) decode with no temperature term and no temperature at the spot.
+#[test]
+fn version_3_payloads_still_decode() {
+    let read = |name: &str| {
+        let path = format!("{}/tests/v3/{name}.bin", env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(codec::version(&bytes).unwrap(), 3, "{path}");
+        bytes
+    };
+    let matrix: CalibrationMatrix = codec::decode(&read("CalibrationMatrix")).unwrap();
+    assert_eq!(matrix.station, "SIM");
+    assert_eq!(matrix.model, Model::Full);
+    assert!(matrix.covariance[0][0][0] > 0.0, "{:?}", matrix.covariance);
+    assert!(matrix.temperature_terms.is_empty());
+    let baseline: BaselinePoint = codec::decode(&read("BaselinePoint")).unwrap();
+    assert_eq!(baseline.station, "SIM");
+    assert!(baseline.innovation.iter().all(|i| i.is_finite()));
+    assert!(baseline.temperature.iter().all(|t| t.is_nan()));
 }

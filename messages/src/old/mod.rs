@@ -4,6 +4,7 @@
 
 mod v1;
 mod v2;
+mod v3;
 
 use crate::types::{
     AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
@@ -25,30 +26,30 @@ pub(crate) fn absolute_spot(version: u16, body: &[u8]) -> Older<AbsoluteSpot> {
     (version == 1).then(|| decode::<v1::AbsoluteSpotV1>("AbsoluteSpot", body).map(Into::into))
 }
 
-/// `CalibrationMatrix` 1 and 2.
+/// `CalibrationMatrix` 1 to 3.
 pub(crate) fn calibration_matrix(version: u16, body: &[u8]) -> Older<CalibrationMatrix> {
     let name = "CalibrationMatrix";
-    match version {
-        1 => Some(
-            decode::<v1::CalibrationMatrixV1>(name, body)
-                .map(|v| CalibrationMatrix::from(v2::CalibrationMatrixV2::from(v))),
-        ),
-        2 => Some(decode::<v2::CalibrationMatrixV2>(name, body).map(Into::into)),
-        _ => None,
-    }
+    let v3 = match version {
+        1 => decode::<v1::CalibrationMatrixV1>(name, body)
+            .map(|v| v3::CalibrationMatrixV3::from(v2::CalibrationMatrixV2::from(v))),
+        2 => decode::<v2::CalibrationMatrixV2>(name, body).map(Into::into),
+        3 => decode::<v3::CalibrationMatrixV3>(name, body),
+        _ => return None,
+    };
+    Some(v3.map(Into::into))
 }
 
-/// `BaselinePoint` 1 and 2.
+/// `BaselinePoint` 1 to 3.
 pub(crate) fn baseline_point(version: u16, body: &[u8]) -> Older<BaselinePoint> {
     let name = "BaselinePoint";
-    match version {
-        1 => Some(
-            decode::<v1::BaselinePointV1>(name, body)
-                .map(|v| BaselinePoint::from(v2::BaselinePointV2::from(v))),
-        ),
-        2 => Some(decode::<v2::BaselinePointV2>(name, body).map(Into::into)),
-        _ => None,
-    }
+    let v3 = match version {
+        1 => decode::<v1::BaselinePointV1>(name, body)
+            .map(|v| v3::BaselinePointV3::from(v2::BaselinePointV2::from(v))),
+        2 => decode::<v2::BaselinePointV2>(name, body).map(Into::into),
+        3 => decode::<v3::BaselinePointV3>(name, body),
+        _ => return None,
+    };
+    Some(v3.map(Into::into))
 }
 
 /// `Diagnostic` 1.

@@ -1,10 +1,10 @@
 //! Layouts of version 2 of the types that have a version 3 (`recordings/` made before the
-//! state estimate), converted to the current types: a version 2 matrix was made by the window
+//! state estimate), converted to version 3: a version 2 matrix was made by the window
 //! estimator, and a version 2 rejection was the robust rule's.
 
+use super::v3::{BaselinePointV3, CalibrationMatrixV3};
 use crate::types::{
-    BaselinePoint, BaselineStatus, CalibrationMatrix, Decomposition, Estimator, Model, Refusal,
-    RejectedReason, UncoveredReason,
+    BaselineStatus, Decomposition, Estimator, Model, Refusal, RejectedReason, UncoveredReason,
 };
 use serde::Deserialize;
 
@@ -36,9 +36,9 @@ pub(crate) struct CalibrationMatrixV2 {
     pub(crate) offset_rate_nt_per_day: [f64; 3],
 }
 
-impl From<CalibrationMatrixV2> for CalibrationMatrix {
-    fn from(v: CalibrationMatrixV2) -> CalibrationMatrix {
-        CalibrationMatrix {
+impl From<CalibrationMatrixV2> for CalibrationMatrixV3 {
+    fn from(v: CalibrationMatrixV2) -> CalibrationMatrixV3 {
+        CalibrationMatrixV3 {
             station: v.station,
             sensor: v.sensor,
             seq: v.seq,
@@ -83,9 +83,9 @@ pub(crate) struct BaselinePointV2 {
     pub(crate) uncovered_reason: Option<UncoveredReason>,
 }
 
-impl From<BaselinePointV2> for BaselinePoint {
-    fn from(v: BaselinePointV2) -> BaselinePoint {
-        BaselinePoint {
+impl From<BaselinePointV2> for BaselinePointV3 {
+    fn from(v: BaselinePointV2) -> BaselinePointV3 {
+        BaselinePointV3 {
             rejected_reason: (v.status == BaselineStatus::Rejected)
                 .then_some(RejectedReason::Robust),
             station: v.station,

@@ -78,7 +78,11 @@ fn correct_a_day(c: &mut Criterion) {
         b.iter_batched_ref(
             || Vec::with_capacity(samples.len()),
             |out| {
-                out.extend(samples.iter().map(|x| correct(&settings, &matrix, x)));
+                out.extend(
+                    samples
+                        .iter()
+                        .map(|x| correct(&settings, &matrix, x, &[f64::NAN; 2])),
+                );
                 black_box(out.len())
             },
             BatchSize::LargeInput,

@@ -15,6 +15,58 @@ pub fn apply(matrix: &[[f64; 3]; 3], offset: &[f64; 3], uvw: &[f64; 3]) -> [f64;
     [row(0), row(1), row(2)]
 }
 
+/// The temperature terms of a calibration: `κ_kj·(T_j − T_j,ref)` added to component k after
+/// [`apply`], per temperature j (sensor, electronics).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct TemperatureTerms {
+    /// κ per component X, Y, Z and temperature (nT/°C); 0 where a term is off.
+    pub coefficient: [[f64; 2]; 3],
+    /// `T_ref` per temperature (°C); `None`: the term is off.
+    pub reference: [Option<f64>; 2],
+}
+
+impl TemperatureTerms {
+    /// No temperature term.
+    pub const NONE: TemperatureTerms = TemperatureTerms {
+        coefficient: [[0.0; 2]; 3],
+        reference: [None; 2],
+    };
+
+    /// Whether any term is on.
+    pub fn is_on(&self) -> bool {
+        self.reference.iter().any(Option::is_some)
+    }
+
+    /// What the terms add to X, Y, Z for the temperatures `temperature` (°C):
+    /// `κ_k1·(T_1 − T_1,ref) + κ_k2·(T_2 − T_2,ref)`, in this order; a term that is off, or
+    /// whose temperature is missing (NaN), adds nothing.
+    #[inline]
+    pub fn at(&self, temperature: &[f64; 2]) -> [f64; 3] {
+        let delta = [0, 1].map(|j| match self.reference[j] {
+            Some(t_ref) if temperature[j].is_finite() => temperature[j] - t_ref,
+            _ => 0.0,
+        });
+        [0, 1, 2].map(|k| self.coefficient[k][0] * delta[0] + self.coefficient[k][1] * delta[1])
+    }
+}
+
+/// [`apply`], then the temperature terms added: `x = (M·u + o) + Σ_j κ_j·(T_j − T_j,ref)`.
+#[inline]
+pub fn apply_with_temperature(
+    matrix: &[[f64; 3]; 3],
+    offset: &[f64; 3],
+    terms: &TemperatureTerms,
+    uvw: &[f64; 3],
+    temperature: &[f64; 2],
+) -> [f64; 3] {
+    let x = apply(matrix, offset, uvw);
+    if !terms.is_on() {
+        return x;
+    }
+    let t = terms.at(temperature);
+    [x[0] + t[0], x[1] + t[1], x[2] + t[2]]
+}
+
 /// Baseline before calibration: `spot − v`.
 pub fn before(spot: &[f64; 3], uvw: &[f64; 3]) -> [f64; 3] {
     [spot[0] - uvw[0], spot[1] - uvw[1], spot[2] - uvw[2]]

@@ -31,7 +31,7 @@
 //! pairs of the window and the monitor's recent spots.
 
 use crate::alerts;
-use crate::baseline::{self, apply};
+use crate::baseline::{self, apply, apply_with_temperature, TemperatureTerms};
 use crate::detection::{detect, detect_innovations, worst_std_error};
 use crate::feed::Record;
 use crate::fit::{fit, follow_drift, plausibility, FitSettings, InUse, Plausibility, SpotPair};
@@ -39,13 +39,17 @@ use crate::kept::{spot_key, KeptSpots, SpotKey};
 use crate::lsq::{excursion_std_error, PARAMETERS};
 use crate::minute;
 use crate::monitor::{Finding, Innovation, Monitor, MonitorSettings};
-use crate::pairing::{interpolate, spike_deviation, Uncovered, SPIKE_HALF_WINDOW_NS};
-use crate::state_space::{Observation, Outcome, Reopen, StateEstimator, StateSettings, Track};
+use crate::pairing::{
+    interpolate, spike_deviation, temperature_at, TemperatureHold, Uncovered, SPIKE_HALF_WINDOW_NS,
+};
+use crate::state_space::{
+    Observation, Outcome, Posterior, Reopen, StateEstimator, StateSettings, Track, KAPPA,
+};
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
-    CorrectedSample, Diagnostic, Estimator, Message, Model, Refusal, RejectedReason,
-    UncoveredReason, VariometerBatch, VariometerSample,
+    CorrectedSample, Diagnostic, Estimator, Message, Model, Refusal, RejectedReason, Temperature,
+    TemperatureTerm, UncoveredReason, VariometerBatch, VariometerSample,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -92,6 +96,9 @@ pub struct CalibratorSettings {
     /// A hole in the variometer record longer than this — samples absent (a gap, a forward
     /// clock jump) or incomplete (fill values) — raises a `gap` alert (default 60 s).
     pub gap_alert_ns: i64,
+    /// A temperature further than this from a spot, or older than this at a sample, counts
+    /// as missing there (default 5 min: a temperature every minute is normal).
+    pub temperature_gap_ns: i64,
     /// A matrix older than this (event time minus its spot time) marks corrected batches
     /// stale (default 1 day).
     pub stale_after_ns: i64,
@@ -139,6 +146,7 @@ impl Default for CalibratorSettings {
             fit: FitSettings::default(),
             gap_tolerance_samples: 2.0,
             gap_alert_ns: 60 * NANOS_PER_SECOND,
+            temperature_gap_ns: 5 * NANOS_PER_MINUTE,
             stale_after_ns: NANOS_PER_DAY,
             extrapolation_margin: 0.5,
             f_pier_correction_nt: 0.0,
@@ -264,6 +272,8 @@ struct SensorState {
     estimate: Option<Box<StateEstimator>>,
     /// Spots of the window span the state estimate rejected (robust rule or gate).
     rejected_ns: VecDeque<i64>,
+    /// The temperatures a sample without its own is corrected with.
+    held_temperature: TemperatureHold,
 }
 
 /// The one-minute values of a sensor's corrected field as they become due: the corrected
@@ -720,13 +730,16 @@ impl Calibrator {
                 }
             }
             self.stats.samples += 1;
+            let temperature = sensor
+                .held_temperature
+                .next(&sample, settings.temperature_gap_ns);
             if let Some(matrix) = &sensor.current {
-                let sigma = sigma(settings, matrix, &sample);
+                let sigma = sigma(settings, matrix, &sample, &temperature);
                 for c in 0..3 {
                     // f64::max keeps a number over NaN.
                     corrected_sigma[c] = corrected_sigma[c].max(sigma[c]);
                 }
-                let sample = correct(settings, matrix, &sample);
+                let sample = correct(settings, matrix, &sample, &temperature);
                 let stale = sample.t_ns - matrix.t_ns > settings.stale_after_ns;
                 sensor.minutes.push(sample, matrix.seq, stale);
                 corrected.push(sample);
@@ -752,7 +765,11 @@ impl Calibrator {
         // guard's window.
         if let Some(now) = sensor.event_time_ns {
             let tolerance = tolerance_ns(settings, sensor);
-            let reach = (2 * tolerance).max(SPIKE_HALF_WINDOW_NS + tolerance);
+            let mut reach = (2 * tolerance).max(SPIKE_HALF_WINDOW_NS + tolerance);
+            if sensor.held_temperature.seen() {
+                // A spot's temperature may lie that far before it.
+                reach = reach.max(settings.temperature_gap_ns);
+            }
             let keep_after = now - settings.lateness_ns - reach;
             while sensor.samples.len() > 2 && sensor.samples[1].t_ns < keep_after {
                 sensor.samples.pop_front();
@@ -859,6 +876,7 @@ fn late_outputs(
         innovation,
         uncovered_reason: v.err().map(uncovered_reason),
         rejected_reason: None,
+        temperature: spot_temperature(settings, sensor, spot.t_ns),
     };
     let now = sensor.event_time_ns.unwrap_or(spot.t_ns);
     let alert = alerts::late_spot(
@@ -905,6 +923,7 @@ fn process_due_spot(
             return;
         }
     }
+    let temperature = spot_temperature(settings, sensor, spot.t_ns);
     let variometer = match pair_spot(settings, sensor, spot) {
         Ok(v) => v,
         Err(why) => {
@@ -922,6 +941,7 @@ fn process_due_spot(
                 innovation: [f64::NAN; 3],
                 uncovered_reason: Some(uncovered_reason(why)),
                 rejected_reason: None,
+                temperature,
             }));
             return;
         }
@@ -938,6 +958,7 @@ fn process_due_spot(
             sensor_id,
             spot,
             pair,
+            temperature,
             window_end_ns,
         };
         state_spot(settings, stats, sensor, &step, out);
@@ -1053,6 +1074,7 @@ fn process_due_spot(
         innovation,
         uncovered_reason: None,
         rejected_reason: rejected.then_some(RejectedReason::Robust),
+        temperature,
     }));
     let used: Vec<&SpotPair> = pairs
         .iter()
@@ -1104,6 +1126,8 @@ struct SpotStep<'a> {
     sensor_id: &'a str,
     spot: &'a AbsoluteSpot,
     pair: SpotPair,
+    /// The variometer's temperatures at the spot (°C; NaN: none).
+    temperature: [f64; 2],
     /// The newest spot time processed (the matrix's time).
     window_end_ns: i64,
 }
@@ -1130,6 +1154,7 @@ fn state_spot(
         sensor_id,
         spot,
         pair,
+        temperature,
         window_end_ns,
     } = *step;
     let estimate = sensor.estimate.get_or_insert_with(|| {
@@ -1143,6 +1168,11 @@ fn state_spot(
         Observation {
             pair,
             instrument: spot.instrument.clone(),
+            temperature: if settings.state.temperature {
+                temperature
+            } else {
+                [f64::NAN; 2]
+            },
         },
     );
     let at = sensor.pairs.partition_point(|p| p.t_ns <= pair.t_ns);
@@ -1271,6 +1301,7 @@ fn state_spot(
         innovation,
         uncovered_reason: None,
         rejected_reason,
+        temperature,
     }));
     let used: Vec<&SpotPair> = sensor.pairs.iter().collect();
     out.push(Output::Diagnostic(diagnostic(
@@ -1427,6 +1458,7 @@ fn state_matrix(
     let covariance = posterior.map(|p| p.uncentred_covariance(&reference));
     let matrix = posterior.map(|p| [p.mean[0], p.mean[1], p.mean[2]]);
     let excursion_nt = settings.fit.excursion_nt();
+    let (terms, temperature_terms) = published_terms(estimate, &posterior);
     Some(CalibrationMatrix {
         station: station.to_string(),
         sensor: sensor.to_string(),
@@ -1456,9 +1488,52 @@ fn state_matrix(
         variometer_reference: Some(reference),
         state_covariance: posterior
             .iter()
-            .map(|p| p.covariance.iter().map(|row| row.to_vec()).collect())
+            .map(|p| {
+                terms
+                    .iter()
+                    .map(|&i| terms.iter().map(|&j| p.covariance[i][j]).collect())
+                    .collect()
+            })
             .collect(),
+        temperature_terms,
     })
+}
+
+/// The state's terms that are on, in state order: (m1, m2, m3, b), then the κ of each
+/// temperature the record carries; and those temperature terms as published.
+fn published_terms(
+    estimate: &StateEstimator,
+    posterior: &[Posterior; 3],
+) -> (Vec<usize>, Vec<TemperatureTerm>) {
+    let mut terms: Vec<usize> = (0..KAPPA).collect();
+    let mut temperature_terms = Vec::new();
+    for (j, reference) in estimate.temperature_reference().iter().enumerate() {
+        let Some(reference_c) = *reference else {
+            continue;
+        };
+        let i = KAPPA + j;
+        terms.push(i);
+        temperature_terms.push(TemperatureTerm {
+            temperature: Temperature::ALL[j],
+            reference_c,
+            coefficient_nt_per_c: posterior.map(|p| p.mean[i]),
+            std_error_nt_per_c: posterior.map(|p| p.covariance[i][i].max(0.0).sqrt()),
+        });
+    }
+    (terms, temperature_terms)
+}
+
+/// A published matrix's temperature terms, as the correction applies them.
+pub fn temperature_terms(matrix: &CalibrationMatrix) -> TemperatureTerms {
+    let mut terms = TemperatureTerms::NONE;
+    for term in &matrix.temperature_terms {
+        let j = term.temperature.index();
+        terms.reference[j] = Some(term.reference_c);
+        for k in 0..3 {
+            terms.coefficient[k][j] = term.coefficient_nt_per_c[k];
+        }
+    }
+    terms
 }
 
 /// The detection of paper §2 on the innovations of the recent spots, once they outnumber the
@@ -1561,31 +1636,46 @@ fn innovation_of(
 
 /// The 1σ (nT) of each component of a sample corrected with `matrix`: √(gᵀ·C·g). Under the
 /// state estimate C is the matrix's state covariance grown by the random walks since its
-/// instant (the filter's prediction) and g = (u − u_ref, 1, 0 …); else C is the fit's
-/// covariance over (m1, m2, m3, offset) and g = (u, 1). NaN where unknown.
+/// instant (the filter's prediction) and g = (u − u_ref, 1, T − T_ref …), a missing
+/// temperature's term 0; else C is the fit's covariance over (m1, m2, m3, offset) and
+/// g = (u, 1). NaN where unknown.
 pub fn sigma(
     settings: &CalibratorSettings,
     matrix: &CalibrationMatrix,
     sample: &VariometerSample,
+    temperature: &[f64; 2],
 ) -> [f64; 3] {
-    use crate::state_space::{drift_per_day, sigma};
+    use crate::state_space::{drift_per_day, regressors, sigma, STATE_DIMENSION};
     let u = &sample.uvw;
+    let terms = temperature_terms(matrix);
+    // The published state's terms in the full state's order.
+    let mut on: Vec<usize> = (0..KAPPA).collect();
+    on.extend(
+        matrix
+            .temperature_terms
+            .iter()
+            .map(|t| KAPPA + t.temperature.index()),
+    );
     match (
         &matrix.variometer_reference,
         matrix.state_covariance.as_slice(),
     ) {
-        (Some(reference), [x, y, z]) if [x, y, z].iter().all(|c| c.len() >= 4) => {
+        (Some(reference), [x, y, z])
+            if [x, y, z]
+                .iter()
+                .all(|c| c.len() == on.len() && c.iter().all(|row| row.len() == on.len())) =>
+        {
             let days = (sample.t_ns - matrix.t_ns).max(0) as f64 / NANOS_PER_DAY as f64;
-            let g = [
-                u[0] - reference[0],
-                u[1] - reference[1],
-                u[2] - reference[2],
-                1.0,
-            ];
+            let g = regressors(u, reference, temperature, &terms.reference);
             let drift = drift_per_day(&settings.state);
             [x, y, z].map(|c| {
-                let c = [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| c[i][j]));
-                sigma(&c, &g, &drift, days)
+                let mut full = [[0.0; STATE_DIMENSION]; STATE_DIMENSION];
+                for (a, &i) in on.iter().enumerate() {
+                    for (b, &j) in on.iter().enumerate() {
+                        full[i][j] = c[a][b];
+                    }
+                }
+                sigma(&full, &g, &drift, days)
             })
         }
         _ => {
@@ -1595,13 +1685,21 @@ pub fn sigma(
     }
 }
 
-/// Corrects one sample with a published matrix (the formula of [`apply`]).
+/// Corrects one sample with a published matrix (the formula of [`apply_with_temperature`]),
+/// the temperatures `temperature` (°C; NaN: none) being the sample's.
 pub fn correct(
     settings: &CalibratorSettings,
     matrix: &CalibrationMatrix,
     sample: &VariometerSample,
+    temperature: &[f64; 2],
 ) -> CorrectedSample {
-    let xyz = apply(&matrix.matrix, &matrix.offset_at(sample.t_ns), &sample.uvw);
+    let xyz = apply_with_temperature(
+        &matrix.matrix,
+        &matrix.offset_at(sample.t_ns),
+        &temperature_terms(matrix),
+        &sample.uvw,
+        temperature,
+    );
     let extrapolated = (0..3).any(|j| {
         let [lo, hi] = matrix.variometer_range[j];
         let margin = settings.extrapolation_margin * (hi - lo);
@@ -1614,6 +1712,14 @@ pub fn correct(
         f: sample.f + settings.f_pier_correction_nt,
         extrapolated,
     }
+}
+
+/// The variometer's temperatures at a spot's instant ([`temperature_at`]; NaN: none).
+fn spot_temperature(settings: &CalibratorSettings, sensor: &SensorState, t_ns: i64) -> [f64; 2] {
+    if !sensor.held_temperature.seen() {
+        return [f64::NAN; 2];
+    }
+    temperature_at(sensor.samples.iter(), t_ns, settings.temperature_gap_ns)
 }
 
 fn flush_corrected(

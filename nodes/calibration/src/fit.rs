@@ -443,6 +443,7 @@ impl FittedCalibration {
             estimator: geomag_messages::Estimator::Window,
             variometer_reference: None,
             state_covariance: Vec::new(),
+            temperature_terms: Vec::new(),
         }
     }
 

@@ -90,6 +90,85 @@ pub fn interpolate(
     Ok([0, 1, 2].map(|j| a.uvw[j] + (b.uvw[j] - a.uvw[j]) * fraction))
 }
 
+/// The variometer's temperatures (sensor, electronics; °C) at `t_ns`, each from its own
+/// values: interpolated linearly between the nearest before and after the instant when both
+/// lie within `gap_ns` of it, the nearer one within `gap_ns` otherwise, NaN when neither
+/// does. A temperature every minute beside variometer samples every second is normal: the
+/// variometer's gap rule does not apply.
+pub fn temperature_at<'a, I>(samples: I, t_ns: i64, gap_ns: i64) -> [f64; 2]
+where
+    I: DoubleEndedIterator<Item = &'a VariometerSample> + Clone,
+{
+    let value = |s: &VariometerSample, j: usize| {
+        if j == 0 {
+            s.temperature_c
+        } else {
+            s.temperature_electronics_c
+        }
+    };
+    [0, 1].map(|j| {
+        let within = |s: &&VariometerSample| (s.t_ns - t_ns).abs() <= gap_ns;
+        let before = samples
+            .clone()
+            .rev()
+            .skip_while(|s| s.t_ns > t_ns)
+            .take_while(within)
+            .find(|s| value(s, j).is_finite());
+        let after = samples
+            .clone()
+            .skip_while(|s| s.t_ns < t_ns)
+            .take_while(within)
+            .find(|s| value(s, j).is_finite());
+        match (before, after) {
+            (Some(a), Some(b)) if b.t_ns > a.t_ns => {
+                let f = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+                value(a, j) + f * (value(b, j) - value(a, j))
+            }
+            (Some(a), _) => value(a, j),
+            (None, Some(b)) => value(b, j),
+            (None, None) => f64::NAN,
+        }
+    })
+}
+
+/// The temperatures a sample is corrected with, along a record in time order: the sample's
+/// own, else the newest earlier ones at most `gap_ns` old, else NaN (a temperature every
+/// minute beside samples every second). The node and the file jobs both follow the record
+/// with one, so that they correct the same sample alike.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TemperatureHold {
+    /// The newest value of each temperature (sensor, electronics) and its instant.
+    last: [Option<(i64, f64)>; 2],
+}
+
+impl TemperatureHold {
+    /// The temperatures for `sample`, the next of the record.
+    pub fn next(&mut self, sample: &VariometerSample, gap_ns: i64) -> [f64; 2] {
+        let own = [sample.temperature_c, sample.temperature_electronics_c];
+        [0, 1].map(|j| {
+            if own[j].is_finite() {
+                self.last[j] = Some((sample.t_ns, own[j]));
+                return own[j];
+            }
+            match self.last[j] {
+                Some((t, value)) if sample.t_ns - t <= gap_ns => value,
+                _ => f64::NAN,
+            }
+        })
+    }
+
+    /// Whether the record has shown a temperature.
+    pub fn seen(&self) -> bool {
+        self.last.iter().any(Option::is_some)
+    }
+
+    /// The temperatures of each sample of `samples` (in time order).
+    pub fn along(samples: &[VariometerSample], gap_ns: i64) -> Vec<[f64; 2]> {
+        let mut hold = TemperatureHold::default();
+        samples.iter().map(|s| hold.next(s, gap_ns)).collect()
+    }
+}
+
 /// Half the window of the spike guard's local level.
 pub const SPIKE_HALF_WINDOW_NS: i64 = 30 * NANOS_PER_SECOND;
 /// A value departing from the local level by more than this many robust standard deviations

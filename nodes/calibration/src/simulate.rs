@@ -171,6 +171,117 @@ pub struct VariometerModel {
     /// From this instant on, the true calibration matrix is this one (a gain or orientation
     /// change of the instrument).
     pub matrix_change: Option<(i64, [[f64; 3]; 3])>,
+    /// The variometer's temperatures and what they do to its output, if any.
+    pub temperature: Option<TemperatureModel>,
+}
+
+/// How one temperature evolves: a diurnal cycle, a trend, and AR(1) noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TemperatureCycle {
+    /// Mean at the start (°C).
+    pub mean_c: f64,
+    /// Half the diurnal range (°C).
+    pub diurnal_amplitude_c: f64,
+    /// Hour of the day (UTC) of the diurnal maximum.
+    pub warmest_hour: f64,
+    /// Trend (°C per day): a hut whose heating fails.
+    pub trend_c_per_day: f64,
+    /// SD of the AR(1) noise (°C).
+    pub noise_sd_c: f64,
+    /// Its correlation time (hours).
+    pub noise_hours: f64,
+}
+
+/// The variometer's temperatures, read every `interval_ns`, and their effect: it reads
+/// `M⁻¹·(B − o − κ·(T − T0))`, so that the calibration `x = M·u + o + κ·(T − T0)` holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TemperatureModel {
+    /// Interval of the readings: samples between them carry no temperature.
+    pub interval_ns: i64,
+    /// The readings from the session's start, sensor and electronics (°C; NaN: not recorded).
+    pub readings: Vec<[f64; 2]>,
+    /// κ per component X, Y, Z and temperature (nT/°C).
+    pub coefficient: [[f64; 2]; 3],
+    /// T0 per temperature (°C).
+    pub nominal_c: [f64; 2],
+}
+
+impl TemperatureModel {
+    /// The readings of `cycles` (sensor, electronics; `None`: not recorded) over a session of
+    /// `duration_ns` from `start_ns`, with the coefficients `coefficient` (nT/°C); the AR(1)
+    /// noise drawn from `seed`.
+    pub fn new(
+        seed: u64,
+        start_ns: i64,
+        duration_ns: i64,
+        interval_ns: i64,
+        cycles: [Option<TemperatureCycle>; 2],
+        coefficient: [[f64; 2]; 3],
+    ) -> TemperatureModel {
+        let count = (duration_ns / interval_ns + 2) as usize;
+        let mut noise = [0.0; 2];
+        let readings = (0..count)
+            .map(|i| {
+                let t_ns = start_ns + i as i64 * interval_ns;
+                let days = (t_ns - start_ns) as f64 / NANOS_PER_DAY as f64;
+                let hour = (t_ns.rem_euclid(NANOS_PER_DAY)) as f64 / NANOS_PER_HOUR as f64;
+                [0, 1].map(|j| {
+                    let Some(c) = cycles[j] else {
+                        return f64::NAN;
+                    };
+                    let phi =
+                        (-(interval_ns as f64) / (c.noise_hours * NANOS_PER_HOUR as f64)).exp();
+                    let white = normal(seed, STREAM_TEMPERATURE + j as u64, i as u64);
+                    noise[j] = if i == 0 {
+                        c.noise_sd_c * white
+                    } else {
+                        phi * noise[j] + (1.0 - phi * phi).sqrt() * c.noise_sd_c * white
+                    };
+                    c.mean_c
+                        + c.diurnal_amplitude_c * (TAU * (hour - c.warmest_hour) / 24.0).cos()
+                        + c.trend_c_per_day * days
+                        + noise[j]
+                })
+            })
+            .collect();
+        TemperatureModel {
+            interval_ns,
+            readings,
+            coefficient,
+            nominal_c: cycles.map(|c| c.map_or(0.0, |c| c.mean_c)),
+        }
+    }
+
+    /// The temperatures at `t_ns` (°C), between readings linearly.
+    pub fn at(&self, start_ns: i64, t_ns: i64) -> [f64; 2] {
+        let offset = (t_ns - start_ns).max(0);
+        let i = ((offset / self.interval_ns) as usize).min(self.readings.len() - 2);
+        let f = (offset - i as i64 * self.interval_ns) as f64 / self.interval_ns as f64;
+        [0, 1].map(|j| self.readings[i][j] + f * (self.readings[i + 1][j] - self.readings[i][j]))
+    }
+
+    /// The reading at `t_ns`: the temperatures when a reading falls there, else NaN.
+    pub fn reading(&self, start_ns: i64, t_ns: i64) -> [f64; 2] {
+        let offset = t_ns - start_ns;
+        if offset < 0 || offset % self.interval_ns != 0 {
+            return [f64::NAN; 2];
+        }
+        self.readings
+            .get((offset / self.interval_ns) as usize)
+            .copied()
+            .unwrap_or([f64::NAN; 2])
+    }
+
+    /// What the temperatures add to X, Y, Z at `t_ns`: κ·(T − T0) (nT).
+    pub fn effect(&self, start_ns: i64, t_ns: i64) -> [f64; 3] {
+        let t = self.at(start_ns, t_ns);
+        [0, 1, 2].map(|k| {
+            (0..2)
+                .filter(|j| t[*j].is_finite())
+                .map(|j| self.coefficient[k][j] * (t[j] - self.nominal_c[j]))
+                .sum()
+        })
+    }
 }
 
 /// The sensor tilting at a constant rate from an instant on: it then sees the whole field
@@ -263,6 +374,7 @@ const STREAM_REFERENCE: u64 = 3;
 const STREAM_SPOT_TIME: u64 = 4;
 const STREAM_SPOT_NOISE: u64 = 5;
 const STREAM_F: u64 = 6;
+const STREAM_TEMPERATURE: u64 = 7;
 
 impl Scenario {
     /// The paper's case study: 4 days at 1 Hz from 2025-06-01, a strongly misoriented
@@ -357,6 +469,7 @@ impl Scenario {
                 f_pier_difference_nt: Some(0.0),
                 tilt: None,
                 matrix_change: None,
+                temperature: None,
             },
             spots: SpotModel {
                 interval_ns: 30 * NANOS_PER_MINUTE,
@@ -393,7 +506,14 @@ impl Scenario {
     fn reading(&self, inverse: &Matrix3<f64>, k: u64) -> VariometerSample {
         let t_ns = self.sample_time(k);
         let b = Vector3::from(self.true_field(t_ns));
-        let o = Vector3::from(self.variometer.offset_at(self.start_ns, t_ns));
+        let mut o = Vector3::from(self.variometer.offset_at(self.start_ns, t_ns));
+        let temperature = match &self.variometer.temperature {
+            Some(model) => {
+                o += Vector3::from(model.effect(self.start_ns, t_ns));
+                model.reading(self.start_ns, t_ns)
+            }
+            None => [f64::NAN; 2],
+        };
         let seen = self.variometer.tilt.map_or(b, |tilt| tilt.seen(t_ns, b));
         let v = match self.variometer.matrix_change {
             Some((at, changed)) if t_ns >= at => {
@@ -414,8 +534,8 @@ impl Scenario {
             t_ns,
             uvw: [v[0] + noise(0), v[1] + noise(1), v[2] + noise(2)],
             f,
-            temperature_c: f64::NAN,
-            temperature_electronics_c: f64::NAN,
+            temperature_c: temperature[0],
+            temperature_electronics_c: temperature[1],
         }
     }
 

@@ -14,7 +14,7 @@ use serde::{de::DeserializeOwned, Serialize};
 /// First bytes of every state.
 const MAGIC: &[u8] = b"geomag-calibrator-state\n";
 /// Bumped whenever the layout of the state changes.
-pub const FORMAT_VERSION: u16 = 9;
+pub const FORMAT_VERSION: u16 = 10;
 
 /// Why a state could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -110,6 +110,7 @@ mod tests {
         fit_settings: FitSettings,
         gap_tolerance: f64,
         gap_alert_after_ns: i64,
+        temperature_gap: i64,
         stale_after: i64,
         margin: f64,
         pier_correction_nt: f64,
@@ -129,6 +130,7 @@ mod tests {
             fit_settings: s.fit,
             gap_tolerance: s.gap_tolerance_samples,
             gap_alert_after_ns: s.gap_alert_ns,
+            temperature_gap: s.temperature_gap_ns,
             stale_after: s.stale_after_ns,
             margin: s.extrapolation_margin,
             pier_correction_nt: s.f_pier_correction_nt,

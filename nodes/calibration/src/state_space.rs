@@ -1,15 +1,21 @@
 //! The state-space estimate of the calibration (method.md, "State-space estimate"): one linear
 //! Gaussian model per component k of X, Y, Z,
 //!
-//! `x_k = m_k·(u − u_ref) + b_k + ε_k`,
+//! `x_k = m_k·(u − u_ref) + b_k + Σ_j κ_kj·(T_j − T_j,ref) + ε_k`,
 //!
-//! with the state `s_k = (m_k1, m_k2, m_k3, b_k)` evolving as random walks, estimated by a
+//! with the state `s_k = (m_k1, m_k2, m_k3, b_k, κ_k1, κ_k2)` (κ per temperature: sensor,
+//! electronics) evolving as random walks, estimated by a
 //! Kalman filter spot by spot (what a node streams) and by a Rauch–Tung–Striebel smoother over a
 //! finished span (what a file job applies).
 //!
 //! - **Reference**: `u_ref` is fixed per sensor (given, else the mean of u over the start-up
 //!   spots), so that a random walk on m does not move the field at `u_ref` and m and b stay
-//!   nearly uncorrelated on full-field records.
+//!   nearly uncorrelated on full-field records. Likewise `T_j,ref` (given, else the mean over
+//!   the start-up spots that have the temperature, else its first value at a spot).
+//! - **Temperature terms**: a temperature the record never carries keeps its κ at 0 with no
+//!   variance (the state stays exactly the 4-term one); a spot without a temperature the
+//!   record carries enters with that term's regressor 0 and the term's spread at the spots
+//!   (κ̂² + var κ)·var T added to its noise.
 //! - **Start**: the robust rule over the first [`STARTUP_SPOTS`] covered spots rejects their
 //!   blunders; the kept ones enter the filter through its information form, which is the exact
 //!   diffuse start for the offsets (and for m when the prior is diffuse).
@@ -40,19 +46,44 @@
 //! estimate is the batch least-squares fit over all spots and the smoother's is that at every
 //! instant (the check in the tests).
 
+use crate::baseline::TemperatureTerms;
 use crate::fit::{fit, FitSettings, SpotPair};
 use crate::lsq::PARAMETERS;
 use crate::robust::RobustRule;
 use geomag_messages::time::NANOS_PER_DAY;
-use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix4};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Spots the start-up's robust rule looks at before the first matrix.
 pub const STARTUP_SPOTS: usize = 8;
 
-/// Dimension of a component's state: three matrix coefficients and the offset.
-pub const STATE_DIMENSION: usize = PARAMETERS;
+/// Temperatures a state may carry a coefficient for: the sensor's, the electronics'.
+pub const TEMPERATURES: usize = 2;
+
+/// Their names, as calibration.json and states.csv spell them.
+pub const TEMPERATURE_NAMES: [&str; TEMPERATURES] = ["sensor", "electronics"];
+
+/// Dimension of a component's state: three matrix coefficients, the offset, and one
+/// coefficient per temperature.
+pub const STATE_DIMENSION: usize = PARAMETERS + TEMPERATURES;
+
+/// Index of the offset b in a state.
+pub const OFFSET: usize = 3;
+
+/// Index of the first temperature coefficient in a state.
+pub const KAPPA: usize = 4;
+
+/// A component's state (m1, m2, m3, b, κ_sensor, κ_electronics).
+pub type StateVector = [f64; STATE_DIMENSION];
+
+/// A covariance over [`StateVector`].
+pub type StateCovariance = [[f64; STATE_DIMENSION]; STATE_DIMENSION];
+
+type Vector = nalgebra::SVector<f64, STATE_DIMENSION>;
+type Matrix = nalgebra::SMatrix<f64, STATE_DIMENSION, STATE_DIMENSION>;
+
+const INDICES: [usize; STATE_DIMENSION] = [0, 1, 2, 3, 4, 5];
 
 /// Lag-one pairs of an instrument before its φ is used (below: φ = 0).
 const MIN_CORRELATION_PAIRS: f64 = 16.0;
@@ -105,6 +136,14 @@ pub struct StateSettings {
     pub correlation: Correlation,
     /// The start-up's robust rule.
     pub robust: RobustRule,
+    /// Estimate a coefficient per temperature the record carries (`--temperature on`).
+    pub temperature: bool,
+    /// `T_ref` per temperature (°C), when the prior gives it.
+    pub prior_temperature_reference: [Option<f64>; TEMPERATURES],
+    /// SD of the prior κ = 0 (nT/°C).
+    pub prior_temperature_sd: f64,
+    /// Random walk of each κ (nT/°C per √day).
+    pub temperature_drift_nt_per_c_per_sqrt_day: f64,
 }
 
 impl Default for StateSettings {
@@ -119,6 +158,10 @@ impl Default for StateSettings {
             noise: Noise::Estimated,
             correlation: Correlation::Estimated,
             robust: RobustRule::Tukey,
+            temperature: true,
+            prior_temperature_reference: [None; TEMPERATURES],
+            prior_temperature_sd: 1.0,
+            temperature_drift_nt_per_c_per_sqrt_day: 0.01,
         }
     }
 }
@@ -130,6 +173,8 @@ pub struct Observation {
     pub pair: SpotPair,
     /// The absolute instrument that made it (its residuals correlate in time).
     pub instrument: String,
+    /// The variometer's temperatures at its instant, sensor and electronics (°C; NaN: none).
+    pub temperature: [f64; TEMPERATURES],
 }
 
 impl Observation {
@@ -169,22 +214,22 @@ pub enum Reopen {
 /// Mean and covariance (divided by the noise scale σ̂²) of one component's state.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Moments {
-    /// (m1, m2, m3, b).
-    pub mean: [f64; 4],
+    /// (m1, m2, m3, b, κ1, κ2).
+    pub mean: StateVector,
     /// Covariance / σ̂².
-    pub covariance: [[f64; 4]; 4],
+    pub covariance: StateCovariance,
 }
 
 impl Moments {
-    fn matrix(&self) -> Matrix4<f64> {
-        Matrix4::from_fn(|i, j| self.covariance[i][j])
+    fn matrix(&self) -> Matrix {
+        Matrix::from_fn(|i, j| self.covariance[i][j])
     }
 
-    fn set(&mut self, mean: Vector4<f64>, covariance: Matrix4<f64>) {
-        self.mean = [mean[0], mean[1], mean[2], mean[3]];
+    fn set(&mut self, mean: Vector, covariance: Matrix) {
+        self.mean = INDICES.map(|i| mean[i]);
         // Symmetrised: rounding must not build up an asymmetry over thousands of updates.
-        self.covariance = [0, 1, 2, 3]
-            .map(|i| [0, 1, 2, 3].map(|j| 0.5 * (covariance[(i, j)] + covariance[(j, i)])));
+        self.covariance =
+            INDICES.map(|i| INDICES.map(|j| 0.5 * (covariance[(i, j)] + covariance[(j, i)])));
     }
 }
 
@@ -212,10 +257,11 @@ impl Scale {
 /// The posterior of one component in physical units.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Posterior {
-    /// (m1, m2, m3, b): the matrix row and the offset at `u_ref` (nT).
-    pub mean: [f64; 4],
-    /// Covariance of `mean` (slopes dimensionless, b in nT).
-    pub covariance: [[f64; 4]; 4],
+    /// (m1, m2, m3, b, κ1, κ2): the matrix row, the offset at `u_ref` (nT) and the
+    /// temperature coefficients (nT/°C).
+    pub mean: StateVector,
+    /// Covariance of `mean` (slopes dimensionless, b in nT, κ in nT/°C).
+    pub covariance: StateCovariance,
     /// σ̂ (nT) and its degrees of freedom.
     pub scale: Scale,
 }
@@ -226,7 +272,8 @@ impl Posterior {
         self.mean[3] - (0..3).map(|j| self.mean[j] * reference[j]).sum::<f64>()
     }
 
-    /// The covariance over (m1, m2, m3, o), uncentred: `o = b − m·u_ref`.
+    /// The covariance over (m1, m2, m3, o), uncentred: `o = b − m·u_ref` (the temperature
+    /// terms, referred to their own `T_ref`, do not enter o).
     pub fn uncentred_covariance(&self, reference: &[f64; 3]) -> [[f64; 4]; 4] {
         let mut jacobian = Matrix4::identity();
         for j in 0..3 {
@@ -252,7 +299,7 @@ struct InstrumentMemory {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct LastUsed {
     t_ns: i64,
-    regressors: [f64; 4],
+    regressors: StateVector,
     y: [f64; 3],
     /// Filtered residual / σ̂ per component.
     residual: [f64; 3],
@@ -297,6 +344,11 @@ struct FilterState {
     instruments: BTreeMap<String, InstrumentMemory>,
     /// Offset random walk per component when an event set one (nT/√day).
     offset_drift: [Option<f64>; 3],
+    /// `T_ref` per temperature once the record has shown it (°C); `None`: the term is off.
+    temperature_reference: [Option<f64>; TEMPERATURES],
+    /// Σ (T − T_ref)² and their count over the used spots, per temperature: the spread a spot
+    /// without the temperature is uncertain by.
+    temperature_squares: [(f64, f64); TEMPERATURES],
     used: u32,
     first_used_ns: i64,
     range: [[f64; 2]; 3],
@@ -518,7 +570,13 @@ impl StateEstimator {
             for j in 0..3 {
                 c[j][j] += matrix_q;
             }
-            c[3][3] += offset_rate.powi(2) * days / scale;
+            c[OFFSET][OFFSET] += offset_rate.powi(2) * days / scale;
+            let kappa_q = settings.temperature_drift_nt_per_c_per_sqrt_day.powi(2) * days / scale;
+            for j in 0..TEMPERATURES {
+                if state.temperature_reference[j].is_some() {
+                    c[KAPPA + j][KAPPA + j] += kappa_q;
+                }
+            }
         }
         for (_, event) in self
             .events
@@ -530,7 +588,7 @@ impl StateEstimator {
                     component,
                     variance_nt2,
                 } => {
-                    state.components[component].covariance[3][3] +=
+                    state.components[component].covariance[OFFSET][OFFSET] +=
                         variance_nt2 / state.scales[component].variance;
                 }
                 Reopen::Matrix {
@@ -546,8 +604,26 @@ impl StateEstimator {
             }
         }
         state.t_ns = state.t_ns.max(t_ns);
+        // A temperature the record shows for the first time opens its term at the prior.
+        for j in 0..TEMPERATURES {
+            let t = observation.temperature[j];
+            if settings.temperature && state.temperature_reference[j].is_none() && t.is_finite() {
+                state.temperature_reference[j] =
+                    Some(settings.prior_temperature_reference[j].unwrap_or(t));
+                for k in 0..3 {
+                    state.components[k].covariance[KAPPA + j][KAPPA + j] =
+                        settings.prior_temperature_sd.powi(2) / state.scales[k].variance;
+                }
+            }
+        }
         let predicted = state.components;
-        let h = regressors(&observation.pair.variometer, reference);
+        let h = regressors(
+            &observation.pair.variometer,
+            reference,
+            &observation.temperature,
+            &state.temperature_reference,
+        );
+        let unknown_term = [0, 1, 2].map(|k| missing_temperature_variance(state, k, &observation));
         let weights = observation.pair.weights();
         let memory = state
             .instruments
@@ -556,8 +632,8 @@ impl StateEstimator {
             .unwrap_or_default();
         let rho = memory.rho(settings.correlation, t_ns);
         let last = memory.last.filter(|_| rho > 0.0);
-        let h_white: [f64; 4] = match &last {
-            Some(last) => [0, 1, 2, 3].map(|i| h[i] - rho * last.regressors[i]),
+        let h_white: StateVector = match &last {
+            Some(last) => INDICES.map(|i| h[i] - rho * last.regressors[i]),
             None => h,
         };
         let mut innovation = [0.0; 3];
@@ -568,16 +644,17 @@ impl StateEstimator {
             let m = &predicted[k];
             let y = observation.pair.spot[k];
             let y_white = last.as_ref().map_or(y, |l| y - rho * l.y[k]);
-            let noise = (1.0 - rho * rho) / weights[k];
+            let scale = state.scales[k].variance;
+            let noise = (1.0 - rho * rho) / weights[k] + unknown_term[k] / scale;
             let e = y_white - dot(&h_white, &m.mean);
             let s = quadratic(&m.covariance, &h_white) + noise;
-            let scale = state.scales[k].variance;
             // The innovation reported is the plain one (spot − predicted field), with its own
             // predicted spread: what an operator compares with the baseline.
             innovation[k] = y - dot(&h, &m.mean);
-            innovation_sigma[k] = ((quadratic(&m.covariance, &h) + 1.0 / weights[k])
-                * state.scales[k].variance_factor())
-            .sqrt();
+            innovation_sigma[k] =
+                ((quadratic(&m.covariance, &h) + 1.0 / weights[k] + unknown_term[k] / scale)
+                    * state.scales[k].variance_factor())
+                .sqrt();
             if (e / (s * scale).sqrt()).abs()
                 > student_gate(settings.gate_sigma, state.scales[k].dof)
             {
@@ -599,11 +676,11 @@ impl StateEstimator {
         for k in 0..3 {
             let (e, s, noise) = white[k];
             let p = state.components[k].matrix();
-            let hv = Vector4::from(h_white);
+            let hv = Vector::from(h_white);
             let gain = p * hv / s;
-            let mean = Vector4::from(state.components[k].mean) + gain * e;
+            let mean = Vector::from(state.components[k].mean) + gain * e;
             // Joseph form: stays positive definite whatever the rounding.
-            let i_kh = Matrix4::identity() - gain * hv.transpose();
+            let i_kh = Matrix::identity() - gain * hv.transpose();
             let covariance = i_kh * p * i_kh.transpose() + gain * gain.transpose() * noise;
             state.components[k].set(mean, covariance);
             if settings.noise == Noise::Estimated {
@@ -652,6 +729,7 @@ impl StateEstimator {
             let v = observation.pair.variometer[j];
             state.range[j] = [state.range[j][0].min(v), state.range[j][1].max(v)];
         }
+        add_temperature_squares(state, &observation.temperature);
         Step {
             observation,
             outcome: Outcome::Used,
@@ -684,7 +762,24 @@ impl StateEstimator {
             let n = kept.len() as f64;
             [0, 1, 2].map(|j| kept.iter().map(|o| o.pair.variometer[j]).sum::<f64>() / n)
         });
-        let Some(state) = information_start(settings, &kept, &reference) else {
+        // A temperature term is on when a kept start-up spot has the temperature; later
+        // spots may still open the others (`step`).
+        let temperature_reference: [Option<f64>; TEMPERATURES] = std::array::from_fn(|j| {
+            let seen: Vec<f64> = kept
+                .iter()
+                .map(|o| o.temperature[j])
+                .filter(|t| t.is_finite())
+                .collect();
+            if !settings.temperature || seen.is_empty() {
+                return None;
+            }
+            Some(
+                settings.prior_temperature_reference[j]
+                    .unwrap_or_else(|| seen.iter().sum::<f64>() / seen.len() as f64),
+            )
+        });
+        let Some(state) = information_start(settings, &kept, &reference, &temperature_reference)
+        else {
             return false;
         };
         let last = self.startup.last().expect("non-empty").clone();
@@ -762,15 +857,23 @@ impl StateEstimator {
                 let filtered = &steps[t].filtered[k];
                 let p_f = filtered.matrix();
                 let p_p = predicted[k].matrix();
-                let Some(gain_t) = p_p.cholesky().map(|c| c.solve(&p_f)) else {
+                // A term that is off has no variance: a unit one in the gain's inverse keeps
+                // it decoupled (its row of P_f is zero, so its gain row is too).
+                let mut invertible = p_p;
+                for i in KAPPA..STATE_DIMENSION {
+                    if p_p[(i, i)] == 0.0 {
+                        invertible[(i, i)] = 1.0;
+                    }
+                }
+                let Some(gain_t) = invertible.cholesky().map(|c| c.solve(&p_f)) else {
                     smoothed[t][k] = *filtered;
                     continue;
                 };
                 // G = P_f·P_p⁻¹ (P_p symmetric: Gᵀ = P_p⁻¹·P_f).
                 let gain = gain_t.transpose();
                 let next = &smoothed[t + 1][k];
-                let mean = Vector4::from(filtered.mean)
-                    + gain * (Vector4::from(next.mean) - Vector4::from(predicted[k].mean));
+                let mean = Vector::from(filtered.mean)
+                    + gain * (Vector::from(next.mean) - Vector::from(predicted[k].mean));
                 let covariance = p_f + gain * (next.matrix() - p_p) * gain.transpose();
                 smoothed[t][k].set(mean, covariance);
             }
@@ -809,19 +912,18 @@ pub fn student_gate(z: f64, dof: f64) -> f64 {
             / (384.0 * nu * nu * nu)
 }
 
-/// gᵀ·C·g.
-fn quadratic_form(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
-    (0..4)
-        .map(|i| (0..4).map(|j| g[i] * c[i][j] * g[j]).sum::<f64>())
-        .sum()
-}
-
 /// The 1σ of g·s for a state s of covariance `c`, plus random walks of `drift_per_day` over
 /// `days`: √(gᵀ·C·g + days·Σ drift_i·g_i²) (nT). NaN where g or C has a missing value (a
-/// NaN, unlike a negative rounding residue, is not clamped to 0).
-pub fn sigma(c: &[[f64; 4]; 4], g: &[f64; 4], drift_per_day: &[f64; 4], days: f64) -> f64 {
-    let walked: f64 = (0..4).map(|i| drift_per_day[i] * g[i] * g[i]).sum();
-    let variance = quadratic_form(c, g) + days * walked;
+/// NaN, unlike a negative rounding residue, is not clamped to 0). Any length: the fit's
+/// (m, o) covariance and the state's.
+pub fn sigma<const N: usize>(
+    c: &[[f64; N]; N],
+    g: &[f64; N],
+    drift_per_day: &[f64; N],
+    days: f64,
+) -> f64 {
+    let walked: f64 = (0..N).map(|i| drift_per_day[i] * g[i] * g[i]).sum();
+    let variance = quadratic(c, g) + days * walked;
     if variance.is_nan() {
         f64::NAN
     } else {
@@ -829,24 +931,64 @@ pub fn sigma(c: &[[f64; 4]; 4], g: &[f64; 4], drift_per_day: &[f64; 4], days: f6
     }
 }
 
-/// `(u − u_ref, 1)`.
-fn regressors(u: &[f64; 3], reference: &[f64; 3]) -> [f64; 4] {
+/// `(u − u_ref, 1, T − T_ref)`: a temperature whose term is off, or missing here, gives 0.
+pub fn regressors(
+    u: &[f64; 3],
+    reference: &[f64; 3],
+    temperature: &[f64; TEMPERATURES],
+    temperature_reference: &[Option<f64>; TEMPERATURES],
+) -> StateVector {
+    let term = |j: usize| match temperature_reference[j] {
+        Some(t_ref) if temperature[j].is_finite() => temperature[j] - t_ref,
+        _ => 0.0,
+    };
     [
         u[0] - reference[0],
         u[1] - reference[1],
         u[2] - reference[2],
         1.0,
+        term(0),
+        term(1),
     ]
 }
 
-fn dot(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    (0..4).map(|i| a[i] * b[i]).sum()
+/// The variance (nT²) a spot's missing temperatures add to component `k`: per term that is on
+/// and missing at the spot, (κ̂² + var κ)·(mean (T − T_ref)² at the spots so far).
+fn missing_temperature_variance(state: &FilterState, k: usize, observation: &Observation) -> f64 {
+    let m = &state.components[k];
+    (0..TEMPERATURES)
+        .filter(|j| {
+            state.temperature_reference[*j].is_some() && !observation.temperature[*j].is_finite()
+        })
+        .map(|j| {
+            let (squares, count) = state.temperature_squares[j];
+            let spread = if count > 0.0 { squares / count } else { 0.0 };
+            let i = KAPPA + j;
+            (m.mean[i].powi(2) + m.covariance[i][i] * state.scales[k].variance) * spread
+        })
+        .sum()
 }
 
-fn quadratic(c: &[[f64; 4]; 4], g: &[f64; 4]) -> f64 {
+/// Adds a used spot's temperatures to the spread of each term that is on.
+fn add_temperature_squares(state: &mut FilterState, temperature: &[f64; TEMPERATURES]) {
+    for j in 0..TEMPERATURES {
+        if let (Some(t_ref), true) = (state.temperature_reference[j], temperature[j].is_finite()) {
+            let (squares, count) = &mut state.temperature_squares[j];
+            *squares += (temperature[j] - t_ref).powi(2);
+            *count += 1.0;
+        }
+    }
+}
+
+fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    (0..N).map(|i| a[i] * b[i]).sum()
+}
+
+/// gᵀ·C·g.
+fn quadratic<const N: usize>(c: &[[f64; N]; N], g: &[f64; N]) -> f64 {
     let mut q = 0.0;
-    for i in 0..4 {
-        for j in 0..4 {
+    for i in 0..N {
+        for j in 0..N {
             q += g[i] * c[i][j] * g[j];
         }
     }
@@ -861,6 +1003,7 @@ fn information_start(
     settings: &StateSettings,
     kept: &[&Observation],
     reference: &[f64; 3],
+    temperature_reference: &[Option<f64>; TEMPERATURES],
 ) -> Option<FilterState> {
     let n = kept.len();
     if n == 0 {
@@ -872,9 +1015,14 @@ fn information_start(
     };
     // Prais–Winsten rows per instrument, in time order.
     let mut instruments: BTreeMap<String, InstrumentMemory> = BTreeMap::new();
-    let mut rows: Vec<([f64; 4], [f64; 3], [f64; 3])> = Vec::with_capacity(n);
+    let mut rows: Vec<(StateVector, [f64; 3], [f64; 3])> = Vec::with_capacity(n);
     for o in kept {
-        let h = regressors(&o.pair.variometer, reference);
+        let h = regressors(
+            &o.pair.variometer,
+            reference,
+            &o.temperature,
+            temperature_reference,
+        );
         let memory = instruments.entry(o.instrument.clone()).or_default();
         let weights = o.pair.weights();
         if let Some(previous) = memory.last {
@@ -887,7 +1035,7 @@ fn information_start(
         };
         let (hw, yw) = match memory.last.filter(|_| rho > 0.0) {
             Some(l) => (
-                [0, 1, 2, 3].map(|i| h[i] - rho * l.regressors[i]),
+                INDICES.map(|i| h[i] - rho * l.regressors[i]),
                 [0, 1, 2].map(|k| o.pair.spot[k] - rho * l.y[k]),
             ),
             None => (h, o.pair.spot),
@@ -901,10 +1049,27 @@ fn information_start(
             residual: [0.0; 3],
         });
     }
-    let prior_rows = if settings.prior_sd.is_finite() { 3 } else { 0 };
+    // The columns of the terms that are on; a term that is off keeps κ = 0, variance 0.
+    let columns: Vec<usize> = (0..KAPPA)
+        .chain(
+            (0..TEMPERATURES)
+                .filter(|j| temperature_reference[*j].is_some())
+                .map(|j| KAPPA + j),
+        )
+        .collect();
+    let p = columns.len();
+    // Prior rows: (column, prior mean, prior SD).
+    let mut priors: Vec<(usize, usize, f64)> = Vec::new();
+    if settings.prior_sd.is_finite() {
+        priors.extend((0..3).map(|j| (j, j, settings.prior_sd)));
+    }
+    if settings.prior_temperature_sd.is_finite() {
+        priors.extend((KAPPA..p).map(|c| (c, usize::MAX, settings.prior_temperature_sd)));
+    }
+    let prior_rows = priors.len();
     let mut components = [Moments {
-        mean: [0.0; 4],
-        covariance: [[0.0; 4]; 4],
+        mean: [0.0; STATE_DIMENSION],
+        covariance: [[0.0; STATE_DIMENSION]; STATE_DIMENSION],
     }; 3];
     let mut scales = [Scale {
         dof: 0.0,
@@ -926,28 +1091,32 @@ fn information_start(
         let mut variance = fixed.unwrap_or(spread.max(1e-6));
         let mut solution = None;
         for _ in 0..3 {
-            let mut a = DMatrix::<f64>::zeros(n + prior_rows, 4);
+            let mut a = DMatrix::<f64>::zeros(n + prior_rows, p);
             let mut b = DVector::<f64>::zeros(n + prior_rows);
             for (i, (h, y, w)) in rows.iter().enumerate() {
-                for j in 0..4 {
-                    a[(i, j)] = h[j] * w[k];
+                for (c, &j) in columns.iter().enumerate() {
+                    a[(i, c)] = h[j] * w[k];
                 }
                 b[i] = y[k] * w[k];
             }
-            for j in 0..prior_rows {
-                let root = variance.sqrt() / settings.prior_sd;
-                a[(n + j, j)] = root;
-                b[n + j] = root * settings.prior_matrix[k][j];
+            for (row, &(column, coefficient, sd)) in priors.iter().enumerate() {
+                let root = variance.sqrt() / sd;
+                a[(n + row, column)] = root;
+                // The matrix coefficients' prior is the prior row; κ's is 0.
+                b[n + row] = match coefficient {
+                    usize::MAX => 0.0,
+                    j => root * settings.prior_matrix[k][j],
+                };
             }
             let qr = a.clone().qr();
             let r = qr.r();
-            let largest = (0..4).map(|i| r[(i, i)].abs()).fold(0.0, f64::max);
-            if (0..4).any(|i| r[(i, i)].abs() <= 1e-10 * largest) || largest == 0.0 {
+            let largest = (0..p).map(|i| r[(i, i)].abs()).fold(0.0, f64::max);
+            if (0..p).any(|i| r[(i, i)].abs() <= 1e-10 * largest) || largest == 0.0 {
                 return None;
             }
             let qtb = qr.q().transpose() * &b;
             let x = r.solve_upper_triangular(&qtb)?;
-            let r_inv = r.solve_upper_triangular(&DMatrix::identity(4, 4))?;
+            let r_inv = r.solve_upper_triangular(&DMatrix::identity(p, p))?;
             let covariance = &r_inv * r_inv.transpose();
             // Residuals of the spot rows and the hat matrix's trace over them.
             let mut rss = 0.0;
@@ -966,10 +1135,15 @@ fn information_start(
             }
         }
         let (x, covariance, dof) = solution?;
-        components[k].set(
-            Vector4::new(x[0], x[1], x[2], x[3]),
-            Matrix4::from_fn(|i, j| covariance[(i, j)]),
-        );
+        let mut mean = Vector::zeros();
+        let mut full = Matrix::zeros();
+        for (a, &i) in columns.iter().enumerate() {
+            mean[i] = x[a];
+            for (b, &j) in columns.iter().enumerate() {
+                full[(i, j)] = covariance[(a, b)];
+            }
+        }
+        components[k].set(mean, full);
         scales[k] = Scale {
             dof: if fixed.is_some() { f64::INFINITY } else { dof },
             variance,
@@ -990,23 +1164,34 @@ fn information_start(
                 .rev()
                 .find(|o| &o.instrument == name)
                 .expect("an instrument's spot");
-            let h = regressors(&o.pair.variometer, reference);
+            let h = regressors(
+                &o.pair.variometer,
+                reference,
+                &o.temperature,
+                temperature_reference,
+            );
             let w = o.pair.weights();
             last.residual = [0, 1, 2].map(|k| {
                 (o.pair.spot[k] - dot(&h, &components[k].mean)) * (w[k] / scales[k].variance).sqrt()
             });
         }
     }
-    Some(FilterState {
+    let mut state = FilterState {
         t_ns: kept.iter().map(|o| o.pair.t_ns).max().unwrap_or(0),
         components,
         scales,
         instruments,
         offset_drift: [None; 3],
+        temperature_reference: *temperature_reference,
+        temperature_squares: [(0.0, 0.0); TEMPERATURES],
         used: n as u32,
         first_used_ns: kept.iter().map(|o| o.pair.t_ns).min().unwrap_or(0),
         range,
-    })
+    };
+    for o in kept {
+        add_temperature_squares(&mut state, &o.temperature);
+    }
+    Some(state)
 }
 
 /// One point of a [`Track`]: the estimate at a spot.
@@ -1028,17 +1213,31 @@ pub struct TrackPoint {
 pub struct Track {
     /// `u_ref` (nT).
     pub reference: [f64; 3],
+    /// `T_ref` per temperature (°C); `None` where the term is off.
+    pub temperature_reference: [Option<f64>; TEMPERATURES],
     /// In time order, at least one.
     pub points: Vec<TrackPoint>,
-    /// The random walks' variance per day of (m1, m2, m3, b) (dimensionless², nT²): the
-    /// covariance between and beyond the points ([`Track::covariance_at`]).
-    pub drift_per_day: [f64; 4],
+    /// The random walks' variance per day of (m1, m2, m3, b, κ1, κ2) (dimensionless², nT²,
+    /// (nT/°C)²): the covariance between and beyond the points ([`Track::covariance_at`]).
+    pub drift_per_day: StateVector,
 }
 
-/// The random walks' variance per day of (m1, m2, m3, b) under `settings`.
-pub fn drift_per_day(settings: &StateSettings) -> [f64; 4] {
+/// The random walks' variance per day of (m1, m2, m3, b, κ1, κ2) under `settings`.
+pub fn drift_per_day(settings: &StateSettings) -> StateVector {
     let m = settings.matrix_drift_per_sqrt_day.powi(2);
-    [m, m, m, settings.offset_drift_nt_per_sqrt_day.powi(2)]
+    let k = settings.temperature_drift_nt_per_c_per_sqrt_day.powi(2);
+    [m, m, m, settings.offset_drift_nt_per_sqrt_day.powi(2), k, k]
+}
+
+impl StateEstimator {
+    /// `T_ref` per temperature once its term is on (°C).
+    pub fn temperature_reference(&self) -> [Option<f64>; TEMPERATURES] {
+        self.history
+            .last()
+            .map(|(_, s)| s)
+            .or(self.base.as_ref())
+            .map_or([None; TEMPERATURES], |s| s.temperature_reference)
+    }
 }
 
 impl Track {
@@ -1058,13 +1257,14 @@ impl Track {
             .collect();
         (!points.is_empty()).then_some(Track {
             reference,
+            temperature_reference: estimator.temperature_reference(),
             points,
             drift_per_day: drift_per_day(settings),
         })
     }
 
-    /// The smoothed state per component at `t_ns`: (m1, m2, m3, b).
-    pub fn state_at(&self, t_ns: i64) -> [[f64; 4]; 3] {
+    /// The smoothed state per component at `t_ns`: (m1, m2, m3, b, κ1, κ2).
+    pub fn state_at(&self, t_ns: i64) -> [StateVector; 3] {
         let points = &self.points;
         let after = points.partition_point(|p| p.t_ns <= t_ns);
         let mean = |k: usize, p: &TrackPoint| p.smoothed[k].mean;
@@ -1078,21 +1278,21 @@ impl Track {
         let f = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
         [0, 1, 2].map(|k| {
             let (ma, mb) = (mean(k, a), mean(k, b));
-            [0, 1, 2, 3].map(|i| ma[i] + f * (mb[i] - ma[i]))
+            INDICES.map(|i| ma[i] + f * (mb[i] - ma[i]))
         })
     }
 
-    /// The smoothed covariance of (m1, m2, m3, b) per component at `t_ns`. Between two points
+    /// The smoothed covariance of the state per component at `t_ns`. Between two points
     /// a, b at the fraction f of the way: (1 − f)·C_a + f·C_b + f(1 − f)·Δt·Q, the random walk's
     /// bridge between the two estimates (their cross-covariance bounded by the convex
     /// combination, so the result errs high); beyond an end, C_end + |t − t_end|·Q.
-    pub fn covariance_at(&self, t_ns: i64) -> [[[f64; 4]; 4]; 3] {
+    pub fn covariance_at(&self, t_ns: i64) -> [StateCovariance; 3] {
         let points = &self.points;
         let after = points.partition_point(|p| p.t_ns <= t_ns);
         let days = |ns: i64| ns as f64 / NANOS_PER_DAY as f64;
-        let walked = |c: [[f64; 4]; 4], variance_days: f64| {
+        let walked = |c: StateCovariance, variance_days: f64| {
             let mut c = c;
-            for i in 0..4 {
+            for i in INDICES {
                 c[i][i] += self.drift_per_day[i] * variance_days;
             }
             c
@@ -1110,17 +1310,16 @@ impl Track {
         let f = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
         [0, 1, 2].map(|k| {
             let (ca, cb) = (covariance(k, a), covariance(k, b));
-            let mixed =
-                [0, 1, 2, 3].map(|i| [0, 1, 2, 3].map(|j| (1.0 - f) * ca[i][j] + f * cb[i][j]));
+            let mixed = INDICES.map(|i| INDICES.map(|j| (1.0 - f) * ca[i][j] + f * cb[i][j]));
             walked(mixed, f * (1.0 - f) * days(b.t_ns - a.t_ns))
         })
     }
 
-    /// The 1σ of each corrected component (nT) of the variometer reading `u` at `t_ns`:
-    /// √(gᵀ·C(t)·g) with g = (u − u_ref, 1) and C(t) of [`Track::covariance_at`]. NaN where
-    /// `u` has a missing component.
-    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3]) -> [f64; 3] {
-        let g = regressors(u, &self.reference);
+    /// The 1σ of each corrected component (nT) of the variometer reading `u` with the
+    /// temperatures `temperature` at `t_ns`: √(gᵀ·C(t)·g) with g = (u − u_ref, 1, T − T_ref)
+    /// and C(t) of [`Track::covariance_at`]. NaN where `u` has a missing component.
+    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3], temperature: &[f64; TEMPERATURES]) -> [f64; 3] {
+        let g = regressors(u, &self.reference, temperature, &self.temperature_reference);
         self.covariance_at(t_ns)
             .map(|c| sigma(&c, &g, &self.drift_per_day, 0.0))
     }
@@ -1129,8 +1328,18 @@ impl Track {
     pub fn transform_at(&self, t_ns: i64) -> ([[f64; 3]; 3], [f64; 3]) {
         let state = self.state_at(t_ns);
         let matrix = state.map(|s| [s[0], s[1], s[2]]);
-        let offset = [0, 1, 2]
-            .map(|k| state[k][3] - (0..3).map(|j| state[k][j] * self.reference[j]).sum::<f64>());
+        let offset = [0, 1, 2].map(|k| {
+            state[k][OFFSET] - (0..3).map(|j| state[k][j] * self.reference[j]).sum::<f64>()
+        });
         (matrix, offset)
+    }
+
+    /// The temperature terms at `t_ns`.
+    pub fn temperature_at(&self, t_ns: i64) -> TemperatureTerms {
+        let state = self.state_at(t_ns);
+        TemperatureTerms {
+            coefficient: state.map(|s| [s[KAPPA], s[KAPPA + 1]]),
+            reference: self.temperature_reference,
+        }
     }
 }

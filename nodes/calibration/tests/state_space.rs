@@ -27,6 +27,7 @@ fn observations(pairs: &[SpotPair]) -> Vec<Observation> {
         .map(|pair| Observation {
             pair: *pair,
             instrument: "autodif".to_string(),
+            temperature: [f64::NAN; 2],
         })
         .collect()
 }
@@ -393,7 +394,7 @@ mod corpus {
             let s = samples[k.min(samples.len() - 1)];
             let (m, o) = track.transform_at(s.t_ns);
             let x = (0..3).map(|j| m[c][j] * s.uvw[j]).sum::<f64>() + o[c];
-            (x - scenario.true_field(s.t_ns)[c]) / track.sigma_at(s.t_ns, &s.uvw)[c]
+            (x - scenario.true_field(s.t_ns)[c]) / track.sigma_at(s.t_ns, &s.uvw, &[f64::NAN; 2])[c]
         })
     }
 
@@ -906,8 +907,8 @@ mod corpus {
             for s in &month {
                 let (x3, x4) = (corrected(&qd, s), corrected(&definitive, s));
                 let (s3, s4) = (
-                    qd.sigma_at(s.t_ns, &s.uvw),
-                    definitive.sigma_at(s.t_ns, &s.uvw),
+                    qd.sigma_at(s.t_ns, &s.uvw, &[f64::NAN; 2]),
+                    definitive.sigma_at(s.t_ns, &s.uvw, &[f64::NAN; 2]),
                 );
                 for c in 0..3 {
                     mean[c] += (x3[c] - x4[c]) / month.len() as f64;
@@ -955,7 +956,7 @@ mod corpus {
                     let i = (draw(seed ^ 0x60DA, (3 * k + c) as u64) * month.len() as f64) as usize;
                     let s = month[i.min(month.len() - 1)];
                     let error = corrected(track, s)[c] - scenario.true_field(s.t_ns)[c];
-                    normalised[k].push(error / track.sigma_at(s.t_ns, &s.uvw)[c]);
+                    normalised[k].push(error / track.sigma_at(s.t_ns, &s.uvw, &[f64::NAN; 2])[c]);
                 }
             }
         }

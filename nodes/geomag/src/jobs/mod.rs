@@ -591,6 +591,8 @@ pub async fn run(
         states: track.clone(),
         covariance: Some(matrix.covariance)
             .filter(|c| c.iter().flatten().flatten().all(|x| x.is_finite())),
+        temperature: geomag_calibration::calibrator::temperature_terms(&matrix),
+        temperature_gap_ns: settings.calibrator.temperature_gap_ns,
     };
     // The per-sample uncertainty is the whole span's estimate's: none for what was streamed.
     let uncertainty = (!settings.as_streamed)

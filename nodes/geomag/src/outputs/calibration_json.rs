@@ -3,6 +3,7 @@
 //! (shortest round-trip form), so they read back exactly; a value that is not a number is `null`.
 
 use anyhow::{bail, Context, Result};
+use geomag_calibration::baseline::{apply_with_temperature, TemperatureTerms};
 use geomag_calibration::decompose::{std_errors, CONVENTION};
 use geomag_calibration::state_space::Track;
 use geomag_calibration::{AdoptedBaseline, AdoptionModel, BaselinePiece, PiecewiseBaseline};
@@ -124,6 +125,19 @@ impl CalibrationFile<'_> {
         if !m.state_covariance.is_empty() {
             doc["state_covariance"] = xyz(&[0, 1, 2].map(|k| m.state_covariance[k].clone()));
         }
+        if m.estimator == geomag_messages::Estimator::State {
+            // One entry per temperature the record carries (none: empty objects).
+            let per = |f: fn(&geomag_messages::TemperatureTerm) -> Value| -> Value {
+                m.temperature_terms
+                    .iter()
+                    .map(|t| (t.temperature.name().to_string(), f(t)))
+                    .collect::<Map<String, Value>>()
+                    .into()
+            };
+            doc["temperature_coefficient"] = per(|t| xyz(&t.coefficient_nt_per_c));
+            doc["std_error"]["temperature_coefficient"] = per(|t| xyz(&t.std_error_nt_per_c));
+            doc["temperature_reference_c"] = per(|t| json!(t.reference_c));
+        }
         if let Some(r) = &self.reference {
             doc["reference"] = json!({"rms": r.rms, "max": r.max});
         }
@@ -164,6 +178,11 @@ pub struct AppliedCalibration {
     /// The fit's covariance per component of (m1, m2, m3, offset), uncentred, if given
     /// (calibration.json `covariance`): the per-sample uncertainty without `states`.
     pub covariance: Option<[[[f64; 4]; 4]; 3]>,
+    /// The temperature terms (calibration.json `temperature_coefficient` and
+    /// `temperature_reference_c`), applied without `states`.
+    pub temperature: TemperatureTerms,
+    /// How old a temperature a sample without its own may be corrected with (ns).
+    pub temperature_gap_ns: i64,
 }
 
 impl AppliedCalibration {
@@ -181,13 +200,43 @@ impl AppliedCalibration {
         }
     }
 
-    /// The 1σ of each corrected component (nT) of the variometer reading `u` at `t_ns`: the
-    /// state track's (its covariance at `t_ns`, see `Track::sigma_at`), else the fit's
-    /// √(gᵀ·C·g) with g = (u, 1), the same at every time; `None` when neither is known. NaN
-    /// where `u` has a missing component.
-    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3]) -> Option<[f64; 3]> {
+    /// The temperature terms applied at `t_ns`: the state track's there, else the file's.
+    pub fn temperature_at(&self, t_ns: i64) -> TemperatureTerms {
+        match &self.states {
+            Some(track) => track.temperature_at(t_ns),
+            None => self.temperature,
+        }
+    }
+
+    /// The temperatures each sample of `samples` (a record in time order) is corrected with
+    /// (`TemperatureHold`).
+    pub fn temperatures(&self, samples: &[geomag_messages::VariometerSample]) -> Vec<[f64; 2]> {
+        geomag_calibration::pairing::TemperatureHold::along(samples, self.temperature_gap_ns)
+    }
+
+    /// Whether the calibration has a temperature term.
+    pub fn has_temperature_terms(&self) -> bool {
+        match &self.states {
+            Some(track) => track.temperature_reference.iter().any(Option::is_some),
+            None => self.temperature.is_on(),
+        }
+    }
+
+    /// The corrected X, Y, Z of the reading `u` with the temperatures `temperature` (°C; NaN:
+    /// none) at `t_ns`: docs/contracts.md's formula with [`Self::transform_at`] and
+    /// [`Self::temperature_at`].
+    pub fn correct_at(&self, t_ns: i64, u: &[f64; 3], temperature: &[f64; 2]) -> [f64; 3] {
+        let (matrix, offset) = self.transform_at(t_ns);
+        apply_with_temperature(&matrix, &offset, &self.temperature_at(t_ns), u, temperature)
+    }
+
+    /// The 1σ of each corrected component (nT) of the variometer reading `u` with the
+    /// temperatures `temperature` at `t_ns`: the state track's (its covariance at `t_ns`, see
+    /// `Track::sigma_at`), else the fit's √(gᵀ·C·g) with g = (u, 1), the same at every time;
+    /// `None` when neither is known. NaN where `u` has a missing component.
+    pub fn sigma_at(&self, t_ns: i64, u: &[f64; 3], temperature: &[f64; 2]) -> Option<[f64; 3]> {
         if let Some(track) = &self.states {
-            return Some(track.sigma_at(t_ns, u));
+            return Some(track.sigma_at(t_ns, u, temperature));
         }
         let covariance = self.covariance.as_ref()?;
         let g = [u[0], u[1], u[2], 1.0];
@@ -333,7 +382,42 @@ pub fn read(text: &str) -> Result<AppliedCalibration> {
         },
         states: None,
         covariance: read_covariance(obj.get("covariance"))?,
+        temperature: read_temperature(obj)?,
+        temperature_gap_ns: geomag_calibration::CalibratorSettings::default().temperature_gap_ns,
     })
+}
+
+/// `temperature_coefficient {sensor: {x, y, z}, electronics: …}` with
+/// `temperature_reference_c {sensor, electronics}`: a term needs both; absent: no term.
+fn read_temperature(obj: &Map<String, Value>) -> Result<TemperatureTerms> {
+    let mut terms = TemperatureTerms::NONE;
+    let (Some(coefficients), Some(references)) = (
+        obj.get("temperature_coefficient"),
+        obj.get("temperature_reference_c"),
+    ) else {
+        return Ok(terms);
+    };
+    for (j, name) in geomag_calibration::state_space::TEMPERATURE_NAMES
+        .iter()
+        .enumerate()
+    {
+        let (kappa, reference) = (&coefficients[*name], &references[*name]);
+        if kappa.is_null() && reference.is_null() {
+            continue;
+        }
+        let reference = reference
+            .as_f64()
+            .with_context(|| format!("temperature_reference_c.{name}: expected a number"))?;
+        let kappa = ["x", "y", "z"].map(|c| kappa[c].as_f64());
+        let [Some(x), Some(y), Some(z)] = kappa else {
+            bail!("temperature_coefficient.{name}: expected numbers x, y, z");
+        };
+        terms.reference[j] = Some(reference);
+        for (k, value) in [x, y, z].into_iter().enumerate() {
+            terms.coefficient[k][j] = value;
+        }
+    }
+    Ok(terms)
 }
 
 /// Reads `calibration.json` (or another tool's file holding at least `matrix` and `offset`).

@@ -6,7 +6,6 @@ use super::imagcdf::CdfOptions;
 use super::level::Level;
 use crate::sources::{self, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
-use geomag_calibration::apply;
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -185,9 +184,9 @@ pub fn field(
     calibration: &AppliedCalibration,
     info: &StationInfo,
 ) -> Corrected {
-    assemble(series, calibration, info, Vec::new(), |s| {
-        let (matrix, offset) = calibration.transform_at(s.t_ns);
-        apply(&matrix, &offset, &s.uvw)
+    let temperatures = calibration.temperatures(&series.samples);
+    assemble(series, calibration, info, Vec::new(), |k, s| {
+        calibration.correct_at(s.t_ns, &s.uvw, &temperatures[k])
     })
 }
 
@@ -201,7 +200,7 @@ pub fn streamed(
     streamed: &HashMap<i64, [f64; 3]>,
 ) -> Corrected {
     let comment = "Applied as streamed: each sample corrected by the estimate the calibration node held at its time".to_string();
-    assemble(series, calibration, info, vec![comment], |s| {
+    assemble(series, calibration, info, vec![comment], |_, s| {
         streamed.get(&s.t_ns).copied().unwrap_or([f64::NAN; 3])
     })
 }
@@ -212,7 +211,7 @@ fn assemble(
     calibration: &AppliedCalibration,
     info: &StationInfo,
     comments: Vec<String>,
-    xyz: impl Fn(&geomag_messages::VariometerSample) -> [f64; 3],
+    xyz: impl Fn(usize, &geomag_messages::VariometerSample) -> [f64; 3],
 ) -> Corrected {
     let interval_ns =
         geomag_calibration::pairing::nominal_interval_ns(&series.samples).unwrap_or(1_000_000_000);
@@ -226,8 +225,9 @@ fn assemble(
     let values: Vec<[f64; 4]> = series
         .samples
         .iter()
-        .map(|s| {
-            let xyz = xyz(s);
+        .enumerate()
+        .map(|(k, s)| {
+            let xyz = xyz(k, s);
             [
                 xyz[0],
                 xyz[1],

@@ -7,17 +7,24 @@
 //! `matrix_drift_per_sqrt_day`), which give the per-sample uncertainty between rows. `geomag
 //! correct --states` applies its smoothed columns as `run` does: linear in time between rows,
 //! the end rows' values beyond them (a file without the covariance columns reads with the
-//! diagonal only and no drift). Numbers are written in Rust's shortest round-trip form, so a
-//! file reads back to the same bits.
+//! diagonal only and no drift). With temperature terms, per temperature that is on
+//! (`sensor`, `electronics`): `t_ref_<name>_c`, then per component the filtered and smoothed
+//! κ with their standard errors (`x_kappa_sensor_smoothed`, `…_se`, nT/°C), its smoothed
+//! covariances with the states before it (`x_cov_b_kappa_sensor_smoothed`), and once
+//! `temperature_drift_nt_per_c_per_sqrt_day`. Numbers are written in Rust's shortest
+//! round-trip form, so a file reads back to the same bits.
 
 use anyhow::{anyhow, bail, Result};
-use geomag_calibration::state_space::{Posterior, Scale, Track, TrackPoint};
+use geomag_calibration::state_space::{
+    Posterior, Scale, Track, TrackPoint, KAPPA, STATE_DIMENSION, TEMPERATURES, TEMPERATURE_NAMES,
+};
 use geomag_messages::time::{format_iso, parse_iso};
 use std::fmt::Write as _;
 use std::path::Path;
 
 const COMPONENTS: [&str; 3] = ["x", "y", "z"];
-const STATES: [&str; 4] = ["m1", "m2", "m3", "b"];
+const STATES: [&str; STATE_DIMENSION] =
+    ["m1", "m2", "m3", "b", "kappa_sensor", "kappa_electronics"];
 const KINDS: [&str; 2] = ["filtered", "smoothed"];
 
 /// The pairs (i, j), i < j, of the off-diagonal covariance columns.
@@ -37,6 +44,24 @@ fn covariance_header() -> Vec<String> {
     names
 }
 
+/// The columns of temperature `j`'s term (after the covariance columns).
+fn temperature_header(j: usize) -> Vec<String> {
+    let name = TEMPERATURE_NAMES[j];
+    let mut names = vec![format!("t_ref_{name}_c")];
+    for c in COMPONENTS {
+        for kind in KINDS {
+            names.push(format!("{c}_kappa_{name}_{kind}"));
+            names.push(format!("{c}_kappa_{name}_{kind}_se"));
+        }
+        for before in &STATES[..KAPPA + j] {
+            names.push(format!("{c}_cov_{before}_kappa_{name}_smoothed"));
+        }
+    }
+    names
+}
+
+const TEMPERATURE_DRIFT: &str = "temperature_drift_nt_per_c_per_sqrt_day";
+
 /// The column names, in order.
 pub fn header() -> Vec<String> {
     let mut names = vec![
@@ -47,10 +72,10 @@ pub fn header() -> Vec<String> {
     ];
     for c in COMPONENTS {
         for kind in KINDS {
-            for s in STATES {
+            for s in &STATES[..KAPPA] {
                 names.push(format!("{c}_{s}_{kind}"));
             }
-            for s in STATES {
+            for s in &STATES[..KAPPA] {
                 names.push(format!("{c}_{s}_{kind}_se"));
             }
         }
@@ -60,10 +85,21 @@ pub fn header() -> Vec<String> {
 
 /// The file's text.
 pub fn to_csv(track: &Track) -> String {
+    let on: Vec<usize> = (0..TEMPERATURES)
+        .filter(|j| track.temperature_reference[*j].is_some())
+        .collect();
     let mut out = header().join(",");
     out.push(',');
     out.push_str(&covariance_header().join(","));
+    for j in &on {
+        out.push(',');
+        out.push_str(&temperature_header(*j).join(","));
+    }
+    if !on.is_empty() {
+        let _ = write!(out, ",{TEMPERATURE_DRIFT}");
+    }
     out.push('\n');
+    let temperature_drift = track.drift_per_day[KAPPA].sqrt();
     let offset_drift = track.drift_per_day[3].sqrt();
     let matrix_drift = track.drift_per_day[0].sqrt();
     let [u, v, w] = track.reference;
@@ -85,6 +121,26 @@ pub fn to_csv(track: &Track) -> String {
             }
         }
         let _ = write!(out, ",{offset_drift},{matrix_drift}");
+        for &j in &on {
+            let i = KAPPA + j;
+            let _ = write!(
+                out,
+                ",{}",
+                track.temperature_reference[j].unwrap_or(f64::NAN)
+            );
+            for k in 0..3 {
+                for posterior in [&point.filtered[k], &point.smoothed[k]] {
+                    let se = posterior.covariance[i][i].max(0.0).sqrt();
+                    let _ = write!(out, ",{},{se}", posterior.mean[i]);
+                }
+                for before in 0..i {
+                    let _ = write!(out, ",{}", point.smoothed[k].covariance[before][i]);
+                }
+            }
+        }
+        if !on.is_empty() {
+            let _ = write!(out, ",{temperature_drift}");
+        }
         out.push('\n');
     }
     out
@@ -111,6 +167,16 @@ pub fn read(path: &Path) -> Result<Track> {
     // The covariance columns: all or none (a file of an earlier version).
     let extra = covariance_header();
     let extra_cols = table.columns(&extra);
+    let temperature_cols: Vec<(usize, Vec<String>, Vec<usize>)> = (0..TEMPERATURES)
+        .filter_map(|j| {
+            let names = temperature_header(j);
+            let cols = table.columns(&names)?;
+            Some((j, names, cols))
+        })
+        .collect();
+    let temperature_drift_col = table.columns(&[TEMPERATURE_DRIFT.to_string()]);
+    let mut temperature_reference = [None; TEMPERATURES];
+    let mut temperature_drift = 0.0;
     let mut drift: Option<[f64; 2]> = None;
     let mut reference: Option<[f64; 3]> = None;
     let mut points: Vec<TrackPoint> = Vec::with_capacity(table.rows.len());
@@ -138,14 +204,14 @@ pub fn read(path: &Path) -> Result<Track> {
         }
         reference = Some(row_reference);
         let read = |first: usize| -> Result<Posterior> {
-            let mut mean = [0.0; 4];
-            let mut se = [0.0; 4];
-            for i in 0..4 {
+            let mut mean = [0.0; STATE_DIMENSION];
+            let mut se = [0.0; STATE_DIMENSION];
+            for i in 0..KAPPA {
                 mean[i] = number(first + i)?;
                 se[i] = number(first + 4 + i)?;
             }
-            let mut covariance = [[0.0; 4]; 4];
-            for i in 0..4 {
+            let mut covariance = [[0.0; STATE_DIMENSION]; STATE_DIMENSION];
+            for i in 0..KAPPA {
                 covariance[i][i] = se[i] * se[i];
             }
             Ok(Posterior {
@@ -187,6 +253,53 @@ pub fn read(path: &Path) -> Result<Track> {
             }
             drift = Some([value(18)?, value(19)?]);
         }
+        for (j, names, cols) in &temperature_cols {
+            let value = |n: usize| -> Result<f64> {
+                let text = fields[cols[n]].as_str();
+                text.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| {
+                        anyhow!(
+                            "{}:{line}: field {}: not a finite number: {text:?}",
+                            path.display(),
+                            names[n]
+                        )
+                    })
+            };
+            let t_ref = value(0)?;
+            if temperature_reference[*j].is_some_and(|r| r != t_ref) {
+                bail!(
+                    "{}:{line}: field {}: differs from the first row's",
+                    path.display(),
+                    names[0]
+                );
+            }
+            temperature_reference[*j] = Some(t_ref);
+            let i = KAPPA + j;
+            let per_component = 4 + i;
+            for k in 0..3 {
+                let first = 1 + per_component * k;
+                for (n, posterior) in [&mut filtered[k], &mut smoothed[k]].into_iter().enumerate() {
+                    posterior.mean[i] = value(first + 2 * n)?;
+                    posterior.covariance[i][i] = value(first + 2 * n + 1)?.powi(2);
+                }
+                for before in 0..i {
+                    let c = value(first + 4 + before)?;
+                    smoothed[k].covariance[before][i] = c;
+                    smoothed[k].covariance[i][before] = c;
+                }
+            }
+        }
+        if let Some(cols) = &temperature_drift_col {
+            temperature_drift = fields[cols[0]].parse::<f64>().map_err(|_| {
+                anyhow!(
+                    "{}:{line}: field {TEMPERATURE_DRIFT}: not a number: {:?}",
+                    path.display(),
+                    fields[cols[0]]
+                )
+            })?;
+        }
         points.push(TrackPoint {
             t_ns,
             filtered: [filtered[0], filtered[1], filtered[2]],
@@ -198,9 +311,11 @@ pub fn read(path: &Path) -> Result<Track> {
     };
     let [offset, matrix] = drift.unwrap_or([0.0; 2]);
     let m = matrix * matrix;
+    let k = temperature_drift * temperature_drift;
     Ok(Track {
         reference,
+        temperature_reference,
         points,
-        drift_per_day: [m, m, m, offset * offset],
+        drift_per_day: [m, m, m, offset * offset, k, k],
     })
 }

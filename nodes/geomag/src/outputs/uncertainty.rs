@@ -2,7 +2,8 @@
 //! (`<code><yyyymmdd>.csv`, columns `time,sigma_x,sigma_y,sigma_z`, nT), one row per minute
 //! holding the largest 1σ of the minute's samples. The 1σ of a corrected component is
 //! √(gᵀ·C·g) at the sample's time and variometer reading (method.md, "Publication levels"):
-//! under the state estimate C is the smoothed covariance there and g = (u − u_ref, 1); under
+//! under the state estimate C is the smoothed covariance there and g = (u − u_ref, 1, T − T_ref)
+//! (the temperatures the sample is corrected with); under
 //! the window, C is the final fit's and g = (u, 1). It is the calibration's uncertainty, not
 //! the variometer's noise.
 
@@ -27,8 +28,13 @@ pub fn per_minute(
     options: &CdfOptions,
 ) -> Option<BTreeMap<i64, [f64; 3]>> {
     let mut minutes: BTreeMap<i64, [f64; 3]> = BTreeMap::new();
-    for sample in samples.iter().filter(|s| options.keeps(s.t_ns)) {
-        let sigma = calibration.sigma_at(sample.t_ns, &sample.uvw)?;
+    let temperatures = calibration.temperatures(samples);
+    for (sample, temperature) in samples
+        .iter()
+        .zip(&temperatures)
+        .filter(|(s, _)| options.keeps(s.t_ns))
+    {
+        let sigma = calibration.sigma_at(sample.t_ns, &sample.uvw, temperature)?;
         let minute = sample.t_ns.div_euclid(NANOS_PER_MINUTE) * NANOS_PER_MINUTE;
         let largest = minutes.entry(minute).or_insert([f64::NAN; 3]);
         for c in 0..3 {
@@ -118,6 +124,8 @@ mod tests {
             variometer_reference: None,
             states: None,
             covariance: Some(covariance),
+            temperature: geomag_calibration::baseline::TemperatureTerms::NONE,
+            temperature_gap_ns: 0,
         }
     }
 

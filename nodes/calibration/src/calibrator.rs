@@ -1345,10 +1345,13 @@ fn monitor_state(
     let centre = *sensor.level_centre.get_or_insert(reference);
     let pair = &step.pair;
     let from_centre = [0, 1, 2].map(|j| pair.variometer[j] - centre[j]);
+    // The level the offsets explain: what the temperature terms explain taken out.
+    let explained = temperature_terms(current).at(&step.temperature);
+    let after = baseline::after(&pair.spot, &current.matrix, &from_centre);
     let innovation = Innovation {
         t_ns: pair.t_ns,
         residual: observed.innovation,
-        level: baseline::after(&pair.spot, &current.matrix, &from_centre),
+        level: [0, 1, 2].map(|c| after[c] - explained[c]),
         sigma: observed
             .innovation_sigma
             .map(|s| s.max(settings.monitor.min_sigma_nt)),

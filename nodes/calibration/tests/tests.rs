@@ -47,3 +47,6 @@ mod restart_gap;
 
 // The state-space estimate against what it must reduce to, and the window method.
 mod state_space;
+
+// Temperature terms: simulated temperature-sensitive variometers, terms on and off.
+mod temperature;

@@ -137,7 +137,8 @@ pub struct FitFlags {
     #[arg(long, default_value = "window", value_name = "window|state")]
     pub estimator: Estimator,
     /// State estimate: the prior matrix from a calibration.json (its `matrix`, and its
-    /// `variometer_reference` as u_ref when it has one); default the identity.
+    /// `variometer_reference` as u_ref and `temperature_reference_c` as T_ref when it has
+    /// them); default the identity.
     #[arg(long, value_name = "FILE")]
     pub prior: Option<PathBuf>,
     /// State estimate: the prior's SD per matrix coefficient (dimensionless; `inf`: diffuse).
@@ -153,6 +154,17 @@ pub struct FitFlags {
     /// rejected as an outlier (σ, widened for Student's t while σ̂ rests on few spots).
     #[arg(long, default_value_t = 4.0, value_name = "SIGMA")]
     pub gate: f64,
+    /// State estimate: a coefficient per temperature the record carries (sensor, electronics;
+    /// nT/°C), `on` or `off`.
+    #[arg(long, default_value = "on", value_name = "on|off", value_parser = ["on", "off"])]
+    pub temperature: String,
+    /// State estimate: each temperature coefficient's random walk (nT/°C per √day).
+    #[arg(long, default_value_t = 0.01, value_name = "NT_PER_C_PER_SQRT_DAY")]
+    pub temperature_drift: f64,
+    /// A temperature further than this from a spot, or older than this at a sample, counts as
+    /// missing there (a temperature every minute is normal).
+    #[arg(long, default_value = "5m", value_name = "DURATION")]
+    pub temperature_gap: Span,
 }
 
 impl Default for FitFlags {
@@ -216,6 +228,7 @@ impl TryFrom<&FitFlags> for CalibratorSettings {
             estimator: flags.estimator,
             state,
             gap_alert_ns: flags.gap_alert.ns(),
+            temperature_gap_ns: flags.temperature_gap.ns(),
             lateness_for,
             ..CalibratorSettings::default()
         })
@@ -245,12 +258,16 @@ fn state_settings(flags: &FitFlags) -> Result<StateSettings> {
             flags.gate
         );
     }
-    let (prior_matrix, prior_reference) = match &flags.prior {
+    let (prior_matrix, prior_reference, prior_temperature_reference) = match &flags.prior {
         Some(path) => {
             let prior = crate::outputs::calibration_json::read_file(path).context("--prior")?;
-            (prior.matrix, prior.variometer_reference)
+            (
+                prior.matrix,
+                prior.variometer_reference,
+                prior.temperature.reference,
+            )
         }
-        None => (geomag_calibration::IDENTITY, None),
+        None => (geomag_calibration::IDENTITY, None, [None; 2]),
     };
     Ok(StateSettings {
         prior_matrix,
@@ -260,6 +277,12 @@ fn state_settings(flags: &FitFlags) -> Result<StateSettings> {
         matrix_drift_per_sqrt_day: non_negative(flags.matrix_drift, "--matrix-drift")?,
         gate_sigma: flags.gate,
         robust: flags.robust,
+        temperature: flags.temperature == "on",
+        prior_temperature_reference,
+        temperature_drift_nt_per_c_per_sqrt_day: non_negative(
+            flags.temperature_drift,
+            "--temperature-drift",
+        )?,
         ..StateSettings::default()
     })
 }

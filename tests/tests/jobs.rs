@@ -1155,3 +1155,121 @@ async fn sixty_days_at_a_minute_cadence_as_streamed_and_smoothed() {
         );
     }
 }
+
+/// `run --estimator state` on a record whose output follows its sensor and electronics
+/// temperatures (one reading a minute, 1 Hz samples): calibration.json carries both
+/// coefficients within 4 SE of the truth with their SEs and T_ref, baselines.csv the
+/// temperatures at each spot, states.csv the κ columns; the terms bring the corrected field
+/// closer to the truth than `--temperature off`; `correct --states` reproduces `run`'s
+/// corrected files byte for byte, and `correct` on the record without its temperatures warns.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn run_with_temperatures_estimates_their_terms_and_correct_applies_them() {
+    use geomag_calibration::simulate::{TemperatureCycle, TemperatureModel};
+    let cycle = |mean_c, amplitude, warmest_hour, trend| TemperatureCycle {
+        mean_c,
+        diurnal_amplitude_c: amplitude,
+        warmest_hour,
+        trend_c_per_day: trend,
+        noise_sd_c: 0.2,
+        noise_hours: 2.0,
+    };
+    let kappa = [[0.9, 0.3], [-0.7, 0.2], [1.2, -0.4]];
+    let mut scenario = two_days();
+    scenario.variometer.temperature = Some(TemperatureModel::new(
+        61,
+        scenario.start_ns,
+        scenario.duration_ns,
+        60 * 1_000_000_000,
+        [
+            Some(cycle(20.0, 2.5, 14.0, 0.6)),
+            Some(cycle(28.0, 4.0, 16.0, 0.2)),
+        ],
+        kappa,
+    ));
+    let session = StateSession::new(&scenario);
+    let out = session.dir.path().join("out");
+    jobs::run_files(session.args(&out, &[])).await.unwrap();
+    let json = read_json(&out.join("calibration.json"));
+    for (j, name) in ["sensor", "electronics"].iter().enumerate() {
+        assert!(json["temperature_reference_c"][name].is_f64(), "{name}");
+        for (c, axis) in ["x", "y", "z"].iter().enumerate() {
+            let k = json["temperature_coefficient"][name][axis]
+                .as_f64()
+                .unwrap();
+            let se = json["std_error"]["temperature_coefficient"][name][axis]
+                .as_f64()
+                .unwrap();
+            assert!(se > 0.0 && se < 0.5, "{name} {axis}: SE {se}");
+            assert!(
+                (k - kappa[c][j]).abs() < 4.0 * se,
+                "{name} {axis}: {k} vs {} (SE {se})",
+                kappa[c][j]
+            );
+        }
+    }
+    assert_eq!(json["state_covariance"]["x"].as_array().unwrap().len(), 6);
+    let baselines = std::fs::read_to_string(out.join("baselines.csv")).unwrap();
+    assert!(baselines
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",temperature_sensor,temperature_electronics"));
+    let rows = geomag::outputs::baselines_csv::read(&out.join("baselines.csv")).unwrap();
+    assert!(rows
+        .iter()
+        .all(|r| r.temperature.iter().all(|t| t.is_finite())));
+    let states = std::fs::read_to_string(out.join("states.csv")).unwrap();
+    assert!(states
+        .lines()
+        .next()
+        .unwrap()
+        .contains(",x_kappa_sensor_smoothed,"));
+    let off = session.dir.path().join("off");
+    jobs::run_files(session.args(&off, &["--temperature", "off"]))
+        .await
+        .unwrap();
+    let rms = |dir: &Path| -> f64 {
+        let json = read_json(&dir.join("calibration.json"));
+        (0..3)
+            .map(|c| json["reference"]["rms"][c].as_f64().unwrap().powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let (with_terms, without) = (rms(&out), rms(&off));
+    assert!(
+        with_terms < 0.5 * without,
+        "corrected − truth RMS: {with_terms:.3} nT with the terms, {without:.3} nT without"
+    );
+
+    let again = session.dir.path().join("again");
+    let mut correct = correct_args(&session.csv, &out.join("calibration.json"), &again);
+    correct.states = Some(out.join("states.csv"));
+    let outcome = jobs::correct_files(correct).unwrap();
+    assert!(outcome.warnings.is_empty(), "{:?}", outcome.warnings);
+    assert_eq!(corrected_files(&again), corrected_files(&out));
+
+    // The same record without its temperatures: corrected without the terms, and said so.
+    let bare: Vec<_> = scenario
+        .variometer_samples()
+        .map(|mut s| {
+            s.temperature_c = f64::NAN;
+            s.temperature_electronics_c = f64::NAN;
+            s
+        })
+        .collect();
+    let bare_csv = session.dir.path().join("bare.csv");
+    std::fs::write(&bare_csv, write_variometer(&bare)).unwrap();
+    let outcome = jobs::correct_files(correct_args(
+        &bare_csv,
+        &out.join("calibration.json"),
+        &session.dir.path().join("bare"),
+    ))
+    .unwrap();
+    let warnings = outcome.warnings.join("\n");
+    for name in ["sensor", "electronics"] {
+        assert!(
+            warnings.contains(&format!("has a {name} temperature term")),
+            "{warnings}"
+        );
+    }
+}

@@ -256,7 +256,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
     let full = geomag::inspect::inspect(&recording_path()).unwrap();
     assert!(full.contains("4506 messages on 7 channels"), "{full}");
     assert!(
-        full.contains("[geomag/CalibrationMatrix/3]  48 messages"),
+        full.contains("[geomag/CalibrationMatrix/4]  48 messages"),
         "{full}"
     );
 }

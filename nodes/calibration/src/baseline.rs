@@ -226,10 +226,12 @@ impl PiecewiseBaseline {
     }
 
     /// Fits `model` on each interval between `breaks_ns` (sorted), to the points in it.
-    /// A piece with too few points for the model gets their weighted mean.
+    /// A piece with too few points for the model gets their weighted mean; a piece with no
+    /// point (breaks a few spots apart, their spots rejected) is not made: the break that
+    /// would end it goes, so that the interval joins the piece after it.
     ///
     /// # Errors
-    /// [`LsqError`] when an interval holds no point.
+    /// [`LsqError`] when there is no point at all.
     pub fn fit(
         model: AdoptionModel,
         breaks_ns: &[i64],
@@ -237,6 +239,26 @@ impl PiecewiseBaseline {
         values: &[[f64; 3]],
         weights: &[[f64; 3]],
     ) -> Result<PiecewiseBaseline, LsqError> {
+        let holds = |from: Option<i64>, to: Option<i64>| {
+            times_ns
+                .iter()
+                .any(|t| from.is_none_or(|f| *t >= f) && to.is_none_or(|e| *t < e))
+        };
+        let mut kept: Vec<i64> = Vec::new();
+        for b in breaks_ns {
+            match kept.last() {
+                // The piece from the last kept break has no point before this one: this
+                // break goes, its points join that piece.
+                Some(last) if !holds(Some(*last), Some(*b)) => {}
+                // Likewise the first piece, before every break.
+                None if !holds(None, Some(*b)) => {}
+                _ => kept.push(*b),
+            }
+        }
+        if kept.last().is_some_and(|last| !holds(Some(*last), None)) {
+            kept.pop();
+        }
+        let breaks_ns = kept.as_slice();
         let starts = std::iter::once(None).chain(breaks_ns.iter().copied().map(Some));
         let ends = breaks_ns
             .iter()
@@ -485,13 +507,28 @@ mod tests {
         )
         .unwrap();
         assert!(one.pieces[1].baseline.is_constant());
-        assert!(PiecewiseBaseline::fit(
+        // A piece with no point is not made: a break before every point, or a second break
+        // before the next point (its interval joins the piece after it).
+        let early = PiecewiseBaseline::fit(
             AdoptionModel::Constant,
             &[-5],
             &times,
             &values,
-            &vec![[1.0; 3]; 40]
+            &vec![[1.0; 3]; 40],
         )
-        .is_err());
+        .unwrap();
+        assert_eq!(early.pieces.len(), 1);
+        let close = PiecewiseBaseline::fit(
+            AdoptionModel::Constant,
+            &[jump - 1, jump, times[39] + 1],
+            &times,
+            &values,
+            &vec![[1.0; 3]; 40],
+        )
+        .unwrap();
+        assert_eq!(close.pieces.len(), 2);
+        assert_eq!(close.pieces[1].from_ns, Some(jump - 1));
+        assert!((close.at(jump)[0] - 4.0).abs() < 1e-9);
+        assert!(PiecewiseBaseline::fit(AdoptionModel::Constant, &[], &[], &[], &[]).is_err());
     }
 }

@@ -849,10 +849,41 @@ pub fn correct(
     }
     let written = written.iter().map(|p| staging.final_path(p)).collect();
     staging.commit()?;
-    Ok(CorrectOutcome {
-        written,
-        warnings: series.warnings.clone(),
-    })
+    let mut warnings = series.warnings.clone();
+    warnings.extend(missing_temperature_warnings(series, calibration));
+    Ok(CorrectOutcome { written, warnings })
+}
+
+/// What `correct` says when the calibration has a temperature term and the record lacks its
+/// temperature at some samples (there the term adds nothing: the field as at T_ref).
+fn missing_temperature_warnings(
+    series: &VariometerSeries,
+    calibration: &AppliedCalibration,
+) -> Vec<String> {
+    if !calibration.has_temperature_terms() || series.samples.is_empty() {
+        return Vec::new();
+    }
+    let held = calibration.temperatures(&series.samples);
+    let last = series.samples.last().map_or(0, |s| s.t_ns);
+    let terms = calibration.temperature_at(last);
+    geomag_calibration::state_space::TEMPERATURE_NAMES
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| terms.reference[*j].is_some())
+        .filter_map(|(j, name)| {
+            let missing = held.iter().filter(|t| !t[j].is_finite()).count();
+            (missing > 0).then(|| {
+                let k = [0, 1, 2].map(|c| terms.coefficient[c][j]);
+                format!(
+                    "the calibration has a {name} temperature term (X {:.3}, Y {:.3}, Z {:.3} nT/°C) but {missing} of the record's {} samples have no {name} temperature within the temperature gap: those are corrected without it (as at T_ref)",
+                    k[0],
+                    k[1],
+                    k[2],
+                    series.samples.len()
+                )
+            })
+        })
+        .collect()
 }
 
 /// The scalar F of the record at `t_ns`, linear between the samples either side (NaN when one

@@ -19,6 +19,12 @@ fn range(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
+/// A temperature coefficient beyond this is named in the report (nT/°C).
+pub const TEMPERATURE_BOUND_NT_PER_C: f64 = 1.0;
+
+/// INTERMAGNET's variometer specification of the temperature coefficient (nT/°C).
+pub const INTERMAGNET_TEMPERATURE_NT_PER_C: f64 = 0.25;
+
 /// The report; `truth` is the simulated instrument when known.
 pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
     let mut s = String::new();
@@ -117,6 +123,37 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
         m.residual_rms[0], m.residual_rms[1], m.residual_rms[2], m.field_uncertainty[0], m.field_uncertainty[1], m.field_uncertainty[2],
         m.condition_number.iter().copied().fold(0.0, f64::max)
     );
+    for term in &m.temperature_terms {
+        let _ = write!(
+            s,
+            "Temperature coefficient ({} temperature, T_ref {:.2} degC), 1-sigma standard errors:",
+            term.temperature.name(),
+            term.reference_c
+        );
+        for c in 0..3 {
+            let _ = write!(
+                s,
+                "  {} {:.3} +- {:.3} nT/degC",
+                names[c], term.coefficient_nt_per_c[c], term.std_error_nt_per_c[c]
+            );
+        }
+        let over: Vec<&str> = (0..3)
+            .filter(|c| term.coefficient_nt_per_c[*c].abs() > TEMPERATURE_BOUND_NT_PER_C)
+            .map(|c| names[c])
+            .collect();
+        if over.is_empty() {
+            let _ = writeln!(
+                s,
+                " (plausible: |k| <= {TEMPERATURE_BOUND_NT_PER_C} nT/degC; INTERMAGNET asks {INTERMAGNET_TEMPERATURE_NT_PER_C})"
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                " — {} beyond {TEMPERATURE_BOUND_NT_PER_C} nT/degC: check the sensor's thermal installation (INTERMAGNET asks {INTERMAGNET_TEMPERATURE_NT_PER_C} nT/degC)",
+                over.join(", ")
+            );
+        }
+    }
     let over = m.worst_excursion_uncertainty() > outcome.excursion_limit_nt;
     let _ = writeln!(
         s,

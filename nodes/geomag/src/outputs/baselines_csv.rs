@@ -1,7 +1,10 @@
 //! `baselines.csv`: one row per spot — the published columns (`time,status,before_*,after_*`),
 //! the variometer value paired with it (`var_u,var_v,var_w` = spot − before, nT) so the file
 //! alone can be plotted, why it was uncovered (`reason`), the out-of-sample
-//! `innovation_x,y,z`, and the final fit's `final_status`. Empty cells are NaN.
+//! `innovation_x,y,z`, the final fit's `final_status`, why the node rejected it, and the
+//! variometer's temperatures at the spot (`temperature_sensor,temperature_electronics`, °C;
+//! empty where the record has none within `--temperature-gap`: such a spot entered the state
+//! estimate without its temperature term). Empty cells are NaN.
 
 use super::named;
 use anyhow::{anyhow, bail, Result};
@@ -13,7 +16,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
-pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason";
+pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason,temperature_sensor,temperature_electronics";
 
 /// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
 /// agree with it).
@@ -101,6 +104,8 @@ pub struct BaselineRow {
     /// Why the node rejected it: `robust` (the robust rule) or `outlier` (the state
     /// estimate's gate).
     pub rejected_reason: Option<RejectedReason>,
+    /// The variometer's sensor and electronics temperatures at the spot (°C; NaN: none).
+    pub temperature: [f64; 2],
 }
 
 impl BaselineRow {
@@ -121,6 +126,7 @@ impl BaselineRow {
             innovation: b.innovation,
             final_status,
             rejected_reason: b.rejected_reason,
+            temperature: b.temperature,
         }
     }
 }
@@ -140,9 +146,11 @@ pub fn to_csv(rows: &[BaselineRow]) -> String {
         }
         let _ = writeln!(
             out,
-            ",{},{}",
+            ",{},{},{},{}",
             r.final_status.map_or("", FinalStatus::as_str),
-            r.rejected_reason.map_or("", RejectedReason::as_str)
+            r.rejected_reason.map_or("", RejectedReason::as_str),
+            v(r.temperature[0]),
+            v(r.temperature[1])
         );
     }
     out
@@ -179,6 +187,10 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
     let (var_cols, innovation_cols) = (three(VAR), three(INNOVATION));
     let (reason_col, final_col) = (column("reason"), column("final_status"));
     let rejected_col = column("rejected_reason");
+    let temperature_cols = [
+        column("temperature_sensor"),
+        column("temperature_electronics"),
+    ];
     let mut rows = Vec::with_capacity(table.rows.len());
     for (line, fields) in &table.rows {
         let at =
@@ -248,6 +260,15 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
                 })
             })
             .transpose()?;
+        const TEMPERATURE: [&str; 2] = ["temperature_sensor", "temperature_electronics"];
+        let mut temperature = [f64::NAN; 2];
+        for j in 0..2 {
+            if let Some(text) = optional(temperature_cols[j]) {
+                temperature[j] = text
+                    .parse()
+                    .map_err(|_| at(TEMPERATURE[j], format!("not a number: {text:?}")))?;
+            }
+        }
         rows.push(BaselineRow {
             t_ns,
             status,
@@ -258,6 +279,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
             innovation: numbers(innovation_cols, INNOVATION)?,
             final_status,
             rejected_reason,
+            temperature,
         });
     }
     Ok(rows)
@@ -280,6 +302,7 @@ mod tests {
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Used),
                 rejected_reason: None,
+                temperature: [21.25, f64::NAN],
             },
             BaselineRow {
                 t_ns: 1_600_000_060_000_000_000,
@@ -291,6 +314,7 @@ mod tests {
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Uncovered),
                 rejected_reason: Some(RejectedReason::Outlier),
+                temperature: [f64::NAN; 2],
             },
         ];
         let dir = tempfile::tempdir().unwrap();

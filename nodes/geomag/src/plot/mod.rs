@@ -127,6 +127,7 @@ mod tests {
                     reason: None,
                     final_status: None,
                     rejected_reason: None,
+                    temperature: [f64::NAN; 2],
                 }
             })
             .collect();

@@ -1159,9 +1159,10 @@ async fn sixty_days_at_a_minute_cadence_as_streamed_and_smoothed() {
 /// `run --estimator state` on a record whose output follows its sensor and electronics
 /// temperatures (one reading a minute, 1 Hz samples): calibration.json carries both
 /// coefficients within 4 SE of the truth with their SEs and T_ref, baselines.csv the
-/// temperatures at each spot, states.csv the κ columns; the terms bring the corrected field
-/// closer to the truth than `--temperature off`; `correct --states` reproduces `run`'s
-/// corrected files byte for byte, and `correct` on the record without its temperatures warns.
+/// temperatures at each spot, states.csv the κ columns, the plots κ over time; the terms bring
+/// the corrected field closer to the truth than `--temperature off`; `correct --states`
+/// reproduces `run`'s corrected files byte for byte, and `correct` on the record without its
+/// temperatures warns.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn run_with_temperatures_estimates_their_terms_and_correct_applies_them() {
     use geomag_calibration::simulate::{TemperatureCycle, TemperatureModel};
@@ -1224,6 +1225,23 @@ async fn run_with_temperatures_estimates_their_terms_and_correct_applies_them() 
         .next()
         .unwrap()
         .contains(",x_kappa_sensor_smoothed,"));
+    // The plots show κ over time beside the bound, a row per temperature.
+    let svg = std::fs::read_dir(out.join("plots"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            p.to_string_lossy()
+                .ends_with("temperature-coefficients.svg")
+        })
+        .map(|p| std::fs::read_to_string(p).unwrap())
+        .expect("plots/…temperature-coefficients.svg");
+    for needle in [
+        "per sensor temperature",
+        "per electronics temperature",
+        "±1 nT/°C bound",
+    ] {
+        assert!(svg.contains(needle), "{needle}");
+    }
     let off = session.dir.path().join("off");
     jobs::run_files(session.args(&off, &["--temperature", "off"]))
         .await

@@ -24,6 +24,7 @@ const REGRESSION_SIZE: (u32, u32) = (1500, 1100);
 const DIFFERENCE_SIZE: (u32, u32) = (1500, 1000);
 const DIFFERENCE_WITH_DELTA_F_SIZE: (u32, u32) = (1500, 1300);
 const COEFFICIENTS_SIZE: (u32, u32) = (1700, 1300);
+const TEMPERATURE_SIZE: (u32, u32) = (1700, 800);
 
 /// How a series' points are drawn.
 #[derive(Clone, Copy)]
@@ -112,6 +113,13 @@ pub fn all(data: &PlotData) -> Vec<Figure> {
     let mut figures = vec![baselines(data), regression(data)];
     if !data.matrices.is_empty() {
         figures.push(coefficients(data));
+    }
+    if data
+        .matrices
+        .iter()
+        .any(|m| !m.temperature_terms.is_empty())
+    {
+        figures.push(temperature_coefficients(data));
     }
     if !data.difference.is_empty() {
         figures.push(difference(data));
@@ -438,6 +446,79 @@ pub fn coefficients(data: &PlotData) -> Figure {
         size: COEFFICIENTS_SIZE,
         title: data.title("matrix coefficients and offsets of every fit, ±1 standard error"),
         grid: (4, 3),
+        panels,
+    }
+}
+
+/// The temperature coefficients of the state estimate over time, ±1 SE, beside the
+/// plausibility bound (±1 nT/°C, named in the report) and INTERMAGNET's 0.25 nT/°C: a row per
+/// temperature the record carries, a column per component.
+pub fn temperature_coefficients(data: &PlotData) -> Figure {
+    use crate::jobs::report::{INTERMAGNET_TEMPERATURE_NT_PER_C, TEMPERATURE_BOUND_NT_PER_C};
+    let t0 = data.t0();
+    let x_range = data.time_range(data.matrices.iter().map(|m| m.t_ns));
+    let markers = data.markers();
+    let mut panels = Vec::new();
+    let mut rows = 0;
+    for temperature in geomag_messages::Temperature::ALL {
+        let terms: Vec<(i64, &geomag_messages::TemperatureTerm)> = data
+            .matrices
+            .iter()
+            .flat_map(|m| {
+                m.temperature_terms
+                    .iter()
+                    .filter(|t| t.temperature == temperature)
+                    .map(|t| (m.t_ns, t))
+            })
+            .collect();
+        if terms.is_empty() {
+            continue;
+        }
+        rows += 1;
+        for c in 0..3 {
+            let mut kappa = Series::new("state estimate", BLUE_, Mark::Dot);
+            for (t, term) in &terms {
+                kappa
+                    .points
+                    .push((days(t0, *t), term.coefficient_nt_per_c[c]));
+                kappa.errors.push(term.std_error_nt_per_c[c]);
+            }
+            let bound = |label: &str, value: f64, color| {
+                let mut line = Series::new(label, color, Mark::Line);
+                line.points = vec![(x_range.start, value), (x_range.end, value)];
+                line
+            };
+            let mut panel = Panel::over_time(
+                format!("{} per {} temperature", XYZ[c], temperature.name()),
+                t0,
+                format!("κ {} (nT/°C)", XYZ[c]),
+                &x_range,
+                [
+                    kappa,
+                    bound(
+                        &format!("±{TEMPERATURE_BOUND_NT_PER_C} nT/°C bound"),
+                        TEMPERATURE_BOUND_NT_PER_C,
+                        RED_,
+                    ),
+                    bound("", -TEMPERATURE_BOUND_NT_PER_C, RED_),
+                    bound(
+                        &format!("INTERMAGNET ±{INTERMAGNET_TEMPERATURE_NT_PER_C} nT/°C"),
+                        INTERMAGNET_TEMPERATURE_NT_PER_C,
+                        GREY_,
+                    ),
+                    bound("", -INTERMAGNET_TEMPERATURE_NT_PER_C, GREY_),
+                ],
+                &markers,
+            );
+            panel.extra_y = vec![0.0];
+            panels.push(panel);
+        }
+    }
+    Figure {
+        name: "temperature-coefficients",
+        size: TEMPERATURE_SIZE,
+        title: data.title("temperature coefficients of the state estimate, ±1 standard error"),
+        grid: (rows, 3),
         panels,
     }
 }

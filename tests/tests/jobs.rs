@@ -298,7 +298,7 @@ async fn the_real_dourbes_day_under_the_state_estimate_is_published_as_poorly_de
     assert!(
         baselines.lines().any(|l| l.starts_with("2020-08-01T19:41")
             && l.contains(",rejected,")
-            && l.ends_with(",outlier")),
+            && l.ends_with(",outlier,,")),
         "{baselines}"
     );
 }
@@ -847,7 +847,9 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
                 "innovation_y",
                 "innovation_z",
                 "final_status",
-                "rejected_reason"
+                "rejected_reason",
+                "temperature_sensor",
+                "temperature_electronics"
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();

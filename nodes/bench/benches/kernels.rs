@@ -5,7 +5,7 @@
 //! throughput (elements = samples, spots or rows).
 
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
-use geomag_calibration::calibrator::correct;
+use geomag_calibration::calibrator::Correction;
 use geomag_calibration::fit::{fit, FitSettings};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::CalibratorSettings;
@@ -72,6 +72,7 @@ fn correct_a_day(c: &mut Criterion) {
     let fitted = fit(&s.spot_pairs(), None, &FitSettings::default()).expect("fits");
     let matrix = fitted.to_message("DOU", "LEMI025", 1, s.start_ns, Vec::new());
     let settings = CalibratorSettings::default();
+    let correction = Correction::of(&matrix);
     let mut group = c.benchmark_group("correct");
     group.throughput(Throughput::Elements(samples.len() as u64));
     group.bench_function("a day of 1 Hz samples", |b| {
@@ -81,7 +82,7 @@ fn correct_a_day(c: &mut Criterion) {
                 out.extend(
                     samples
                         .iter()
-                        .map(|x| correct(&settings, &matrix, x, &[f64::NAN; 2])),
+                        .map(|x| correction.correct(&settings, &matrix, x, &[f64::NAN; 2])),
                 );
                 black_box(out.len())
             },

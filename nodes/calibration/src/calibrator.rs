@@ -43,7 +43,8 @@ use crate::pairing::{
     interpolate, spike_deviation, temperature_at, TemperatureHold, Uncovered, SPIKE_HALF_WINDOW_NS,
 };
 use crate::state_space::{
-    Observation, Outcome, Posterior, Reopen, StateEstimator, StateSettings, Track, KAPPA,
+    Observation, Outcome, Posterior, Reopen, StateCovariance, StateEstimator, StateSettings, Track,
+    KAPPA, STATE_DIMENSION,
 };
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
@@ -627,6 +628,7 @@ impl Calibrator {
         let mut corrected: Vec<CorrectedSample> = Vec::new();
         let mut corrected_sigma = [f64::NAN; 3];
         let mut corrected_with = sensor.current.as_ref().map(|m| (m.seq, m.t_ns));
+        let mut correction: Option<(u64, Correction)> = None;
         let stream = batch.topic().key();
         for sample in batch.samples {
             if sensor.event_time_ns.is_some_and(|last| sample.t_ns <= last) {
@@ -734,12 +736,19 @@ impl Calibrator {
                 .held_temperature
                 .next(&sample, settings.temperature_gap_ns);
             if let Some(matrix) = &sensor.current {
-                let sigma = sigma(settings, matrix, &sample, &temperature);
+                if correction
+                    .as_ref()
+                    .is_none_or(|(seq, _)| *seq != matrix.seq)
+                {
+                    correction = Some((matrix.seq, Correction::of(matrix)));
+                }
+                let (_, correction) = correction.as_ref().expect("set above");
+                let sigma = correction.sigma(settings, matrix, &sample, &temperature);
                 for c in 0..3 {
                     // f64::max keeps a number over NaN.
                     corrected_sigma[c] = corrected_sigma[c].max(sigma[c]);
                 }
-                let sample = correct(settings, matrix, &sample, &temperature);
+                let sample = correction.correct(settings, matrix, &sample, &temperature);
                 let stale = sample.t_ns - matrix.t_ns > settings.stale_after_ns;
                 sensor.minutes.push(sample, matrix.seq, stale);
                 corrected.push(sample);
@@ -1637,83 +1646,109 @@ fn innovation_of(
     }
 }
 
-/// The 1σ (nT) of each component of a sample corrected with `matrix`: √(gᵀ·C·g). Under the
-/// state estimate C is the matrix's state covariance grown by the random walks since its
-/// instant (the filter's prediction) and g = (u − u_ref, 1, T − T_ref …), a missing
-/// temperature's term 0; else C is the fit's covariance over (m1, m2, m3, offset) and
-/// g = (u, 1). NaN where unknown.
-pub fn sigma(
-    settings: &CalibratorSettings,
-    matrix: &CalibrationMatrix,
-    sample: &VariometerSample,
-    temperature: &[f64; 2],
-) -> [f64; 3] {
-    use crate::state_space::{drift_per_day, regressors, sigma, STATE_DIMENSION};
-    let u = &sample.uvw;
-    let terms = temperature_terms(matrix);
-    // The published state's terms in the full state's order.
-    let mut on: Vec<usize> = (0..KAPPA).collect();
-    on.extend(
-        matrix
-            .temperature_terms
-            .iter()
-            .map(|t| KAPPA + t.temperature.index()),
-    );
-    match (
-        &matrix.variometer_reference,
-        matrix.state_covariance.as_slice(),
-    ) {
-        (Some(reference), [x, y, z])
-            if [x, y, z]
-                .iter()
-                .all(|c| c.len() == on.len() && c.iter().all(|row| row.len() == on.len())) =>
-        {
-            let days = (sample.t_ns - matrix.t_ns).max(0) as f64 / NANOS_PER_DAY as f64;
-            let g = regressors(u, reference, temperature, &terms.reference);
-            let drift = drift_per_day(&settings.state);
-            [x, y, z].map(|c| {
-                let mut full = [[0.0; STATE_DIMENSION]; STATE_DIMENSION];
-                for (a, &i) in on.iter().enumerate() {
-                    for (b, &j) in on.iter().enumerate() {
-                        full[i][j] = c[a][b];
-                    }
-                }
-                sigma(&full, &g, &drift, days)
-            })
-        }
-        _ => {
-            let g = [u[0], u[1], u[2], 1.0];
-            matrix.covariance.map(|c| sigma(&c, &g, &[0.0; 4], 0.0))
-        }
-    }
+/// What correcting samples with a published matrix needs beyond the message, derived once per
+/// matrix (not per sample): its temperature terms and, under the state estimate, its state
+/// covariance in the full state's order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Correction {
+    terms: TemperatureTerms,
+    /// `u_ref` and the state covariance per X, Y, Z.
+    state: Option<([f64; 3], [StateCovariance; 3])>,
 }
 
-/// Corrects one sample with a published matrix (the formula of [`apply_with_temperature`]),
-/// the temperatures `temperature` (°C; NaN: none) being the sample's.
-pub fn correct(
-    settings: &CalibratorSettings,
-    matrix: &CalibrationMatrix,
-    sample: &VariometerSample,
-    temperature: &[f64; 2],
-) -> CorrectedSample {
-    let xyz = apply_with_temperature(
-        &matrix.matrix,
-        &matrix.offset_at(sample.t_ns),
-        &temperature_terms(matrix),
-        &sample.uvw,
-        temperature,
-    );
-    let extrapolated = (0..3).any(|j| {
-        let [lo, hi] = matrix.variometer_range[j];
-        let margin = settings.extrapolation_margin * (hi - lo);
-        let v = sample.uvw[j];
-        v.is_finite() && (v < lo - margin || v > hi + margin)
-    });
-    CorrectedSample {
-        t_ns: sample.t_ns,
-        xyz,
-        f: sample.f + settings.f_pier_correction_nt,
-        extrapolated,
+impl Correction {
+    /// The correction by `matrix`.
+    pub fn of(matrix: &CalibrationMatrix) -> Correction {
+        let terms = temperature_terms(matrix);
+        // The published state's terms in the full state's order.
+        let mut on: Vec<usize> = (0..KAPPA).collect();
+        on.extend(
+            matrix
+                .temperature_terms
+                .iter()
+                .map(|t| KAPPA + t.temperature.index()),
+        );
+        let state = match (
+            &matrix.variometer_reference,
+            matrix.state_covariance.as_slice(),
+        ) {
+            (Some(reference), [x, y, z])
+                if [x, y, z]
+                    .iter()
+                    .all(|c| c.len() == on.len() && c.iter().all(|row| row.len() == on.len())) =>
+            {
+                let covariance = [x, y, z].map(|c| {
+                    let mut full = [[0.0; STATE_DIMENSION]; STATE_DIMENSION];
+                    for (a, &i) in on.iter().enumerate() {
+                        for (b, &j) in on.iter().enumerate() {
+                            full[i][j] = c[a][b];
+                        }
+                    }
+                    full
+                });
+                Some((*reference, covariance))
+            }
+            _ => None,
+        };
+        Correction { terms, state }
+    }
+
+    /// The 1σ (nT) of each component of a sample corrected with `matrix` (the one this was
+    /// made of): √(gᵀ·C·g). Under the state estimate C is the matrix's state covariance grown
+    /// by the random walks since its instant (the filter's prediction) and g = (u − u_ref, 1,
+    /// T − T_ref …), a missing temperature's term 0; else C is the fit's covariance over (m1,
+    /// m2, m3, offset) and g = (u, 1). NaN where unknown.
+    pub fn sigma(
+        &self,
+        settings: &CalibratorSettings,
+        matrix: &CalibrationMatrix,
+        sample: &VariometerSample,
+        temperature: &[f64; 2],
+    ) -> [f64; 3] {
+        use crate::state_space::{drift_per_day, regressors, sigma};
+        let u = &sample.uvw;
+        match &self.state {
+            Some((reference, covariance)) => {
+                let days = (sample.t_ns - matrix.t_ns).max(0) as f64 / NANOS_PER_DAY as f64;
+                let g = regressors(u, reference, temperature, &self.terms.reference);
+                let drift = drift_per_day(&settings.state);
+                covariance.map(|c| sigma(&c, &g, &drift, days))
+            }
+            None => {
+                let g = [u[0], u[1], u[2], 1.0];
+                matrix.covariance.map(|c| sigma(&c, &g, &[0.0; 4], 0.0))
+            }
+        }
+    }
+
+    /// Corrects one sample with `matrix` (the formula of [`apply_with_temperature`]), the
+    /// temperatures `temperature` (°C; NaN: none) being the sample's.
+    pub fn correct(
+        &self,
+        settings: &CalibratorSettings,
+        matrix: &CalibrationMatrix,
+        sample: &VariometerSample,
+        temperature: &[f64; 2],
+    ) -> CorrectedSample {
+        let xyz = apply_with_temperature(
+            &matrix.matrix,
+            &matrix.offset_at(sample.t_ns),
+            &self.terms,
+            &sample.uvw,
+            temperature,
+        );
+        let extrapolated = (0..3).any(|j| {
+            let [lo, hi] = matrix.variometer_range[j];
+            let margin = settings.extrapolation_margin * (hi - lo);
+            let v = sample.uvw[j];
+            v.is_finite() && (v < lo - margin || v > hi + margin)
+        });
+        CorrectedSample {
+            t_ns: sample.t_ns,
+            xyz,
+            f: sample.f + settings.f_pier_correction_nt,
+            extrapolated,
+        }
     }
 }
 

@@ -40,7 +40,8 @@
 //! Spots enter in time order, ties by instrument name: a spot older than the newest one
 //! filtered re-filters from its instant, so that the estimate depends on the set of spots and
 //! not on the order they came in. The history this needs is kept for `retain_ns` (all of it
-//! when `None`, as the smoother needs).
+//! when `None`, as the smoother needs); a node's history is lean, the filter state kept every
+//! [`CHECKPOINT_STEPS`] steps, a re-filter starting at the checkpoint before its instant.
 //!
 //! With no process noise, φ = 0, σ fixed, the gate off and a diffuse prior, the filter's
 //! estimate is the batch least-squares fit over all spots and the smoother's is that at every
@@ -64,6 +65,14 @@ pub const TEMPERATURES: usize = 2;
 /// Their names, as calibration.json and states.csv spell them.
 pub const TEMPERATURE_NAMES: [&str; TEMPERATURES] = ["sensor", "electronics"];
 
+/// A temperature coefficient beyond this is implausible for an observatory variometer and
+/// named (report, plots; nT/°C): fluxgates follow their sensor's temperature by a few tenths of
+/// a nT per °C.
+pub const TEMPERATURE_BOUND_NT_PER_C: f64 = 1.0;
+
+/// INTERMAGNET's variometer specification of the temperature coefficient (nT/°C).
+pub const INTERMAGNET_TEMPERATURE_NT_PER_C: f64 = 0.25;
+
 /// Dimension of a component's state: three matrix coefficients, the offset, and one
 /// coefficient per temperature.
 pub const STATE_DIMENSION: usize = PARAMETERS + TEMPERATURES;
@@ -84,6 +93,11 @@ type Vector = nalgebra::SVector<f64, STATE_DIMENSION>;
 type Matrix = nalgebra::SMatrix<f64, STATE_DIMENSION, STATE_DIMENSION>;
 
 const INDICES: [usize; STATE_DIMENSION] = [0, 1, 2, 3, 4, 5];
+
+/// In a lean history every this-many-th step keeps the filter state after it (the last one
+/// always does): a re-filter from an instant starts at the checkpoint before it. A node then
+/// holds a few filter states per sensor instead of one per step kept.
+pub const CHECKPOINT_STEPS: usize = 16;
 
 /// Lag-one pairs of an instrument before its φ is used (below: φ = 0).
 const MIN_CORRELATION_PAIRS: f64 = 16.0;
@@ -378,10 +392,12 @@ pub struct Step {
     pub innovation: [f64; 3],
     /// Predicted 1-σ of the innovation (nT), the spot's own noise included.
     pub innovation_sigma: [f64; 3],
-    /// The state predicted at the spot (σ̂²-scaled), before it entered; `None` for the start.
+    /// The state predicted at the spot (σ̂²-scaled), before it entered; `None` for the start
+    /// and in a lean history.
     pub predicted: Option<[Moments; 3]>,
-    /// The state after it.
-    pub filtered: [Moments; 3],
+    /// The state after it; `None` in a lean history (a node's: the smoother never runs on
+    /// it).
+    pub filtered: Option<[Moments; 3]>,
     /// The noise scales after it.
     pub scales: [Scale; 3],
 }
@@ -394,8 +410,10 @@ pub struct StateEstimator {
     reference: Option<[f64; 3]>,
     /// The state before `history[0]` (after the start-up once it is over).
     base: Option<FilterState>,
-    /// Steps since `base`, in time order, with the state after each.
-    history: Vec<(Step, FilterState)>,
+    /// Steps since `base`, in time order, with the state after each: all of them when the
+    /// whole history is kept; else (a lean history) only every [`CHECKPOINT_STEPS`]th and the
+    /// last, the steps without their predicted and filtered moments.
+    history: Vec<(Step, Option<FilterState>)>,
     /// The start-up's outcome: its step (for the smoother) and the spots it rejected.
     start: Option<Step>,
     startup_rejected: Vec<i64>,
@@ -478,13 +496,9 @@ impl StateEstimator {
         let at = self
             .history
             .partition_point(|(s, _)| s.observation.order_key() <= observation.order_key());
-        let mut replay: Vec<Observation> = self
-            .history
-            .drain(at..)
-            .map(|(s, _)| s.observation)
-            .collect();
-        replay.insert(0, observation);
-        let first = self.filter_from(settings, replay);
+        let first = self
+            .refilter(settings, at, Some(observation))
+            .expect("the inserted observation's step");
         self.prune();
         Observed {
             outcome: first.outcome,
@@ -510,30 +524,69 @@ impl StateEstimator {
         let from = self
             .history
             .partition_point(|(s, _)| s.observation.pair.t_ns < at_ns);
-        let replay: Vec<Observation> = self
-            .history
-            .drain(from..)
-            .map(|(s, _)| s.observation)
-            .collect();
-        if !replay.is_empty() {
-            self.filter_from(settings, replay);
+        if from < self.history.len() {
+            self.refilter(settings, from, None);
         }
     }
 
-    /// Filters `observations` (time-ordered) after the last kept step; returns the first's step.
-    fn filter_from(&mut self, settings: &StateSettings, observations: Vec<Observation>) -> Step {
-        let mut state = match self.history.last() {
-            Some((_, after)) => after.clone(),
+    /// Whether only a lean history is kept (a node's).
+    fn lean(&self) -> bool {
+        self.retain_ns.is_some()
+    }
+
+    /// Filters the history again from position `at` on, with `inserted` placed there when
+    /// given, starting from the nearest kept state at or before it; returns `inserted`'s step.
+    fn refilter(
+        &mut self,
+        settings: &StateSettings,
+        at: usize,
+        inserted: Option<Observation>,
+    ) -> Option<Step> {
+        // In a lean history the state before `at` is kept at a checkpoint, or after the last.
+        let start = if self.lean() && at < self.history.len() {
+            at / CHECKPOINT_STEPS * CHECKPOINT_STEPS
+        } else {
+            at
+        };
+        let mut state = match start.checked_sub(1) {
+            Some(before) => self.history[before].1.clone().expect("a kept state"),
             None => self.base.clone().expect("started"),
         };
+        let mut observations: Vec<Observation> = self
+            .history
+            .drain(start..)
+            .map(|(s, _)| s.observation)
+            .collect();
+        let target = inserted.map(|o| {
+            observations.insert(at - start, o);
+            at - start
+        });
         let reference = self.reference.expect("set at the start");
-        let mut first = None;
-        for observation in observations {
+        let mut found = None;
+        for (i, observation) in observations.into_iter().enumerate() {
             let step = self.step(settings, &mut state, &reference, observation);
-            first.get_or_insert_with(|| step.clone());
-            self.history.push((step, state.clone()));
+            if target == Some(i) {
+                found = Some(step.clone());
+            }
+            self.push(step, &state);
         }
-        first.expect("at least one observation")
+        found
+    }
+
+    /// Appends a step and the state after it (a lean history: the previous last keeps its
+    /// state only at a checkpoint, and the step drops its moments).
+    fn push(&mut self, mut step: Step, state: &FilterState) {
+        if self.lean() {
+            let k = self.history.len();
+            if !k.is_multiple_of(CHECKPOINT_STEPS) {
+                if let Some((_, previous)) = self.history.last_mut() {
+                    *previous = None;
+                }
+            }
+            step.predicted = None;
+            step.filtered = None;
+        }
+        self.history.push((step, Some(state.clone())));
     }
 
     /// One spot through the filter.
@@ -669,7 +722,7 @@ impl StateEstimator {
                 innovation,
                 innovation_sigma,
                 predicted: Some(predicted),
-                filtered: state.components,
+                filtered: Some(state.components),
                 scales: state.scales,
             };
         }
@@ -736,7 +789,7 @@ impl StateEstimator {
             innovation,
             innovation_sigma,
             predicted: Some(predicted),
-            filtered: state.components,
+            filtered: Some(state.components),
             scales: state.scales,
         }
     }
@@ -789,7 +842,7 @@ impl StateEstimator {
             innovation: [f64::NAN; 3],
             innovation_sigma: [f64::NAN; 3],
             predicted: None,
-            filtered: state.components,
+            filtered: Some(state.components),
             scales: state.scales,
         });
         self.reference = Some(reference);
@@ -812,23 +865,34 @@ impl StateEstimator {
             .history
             .partition_point(|(s, _)| s.observation.pair.t_ns < keep_from)
             .min(self.history.len().saturating_sub(64));
+        // Up to a checkpoint, whose state becomes the base; positions stay checkpoint-aligned.
+        let old = old / CHECKPOINT_STEPS * CHECKPOINT_STEPS;
         if old > 0 {
             let (_, state) = self.history.drain(..old).next_back().expect("old > 0");
+            let state = state.expect("a checkpoint's state");
             // Events up to the new base are in it; a drift rate set by one is in its state.
             self.events.retain(|(t, _)| *t > state.t_ns);
             self.base = Some(state);
         }
     }
 
+    /// The state after the newest step (the last one always keeps it), else the base.
+    fn newest_state(&self) -> Option<&FilterState> {
+        match self.history.last() {
+            Some((_, state)) => state.as_ref(),
+            None => self.base.as_ref(),
+        }
+    }
+
     /// The current estimate per component (`None` before the start).
     pub fn posterior(&self) -> Option<[Posterior; 3]> {
-        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref())?;
+        let state = self.newest_state()?;
         Some(posterior_of(&state.components, &state.scales))
     }
 
     /// Spots in the filter, first one used, `[min, max]` of U, V, W over them.
     pub fn coverage(&self) -> Option<(u32, i64, [[f64; 2]; 3])> {
-        let state = self.history.last().map(|(_, s)| s).or(self.base.as_ref())?;
+        let state = self.newest_state()?;
         Some((state.used, state.first_used_ns, state.range))
     }
 
@@ -843,18 +907,22 @@ impl StateEstimator {
     /// spots. Complete only when the whole history was kept.
     pub fn smoothed(&self) -> Vec<[Posterior; 3]> {
         let steps: Vec<&Step> = self.steps().collect();
-        let Some(last) = steps.last() else {
+        // A lean history keeps no moments: nothing to smooth.
+        let (Some(last), Some(filtered)) = (
+            steps.last(),
+            steps.iter().map(|s| s.filtered).collect::<Option<Vec<_>>>(),
+        ) else {
             return Vec::new();
         };
         let scales = last.scales;
-        let mut smoothed: Vec<[Moments; 3]> = vec![last.filtered; steps.len()];
+        let mut smoothed: Vec<[Moments; 3]> = filtered.clone();
         for t in (0..steps.len().saturating_sub(1)).rev() {
             let Some(predicted) = steps[t + 1].predicted else {
                 smoothed[t] = smoothed[t + 1];
                 continue;
             };
             for k in 0..3 {
-                let filtered = &steps[t].filtered[k];
+                let filtered = &filtered[t][k];
                 let p_f = filtered.matrix();
                 let p_p = predicted[k].matrix();
                 // A term that is off has no variance: a unit one in the gain's inverse keeps
@@ -1232,10 +1300,7 @@ pub fn drift_per_day(settings: &StateSettings) -> StateVector {
 impl StateEstimator {
     /// `T_ref` per temperature once its term is on (°C).
     pub fn temperature_reference(&self) -> [Option<f64>; TEMPERATURES] {
-        self.history
-            .last()
-            .map(|(_, s)| s)
-            .or(self.base.as_ref())
+        self.newest_state()
             .map_or([None; TEMPERATURES], |s| s.temperature_reference)
     }
 }
@@ -1249,10 +1314,12 @@ impl Track {
             .steps()
             .zip(smoothed)
             .filter(|(step, _)| step.outcome == Outcome::Used)
-            .map(|(step, smoothed)| TrackPoint {
-                t_ns: step.observation.pair.t_ns,
-                filtered: posterior_of(&step.filtered, &step.scales),
-                smoothed,
+            .filter_map(|(step, smoothed)| {
+                Some(TrackPoint {
+                    t_ns: step.observation.pair.t_ns,
+                    filtered: posterior_of(&step.filtered?, &step.scales),
+                    smoothed,
+                })
             })
             .collect();
         (!points.is_empty()).then_some(Track {

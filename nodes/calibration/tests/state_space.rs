@@ -373,6 +373,39 @@ mod corpus {
         (node, out)
     }
 
+    /// A node keeps a lean history (the filter state at every `CHECKPOINT_STEPS`th step):
+    /// it publishes the same bits as with the whole history kept, where late readings
+    /// re-filter days back and events re-open states a few spots back.
+    #[test]
+    fn a_lean_history_publishes_the_same_bits_as_the_whole_one() {
+        for class in CLASSES
+            .iter()
+            .filter(|c| matches!(c.name, "late DI readings" | "jump" | "tilt" | "blunders"))
+        {
+            let scenario = (class.session)(2);
+            let records = feed(&scenario, class.inputs);
+            let (_, whole) = run_keeping(&records, Estimator::State);
+            let mut settings = CalibratorSettings {
+                estimator: Estimator::State,
+                ..CalibratorSettings::default()
+            };
+            settings
+                .lateness_for
+                .insert("di".to_string(), DI_LATENESS_NS);
+            let mut node = Calibrator::new(settings);
+            let mut lean = Vec::new();
+            for record in &records {
+                node.on_record(record.clone(), &mut lean);
+            }
+            node.flush(&mut lean);
+            assert_eq!(whole.len(), lean.len(), "{}", class.name);
+            for (a, b) in whole.iter().zip(&lean) {
+                // Debug prints each f64 in its shortest round-trip form: equal text, equal bits.
+                assert_eq!(format!("{a:?}"), format!("{b:?}"), "{}", class.name);
+            }
+        }
+    }
+
     /// Per component, the smoothed corrected field's error over its per-sample uncertainty
     /// (`Track::sigma_at`) at one sample drawn from `from_ns` on.
     fn sample_errors(

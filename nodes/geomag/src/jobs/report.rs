@@ -3,6 +3,9 @@
 use super::RunOutcome;
 use crate::outputs::baselines_csv::FinalStatus;
 use geomag_calibration::decompose::std_errors;
+use geomag_calibration::state_space::{
+    INTERMAGNET_TEMPERATURE_NT_PER_C, TEMPERATURE_BOUND_NT_PER_C,
+};
 use geomag_messages::{BaselineStatus, Decomposition, Model};
 use std::fmt::Write as _;
 
@@ -18,12 +21,6 @@ fn range(values: impl Iterator<Item = f64>) -> f64 {
         f64::NAN
     }
 }
-
-/// A temperature coefficient beyond this is named in the report (nT/°C).
-pub const TEMPERATURE_BOUND_NT_PER_C: f64 = 1.0;
-
-/// INTERMAGNET's variometer specification of the temperature coefficient (nT/°C).
-pub const INTERMAGNET_TEMPERATURE_NT_PER_C: f64 = 0.25;
 
 /// The report; `truth` is the simulated instrument when known.
 pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {

@@ -454,7 +454,9 @@ pub fn coefficients(data: &PlotData) -> Figure {
 /// plausibility bound (±1 nT/°C, named in the report) and INTERMAGNET's 0.25 nT/°C: a row per
 /// temperature the record carries, a column per component.
 pub fn temperature_coefficients(data: &PlotData) -> Figure {
-    use crate::jobs::report::{INTERMAGNET_TEMPERATURE_NT_PER_C, TEMPERATURE_BOUND_NT_PER_C};
+    use geomag_calibration::state_space::{
+        INTERMAGNET_TEMPERATURE_NT_PER_C, TEMPERATURE_BOUND_NT_PER_C,
+    };
     let t0 = data.t0();
     let x_range = data.time_range(data.matrices.iter().map(|m| m.t_ns));
     let markers = data.markers();

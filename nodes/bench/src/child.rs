@@ -279,6 +279,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let mut config = CalibrateConfig {
                 overflow: Overflow::Block,
                 standby,
+                calibrator: crate::calibrator_settings()?,
                 ..CalibrateConfig::default()
             };
             // The node's publisher cache (samples per key, or a span: `1h`) instead of the

@@ -21,6 +21,31 @@ pub mod figures;
 pub mod session;
 pub mod stats;
 
+/// The estimator every calibration node of the figures runs: `GEOMAG_BENCH_ESTIMATOR`
+/// (`state` or `window`), default `state` (the targets assume it).
+///
+/// # Errors
+/// The variable names neither.
+pub fn estimator() -> anyhow::Result<geomag_messages::Estimator> {
+    match std::env::var("GEOMAG_BENCH_ESTIMATOR") {
+        Ok(name) => name
+            .parse()
+            .map_err(|e| anyhow::anyhow!("GEOMAG_BENCH_ESTIMATOR: {e}")),
+        Err(_) => Ok(geomag_messages::Estimator::State),
+    }
+}
+
+/// The calibrator settings of the figures: the defaults under [`estimator`].
+///
+/// # Errors
+/// As [`estimator`].
+pub fn calibrator_settings() -> anyhow::Result<geomag_calibration::CalibratorSettings> {
+    Ok(geomag_calibration::CalibratorSettings {
+        estimator: estimator()?,
+        ..geomag_calibration::CalibratorSettings::default()
+    })
+}
+
 /// The shared real observatory files beside the project.
 pub fn shared_data(path: &str) -> std::path::PathBuf {
     std::path::PathBuf::from(format!(

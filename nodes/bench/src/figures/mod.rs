@@ -11,7 +11,7 @@ use geomag::node::replay::{self, ReplayConfig};
 use geomag::recording::{McapFile, Recorded};
 use geomag_bus::{Overflow, Publishers, RawPublishers, Retention};
 use geomag_calibration::feed::Record;
-use geomag_calibration::{Calibrator, CalibratorSettings, Output};
+use geomag_calibration::{Calibrator, Output};
 use geomag_formats::iaga2002::IagaFile;
 use geomag_messages::time::NANOS_PER_SECOND;
 use geomag_messages::{codec, AbsoluteSpot, AnyMessage, CorrectedBatch, Message, VariometerBatch};
@@ -216,7 +216,10 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         measure: sizes.measure,
         ..Report::default()
     };
-    println!("geomag pipeline figures ({sizes:?})");
+    println!(
+        "geomag pipeline figures ({sizes:?}), calibration nodes under --estimator {}",
+        crate::estimator()?.as_str()
+    );
 
     let only = std::env::var("GEOMAG_BENCH_ONLY").unwrap_or_default();
     let wanted = |section: &str| only.is_empty() || only.split(',').any(|s| s == section);

@@ -95,6 +95,7 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
         let session = session.clone();
         let config = CalibrateConfig {
             overflow: Overflow::Block,
+            calibrator: crate::calibrator_settings()?,
             ..CalibrateConfig::default()
         };
         tokio::spawn(async move {

@@ -30,7 +30,7 @@ pub fn stages(selection: &[Recorded], samples: u64, scratch: &Path) -> Result<St
     }
     let decode = per(t.elapsed());
     let t = Instant::now();
-    let mut node = Calibrator::new(CalibratorSettings::default());
+    let mut node = Calibrator::new(crate::calibrator_settings()?);
     let mut outputs = Vec::new();
     for m in decoded {
         match m {

@@ -265,7 +265,6 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
 async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     use crate::util::bounded;
     use geomag::node::record::RecordConfig;
-    use geomag_bus::Overflow;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("again.mcap");
     // One embedded session: delivery to the recorder is synchronous, so when the replay
@@ -273,16 +272,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
     let session = geomag_bus::open(geomag_bus::args::embedded_config().unwrap())
         .await
         .unwrap();
-    let config = RecordConfig {
-        out: out.clone(),
-        keys: vec!["replay/**".to_string()],
-        overflow: Overflow::Block,
-        split_size: None,
-        split_duration_ns: None,
-        metadata: BTreeMap::new(),
-        status_every: None,
-        retention: Retention::default(),
-    };
+    let config = RecordConfig::whole(out.clone(), &["replay/**"]);
     let recorder = bounded(
         "recorder ready",
         geomag::node::record::start_embedded(&session, config),

@@ -19,7 +19,7 @@ use crate::stats::proc_status_kb;
 use anyhow::{bail, Context, Result};
 use geomag::node::calibrate::{self, CalibrateConfig};
 use geomag::node::record::{self, RecordConfig};
-use geomag_bus::{BusArgs, Overflow, Retention};
+use geomag_bus::{BusArgs, Overflow};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -323,16 +323,7 @@ async fn run_role(role: &str, args: &[String]) -> Result<()> {
             let session = geomag_bus::open(bus.to_config()?).await?;
             let stop = fence(&session).await?;
             let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-            let config = RecordConfig {
-                out,
-                keys: vec!["geomag/**".to_string()],
-                overflow: Overflow::Block,
-                split_size: None,
-                split_duration_ns: None,
-                metadata: Default::default(),
-                status_every: None,
-                retention: Retention::default(),
-            };
+            let config = RecordConfig::whole(out, &["geomag/**"]);
             let task = {
                 let session = session.clone();
                 tokio::spawn(

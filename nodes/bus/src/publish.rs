@@ -246,48 +246,37 @@ impl<M: Message> TypedPublisher<M> {
 /// The period of a stream, told by one of its messages (the time a batch covers).
 pub type PeriodOf<M> = fn(&M) -> Option<Duration>;
 
-/// Publishers of one type on many keys, declared on first use.
+/// Publishers of one type on many keys, declared on first use: the message encoded, then
+/// published through a [`RawPublishers`] with its type's encoding.
 pub struct Publishers<M> {
-    session: zenoh::Session,
-    retention: Retention,
+    raw: RawPublishers,
     /// The period of each key's stream, from its first message (none: not known).
     period_of: Option<PeriodOf<M>>,
-    by_key: HashMap<String, TypedPublisher<M>>,
-    wait_for_subscriber: Option<std::time::Duration>,
-    /// Whether a subscriber matched one of the keys when it was first published.
-    matched: bool,
+    buffer: Vec<u8>,
+    _message: PhantomData<fn(M)>,
 }
 
 impl<M: Message> Publishers<M> {
     /// An empty set on `session`, each publisher keeping what `retention` says.
     pub fn new(session: &zenoh::Session, retention: Retention) -> Self {
         Publishers {
-            session: session.clone(),
-            retention,
+            raw: RawPublishers::new(session, retention),
             period_of: None,
-            by_key: HashMap::new(),
-            wait_for_subscriber: None,
-            matched: false,
+            buffer: Vec::with_capacity(256),
+            _message: PhantomData,
         }
     }
 
     /// Whether a subscriber ever matched one of the keys published: when it was first
     /// published (with [`Publishers::waiting_for_subscriber`]) or now.
     pub async fn ever_matched(&self) -> bool {
-        if self.matched {
-            return true;
-        }
-        for publisher in self.by_key.values() {
-            if publisher.is_matched().await {
-                return true;
-            }
-        }
-        false
+        self.raw.ever_matched().await
     }
 
-    /// Before the first put on a new key, wait up to `timeout` for a subscriber to match.
+    /// Before the first put on a new key, wait up to `timeout` for a subscriber to match (see
+    /// [`RawPublishers::waiting_for_subscriber`]).
     pub fn waiting_for_subscriber(mut self, timeout: Option<std::time::Duration>) -> Self {
-        self.wait_for_subscriber = timeout;
+        self.raw = self.raw.waiting_for_subscriber(timeout);
         self
     }
 
@@ -312,29 +301,17 @@ impl<M: Message> Publishers<M> {
     /// # Errors
     /// [`BusError`] when the declaration, encoding or put fails.
     pub async fn put_on(&mut self, key: String, message: &M) -> Result<(), BusError> {
-        if !self.by_key.contains_key(&key) {
-            let period = self.period_of.and_then(|period_of| period_of(message));
-            let publisher =
-                TypedPublisher::declare(&self.session, key.clone(), self.retention, period).await?;
-            if let Some(timeout) = self.wait_for_subscriber {
-                if publisher.wait_for_subscriber(timeout).await {
-                    self.matched = true;
-                } else {
-                    tracing::warn!(key = %key, "no subscriber after {timeout:?}; publishing anyway");
-                }
-            }
-            self.by_key.insert(key.clone(), publisher);
-        }
-        self.by_key
-            .get_mut(&key)
-            .expect("declared above")
-            .put(message)
+        let period = self.period_of.and_then(|period_of| period_of(message));
+        self.buffer.clear();
+        codec::encode_into(message, &mut self.buffer)?;
+        self.raw
+            .put_with(&key, encoding_of::<M>, period, self.buffer.clone())
             .await
     }
 }
 
 /// Publishers of already-encoded payloads on many keys, each with the encoding of its schema
-/// (replay forwards recorded bytes untouched).
+/// (replay forwards recorded bytes untouched), declared on first use.
 pub struct RawPublishers {
     session: zenoh::Session,
     retention: Retention,
@@ -398,13 +375,26 @@ impl RawPublishers {
     /// # Errors
     /// [`BusError::Zenoh`] when the declaration or put fails.
     pub async fn put(&mut self, key: &str, schema: &str, payload: Vec<u8>) -> Result<(), BusError> {
+        let period = self.periods.get(key).copied();
+        let encoding = || Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
+        self.put_with(key, encoding, period, payload).await
+    }
+
+    /// Publishes `payload` on `key`, declaring its publisher first when new: with `encoding`,
+    /// the cache of a stream of `period`, and the wait for a subscriber.
+    async fn put_with(
+        &mut self,
+        key: &str,
+        encoding: impl FnOnce() -> Encoding,
+        period: Option<Duration>,
+        payload: Vec<u8>,
+    ) -> Result<(), BusError> {
         if !self.by_key.contains_key(key) {
-            let encoding = Encoding::APPLICATION_OCTET_STREAM.with_schema(schema.to_string());
-            let cache = self.retention.samples_for(self.periods.get(key).copied());
+            let cache = self.retention.samples_for(period);
             let publisher = declare_advanced(
                 &self.session,
                 key,
-                encoding,
+                encoding(),
                 cache,
                 self.retention.heartbeat,
             )

@@ -64,16 +64,7 @@ pub async fn pipeline_in_process(selection: &[Recorded], out: &Path) -> Result<P
     let session = geomag_bus::open(geomag_bus::args::embedded_config()?).await?;
     let (rec_ready_tx, rec_ready_rx) = tokio::sync::oneshot::channel();
     let (rec_stop_tx, rec_stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let config = RecordConfig {
-        out: out.to_path_buf(),
-        keys: vec!["geomag/**".to_string()],
-        overflow: Overflow::Block,
-        split_size: None,
-        split_duration_ns: None,
-        metadata: BTreeMap::new(),
-        status_every: None,
-        retention: Retention::default(),
-    };
+    let config = RecordConfig::whole(out.to_path_buf(), &["geomag/**"]);
     // The recorder runs on a thread and runtime of its own: a subscriber callback that blocks
     // on a full queue blocks the tokio worker it runs on, and a recorder task parked on that
     // same worker (tokio's LIFO slot is not stolen by other workers) would never drain it.

@@ -140,14 +140,8 @@ async fn calibrate_on_embedded_bus(
             metadata.insert("stations".to_string(), series.station.clone());
             metadata.insert("configuration".to_string(), format!("{settings:?}"));
             let config = RecordConfig {
-                out: path.to_path_buf(),
-                keys: vec!["geomag/**".to_string()],
-                overflow: Overflow::Block,
-                split_size: None,
-                split_duration_ns: None,
                 metadata,
-                status_every: None,
-                retention: Retention::default(),
+                ..RecordConfig::whole(path.to_path_buf(), &["geomag/**"])
             };
             Some(record::start_embedded(&session, config).await?)
         }

@@ -94,6 +94,24 @@ pub struct RecordConfig {
     pub retention: Retention,
 }
 
+impl RecordConfig {
+    /// Every message under `keys` into `out`, whole (no split), blocking when full, with no
+    /// metadata, no status line and the default retention of its alerts: what a job's or a
+    /// test's recorder is.
+    pub fn whole(out: PathBuf, keys: &[&str]) -> RecordConfig {
+        RecordConfig {
+            out,
+            keys: keys.iter().map(|k| k.to_string()).collect(),
+            overflow: Overflow::Block,
+            split_size: None,
+            split_duration_ns: None,
+            metadata: BTreeMap::new(),
+            status_every: None,
+            retention: Retention::default(),
+        }
+    }
+}
+
 /// What the recorder did.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecordReport {

@@ -137,7 +137,7 @@ fn check(source: &Path, expected_name: &str) {
     // Every value, D in degrees; missing as the FILLVAL.
     let recorded = global("ElementsRecorded");
     let recorded = recorded.as_str().unwrap();
-    for (c, element) in iaga.elements.iter().enumerate() {
+    for (c, element) in iaga.header.elements.iter().enumerate() {
         // The scalar magnetometer's F is S (an independent scalar), as the manual names it.
         let code = match element.to_uppercase().as_str() {
             "F" => "S".to_string(),
@@ -744,8 +744,13 @@ fn partial_days_write_the_covered_span_named_as_a_fragment() {
     let file = IagaFile::parse(&text).unwrap();
     assert_eq!(file.times_ns, iaga.times_ns);
     let seconds = iaga.times_ns.len();
-    assert!(file.comments.iter().any(|c| c == "Start Time 00:00:00"));
     assert!(file
+        .header
+        .comments
+        .iter()
+        .any(|c| c == "Start Time 00:00:00"));
+    assert!(file
+        .header
         .comments
         .iter()
         .any(|c| *c == format!("Duration-in-seconds {seconds}")));

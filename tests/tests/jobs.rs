@@ -548,7 +548,7 @@ fn assert_corrected_by_formula(input: &Path, corrected: &iaga2002::IagaFile, cal
     let m = |i: usize, j: usize| json["matrix"][i][j].as_f64().unwrap();
     let o = |i: usize| json["offset"][i].as_f64().unwrap();
     let source = iaga2002::IagaFile::parse(&std::fs::read_to_string(input).unwrap()).unwrap();
-    let letters: String = source.elements[..3].concat();
+    let letters: String = source.header.elements[..3].concat();
     // The corrected day file has every second of the day; the source's rows are among them.
     let written_rows = crate::util::rows_at(corrected, &source.times_ns);
     let mut checked = 0;
@@ -581,7 +581,7 @@ fn assert_corrected_by_formula(input: &Path, corrected: &iaga2002::IagaFile, cal
                 );
             }
         }
-        if source.elements[3] == "F" && row[3].is_finite() {
+        if source.header.elements[3] == "F" && row[3].is_finite() {
             assert!(
                 (written[3] - row[3]).abs() <= 0.005 + 1e-6,
                 "{}: F",
@@ -607,7 +607,7 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
         let text = String::from_utf8(files[0].1.clone()).unwrap();
         let parsed = geomag_formats::iaga2002::IagaFile::parse(&text).unwrap();
         assert_eq!(
-            parsed.elements,
+            parsed.header.elements,
             ["X", "Y", "Z", "F"].map(String::from),
             "{name}"
         );

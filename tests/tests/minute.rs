@@ -391,7 +391,7 @@ fn corrected_minute_is_the_filter_of_corrected() {
     let with_g =
         IagaFile::parse(&std::fs::read_to_string(g_out.join("wic20180829pmin.min")).unwrap())
             .unwrap();
-    assert_eq!(with_g.elements[3], "G");
+    assert_eq!(with_g.header.elements[3], "G");
     assert_eq!(with_g.header_value("Reported"), Some("XYZG"));
     let mut compared = 0;
     for (g, f) in with_g.values.iter().zip(&again[0].values) {

@@ -9,7 +9,7 @@ use geomag_calibration::calibrator::Correction;
 use geomag_calibration::fit::{fit, FitSettings};
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::CalibratorSettings;
-use geomag_formats::iaga2002::{self, IagaFile, IagaHeader};
+use geomag_formats::iaga2002::{self, IagaFile};
 use geomag_messages::time::NANOS_PER_DAY;
 use geomag_messages::{codec, VariometerBatch, VariometerSample};
 use std::hint::black_box;
@@ -96,12 +96,7 @@ fn iaga2002_day(c: &mut Criterion) {
     let path = geomag_bench::shared_data("magpy/example5.sec");
     let text = std::fs::read_to_string(&path).expect("the shared 1 Hz day");
     let file = IagaFile::parse(&text).expect("parses");
-    let header = IagaHeader {
-        fields: file.header.clone(),
-        comments: file.comments.clone(),
-        station: file.station.clone(),
-        elements: file.elements.clone(),
-    };
+    let header = file.header.clone();
     let mut group = c.benchmark_group("iaga2002");
     group.sample_size(20);
     group.throughput(Throughput::Elements(file.times_ns.len() as u64));

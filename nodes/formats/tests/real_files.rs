@@ -24,12 +24,7 @@ fn every_shared_iaga_file_reads_and_writes_back_its_data_lines() {
         let text = shared(name);
         let file = IagaFile::parse(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(file.times_ns.len() >= 61, "{name}");
-        let header = IagaHeader {
-            fields: file.header.clone(),
-            comments: file.comments.clone(),
-            station: file.station.clone(),
-            elements: file.elements.clone(),
-        };
+        let header = file.header.clone();
         let written = iaga2002::write(&header, &file.times_ns, &file.values, [MISSING; 4]);
         let data = |t: &str| -> Vec<String> {
             t.lines()
@@ -80,7 +75,10 @@ fn elements_map_to_uvw_as_documented() {
     assert_eq!(hez.interval_ns(), Some(1_000_000_000));
 
     let nul = IagaFile::parse(&shared("usgs/BOU202005vmin.min")).unwrap();
-    assert_eq!(nul.elements, ["H", "E", "NUL", "NUL"].map(String::from));
+    assert_eq!(
+        nul.header.elements,
+        ["H", "E", "NUL", "NUL"].map(String::from)
+    );
     let (samples, frame) = nul.to_variometer_samples();
     assert_eq!(frame, VectorFrame::Unknown);
     assert!(samples[0].uvw[2].is_nan() && samples[0].f.is_nan());
@@ -103,10 +101,8 @@ fn fill_values_read_as_missing_and_write_back() {
     let file = IagaFile::parse(&fixture).unwrap();
     assert!(file.values[5][3].is_nan());
     let header = IagaHeader {
-        fields: file.header.clone(),
         comments: vec![],
-        station: file.station.clone(),
-        elements: file.elements.clone(),
+        ..file.header.clone()
     };
     let out = iaga2002::write(
         &header,
@@ -261,12 +257,7 @@ fn every_shared_iaga_file_is_written_back_whole() {
     for name in IAGA_FILES {
         let text = shared(name);
         let file = IagaFile::parse(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let header = IagaHeader {
-            fields: file.header.clone(),
-            comments: file.comments.clone(),
-            station: file.station.clone(),
-            elements: file.elements.clone(),
-        };
+        let header = file.header.clone();
         let written = iaga2002::write(&header, &file.times_ns, &file.values, [MISSING; 4]);
         let original: Vec<&str> = text.lines().map(|l| l.trim_end_matches('\r')).collect();
         let ours: Vec<&str> = written.lines().collect();

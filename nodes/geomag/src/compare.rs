@@ -254,17 +254,17 @@ fn load_set(path: &Path) -> Result<(Series, i64)> {
     let mut interval = None;
     for file in &files {
         for iaga in read_publication(file)? {
-            let frame = VectorFrame::from_elements(&iaga.elements);
+            let frame = VectorFrame::from_elements(&iaga.header.elements);
             if !matches!(
-                (frame, iaga.elements[0].as_str()),
+                (frame, iaga.header.elements[0].as_str()),
                 (VectorFrame::AsIs, "X") | (VectorFrame::HdzToCartesian, _)
             ) {
                 bail!(
                     "{}: elements {}{}{} are not X, Y, Z or H, D, Z: compare takes publications of the field, not a variometer's own components",
                     file.display(),
-                    iaga.elements[0],
-                    iaga.elements[1],
-                    iaga.elements[2]
+                    iaga.header.elements[0],
+                    iaga.header.elements[1],
+                    iaga.header.elements[2]
                 );
             }
             let step = iaga

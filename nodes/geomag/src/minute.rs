@@ -57,22 +57,17 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
         let code = file
             .header_value("IAGA Code")
             .map(str::to_ascii_uppercase)
-            .unwrap_or_else(|| file.station.clone());
+            .unwrap_or_else(|| file.header.station.clone());
         let record = records.entry(code).or_insert_with(|| Record {
-            header: IagaHeader {
-                fields: file.header.clone(),
-                comments: file.comments.clone(),
-                station: file.station.clone(),
-                elements: file.elements.clone(),
-            },
+            header: file.header.clone(),
             rows: BTreeMap::new(),
             recorded: [false; 4],
         });
-        if record.header.elements != file.elements {
+        if record.header.elements != file.header.elements {
             bail!(
                 "{}: elements {} where an earlier file of {} has {}",
                 path.display(),
-                file.elements.join(""),
+                file.header.elements.join(""),
                 record.header.station,
                 record.header.elements.join("")
             );
@@ -111,6 +106,7 @@ pub fn minute(flags: &MinuteFlags) -> Result<Vec<PathBuf>> {
 /// Replaces F by G = ΔF in an XYZF record (the `Reported` header follows).
 fn to_delta_f(path: &Path, file: &mut IagaFile) -> Result<()> {
     let elements: Vec<String> = file
+        .header
         .elements
         .iter()
         .map(|e| e.to_ascii_uppercase())
@@ -119,14 +115,14 @@ fn to_delta_f(path: &Path, file: &mut IagaFile) -> Result<()> {
         bail!(
             "{}: elements {}: --elements XYZG needs an XYZF record",
             path.display(),
-            file.elements.join("")
+            file.header.elements.join("")
         );
     }
     for row in &mut file.values {
         row[3] = geomag_calibration::delta_f(&[row[0], row[1], row[2]], row[3]);
     }
-    file.elements[3] = "G".to_string();
-    for (key, value) in &mut file.header {
+    file.header.elements[3] = "G".to_string();
+    for (key, value) in &mut file.header.fields {
         if key.eq_ignore_ascii_case("Reported") {
             *value = "XYZG".to_string();
         }
@@ -154,8 +150,8 @@ fn read(path: &Path) -> Result<IagaFile> {
     let header = IagaHeader {
         fields: Vec::new(),
         comments: Vec::new(),
-        station: file.station.clone(),
-        elements: file.elements.clone(),
+        station: file.header.station.clone(),
+        elements: file.header.elements.clone(),
     };
     minute::cadences(&header, &file.times_ns, &file.values)
         .map_err(|e| anyhow!("{}: {e}", path.display()))?;

@@ -225,7 +225,7 @@ pub fn load_variometer_file(
             .header_value("IAGA Code")
             .map(str::to_ascii_uppercase)
             .filter(|c| !c.is_empty())
-            .unwrap_or_else(|| file.station.clone());
+            .unwrap_or_else(|| file.header.station.clone());
         let code = if code.is_empty() {
             UNKNOWN_STATION.to_string()
         } else {

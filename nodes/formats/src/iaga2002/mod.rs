@@ -364,12 +364,7 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         let file = IagaFile::parse(&text).unwrap();
         assert_eq!(file.times_ns.len(), 86_400);
-        let header = IagaHeader {
-            fields: file.header.clone(),
-            comments: file.comments.clone(),
-            station: file.station.clone(),
-            elements: file.elements.clone(),
-        };
+        let header = file.header.clone();
         for fills in [[MISSING; 4], [MISSING, MISSING, MISSING, NOT_RECORDED]] {
             let written = write(&header, &file.times_ns, &file.values, fills);
             let mut expected = write(&header, &[], &[], fills);

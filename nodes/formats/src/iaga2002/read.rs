@@ -1,6 +1,7 @@
 //! The reader: [`IagaFile`], its data and column-header lines, and how the columns become
 //! U, V, W and F.
 
+use super::write::IagaHeader;
 use super::{MISSING, NOT_RECORDED};
 use crate::error::FormatError;
 use crate::rows::{SkipReason, SkippedRow, TimeOrder};
@@ -10,14 +11,10 @@ use geomag_messages::VariometerSample;
 /// A parsed IAGA-2002 file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IagaFile {
-    /// Header `(label, value)` pairs, trimmed, in file order.
-    pub header: Vec<(String, String)>,
-    /// Comment lines (text after ` # `, trimmed at the right; further indentation kept).
-    pub comments: Vec<String>,
-    /// Station code from the column header.
-    pub station: String,
-    /// The four element names of the columns (`H`, `D`, `Z`, `F`, `NUL`, …).
-    pub elements: [String; 4],
+    /// The header: `(label, value)` pairs trimmed in file order, the comment lines (text after
+    /// ` # `, trimmed at the right; further indentation kept), the station code and the four
+    /// element names of the column header (`H`, `D`, `Z`, `F`, `NUL`, …).
+    pub header: IagaHeader,
     /// Sample times (ns since the epoch).
     pub times_ns: Vec<i64>,
     /// The four columns per row; NaN for 99999 and 88888.
@@ -51,6 +48,7 @@ impl IagaFile {
     /// The value of a header key (case-insensitive), trimmed.
     pub fn header_value(&self, key: &str) -> Option<&str> {
         self.header
+            .fields
             .iter()
             .find(|(k, _)| k.eq_ignore_ascii_case(key))
             .map(|(_, v)| v.as_str())
@@ -130,10 +128,12 @@ impl IagaFile {
             ));
         };
         let file = IagaFile {
-            header,
-            comments,
-            station,
-            elements,
+            header: IagaHeader {
+                fields: header,
+                comments,
+                station,
+                elements,
+            },
             times_ns,
             values,
             skipped: order.skipped,
@@ -159,12 +159,12 @@ impl IagaFile {
 
     /// What the fourth column holds.
     pub fn scalar(&self) -> ScalarColumn {
-        ScalarColumn::from_element(&self.elements[3])
+        ScalarColumn::from_element(&self.header.elements[3])
     }
 
     /// Converts the rows to variometer samples (see [`VectorFrame`] and [`ScalarColumn`]).
     pub fn to_variometer_samples(&self) -> (Vec<VariometerSample>, VectorFrame) {
-        let frame = VectorFrame::from_elements(&self.elements);
+        let frame = VectorFrame::from_elements(&self.header.elements);
         let scalar = self.scalar();
         let samples = self
             .times_ns

@@ -64,9 +64,9 @@ impl Tail {
                         .header_value("IAGA Code")
                         .map(str::to_ascii_uppercase)
                         .filter(|c| !c.is_empty())
-                        .unwrap_or_else(|| file.station.clone());
+                        .unwrap_or_else(|| file.header.station.clone());
                     self.columns = Some(TailColumns {
-                        frame: VectorFrame::from_elements(&file.elements),
+                        frame: VectorFrame::from_elements(&file.header.elements),
                         scalar: file.scalar(),
                         code,
                     });

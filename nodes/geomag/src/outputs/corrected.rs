@@ -382,10 +382,7 @@ pub fn write_imagcdf(dir: &Path, record: &Corrected, options: &CdfOptions) -> Re
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let header = &record.header;
     let file = |header: &IagaHeader, times: Vec<i64>, values: Vec<[f64; 4]>| iaga2002::IagaFile {
-        header: header.fields.clone(),
-        comments: header.comments.clone(),
-        station: header.station.clone(),
-        elements: header.elements.clone(),
+        header: header.clone(),
         times_ns: times,
         values,
         skipped: Vec::new(),

@@ -155,8 +155,8 @@ pub fn from_iaga2002(
     options: &CdfOptions,
 ) -> Vec<ImagCdf> {
     let interval = file.interval_ns().unwrap_or(NANOS_PER_SECOND);
-    let scalar_code = match file.elements[3].to_ascii_uppercase().as_str() {
-        "F" if computed_from_vector(&file.elements, &file.values) => Some("F"),
+    let scalar_code = match file.header.elements[3].to_ascii_uppercase().as_str() {
+        "F" if computed_from_vector(&file.header.elements, &file.values) => Some("F"),
         "F" | "S" => Some("S"),
         "G" => Some("G"),
         _ => None,
@@ -188,7 +188,7 @@ pub fn from_iaga2002(
                         None => continue,
                     }
                 } else {
-                    file.elements[c].to_ascii_uppercase()
+                    file.header.elements[c].to_ascii_uppercase()
                 };
                 let scale = if code == "D" || code == "I" {
                     1.0 / 60.0
@@ -261,7 +261,7 @@ fn global_attributes(
 ) -> Vec<(String, Vec<Value>)> {
     let header = |key: &str| file.header_value(key).map(str::to_string);
     let text = |t: String| vec![Value::Text(t)];
-    let code = header("IAGA Code").unwrap_or_else(|| file.station.clone());
+    let code = header("IAGA Code").unwrap_or_else(|| file.header.station.clone());
     let recorded: String = elements.iter().map(|e| e.code.as_str()).collect();
     // The file's own publication date when it has one: a file read and written back keeps it.
     let level = options
@@ -340,11 +340,15 @@ fn global_attributes(
             global.push((attribute.into(), text(value)));
         }
     }
-    global.push(("StationElements".into(), text(file.elements.join(","))));
-    if !file.comments.is_empty() {
+    global.push((
+        "StationElements".into(),
+        text(file.header.elements.join(",")),
+    ));
+    if !file.header.comments.is_empty() {
         global.push((
             "Comments".into(),
-            file.comments
+            file.header
+                .comments
                 .iter()
                 .map(|c| Value::Text(c.clone()))
                 .collect(),

@@ -10,6 +10,7 @@
 //! geomag/<station>/corrected/<sensor>              CorrectedBatch
 //! geomag/<station>/minute/<sensor>                 CorrectedBatch (one-minute values)
 //! geomag/<station>/alert/<node>                    Alert (raised by another node)
+//! geomag/<station>/event/<sensor>                  OperatorEvent (maintenance announced)
 //! ```
 
 use std::fmt;
@@ -131,6 +132,13 @@ pub enum Topic {
         /// Variometer id.
         sensor: String,
     },
+    /// `geomag/<station>/event/<sensor>`: maintenance an operator announces.
+    Event {
+        /// Station (IAGA code).
+        station: String,
+        /// Variometer id.
+        sensor: String,
+    },
     /// `geomag/<station>/alert/<node>`: alerts raised by a node other than the calibration.
     NodeAlert {
         /// Station (IAGA code).
@@ -149,6 +157,7 @@ impl Topic {
             | Topic::Calibration { station, .. }
             | Topic::Corrected { station, .. }
             | Topic::Minute { station, .. }
+            | Topic::Event { station, .. }
             | Topic::NodeAlert { station, .. } => station,
         }
     }
@@ -163,7 +172,8 @@ impl Topic {
             Topic::Variometer { sensor, .. }
             | Topic::Calibration { sensor, .. }
             | Topic::Corrected { sensor, .. }
-            | Topic::Minute { sensor, .. } => validate_id("sensor", sensor),
+            | Topic::Minute { sensor, .. }
+            | Topic::Event { sensor, .. } => validate_id("sensor", sensor),
             Topic::Absolute { instrument, .. } => validate_id("instrument", instrument),
             Topic::NodeAlert { node, .. } => validate_id("node", node),
         }
@@ -196,6 +206,10 @@ impl Topic {
                 sensor: own(sensor),
             },
             [ROOT, station, "minute", sensor] => Topic::Minute {
+                station: own(station),
+                sensor: own(sensor),
+            },
+            [ROOT, station, "event", sensor] => Topic::Event {
                 station: own(station),
                 sensor: own(sensor),
             },
@@ -249,6 +263,7 @@ impl fmt::Display for Topic {
                 write!(f, "{ROOT}/{station}/corrected/{sensor}")
             }
             Topic::Minute { station, sensor } => write!(f, "{ROOT}/{station}/minute/{sensor}"),
+            Topic::Event { station, sensor } => write!(f, "{ROOT}/{station}/event/{sensor}"),
             Topic::NodeAlert { station, node } => write!(f, "{ROOT}/{station}/alert/{node}"),
         }
     }
@@ -258,6 +273,11 @@ impl fmt::Display for Topic {
 /// (a zenoh chunk pattern such as `*` or `DOU`).
 pub fn variometers_of(stations: &str) -> String {
     format!("{ROOT}/{stations}/variometer/*")
+}
+
+/// Key expression matching every operator event stream of the stations matched by `stations`.
+pub fn events_of(stations: &str) -> String {
+    format!("{ROOT}/{stations}/event/*")
 }
 
 /// Key expression matching every absolute stream of the stations matched by `stations`.
@@ -292,6 +312,10 @@ mod tests {
             Topic::NodeAlert {
                 station: s("BOU"),
                 node: s("recorder"),
+            },
+            Topic::Event {
+                station: s("BOU"),
+                sensor: s("v1"),
             },
             Topic::Calibration {
                 station: s("WIC"),

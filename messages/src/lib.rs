@@ -6,7 +6,7 @@
 //!
 //! # Layout
 //! - [`types`]: the message types (`VariometerBatch`, `AbsoluteSpot`, `CalibrationMatrix`,
-//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`); each implements the
+//!   `BaselinePoint`, `Diagnostic`, `CorrectedBatch`, `Alert`, `OperatorEvent`); each implements the
 //!   [`Message`] trait that names its schema and version (in a private module of its own,
 //!   beside the earlier layouts it still decodes).
 //! - the registry: the one list of message types, from which [`AnyMessage`] (decoding by

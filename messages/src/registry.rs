@@ -7,7 +7,7 @@ use crate::keys::Topic;
 use crate::message::Message;
 use crate::types::{
     AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
-    VariometerBatch,
+    OperatorEvent, VariometerBatch,
 };
 
 macro_rules! registry {
@@ -100,6 +100,7 @@ registry!(
     Diagnostic,
     CorrectedBatch,
     Alert,
+    OperatorEvent,
 );
 
 impl AnyMessage {

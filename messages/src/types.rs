@@ -646,3 +646,107 @@ pub struct Alert {
     /// A sentence for the operator.
     pub text: String,
 }
+
+/// What an operator did to a variometer, as far as its calibration is concerned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum EventKind {
+    /// The offsets step (a board reset, a cable, a moved magnet): `jump`.
+    Jump,
+    /// The sensor was re-levelled or re-oriented: its orientation and offsets may change:
+    /// `relevel`.
+    Relevel,
+    /// A part was replaced (sensor, electronics): everything may change: `replace`.
+    Replace,
+}
+
+impl EventKind {
+    /// Every kind, in order.
+    pub const ALL: [EventKind; 3] = [EventKind::Jump, EventKind::Relevel, EventKind::Replace];
+
+    /// The kind's name (`jump`, `relevel`, `replace`): the events file's and the command
+    /// line's.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventKind::Jump => "jump",
+            EventKind::Relevel => "relevel",
+            EventKind::Replace => "replace",
+        }
+    }
+}
+
+impl std::fmt::Display for EventKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for EventKind {
+    type Err = String;
+    /// `jump`, `relevel` or `replace` (any case).
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let text = text.trim();
+        EventKind::ALL
+            .into_iter()
+            .find(|k| k.as_str().eq_ignore_ascii_case(text))
+            .ok_or_else(|| {
+                format!("unknown event kind {text:?} (expected jump, relevel or replace)")
+            })
+    }
+}
+
+/// The components an event concerns, X, Y, Z: `x`, `y`, `z` in any combination (`xz`), or
+/// `all`; empty is all.
+///
+/// # Errors
+/// A sentence naming the text when it is none of these.
+pub fn parse_components(text: &str) -> Result<[bool; 3], String> {
+    let text = text.trim();
+    if text.is_empty() || text.eq_ignore_ascii_case("all") {
+        return Ok([true; 3]);
+    }
+    let mut components = [false; 3];
+    for c in text.chars() {
+        let k = match c.to_ascii_lowercase() {
+            'x' => 0,
+            'y' => 1,
+            'z' => 2,
+            _ => {
+                return Err(format!(
+                    "bad components {text:?} (expected x, y, z in any combination, or all)"
+                ))
+            }
+        };
+        if std::mem::replace(&mut components[k], true) {
+            return Err(format!("bad components {text:?} ({c} twice)"));
+        }
+    }
+    Ok(components)
+}
+
+/// The components as written: `xyz` for all three, else the letters in order (`xz`).
+pub fn components_name(components: &[bool; 3]) -> String {
+    ["x", "y", "z"]
+        .iter()
+        .zip(components)
+        .filter(|(_, on)| **on)
+        .map(|(name, _)| *name)
+        .collect()
+}
+
+/// Maintenance an operator announces for one variometer: what changed, when, and for which
+/// components. The calibration re-opens the states the kind concerns at its instant.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OperatorEvent {
+    /// Station (IAGA code).
+    pub station: String,
+    /// Variometer id.
+    pub sensor: String,
+    /// Instant of the change (data time).
+    pub t_ns: i64,
+    /// What changed.
+    pub kind: EventKind,
+    /// The components concerned, X, Y, Z.
+    pub components: [bool; 3],
+    /// The operator's words (free text, may be empty).
+    pub note: String,
+}

@@ -7,7 +7,7 @@ use crate::keys::{CalibrationStream, Topic};
 use crate::message::Message;
 use crate::types::{
     AbsoluteSpot, Alert, BaselinePoint, CalibrationMatrix, CorrectedBatch, Diagnostic,
-    VariometerBatch,
+    OperatorEvent, VariometerBatch,
 };
 
 impl Message for VariometerBatch {
@@ -140,6 +140,21 @@ impl Message for Alert {
     }
     fn decode_older(version: u16, body: &[u8]) -> Option<Result<Self, crate::CodecError>> {
         crate::old::alert(version, body)
+    }
+    fn log_time_ns(&self) -> i64 {
+        self.t_ns
+    }
+}
+
+impl Message for OperatorEvent {
+    const TYPE: &'static str = "OperatorEvent";
+    const VERSION: u16 = 1;
+    const FIELDS: &'static str = "station, sensor: string, t_ns: i64 (the change's instant), kind: enum { Jump, Relevel, Replace }, components: [bool; 3] (X, Y, Z concerned), note: string";
+    fn topic(&self) -> Topic {
+        Topic::Event {
+            station: self.station.clone(),
+            sensor: self.sensor.clone(),
+        }
     }
     fn log_time_ns(&self) -> i64 {
         self.t_ns

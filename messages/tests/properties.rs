@@ -388,6 +388,32 @@ fn alert() -> impl Strategy<Value = Alert> {
         )
 }
 
+fn event() -> impl Strategy<Value = OperatorEvent> {
+    let kind = prop_oneof![
+        Just(EventKind::Jump),
+        Just(EventKind::Relevel),
+        Just(EventKind::Replace)
+    ];
+    (
+        id(),
+        id(),
+        any::<i64>(),
+        kind,
+        [any::<bool>(), any::<bool>(), any::<bool>()],
+        ".{0,40}",
+    )
+        .prop_map(
+            |(station, sensor, t_ns, kind, components, note)| OperatorEvent {
+                station,
+                sensor,
+                t_ns,
+                kind,
+                components,
+                note,
+            },
+        )
+}
+
 /// One strategy per registered message type, in registry order (checked by
 /// `every_registered_type_has_a_strategy`).
 fn strategies() -> Vec<BoxedStrategy<AnyMessage>> {
@@ -399,6 +425,7 @@ fn strategies() -> Vec<BoxedStrategy<AnyMessage>> {
         diagnostic().prop_map(AnyMessage::Diagnostic).boxed(),
         corrected().prop_map(AnyMessage::CorrectedBatch).boxed(),
         alert().prop_map(AnyMessage::Alert).boxed(),
+        event().prop_map(AnyMessage::OperatorEvent).boxed(),
     ]
 }
 
@@ -477,7 +504,7 @@ fn decode_all(bytes: &[u8]) -> usize {
 
 proptest! {
     // 256 cases per type.
-    #![proptest_config(ProptestConfig::with_cases(256 * 7))]
+    #![proptest_config(ProptestConfig::with_cases(256 * 8))]
 
     #[test]
     fn every_message_round_trips(m in prop::strategy::Union::new(strategies())) { round_trips(&m)?; }
@@ -564,6 +591,38 @@ fn schema_names_carry_type_and_version() {
     assert_eq!(Diagnostic::schema(), "geomag/Diagnostic/2");
     assert_eq!(AbsoluteSpot::schema(), "geomag/AbsoluteSpot/2");
     assert_eq!(Alert::schema(), "geomag/Alert/3");
+    assert_eq!(OperatorEvent::schema(), "geomag/OperatorEvent/1");
+}
+
+#[test]
+fn event_kinds_and_components_parse_as_operators_write_them() {
+    assert_eq!("Relevel".parse::<EventKind>(), Ok(EventKind::Relevel));
+    assert!("relevelled".parse::<EventKind>().is_err());
+    assert_eq!(parse_components(""), Ok([true; 3]));
+    assert_eq!(parse_components("all"), Ok([true; 3]));
+    assert_eq!(parse_components("xz"), Ok([true, false, true]));
+    assert_eq!(parse_components("Z"), Ok([false, false, true]));
+    for bad in ["w", "xx", "x,z", "xyzw"] {
+        assert!(parse_components(bad).is_err(), "{bad}");
+    }
+    assert_eq!(components_name(&[true, false, true]), "xz");
+}
+
+/// The payload of version 1 of `OperatorEvent`, committed: it must decode as long as the
+/// type lives (`messages/tests/v1/OperatorEvent.bin`).
+#[test]
+fn the_committed_version_1_event_decodes() {
+    let event = OperatorEvent {
+        station: "DOU".into(),
+        sensor: "LEMI025".into(),
+        t_ns: 1_700_000_000_000_000_000,
+        kind: EventKind::Relevel,
+        components: [true, false, true],
+        note: "pier 2 re-levelled".into(),
+    };
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/v1/OperatorEvent.bin");
+    let bytes = std::fs::read(path).unwrap();
+    assert_eq!(codec::decode::<OperatorEvent>(&bytes).unwrap(), event);
 }
 
 #[test]

@@ -276,6 +276,7 @@ async fn early_late_and_shuffled_spots_give_the_in_order_matrices() {
         .map(|r| match r {
             Record::Spot(ref s) => (s.t_ns - s.t_ns.rem_euclid(block), -s.t_ns, r),
             Record::Variometer(ref b) => (b.samples[0].t_ns, i64::MIN, r),
+            Record::Event(ref e) => (e.t_ns, i64::MIN, r),
         })
         .collect();
     shuffled.sort_by_key(|(t, order, _)| (*t, *order));
@@ -355,7 +356,7 @@ async fn garbage_and_truncated_payloads_are_counted_and_change_nothing() {
     );
     let valid_batch = match &records[0] {
         Record::Variometer(b) => codec::encode(b).unwrap(),
-        Record::Spot(_) => panic!("the feed starts with a batch"),
+        Record::Spot(_) | Record::Event(_) => panic!("the feed starts with a batch"),
     };
     let valid_spot = codec::encode(&scenario.spots()[0]).unwrap();
     let mut state = 7u64;

@@ -631,6 +631,7 @@ pub fn pipeline_latency(
                 match record {
                     Record::Spot(s) => spots.put(&s).await?,
                     Record::Variometer(b) => batches.put(&b).await?,
+                    Record::Event(_) => {}
                 }
             }
         }

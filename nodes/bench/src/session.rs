@@ -92,6 +92,7 @@ pub fn write_replay_session(path: &Path, days: f64, batch: usize) -> Result<Sess
                 )?;
                 counts.spots += 1;
             }
+            Record::Event(_) => {}
         }
         counts.bytes += buffer.len() as u64;
     }

@@ -89,6 +89,37 @@ pub fn late_spot(
     }
 }
 
+/// An operator event (`kind` at `event_ns`) that arrived when the variometer was at `now`,
+/// past the events' lateness: refused, the calibration goes on as if it had not happened.
+pub fn late_event(
+    station: &str,
+    sensor: &str,
+    stream: String,
+    (event_ns, kind): (i64, &str),
+    now: i64,
+    lateness_ns: i64,
+) -> Alert {
+    Alert {
+        station: station.to_string(),
+        sensor: Some(sensor.to_string()),
+        node: None,
+        stream: Some(stream),
+        t_ns: now,
+        kind: AlertKind::Late,
+        severity: Severity::Warning,
+        size: (now - event_ns) as f64 / 1e9,
+        span_ns: Some([event_ns, now]),
+        confidence: 1.0,
+        cleared: false,
+        text: format!(
+            "{kind} event {} arrived when the variometer was at {}, past the events' lateness of {} s: refused (the calibration finds the change from the spots)",
+            Iso(event_ns),
+            Iso(now),
+            lateness_ns / 1_000_000_000
+        ),
+    }
+}
+
 /// A variometer stream `stream` silent on the live clock from `since_ns` to `now_ns`, or
 /// (`cleared`) back after such a silence. Outside the determinism contract: the wall clock
 /// decides it.

@@ -33,6 +33,7 @@
 use crate::alerts;
 use crate::baseline::{self, apply};
 use crate::detection::{detect, detect_innovations, worst_std_error};
+use crate::events;
 use crate::feed::Record;
 use crate::fit::{fit, follow_drift, plausibility, FitSettings, InUse, Plausibility, SpotPair};
 use crate::kept::{spot_key, KeptSpots, SpotKey};
@@ -44,8 +45,8 @@ use crate::state_space::{Observation, Outcome, Reopen, StateEstimator, StateSett
 use geomag_messages::time::{NANOS_PER_DAY, NANOS_PER_MINUTE, NANOS_PER_SECOND};
 use geomag_messages::{
     AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
-    CorrectedSample, Diagnostic, Estimator, Message, Model, Refusal, RejectedReason,
-    UncoveredReason, VariometerBatch, VariometerSample,
+    CorrectedSample, Diagnostic, Estimator, EventKind, Message, Model, OperatorEvent, Refusal,
+    RejectedReason, UncoveredReason, VariometerBatch, VariometerSample,
 };
 use std::collections::{BTreeMap, VecDeque};
 
@@ -121,6 +122,15 @@ impl CalibratorSettings {
             .unwrap_or(self.lateness_ns)
     }
 
+    /// How long after its instant an operator event may still arrive: `lateness_for`'s
+    /// `event` key, else the longest lateness of any instrument.
+    pub fn event_lateness(&self) -> i64 {
+        self.lateness_for
+            .get(EVENT_LATENESS_KEY)
+            .copied()
+            .unwrap_or_else(|| self.longest_lateness())
+    }
+
     /// The longest lateness of any instrument.
     fn longest_lateness(&self) -> i64 {
         self.lateness_for
@@ -129,6 +139,10 @@ impl CalibratorSettings {
             .fold(self.lateness_ns, i64::max)
     }
 }
+
+/// The key of [`CalibratorSettings::lateness_for`] that gives operator events their lateness
+/// (`--lateness-for event=DURATION`).
+pub const EVENT_LATENESS_KEY: &str = "event";
 
 impl Default for CalibratorSettings {
     fn default() -> Self {
@@ -211,9 +225,20 @@ pub struct Stats {
     /// Alerts raised (not counting the ones that clear).
     pub alerts: u64,
     /// Inputs skipped by a restored node because its state already covers them (samples
-    /// and spots the publishers' caches deliver again after a restart).
+    /// and spots the publishers' caches deliver again after a restart), and operator events
+    /// received twice.
     pub repeated: u64,
+    /// Operator events accepted (per sensor once it is known).
+    pub events: u64,
+    /// Operator events refused: past the events' lateness, or concerning no component.
+    pub events_refused: u64,
 }
+
+/// An operator event's place among the pending ones: due time, instant, kind, components.
+type EventKey = (i64, i64, EventKind, [bool; 3]);
+
+/// How many applied operator events a sensor remembers, to recognise repeats.
+const APPLIED_EVENTS_KEPT: usize = 64;
 
 /// Steps of the record over which its nominal interval is taken (their median).
 const RECENT_STEPS: usize = 63;
@@ -230,6 +255,15 @@ struct SensorState {
     /// Spots waiting to be due, by the instant they become due (their time plus their
     /// instrument's lateness).
     pending: BTreeMap<(i64, SpotKey), AbsoluteSpot>,
+    /// Operator events waiting to be due, by the instant they become due (their time plus
+    /// the events' lateness); processed before the spots due at the same instant.
+    pending_events: BTreeMap<EventKey, OperatorEvent>,
+    /// The operator events applied (their keys without the due time): one received again is
+    /// a repeat.
+    applied_events: VecDeque<(i64, EventKind, [bool; 3])>,
+    /// An operator event was applied at this instant: the first spot from it on, predicted
+    /// by the calibration before it, does not go through the monitor.
+    announced_ns: Option<i64>,
     pairs: VecDeque<SpotPair>,
     uncovered_ns: VecDeque<i64>,
     seq: u64,
@@ -405,6 +439,8 @@ struct StationState {
     newest_by_instrument: BTreeMap<String, i64>,
     /// A restored node skips spots of an instrument up to here: its state already holds them.
     repeats_until_by_instrument: BTreeMap<String, i64>,
+    /// Operator events for sensors not seen yet, handed to each when it appears.
+    waiting_events: Vec<OperatorEvent>,
 }
 
 /// The calibration node's state for every station and sensor it serves.
@@ -498,11 +534,59 @@ impl Calibrator {
             .collect()
     }
 
-    /// Takes one input record: a variometer batch or a spot.
+    /// Takes an operator event (maintenance announced for a station's sensor). It becomes due
+    /// like a spot, when the sensor's variometer passes its time plus the events' lateness
+    /// ([`CalibratorSettings::event_lateness`]), before the spots due then; one older than
+    /// that is refused with a `late` alert. When due, the monitor is reset at its instant (no
+    /// jump alert for the announced step), the window restarts there (window estimator) or
+    /// the states its kind concerns re-open there, backdated ([`events::reopens`]).
+    pub fn on_event(&mut self, event: OperatorEvent, out: &mut Vec<Output>) {
+        if !event.components.iter().any(|c| *c) {
+            self.stats.events_refused += 1;
+            return;
+        }
+        let lateness = self.settings.event_lateness();
+        let station = self.stations.entry(event.station.clone()).or_default();
+        let Some(sensor) = station.sensors.get_mut(&event.sensor) else {
+            if station.waiting_events.contains(&event) {
+                self.stats.repeated += 1;
+            } else {
+                self.stats.events += 1;
+                station.waiting_events.push(event);
+            }
+            return;
+        };
+        let due_ns = event.t_ns.saturating_add(lateness);
+        let key = (due_ns, event.t_ns, event.kind, event.components);
+        if sensor.pending_events.contains_key(&key)
+            || sensor.applied_events.contains(&(key.1, key.2, key.3))
+        {
+            self.stats.repeated += 1;
+            return;
+        }
+        if let Some(now) = sensor.event_time_ns.filter(|now| due_ns < *now) {
+            self.stats.events_refused += 1;
+            self.stats.alerts += 1;
+            out.push(Output::Alert(alerts::late_event(
+                &event.station,
+                &event.sensor,
+                event.topic().key(),
+                (event.t_ns, event.kind.as_str()),
+                now,
+                lateness,
+            )));
+            return;
+        }
+        self.stats.events += 1;
+        sensor.pending_events.insert(key, event);
+    }
+
+    /// Takes one input record: a variometer batch, a spot or an operator event.
     pub fn on_record(&mut self, record: Record, out: &mut Vec<Output>) {
         match record {
             Record::Variometer(batch) => self.on_variometer(batch, out),
             Record::Spot(spot) => self.on_spot(spot, out),
+            Record::Event(event) => self.on_event(event, out),
         }
     }
 
@@ -586,7 +670,7 @@ impl Calibrator {
             .get_mut(&batch.station)
             .expect("inserted above");
         if !station.sensors.contains_key(&batch.sensor) {
-            let sensor = SensorState {
+            let mut sensor = SensorState {
                 pending: station
                     .spots
                     .to_messages(&batch.station)
@@ -600,6 +684,18 @@ impl Calibrator {
                     .collect(),
                 ..SensorState::default()
             };
+            let lateness = settings.event_lateness();
+            let (theirs, others): (Vec<OperatorEvent>, Vec<OperatorEvent>) =
+                std::mem::take(&mut station.waiting_events)
+                    .into_iter()
+                    .partition(|e| e.sensor == batch.sensor);
+            station.waiting_events = others;
+            for event in theirs {
+                let due_ns = event.t_ns.saturating_add(lateness);
+                sensor
+                    .pending_events
+                    .insert((due_ns, event.t_ns, event.kind, event.components), event);
+            }
             station
                 .sensors
                 .insert(batch.sensor.clone(), Box::new(sensor));
@@ -668,21 +764,14 @@ impl Calibrator {
             // sample already brackets them: a spot in a hole it closes is in a gap, not
             // outside the record.
             sensor.samples.push_back(sample);
-            while let Some(((due_ns, _), _)) = sensor.pending.first_key_value() {
-                if *due_ns >= sample.t_ns {
-                    break;
-                }
-                let (_, spot) = sensor.pending.pop_first().expect("non-empty");
-                process_due_spot(
-                    settings,
-                    &mut self.stats,
-                    &batch.station,
-                    &batch.sensor,
-                    sensor,
-                    &spot,
-                    out,
-                );
-            }
+            process_due(
+                settings,
+                &mut self.stats,
+                (&batch.station, &batch.sensor),
+                sensor,
+                Some(sample.t_ns),
+                out,
+            );
             let newest = sensor.current.as_ref().map(|m| (m.seq, m.t_ns));
             if newest != corrected_with {
                 // The matrix changed: what was corrected so far used the previous one.
@@ -765,17 +854,14 @@ impl Calibrator {
     pub fn flush(&mut self, out: &mut Vec<Output>) {
         for (station_id, station) in &mut self.stations {
             for (sensor_id, sensor) in &mut station.sensors {
-                while let Some((_, spot)) = sensor.pending.pop_first() {
-                    process_due_spot(
-                        &self.settings,
-                        &mut self.stats,
-                        station_id,
-                        sensor_id,
-                        sensor,
-                        &spot,
-                        out,
-                    );
-                }
+                process_due(
+                    &self.settings,
+                    &mut self.stats,
+                    (station_id, sensor_id),
+                    sensor,
+                    None,
+                    out,
+                );
                 // The minutes up to the last sample, with the taps there are.
                 if let Some(now) = sensor.event_time_ns {
                     let interval = nominal_interval_ns(sensor);
@@ -822,6 +908,89 @@ fn pair_spot(
     match spike_deviation(slice, spot.t_ns, &value) {
         Some(deviation_nt) => Err(Uncovered::Spike { deviation_nt }),
         None => Ok(value),
+    }
+}
+
+/// Processes the spots and operator events due before `before_ns` (`None`: all), in the order
+/// they become due, an event before the spots due at the same instant.
+fn process_due(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    (station, sensor_id): (&str, &str),
+    sensor: &mut SensorState,
+    before_ns: Option<i64>,
+    out: &mut Vec<Output>,
+) {
+    loop {
+        let spot_due = sensor.pending.first_key_value().map(|((due, _), _)| *due);
+        let event_due = sensor
+            .pending_events
+            .first_key_value()
+            .map(|((due, ..), _)| *due);
+        let (due, is_event) = match (event_due, spot_due) {
+            (Some(e), Some(s)) if e <= s => (e, true),
+            (Some(e), None) => (e, true),
+            (_, Some(s)) => (s, false),
+            (None, None) => return,
+        };
+        if before_ns.is_some_and(|before| due >= before) {
+            return;
+        }
+        if is_event {
+            let (_, event) = sensor.pending_events.pop_first().expect("non-empty");
+            process_due_event(settings, sensor, &event);
+        } else {
+            let (_, spot) = sensor.pending.pop_first().expect("non-empty");
+            process_due_spot(settings, stats, station, sensor_id, sensor, &spot, out);
+        }
+    }
+}
+
+/// A due operator event: the monitor starts afresh at its instant, and the window restarts
+/// there (as at a confirmed jump) or the states its kind concerns re-open there, backdated
+/// over the spots already filtered after it.
+fn process_due_event(
+    settings: &CalibratorSettings,
+    sensor: &mut SensorState,
+    event: &OperatorEvent,
+) {
+    sensor
+        .applied_events
+        .push_back((event.t_ns, event.kind, event.components));
+    while sensor.applied_events.len() > APPLIED_EVENTS_KEPT {
+        sensor.applied_events.pop_front();
+    }
+    sensor.monitor.reset();
+    sensor.recent_innovations.clear();
+    sensor.protection_lifted = true;
+    sensor.announced_ns = Some(event.t_ns);
+    match settings.estimator {
+        Estimator::Window => {
+            sensor.window_start_ns = Some(
+                sensor
+                    .window_start_ns
+                    .map_or(event.t_ns, |start| start.max(event.t_ns)),
+            );
+        }
+        Estimator::State => {
+            if let Some(estimate) = sensor.estimate.as_deref_mut() {
+                for reopen in events::reopens(event.kind, &event.components) {
+                    estimate.reopen(&settings.state, event.t_ns, reopen);
+                }
+            }
+        }
+    }
+}
+
+/// Whether a due spot is the first from an applied operator event on: its prediction is the
+/// calibration before the event, so the monitor does not judge it (and the mark is cleared).
+fn first_after_event(sensor: &mut SensorState, t_ns: i64) -> bool {
+    match sensor.announced_ns {
+        Some(at) if t_ns >= at => {
+            sensor.announced_ns = None;
+            true
+        }
+        _ => false,
     }
 }
 
@@ -951,7 +1120,8 @@ fn process_due_spot(
         .as_ref()
         .map_or([f64::NAN; 3], |m| innovation_against(m, &pair));
     let predictor_std_error = sensor.last_full.as_ref().map(|m| m.std_error_matrix);
-    if let (Some(full), Some(current)) = (&sensor.last_full, &sensor.current) {
+    let announced = first_after_event(sensor, spot.t_ns);
+    if let (false, Some(full), Some(current)) = (announced, &sensor.last_full, &sensor.current) {
         if full.spots_used as usize >= settings.monitor.arm_after_spots {
             let centre = *sensor
                 .level_centre
@@ -1191,8 +1361,10 @@ fn state_spot(
         if rejected_reason.is_some() {
             sensor.pairs.retain(|p| p.t_ns != pair.t_ns);
         }
-        // The spot that completed the start has no prediction to check.
-        if observed.innovation.iter().all(|i| i.is_finite()) {
+        // The spot that completed the start has no prediction to check, nor has the first
+        // after an operator event.
+        let announced = first_after_event(sensor, pair.t_ns);
+        if !announced && observed.innovation.iter().all(|i| i.is_finite()) {
             monitor_state(settings, stats, sensor, step, &observed, out);
         }
         let estimate = sensor.estimate.as_deref().expect("created above");

@@ -4,7 +4,7 @@
 //! determinism checks feed and expect the in-order matrices from.
 
 use geomag_messages::time::NANOS_PER_SECOND;
-use geomag_messages::{AbsoluteSpot, VariometerBatch, VariometerSample};
+use geomag_messages::{AbsoluteSpot, OperatorEvent, VariometerBatch, VariometerSample};
 use std::iter::Peekable;
 
 /// One input message.
@@ -14,6 +14,8 @@ pub enum Record {
     Variometer(VariometerBatch),
     /// An absolute spot.
     Spot(AbsoluteSpot),
+    /// An operator event.
+    Event(OperatorEvent),
 }
 
 impl Record {
@@ -22,6 +24,7 @@ impl Record {
         match self {
             Record::Variometer(b) => b.samples.first().map_or(i64::MIN, |s| s.t_ns),
             Record::Spot(s) => s.t_ns,
+            Record::Event(e) => e.t_ns,
         }
     }
 }
@@ -87,6 +90,27 @@ where
     }
 }
 
+/// `records` with the operator events inserted in data time: each before the first record
+/// whose time is after it (a batch: its first sample), as a source of the three publishes
+/// them.
+pub fn with_events(
+    records: impl IntoIterator<Item = Record>,
+    events: &[OperatorEvent],
+) -> Vec<Record> {
+    let mut events: Vec<&OperatorEvent> = events.iter().collect();
+    events.sort_by_key(|e| e.t_ns);
+    let mut events = events.into_iter().peekable();
+    let mut all = Vec::new();
+    for record in records {
+        while let Some(event) = events.next_if(|e| e.t_ns < record.t_ns()) {
+            all.push(Record::Event(event.clone()));
+        }
+        all.push(record);
+    }
+    all.extend(events.cloned().map(Record::Event));
+    all
+}
+
 /// Every spot first, then every batch, each stream in its own order: the spots early, as when
 /// the absolute node starts before the variometer's backlog arrives.
 pub fn spots_first(records: &[Record]) -> Vec<Record> {
@@ -108,7 +132,7 @@ pub fn spots_delayed(records: &[Record], max_delay_s: usize) -> Vec<Record> {
             let delay_s = match r {
                 // 7919 is prime: the delays cover 0..max_delay_s without a pattern.
                 Record::Spot(_) => ((i * 7919) % max_delay_s.max(1)) as i64,
-                Record::Variometer(_) => 0,
+                Record::Variometer(_) | Record::Event(_) => 0,
             };
             (r.t_ns() + delay_s * NANOS_PER_SECOND, i, r)
         })

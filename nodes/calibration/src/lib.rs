@@ -12,6 +12,7 @@
 //! - [`detection`]: scale and orientation errors seen in the baselines (§2).
 //! - [`di`]: DI-flux readings evaluated by the residual method (D, I, F, baselines,
 //!   scale value, collimation).
+//! - [`events`]: operator events (maintenance announced) and the states each kind re-opens.
 //! - [`feed`]: input streams merged in data-time order.
 //! - [`monitor`]: automatic control: jumps, drifts, residuals, errors appearing.
 //! - [`minute`]: INTERMAGNET one-minute values from 1-s samples (the Gaussian filter).
@@ -46,6 +47,7 @@ pub mod compare;
 pub mod decompose;
 pub mod detection;
 pub mod di;
+pub mod events;
 pub mod feed;
 pub mod fit;
 mod kept;

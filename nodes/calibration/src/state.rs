@@ -14,7 +14,7 @@ use serde::{de::DeserializeOwned, Serialize};
 /// First bytes of every state.
 const MAGIC: &[u8] = b"geomag-calibrator-state\n";
 /// Bumped whenever the layout of the state changes.
-pub const FORMAT_VERSION: u16 = 9;
+pub const FORMAT_VERSION: u16 = 10;
 
 /// Why a state could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

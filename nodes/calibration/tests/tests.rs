@@ -47,3 +47,6 @@ mod restart_gap;
 
 // The state-space estimate against what it must reduce to, and the window method.
 mod state_space;
+
+// Operator events: an announced re-levelling, a late event, arrival within the lateness.
+mod events;

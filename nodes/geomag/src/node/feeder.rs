@@ -4,7 +4,7 @@
 use anyhow::Result;
 use geomag_bus::{Publishers, Retention};
 use geomag_calibration::feed::Record;
-use geomag_messages::{AbsoluteSpot, VariometerBatch};
+use geomag_messages::{AbsoluteSpot, OperatorEvent, VariometerBatch};
 use std::future::Future;
 use std::time::Duration;
 
@@ -59,6 +59,8 @@ pub struct Published {
     pub samples: u64,
     /// Spots.
     pub spots: u64,
+    /// Operator events.
+    pub events: u64,
 }
 
 /// Publishes records in order on their keys until they run out or `shutdown` completes, each
@@ -80,6 +82,9 @@ pub async fn publish(
         .with_period(super::period::variometer)
         .waiting_for_subscriber(wait_for_subscriber);
     let mut spots: Publishers<AbsoluteSpot> = Publishers::new(session, retention)
+        .with_period(super::period::per_spot)
+        .waiting_for_subscriber(wait_for_subscriber);
+    let mut events: Publishers<OperatorEvent> = Publishers::new(session, retention)
         .with_period(super::period::per_spot)
         .waiting_for_subscriber(wait_for_subscriber);
     let mut published = Published::default();
@@ -105,6 +110,10 @@ pub async fn publish(
                 published.spots += 1;
                 spots.put(&spot).await?;
             }
+            Record::Event(event) => {
+                published.events += 1;
+                events.put(&event).await?;
+            }
         }
         if pace == Pace::Max {
             // Let a shutdown request in between records.
@@ -113,8 +122,12 @@ pub async fn publish(
             }
         }
     }
-    let anything = published.batches + published.spots > 0;
-    if anything && !batches.ever_matched().await && !spots.ever_matched().await {
+    let anything = published.batches + published.spots + published.events > 0;
+    if anything
+        && !batches.ever_matched().await
+        && !spots.ever_matched().await
+        && !events.ever_matched().await
+    {
         anyhow::bail!(
             "no subscriber ever matched what was published ({} batches, {} spots): nothing was received (is a calibration node or a recorder on the bus, and do the endpoints meet?)",
             published.batches,

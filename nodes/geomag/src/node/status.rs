@@ -83,6 +83,7 @@ impl PublisherStatus {
             Record::Spot(_) => {
                 counts.published[2].fetch_add(1, Relaxed);
             }
+            Record::Event(_) => {}
         })
     }
 }

@@ -38,6 +38,9 @@ mod mqtt;
 // Record and replay: the determinism contract.
 mod replay;
 
+// Operator events: `run --events`, `geomag event` into a node, the recording replayed.
+mod events;
+
 // Pictures: `geomag plot`, and the plots `demo` and `run` write.
 mod plots;
 

@@ -298,7 +298,7 @@ async fn the_real_dourbes_day_under_the_state_estimate_is_published_as_poorly_de
     assert!(
         baselines.lines().any(|l| l.starts_with("2020-08-01T19:41")
             && l.contains(",rejected,")
-            && l.ends_with(",outlier")),
+            && l.ends_with(",outlier,")),
         "{baselines}"
     );
 }
@@ -684,7 +684,7 @@ fn correct_works_on_every_shared_iaga_file_and_on_xyzf_and_88888_fixtures() {
 }
 
 /// Runs the binary and expects a clean failure naming `needle`, leaving no outputs behind.
-fn fails_cleanly(args: &[&str], out: &Path, needle: &str) {
+pub(crate) fn fails_cleanly(args: &[&str], out: &Path, needle: &str) {
     let output = crate::util::geomag_command().args(args).output().unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success(), "{args:?} succeeded");
@@ -847,7 +847,8 @@ async fn run_with_a_jump_and(component: usize, size_nt: f64, blunder: bool) {
                 "innovation_y",
                 "innovation_z",
                 "final_status",
-                "rejected_reason"
+                "rejected_reason",
+                "event"
             ]
         );
         let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();

@@ -325,42 +325,62 @@ async fn a_site_puts_only_its_own_raw_streams_through(site_acl: Acl, central_acl
             .congestion_control(zenoh::qos::CongestionControl::Block)
     };
     let other_station = declare("geomag/BOU/variometer/LEMI025").await.unwrap();
+    // Operator events: the site's own station's pass, another station's do not.
+    let other_event = declare("geomag/BOU/event/LEMI025").await.unwrap();
+    let own_event = declare("geomag/DOU/event/LEMI025").await.unwrap();
     let own_outputs = declare("geomag/DOU/calibration/LEMI025/matrix")
         .await
         .unwrap();
     let marker = declare("geomag/DOU/variometer/LEMI025").await.unwrap();
     wait_matching(&marker).await;
 
-    // The forbidden puts, then the marker, on the same session and link: had the forbidden ones
-    // passed, they would arrive before it. Again until the marker arrives: the test is about what
-    // does not pass, not about how fast the far side's subscription settles.
-    let received = bounded("the allowed marker", async {
+    // The forbidden puts, then the site's own event and the marker, on the same session and
+    // link: had the forbidden ones passed, they would arrive before the marker. Again until
+    // the marker arrives: the test is about what does not pass, not about how fast the far
+    // side's subscription settles.
+    let seen = bounded("the allowed marker", async {
+        let mut seen = Vec::new();
         loop {
             other_station
                 .put("forbidden: another station")
+                .await
+                .unwrap();
+            other_event
+                .put("forbidden: another station's event")
                 .await
                 .unwrap();
             own_outputs
                 .put("forbidden: calibration output")
                 .await
                 .unwrap();
+            own_event.put("allowed").await.unwrap();
             marker.put("allowed").await.unwrap();
-            if let Ok(Some(received)) =
+            while let Ok(Some(received)) =
                 tokio::time::timeout(Duration::from_millis(500), inbox.recv()).await
             {
-                return received;
+                let is_marker = received.key == "geomag/DOU/variometer/LEMI025";
+                seen.push(received);
+                if is_marker {
+                    while let Some(more) = inbox.try_recv() {
+                        seen.push(more);
+                    }
+                    return seen;
+                }
             }
         }
     })
     .await;
-    let mut seen = vec![received];
-    while let Some(more) = inbox.try_recv() {
-        seen.push(more);
-    }
     assert!(
-        seen.iter()
-            .all(|r| r.key == "geomag/DOU/variometer/LEMI025" && r.payload == b"allowed"),
+        seen.iter().all(
+            |r| ["geomag/DOU/variometer/LEMI025", "geomag/DOU/event/LEMI025"]
+                .contains(&r.key.as_str())
+                && r.payload == b"allowed"
+        ),
         "received {seen:?}"
+    );
+    assert!(
+        seen.iter().any(|r| r.key == "geomag/DOU/event/LEMI025"),
+        "the site's own event did not pass: {seen:?}"
     );
     let _ = site.close().await;
     let _ = far.close().await;

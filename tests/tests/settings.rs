@@ -167,7 +167,7 @@ fn a_bad_settings_file_is_refused_with_its_line() {
 
 /// A value the flag's own parser accepts and that differs from its default.
 fn sample_value(arg: &clap::Arg) -> String {
-    const CANDIDATES: [&str; 21] = [
+    const CANDIDATES: [&str; 22] = [
         "7",
         "2.5",
         "7s",
@@ -189,6 +189,7 @@ fn sample_value(arg: &clap::Arg) -> String {
         "mqtts://x",
         "state",
         "full",
+        "relevel",
     ];
     let long = arg.get_long().unwrap();
     let default: Vec<String> = arg
@@ -306,6 +307,7 @@ fn bus_flags_belong_to_the_commands_that_open_a_bus() {
             "variometer",
             "absolute",
             "calibrate",
+            "event",
             "record",
             "replay",
             "router",

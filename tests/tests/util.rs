@@ -472,6 +472,28 @@ where
     F: FnOnce(zenoh::Session) -> Fut,
     Fut: Future<Output = ()>,
 {
+    calibration_node_with(
+        CalibrateConfig {
+            overflow: Overflow::Block,
+            ..CalibrateConfig::default()
+        },
+        last_sample,
+        |source, _| feed(source),
+    )
+    .await
+}
+
+/// [`calibration_node`] with the node's `config`; `feed` also gets the port the node's session
+/// listens on (for a process of the binary to connect to).
+pub async fn calibration_node_with<F, Fut>(
+    config: CalibrateConfig,
+    last_sample: HashMap<String, i64>,
+    feed: F,
+) -> (Vec<Received>, Report)
+where
+    F: FnOnce(zenoh::Session, u16) -> Fut,
+    Fut: Future<Output = ()>,
+{
     // One node at a time: these tests compare exact outputs with a pure run, and two nodes
     // fed at full speed on two cores starve each other's transports until spots arrive past
     // their lateness (seen as a spot missing, or a last sample never corrected).
@@ -487,21 +509,15 @@ where
         ],
     )
     .await;
-    let node = calibrate::start_embedded(
-        &node_session,
-        CalibrateConfig {
-            overflow: Overflow::Block,
-            ..CalibrateConfig::default()
-        },
-    )
-    .await
-    .unwrap();
+    let node = calibrate::start_embedded(&node_session, config)
+        .await
+        .unwrap();
     let source = connected(port).await;
     bounded_for(
         SESSION_TIMEOUT,
         "the feed to publish the session",
         &Seen::new(),
-        feed(source.clone()),
+        feed(source.clone(), port),
     )
     .await;
 

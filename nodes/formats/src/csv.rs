@@ -6,6 +6,9 @@
 //! - **Spot CSV**: `time`, then `x,y,z` (nT) or `d,i,f` (degrees, nT); optional `f`,
 //!   `sigma_x`, `sigma_y`, `sigma_z` (nT), `instrument`, `pier`. When both x,y,z and d,i,f are
 //!   present, x,y,z are used and d,i,f checked against them.
+//! - **Event CSV** (operator events, `run --events`): `time,kind` with optional `components`
+//!   (`x`, `y`, `z` in any combination, or `all`; empty is all) and `note`; kind `jump`,
+//!   `relevel` or `replace`. Every row must parse: an error names its line and field.
 //!
 //! As spreadsheets and observers write them: a line whose first non-blank character is `#` is
 //! a comment; the first other line is the header, whose names are matched in any case; the
@@ -19,7 +22,7 @@
 use crate::error::FormatError;
 use crate::rows::{SkipReason, SkippedRow, TimeOrder};
 use geomag_messages::time::{self, Reading};
-use geomag_messages::{AbsoluteSpot, VariometerSample};
+use geomag_messages::{parse_components, AbsoluteSpot, EventKind, OperatorEvent, VariometerSample};
 
 /// Spots whose x,y,z and d,i,f disagree by more than this (nT) are reported.
 pub const DIF_TOLERANCE_NT: f64 = 0.1;
@@ -674,9 +677,94 @@ fn write_spot_rows(spots: &[AbsoluteSpot], with_instrument: bool) -> String {
     )
 }
 
+/// The columns of an event CSV.
+pub const EVENT_COLUMNS: [&str; 4] = ["time", "kind", "components", "note"];
+
+/// Reads an event CSV (operator events of `station`'s `sensor`), in time order.
+///
+/// # Errors
+/// [`FormatError`] naming the line and the field of the first row that does not parse (an
+/// unknown kind, bad components, a bad time or a leap second), or a missing column.
+pub fn read_events(
+    text: &str,
+    station: &str,
+    sensor: &str,
+) -> Result<Vec<OperatorEvent>, FormatError> {
+    let table = split(text)?;
+    let time = table.require("time")?;
+    let kind = table.require("kind")?;
+    let components = table.column("components");
+    let note = table.column("note");
+    let unknown = table.unknown(&EVENT_COLUMNS);
+    if let Some(column) = unknown.first() {
+        return Err(FormatError::at(
+            table.header_line,
+            Some(column),
+            format!(
+                "unknown column {column:?} (an event file has {})",
+                EVENT_COLUMNS.join(",")
+            ),
+        ));
+    }
+    let mut events = Vec::with_capacity(table.rows.len());
+    for (line, fields) in &table.rows {
+        let line = *line;
+        let t_ns = match parse_time(line, &fields[time])? {
+            Reading::Instant(t_ns) => t_ns,
+            Reading::LeapSecond => {
+                return Err(FormatError::at(
+                    line,
+                    Some("time"),
+                    format!(
+                        "{:?} is a leap second: give the instant after it",
+                        fields[time]
+                    ),
+                ))
+            }
+        };
+        let kind = fields[kind]
+            .parse::<EventKind>()
+            .map_err(|e| FormatError::at(line, Some("kind"), e))?;
+        let components = parse_components(components.map_or("", |c| fields[c].as_str()))
+            .map_err(|e| FormatError::at(line, Some("components"), e))?;
+        events.push(OperatorEvent {
+            station: station.to_string(),
+            sensor: sensor.to_string(),
+            t_ns,
+            kind,
+            components,
+            note: note.map_or(String::new(), |n| fields[n].trim().to_string()),
+        });
+    }
+    events.sort_by_key(|e| e.t_ns);
+    Ok(events)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_event_file_reads_and_its_bad_rows_name_line_and_field() {
+        let text = "# maintenance log\ntime,kind,components,note\n2025-06-02T07:00:00Z,relevel,,pier re-levelled\n2025-06-03T10:30:00Z,Jump,xz,\"board, reset\"\n";
+        let events = read_events(text, "SIM", "LEMI025").unwrap();
+        assert_eq!(events.len(), 2);
+        assert_eq!(events[0].kind, EventKind::Relevel);
+        assert_eq!(events[0].components, [true; 3]);
+        assert_eq!(events[0].note, "pier re-levelled");
+        assert_eq!(events[1].kind, EventKind::Jump);
+        assert_eq!(events[1].components, [true, false, true]);
+        assert_eq!(events[1].note, "board, reset");
+        for (row, field) in [
+            ("2025-06-02T07:00:00Z,moved,x,", "kind"),
+            ("2025-06-02T07:00:00Z,jump,xw,", "components"),
+            ("2025-06-02 7h,jump,x,", "time"),
+        ] {
+            let text = format!("time,kind,components,note\n{row}\n");
+            let e = read_events(&text, "SIM", "LEMI025").unwrap_err();
+            assert_eq!((e.line, e.field.as_deref()), (2, Some(field)), "{e}");
+        }
+    }
 
     #[test]
     fn a_variometer_tail_takes_complete_lines() {

@@ -13,6 +13,7 @@ use crate::minute::MinuteFlags;
 use crate::node;
 use crate::node::absolute::{AbsoluteConfig, AbsoluteFlags};
 use crate::node::calibrate::{CalibrateConfig, CalibrateFlags};
+use crate::node::event::{EventConfig, EventFlags};
 use crate::node::mqtt::{MqttConfig, MqttFlags};
 use crate::node::record::{RecordConfig, RecordFlags};
 use crate::node::replay::{ReplayConfig, ReplayFlags};
@@ -56,6 +57,12 @@ pub enum Command {
         after_help = "Examples:\n  geomag calibrate -l tcp/127.0.0.1:7447\n  geomag calibrate --stations DOU --window 4d --robust tukey -e tcp/router:7447\n  geomag calibrate --settings examples/settings.toml --window 2d   # the file's [calibrate], one flag overridden"
     )]
     Calibrate(CalibrateFlags),
+    /// Announce maintenance of a variometer (a jump, a re-levelling, a replaced part): one
+    /// operator event for the calibration node, which re-opens what it may have changed.
+    #[command(
+        after_help = "Examples:\n  geomag event --station DOU --sensor LEMI025 --kind relevel --note 'sensor re-levelled' -e tcp/127.0.0.1:7447\n  geomag event --station DOU --sensor LEMI025 --kind jump --components z --time 2025-06-02T07:00:00Z -e tcp/127.0.0.1:7447"
+    )]
+    Event(EventFlags),
     /// The paper's case study, simulated: 4 days of a misoriented variometer, calibrated.
     #[command(after_help = "Examples:\n  geomag demo\n  geomag demo --out /tmp/demo")]
     Demo(DemoFlags),
@@ -179,6 +186,27 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             )
             .await
             .map(drop)
+        }
+        Command::Event(flags) => {
+            let config = EventConfig::try_from(&flags)?;
+            let event = config.event.clone();
+            on_bus(
+                flags.bus.to_config()?,
+                connect_check(&flags.bus),
+                async move |session| node::event::run(session, config, None, shutdown).await,
+            )
+            .await?;
+            println!(
+                "Published a {} event for {} at {} ({})",
+                event.kind,
+                geomag_messages::Topic::Event {
+                    station: event.station,
+                    sensor: event.sensor
+                },
+                geomag_messages::time::Iso(event.t_ns),
+                geomag_messages::components_name(&event.components)
+            );
+            Ok(())
         }
         Command::Record(flags) => {
             let config = RecordConfig::try_from(&flags)?;

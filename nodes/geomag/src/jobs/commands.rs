@@ -31,6 +31,11 @@ pub struct RunFlags {
     /// Reference: definitive X, Y, Z of a correctly installed variometer (IAGA-2002 or CSV).
     #[arg(long)]
     pub reference: Option<PathBuf>,
+    /// Operator events (maintenance the operator knows of): a CSV `time,kind,components,note`,
+    /// kind `jump`, `relevel` or `replace`, components `x`, `y`, `z` in any combination or
+    /// `all` (empty: all). Each re-opens what its kind may have changed at its instant.
+    #[arg(long, value_name = "FILE")]
+    pub events: Option<PathBuf>,
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
@@ -232,7 +237,22 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
         ),
         None => None,
     };
-    super::run(&series, &spots, reference.as_deref(), &settings, &flags.out).await
+    let events = match &flags.events {
+        Some(path) => {
+            let text = sources::read_text(path)?;
+            geomag_formats::csv::read_events(&text, &series.station, &series.sensor)
+                .map_err(|e| anyhow::anyhow!(e.in_file(path)))?
+        }
+        None => Vec::new(),
+    };
+    super::run(
+        &series,
+        (&spots, &events),
+        reference.as_deref(),
+        &settings,
+        &flags.out,
+    )
+    .await
 }
 
 /// Runs `geomag correct`.
@@ -324,7 +344,14 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
             crate::readings::pier_corrections(evaluated, crate::readings::DI_INSTRUMENT)
         }),
     };
-    let mut outcome = super::run(&series, &spots, Some(&reference), &settings, &flags.out).await?;
+    let mut outcome = super::run(
+        &series,
+        (&spots, &[]),
+        Some(&reference),
+        &settings,
+        &flags.out,
+    )
+    .await?;
     if let Some(evaluated) = &readings {
         outcome
             .written

@@ -22,7 +22,7 @@ use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
-use geomag_calibration::feed::{batches, merged};
+use geomag_calibration::feed::{batches, merged, with_events};
 use geomag_calibration::state_space::{Track, STARTUP_SPOTS};
 use geomag_calibration::{
     baseline, daily_delta_f, daily_quality, delta_f, monitor, AdoptionModel, Calibrator,
@@ -31,7 +31,7 @@ use geomag_calibration::{
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, Diagnostic, Estimator, Model, Topic, VariometerSample,
+    CorrectedBatch, Diagnostic, Estimator, Model, OperatorEvent, Topic, VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -98,6 +98,8 @@ pub struct RunOutcome {
     pub adopted: PiecewiseBaseline,
     /// Alerts the calibration node raised.
     pub alerts: Vec<Alert>,
+    /// The operator events of the run (`--events`), in time order.
+    pub events: Vec<OperatorEvent>,
     /// INTERMAGNET checks per UTC day.
     pub quality: Vec<DailyQuality>,
     /// Corrected minus reference.
@@ -128,7 +130,7 @@ struct NodeOutputs {
 /// recorder writes every topic there.
 async fn calibrate_on_embedded_bus(
     series: &VariometerSeries,
-    spots: &[AbsoluteSpot],
+    (spots, events): (&[AbsoluteSpot], &[OperatorEvent]),
     settings: &CalibratorSettings,
     record: Option<&Path>,
     streamed: bool,
@@ -175,7 +177,7 @@ async fn calibrate_on_embedded_bus(
         ..CalibrateConfig::default()
     };
     let node = calibrate::start_embedded(&session, config).await?;
-    let records = job_records(series, spots);
+    let records = job_records(series, spots, events);
     let bar = crate::progress::bar(series.samples.len() as u64, "run", "samples");
     let records = records.inspect(|r| {
         if let geomag_calibration::feed::Record::Variometer(b) = r {
@@ -266,20 +268,25 @@ fn compare_with_reference(
 }
 
 /// A job's inputs as its sources publish them: batches of [`JOB_BATCH`] samples and the spots,
-/// merged in data time.
-fn job_records<'a>(
-    series: &'a VariometerSeries,
-    spots: &'a [AbsoluteSpot],
-) -> impl Iterator<Item = geomag_calibration::feed::Record> + 'a {
-    merged(
-        batches(
-            series.samples.iter().copied(),
-            JOB_BATCH,
-            &series.station,
-            &series.sensor,
+/// merged in data time, and the operator events, each before the first record after it.
+fn job_records(
+    series: &VariometerSeries,
+    spots: &[AbsoluteSpot],
+    events: &[OperatorEvent],
+) -> impl Iterator<Item = geomag_calibration::feed::Record> {
+    with_events(
+        merged(
+            batches(
+                series.samples.iter().copied(),
+                JOB_BATCH,
+                &series.station,
+                &series.sensor,
+            ),
+            spots.iter().cloned(),
         ),
-        spots.iter().cloned(),
+        events,
     )
+    .into_iter()
 }
 
 /// The calibration node's state machine alone on the same inputs in the same batches as the
@@ -287,12 +294,12 @@ fn job_records<'a>(
 /// can be asked afterwards.
 fn state_machine_on(
     series: &VariometerSeries,
-    spots: &[AbsoluteSpot],
+    (spots, events): (&[AbsoluteSpot], &[OperatorEvent]),
     settings: &CalibratorSettings,
 ) -> Calibrator {
     let mut node = Calibrator::new(settings.clone());
     let mut scratch = Vec::new();
-    for record in job_records(series, spots) {
+    for record in job_records(series, spots, events) {
         node.on_record(record, &mut scratch);
         scratch.clear();
     }
@@ -304,14 +311,14 @@ fn state_machine_on(
 /// its whole history. `None` when it never started.
 fn state_track(
     series: &VariometerSeries,
-    spots: &[AbsoluteSpot],
+    inputs: (&[AbsoluteSpot], &[OperatorEvent]),
     settings: &CalibratorSettings,
 ) -> Option<Track> {
     let settings = CalibratorSettings {
         keep_state_history: true,
         ..settings.clone()
     };
-    state_machine_on(series, spots, &settings).track(&series.station, &series.sensor)
+    state_machine_on(series, inputs, &settings).track(&series.station, &series.sensor)
 }
 
 /// The final matrix `estimator` reaches on the same inputs and settings (what the node of a
@@ -326,20 +333,28 @@ pub fn final_matrix(
         estimator,
         ..settings.clone()
     };
-    state_machine_on(series, spots, &settings)
+    state_machine_on(series, (spots, &[]), &settings)
         .current_matrix(&series.station, &series.sensor)
         .cloned()
 }
 
 /// Where the adopted baseline breaks: at each jump the node confirmed, located in the 1 Hz
 /// record between the last spot before it and the first after it (or at that first spot when
-/// the record does not show the step).
+/// the record does not show the step), and at each operator event's instant (the node did
+/// not refuse: a refused event is named by a `late` alert).
 fn baseline_breaks(
     series: &VariometerSeries,
-    spots: &[AbsoluteSpot],
+    (spots, events): (&[AbsoluteSpot], &[OperatorEvent]),
     matrix: &CalibrationMatrix,
     alerts: &[Alert],
 ) -> Vec<i64> {
+    let refused = |e: &OperatorEvent| {
+        alerts.iter().any(|a| {
+            a.kind == AlertKind::Late
+                && a.span_ns.is_some_and(|[from, _]| from == e.t_ns)
+                && a.stream.as_deref() == Some(geomag_messages::Message::topic(e).key().as_str())
+        })
+    };
     let mut breaks: Vec<i64> = alerts
         .iter()
         .filter(|a| a.kind == AlertKind::Jump && !a.cleared)
@@ -351,6 +366,7 @@ fn baseline_breaks(
                     .unwrap_or(first_after),
             )
         })
+        .chain(events.iter().filter(|e| !refused(e)).map(|e| e.t_ns))
         .collect();
     breaks.sort_unstable();
     breaks.dedup();
@@ -435,7 +451,7 @@ fn run_warnings(
 /// No spot could be paired, an output could not be written, or warnings with `--strict`.
 pub async fn run(
     series: &VariometerSeries,
-    spots: &SpotSeries,
+    (spots, events): (&SpotSeries, &[OperatorEvent]),
     reference: Option<&[VariometerSample]>,
     settings: &RunSettings,
     out: &Path,
@@ -468,7 +484,7 @@ pub async fn run(
         .map(|p| p.with_extension("mcap.partial"));
     let result = calibrate_on_embedded_bus(
         series,
-        spots,
+        (spots, events),
         &settings.calibrator,
         partial_record.as_deref(),
         settings.as_streamed,
@@ -503,7 +519,7 @@ pub async fn run(
         .rfind(|d| d.matrix_seq == matrix.seq)
         .cloned();
 
-    let breaks = baseline_breaks(series, spots, &matrix, &alerts);
+    let breaks = baseline_breaks(series, (spots, events), &matrix, &alerts);
     // Baselines of every spot with the final matrix. `status` stays what the node published
     // at the spot's own fit; `final_status` is the final fit's view. The adopted baseline has
     // one piece per interval between jumps: the final fit's spots for the last piece, the
@@ -570,7 +586,7 @@ pub async fn run(
             None
         }
         Estimator::State => {
-            let track = state_track(series, spots, &settings.calibrator);
+            let track = state_track(series, (spots, events), &settings.calibrator);
             if track.is_none() {
                 warnings.push(format!(
                     "the state estimate never started (it needs {STARTUP_SPOTS} covered spots): corrected/ applies the final offsets-only matrix and the adopted baseline, and no states.csv is written"
@@ -699,11 +715,12 @@ pub async fn run(
         CALIBRATION_JSON,
         &(serde_json::to_string_pretty(&file.to_json())? + "\n"),
     )?;
-    let rows: Vec<BaselineRow> = baselines
+    let mut rows: Vec<BaselineRow> = baselines
         .iter()
         .zip(&final_statuses)
         .map(|(b, f)| BaselineRow::new(b, spots_by_time.get(&b.t_ns).map(|s| &s.xyz), Some(*f)))
         .collect();
+    baselines_csv::mark_events(&mut rows, events);
     staging.write(BASELINES_CSV, &baselines_csv::to_csv(&rows))?;
     staging.write(QUALITY_CSV, &quality_csv::to_csv(&quality))?;
     if let Some(track) = &track {
@@ -758,6 +775,7 @@ pub async fn run(
         alerts: alerts.clone(),
         difference: difference.unwrap_or_default(),
         delta_f,
+        events: events.to_vec(),
     };
     let plots = plot::write_all(std::slice::from_ref(&plot_data), &staging.path(PLOTS_DIR))?;
     let written: Vec<PathBuf> = [CALIBRATION_JSON, BASELINES_CSV, QUALITY_CSV]
@@ -792,6 +810,7 @@ pub async fn run(
         excursion_limit_nt: settings.calibrator.fit.max_excursion_uncertainty_nt(),
         adopted,
         alerts,
+        events: events.to_vec(),
         quality,
         reference,
         report,

@@ -257,6 +257,23 @@ pub fn render(outcome: &RunOutcome, truth: Option<&Decomposition>) -> String {
             );
         }
     }
+    if !outcome.events.is_empty() {
+        let _ = writeln!(s, "Operator events ({}):", outcome.events.len());
+        for e in &outcome.events {
+            let _ = writeln!(
+                s,
+                "  {} {} {}{}",
+                geomag_messages::time::format_iso(e.t_ns),
+                e.kind,
+                geomag_messages::components_name(&e.components),
+                if e.note.is_empty() {
+                    String::new()
+                } else {
+                    format!(": {}", e.note)
+                }
+            );
+        }
+    }
     if outcome.adopted.pieces.len() > 1 {
         let _ = writeln!(
             s,

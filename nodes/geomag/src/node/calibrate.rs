@@ -19,10 +19,10 @@ use geomag_calibration::state_space::StateSettings;
 use geomag_calibration::{
     Calibrator, CalibratorSettings, FitSettings, MonitorSettings, Output, RobustRule, Stats, Window,
 };
-use geomag_messages::keys::{absolutes_of, variometers_of};
+use geomag_messages::keys::{absolutes_of, events_of, variometers_of};
 use geomag_messages::{
     codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, Diagnostic, Estimator, Message, Model, Topic, VariometerBatch,
+    CorrectedBatch, Diagnostic, Estimator, Message, Model, OperatorEvent, Topic, VariometerBatch,
 };
 use partition::Partition;
 use std::future::Future;
@@ -129,6 +129,7 @@ pub struct FitFlags {
     /// An instrument whose spots may arrive this late (readings typed in days later), fitted
     /// when the variometer passes their time plus it; repeatable. Such spots are paired with
     /// the variometer values they carry (DI readings reduced with the station variometer).
+    /// `event=DURATION` is the operator events' lateness (default: the longest of all).
     #[arg(long, value_name = "INSTRUMENT=DURATION")]
     pub lateness_for: Vec<InstrumentLateness>,
     /// How the calibration is estimated through time: `window` (the paper's method: a fit of
@@ -707,6 +708,18 @@ fn handle(
             }
             node.on_spot(spot, out);
         }
+        Topic::Event { station, sensor } => {
+            let event: OperatorEvent =
+                codec::decode(&received.payload).map_err(|e| e.to_string())?;
+            if event.station != station || event.sensor != sensor {
+                return Err(format!(
+                    "payload names {} but arrived on {}",
+                    event.topic().key(),
+                    received.key
+                ));
+            }
+            node.on_event(event, out);
+        }
         other => return Err(format!("not an input topic: {}", other.key())),
     }
     Ok(())
@@ -716,13 +729,15 @@ fn handle(
 fn log_status(stats: &Stats, outputs: &Outputs, refused: u64, dropped: u64) {
     tracing::info!(
         node = "calibrate",
-        "status: samples in {}, corrected samples out {}, spots in {} (paired {}, late {}, uncovered {}), matrices published {}, dropped {} samples, refused {} payloads, gaps {}",
+        "status: samples in {}, corrected samples out {}, spots in {} (paired {}, late {}, uncovered {}), events in {} (refused {}), matrices published {}, dropped {} samples, refused {} payloads, gaps {}",
         stats.samples,
         stats.corrected,
         stats.spots,
         outputs.paired,
         stats.spots_late,
         stats.spots_uncovered,
+        stats.events,
+        stats.events_refused,
         stats.matrices,
         dropped,
         refused,
@@ -767,7 +782,7 @@ pub async fn run(
     let patterns: Vec<&str> = config.stations.split(',').collect();
     let keys: Vec<String> = patterns
         .iter()
-        .flat_map(|p| [variometers_of(p), absolutes_of(p)])
+        .flat_map(|p| [variometers_of(p), absolutes_of(p), events_of(p)])
         .collect();
     let own_state = config
         .state_dir

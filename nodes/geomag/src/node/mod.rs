@@ -4,6 +4,7 @@
 //!
 //! - [`variometer`], [`absolute`]: the sources, publishing through [`feeder`].
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
+//! - [`event`]: one operator event (maintenance announced), published.
 //! - [`record`], [`replay`]: MCAP recording and replay on the bus.
 //! - [`router`]: zenoh's router mode.
 //! - [`mqtt`]: INTERMAGNET real-time delivery of the minute (and second) streams to a broker.
@@ -11,6 +12,7 @@
 
 pub mod absolute;
 pub mod calibrate;
+pub mod event;
 pub mod feeder;
 pub mod follow;
 pub mod follow_spots;

@@ -1,7 +1,8 @@
 //! `baselines.csv`: one row per spot — the published columns (`time,status,before_*,after_*`),
 //! the variometer value paired with it (`var_u,var_v,var_w` = spot − before, nT) so the file
 //! alone can be plotted, why it was uncovered (`reason`), the out-of-sample
-//! `innovation_x,y,z`, and the final fit's `final_status`. Empty cells are NaN.
+//! `innovation_x,y,z`, the final fit's `final_status`, and the operator events announced
+//! since the spot before (`event`, e.g. `relevel:xyz`). Empty cells are NaN.
 
 use super::named;
 use anyhow::{anyhow, bail, Result};
@@ -13,7 +14,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
-pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason";
+pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason,event";
 
 /// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
 /// agree with it).
@@ -101,6 +102,9 @@ pub struct BaselineRow {
     /// Why the node rejected it: `robust` (the robust rule) or `outlier` (the state
     /// estimate's gate).
     pub rejected_reason: Option<RejectedReason>,
+    /// The operator events announced after the spot before and up to this one's instant, as
+    /// `kind:components` separated by spaces (`relevel:xyz jump:z`); empty for none.
+    pub event: String,
 }
 
 impl BaselineRow {
@@ -121,6 +125,28 @@ impl BaselineRow {
             innovation: b.innovation,
             final_status,
             rejected_reason: b.rejected_reason,
+            event: String::new(),
+        }
+    }
+}
+
+/// Marks each operator event on the earliest row at or after its instant: the spot it
+/// announces a change before.
+pub fn mark_events(rows: &mut [BaselineRow], events: &[geomag_messages::OperatorEvent]) {
+    for e in events {
+        let first = rows
+            .iter_mut()
+            .filter(|r| r.t_ns >= e.t_ns)
+            .min_by_key(|r| r.t_ns);
+        if let Some(row) = first {
+            if !row.event.is_empty() {
+                row.event.push(' ');
+            }
+            row.event.push_str(&format!(
+                "{}:{}",
+                e.kind,
+                geomag_messages::components_name(&e.components)
+            ));
         }
     }
 }
@@ -140,9 +166,10 @@ pub fn to_csv(rows: &[BaselineRow]) -> String {
         }
         let _ = writeln!(
             out,
-            ",{},{}",
+            ",{},{},{}",
             r.final_status.map_or("", FinalStatus::as_str),
-            r.rejected_reason.map_or("", RejectedReason::as_str)
+            r.rejected_reason.map_or("", RejectedReason::as_str),
+            r.event
         );
     }
     out
@@ -179,6 +206,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
     let (var_cols, innovation_cols) = (three(VAR), three(INNOVATION));
     let (reason_col, final_col) = (column("reason"), column("final_status"));
     let rejected_col = column("rejected_reason");
+    let event_col = column("event");
     let mut rows = Vec::with_capacity(table.rows.len());
     for (line, fields) in &table.rows {
         let at =
@@ -258,6 +286,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
             innovation: numbers(innovation_cols, INNOVATION)?,
             final_status,
             rejected_reason,
+            event: optional(event_col).unwrap_or_default().to_string(),
         });
     }
     Ok(rows)
@@ -280,6 +309,7 @@ mod tests {
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Used),
                 rejected_reason: None,
+                event: "relevel:xyz".into(),
             },
             BaselineRow {
                 t_ns: 1_600_000_060_000_000_000,
@@ -291,6 +321,7 @@ mod tests {
                 innovation: [f64::NAN; 3],
                 final_status: Some(FinalStatus::Uncovered),
                 rejected_reason: Some(RejectedReason::Outlier),
+                event: String::new(),
             },
         ];
         let dir = tempfile::tempdir().unwrap();

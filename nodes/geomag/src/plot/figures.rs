@@ -159,6 +159,11 @@ impl PlotData {
                     },
                 )
             })
+            .chain(
+                self.events
+                    .iter()
+                    .map(|e| (days(t0, e.t_ns), format!("{} event", e.kind))),
+            )
             .collect()
     }
 

@@ -8,7 +8,8 @@ use crate::recording;
 use anyhow::{bail, Context, Result};
 use geomag_messages::time::{format_iso, NANOS_PER_MINUTE};
 use geomag_messages::{
-    Alert, AnyMessage, BaselinePoint, BaselineStatus, CalibrationMatrix, Topic, VariometerSample,
+    Alert, AnyMessage, BaselinePoint, BaselineStatus, CalibrationMatrix, OperatorEvent, Topic,
+    VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -33,6 +34,8 @@ pub struct PlotData {
     /// ΔF = |corrected X, Y, Z| − F, 1-minute means: `(bucket start, nT)`; empty when the
     /// record carries no F (or no reference was given: it is drawn beside the difference).
     pub delta_f: Vec<(i64, f64)>,
+    /// Operator events of this station and sensor (drawn as the alerts are).
+    pub events: Vec<OperatorEvent>,
 }
 
 /// A spot's row from its published baseline and its absolute value, `after` with the final
@@ -112,6 +115,7 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
     let mut matrices: BTreeMap<(String, String), Vec<CalibrationMatrix>> = BTreeMap::new();
     let mut corrected: BTreeMap<(String, String), Vec<FieldRow>> = BTreeMap::new();
     let mut alerts = Vec::new();
+    let mut events = Vec::new();
     for m in &messages {
         let decoded = AnyMessage::decode(&m.schema, &m.payload).with_context(|| {
             format!(
@@ -147,6 +151,7 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
                     }))
             }
             AnyMessage::Alert(a) => alerts.push(a),
+            AnyMessage::OperatorEvent(e) => events.push(e),
             _ => {}
         }
     }
@@ -194,6 +199,11 @@ pub fn from_session(path: &Path, reference: Option<&[VariometerSample]>) -> Resu
             alerts: alerts
                 .iter()
                 .filter(|a| a.station == station && a.sensor.as_ref().is_none_or(|s| *s == sensor))
+                .cloned()
+                .collect(),
+            events: events
+                .iter()
+                .filter(|e| e.station == station && e.sensor == sensor)
                 .cloned()
                 .collect(),
             final_seq: Some(last.seq),
@@ -251,6 +261,7 @@ pub fn from_dir(dir: &Path, reference: Option<&[VariometerSample]>) -> Result<Ve
         alerts: Vec::new(),
         difference,
         delta_f,
+        events: Vec::new(),
     }])
 }
 

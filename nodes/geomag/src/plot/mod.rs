@@ -9,7 +9,8 @@
 //! - `coefficients`: the matrix coefficients and offsets of every fit over time, ±1 standard
 //!   error.
 //!
-//! Alerts in a session are drawn as vertical lines labelled with their kind.
+//! Alerts and operator events in a session are drawn as vertical lines labelled with their
+//! kind.
 //!
 //! [`load`] reads what is drawn, [`figures`] turns it into backend-free figure specs,
 //! [`axes`] places ticks and formats numbers, [`render`] draws a spec as PNG or SVG.
@@ -127,6 +128,7 @@ mod tests {
                     reason: None,
                     final_status: None,
                     rejected_reason: None,
+                    event: String::new(),
                 }
             })
             .collect();
@@ -152,6 +154,7 @@ mod tests {
             }],
             difference: Vec::new(),
             delta_f: Vec::new(),
+            events: Vec::new(),
         }
     }
 
@@ -168,6 +171,17 @@ mod tests {
         quiet.alerts.clear();
         let svg = render::svg(&figures::baselines(&quiet)).unwrap();
         assert!(!svg.contains("jump"));
+        // An operator event is drawn like an alert, labelled with its kind.
+        quiet.events.push(geomag_messages::OperatorEvent {
+            station: "TST".into(),
+            sensor: "S1".into(),
+            t_ns: data.alerts[0].t_ns,
+            kind: geomag_messages::EventKind::Relevel,
+            components: [true; 3],
+            note: String::new(),
+        });
+        let svg = render::svg(&figures::baselines(&quiet)).unwrap();
+        assert_eq!(svg.matches("relevel event").count(), 9);
     }
 
     #[test]

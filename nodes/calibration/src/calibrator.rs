@@ -1193,8 +1193,10 @@ fn process_due_spot(
         sensor.protection_lifted = false;
     }
     let rejected = fitted.rejected.iter().any(|r| r.t_ns == spot.t_ns);
+    // The first spot after an operator event was predicted by the instrument before it: its
+    // innovation says nothing of the matrix now.
     if let (false, true, Some(predictor)) = (
-        rejected,
+        rejected || announced,
         innovation.iter().all(|i| i.is_finite()),
         &predictor_std_error,
     ) {
@@ -1322,6 +1324,7 @@ fn state_spot(
         sensor.pairs.retain(|p| !startup_rejected.contains(&p.t_ns));
     }
     let mut rejected_reason = None;
+    let mut announced = false;
     let (matrix, innovation) = if observed.outcome == Outcome::Startup {
         // Before the start: the offsets alone on the matrix in use (the identity), as the
         // window estimator does before its first full matrix.
@@ -1363,7 +1366,7 @@ fn state_spot(
         }
         // The spot that completed the start has no prediction to check, nor has the first
         // after an operator event.
-        let announced = first_after_event(sensor, pair.t_ns);
+        announced = first_after_event(sensor, pair.t_ns);
         if !announced && observed.innovation.iter().all(|i| i.is_finite()) {
             monitor_state(settings, stats, sensor, step, &observed, out);
         }
@@ -1415,7 +1418,7 @@ fn state_spot(
     };
     sensor.seq += 1;
     stats.matrices += 1;
-    if rejected_reason.is_none() && innovation.iter().all(|i| i.is_finite()) {
+    if rejected_reason.is_none() && !announced && innovation.iter().all(|i| i.is_finite()) {
         if let Some(current) = sensor.current.as_ref().filter(|m| m.model == Model::Full) {
             sensor.recent_innovations.push_back(RecentInnovation {
                 variometer: pair.variometer,

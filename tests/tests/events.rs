@@ -365,3 +365,46 @@ fn bad_event_rows_name_file_line_and_field() {
         );
     }
 }
+
+/// Under the window estimator (`run`'s default) the event restarts the window at its instant,
+/// as a confirmed jump does: every matrix after it rests on spots from it on, the adopted
+/// baseline breaks there, and no jump alert is raised for the step.
+#[test]
+fn under_the_window_estimator_the_event_restarts_the_window() {
+    let session = Session::new();
+    let out = session.path("out");
+    let recording = session.path("window.mcap");
+    session.run(
+        &out,
+        &[
+            "--events",
+            session.path("events.csv").to_str().unwrap(),
+            "--record",
+            recording.to_str().unwrap(),
+        ],
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
+            .unwrap();
+    let starts: Vec<&str> = json["adopted_baseline_pieces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["applies_from"].as_str())
+        .collect();
+    assert_eq!(starts, [format_iso(session.at).as_str()]);
+    let recorded = recording::read(&recording).unwrap();
+    let after: Vec<CalibrationMatrix> = matrices(&recorded)
+        .iter()
+        .map(|b| codec::decode::<CalibrationMatrix>(b).unwrap())
+        .filter(|m| m.t_ns >= session.at)
+        .collect();
+    assert!(after.len() > 20, "{} matrices after the event", after.len());
+    assert!(
+        after.iter().all(|m| m.window_ns[0] >= session.at),
+        "a window reaching before the event"
+    );
+    assert!(!alerts(&recorded)
+        .iter()
+        .any(|a| a.kind == AlertKind::Jump && !a.cleared));
+}

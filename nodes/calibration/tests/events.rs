@@ -18,8 +18,13 @@ const CONVERGED_WITHIN: usize = 12;
 /// by 0.25° about north, 0.15° about east and 0.3° about down, and the offsets step by
 /// (8, −6, 5) nT, at the same instant.
 fn relevelled(seed: u64) -> (Scenario, i64) {
+    relevelled_at(seed, 31)
+}
+
+/// [`relevelled`] at `hours` from the start.
+fn relevelled_at(seed: u64, hours: i64) -> (Scenario, i64) {
     let mut scenario = Scenario::paper_case(seed);
-    let at = scenario.start_ns + 31 * NANOS_PER_HOUR;
+    let at = scenario.start_ns + hours * NANOS_PER_HOUR;
     let turn = Scenario::rotation(0.25, 0.15, 0.3);
     let m = scenario.variometer.matrix;
     let changed = [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| turn[i][k] * m[k][j]).sum()));
@@ -116,12 +121,14 @@ fn after_spots(
 /// value (the offsets, in the state's terms) within 3σ (at least 0.3 nT) and within 1 nT; no
 /// jump alert from the event on. (Six hours of spots do not pin the matrix down: its SEs stay
 /// near the re-opened 1 %, and the Y row's spot noise of 1 nT keeps them so; what the event
-/// buys is an honest SE and the right field at once.) Without the event the same session is not there yet
-/// (the change is found from the spots, later), which is what the event buys.
+/// buys is an honest SE and the right field at once.) Without the event the same session is
+/// not there yet, or raises a jump alert for the step (the change is found from the spots,
+/// later). Three seeds, re-levelled an hour into the storm and on a quiet afternoon (day 3,
+/// 14:00).
 #[test]
 fn an_announced_relevel_converges_within_twelve_spots_without_a_jump_alert() {
-    for seed in [1, 2, 3] {
-        let (scenario, at) = relevelled(seed);
+    for (seed, hours) in [(1, 31), (2, 31), (3, 31), (1, 62), (2, 62), (3, 62)] {
+        let (scenario, at) = relevelled_at(seed, hours);
         let truth = truth_after(&scenario, at);
         let announced = with_events(feed(&scenario), &[relevel_event(&scenario, at)]);
         let (node, out) = run(announced, Estimator::State);
@@ -138,7 +145,7 @@ fn an_announced_relevel_converges_within_twelve_spots_without_a_jump_alert() {
             }
             if n == CONVERGED_WITHIN {
                 println!(
-                    "seed {seed}: converged after {converged_at:?} spots; at spot {n}: {}",
+                    "seed {seed} at {hours} h: converged after {converged_at:?} spots; at spot {n}: {}",
                     errors
                         .iter()
                         .map(|(z, e, s)| format!(
@@ -168,7 +175,7 @@ fn an_announced_relevel_converges_within_twelve_spots_without_a_jump_alert() {
         let jumped = alerts(&unannounced, AlertKind::Jump)
             .iter()
             .any(|a| a.t_ns >= at && !a.cleared);
-        println!("seed {seed} unannounced: {errors:?}, jump alert {jumped}");
+        println!("seed {seed} at {hours} h unannounced: {errors:?}, jump alert {jumped}");
         assert!(
             !converged || jumped,
             "seed {seed}: the event made no difference"

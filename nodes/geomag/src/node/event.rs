@@ -32,8 +32,8 @@ pub struct EventFlags {
     #[arg(long, value_name = "jump|relevel|replace")]
     pub kind: EventKind,
     /// The components concerned: x, y, z in any combination (`xz`) or `all`.
-    #[arg(long, default_value = "all", value_name = "xyz|all")]
-    pub components: String,
+    #[arg(long, default_value = "all", value_name = "xyz|all", value_parser = parse_components)]
+    pub components: [bool; 3],
     /// Instant of the change, ISO-8601 UTC (default: now).
     #[arg(long, value_name = "ISO-8601")]
     pub time: Option<Instant>,
@@ -59,15 +59,13 @@ impl TryFrom<&EventFlags> for EventConfig {
     fn try_from(flags: &EventFlags) -> Result<Self> {
         validate_id("--station", &flags.station)?;
         validate_id("--sensor", &flags.sensor)?;
-        let components = parse_components(&flags.components)
-            .map_err(|e| anyhow::anyhow!("--components: {e}"))?;
         Ok(EventConfig {
             event: OperatorEvent {
                 station: flags.station.clone(),
                 sensor: flags.sensor.clone(),
                 t_ns: flags.time.map_or_else(wall_clock_ns, |t| t.0),
                 kind: flags.kind,
-                components,
+                components: flags.components,
                 note: flags.note.clone(),
             },
             retention: flags.bus.retention(),

@@ -91,8 +91,7 @@ where
 }
 
 /// `records` with the operator events inserted in data time: each before the first record
-/// whose time is after it (a batch: its first sample), as a source of the three publishes
-/// them.
+/// whose time is after it (a batch: its first sample), as the jobs publish them.
 pub fn with_events(
     records: impl IntoIterator<Item = Record>,
     events: &[OperatorEvent],

@@ -215,6 +215,14 @@ pub enum Reopen {
         /// Variance added per coefficient.
         variance: f64,
     },
+    /// The temperature coefficients of a component (those that are on) get this variance
+    /// ((nT/°C)²) at once (a replaced sensor or board).
+    Temperature {
+        /// Component.
+        component: usize,
+        /// Variance added per coefficient.
+        variance: f64,
+    },
     /// The offset of a component walks at this rate from now on (a drift; `None`: back to the
     /// default).
     OffsetDrift {
@@ -651,6 +659,17 @@ impl StateEstimator {
                     for j in 0..3 {
                         state.components[component].covariance[j][j] +=
                             variance / state.scales[component].variance;
+                    }
+                }
+                Reopen::Temperature {
+                    component,
+                    variance,
+                } => {
+                    for j in 0..TEMPERATURES {
+                        if state.temperature_reference[j].is_some() {
+                            state.components[component].covariance[KAPPA + j][KAPPA + j] +=
+                                variance / state.scales[component].variance;
+                        }
                     }
                 }
                 Reopen::OffsetDrift { .. } => {}

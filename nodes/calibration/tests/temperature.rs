@@ -371,3 +371,46 @@ fn temperatures_every_minute_beside_a_one_hertz_record_pair_every_spot() {
         .unwrap();
     assert_eq!(last.temperature_terms.len(), 2);
 }
+
+/// A `replace` event re-opens the temperature coefficients (a new sensor or board has its
+/// own): right after it their standard errors are wider than just before, which a `relevel`
+/// (matrix and offsets only) leaves them.
+#[test]
+fn a_replace_event_reopens_the_temperature_coefficients() {
+    use geomag_messages::{EventKind, OperatorEvent};
+    let scenario = session(4, 2);
+    let at = scenario.start_ns + 48 * 3600 * NANOS_PER_SECOND;
+    let se_around = |kind: EventKind| -> (f64, f64) {
+        let event = OperatorEvent {
+            station: scenario.station.clone(),
+            sensor: scenario.sensor.clone(),
+            t_ns: at,
+            kind,
+            components: [true; 3],
+            note: String::new(),
+        };
+        let records = geomag_calibration::feed::with_events(feed(&scenario), &[event]);
+        let (_, out) = run(&records, settings(true));
+        let se = |m: &CalibrationMatrix| m.temperature_terms[0].std_error_nt_per_c[0];
+        let matrices: Vec<&CalibrationMatrix> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Matrix(m) => Some(m),
+                _ => None,
+            })
+            .collect();
+        let before = matrices.iter().rfind(|m| m.t_ns < at).unwrap();
+        let after = matrices.iter().find(|m| m.t_ns > at).unwrap();
+        (se(before), se(after))
+    };
+    let (before, after) = se_around(EventKind::Replace);
+    assert!(
+        after > 3.0 * before,
+        "replace: SE {before} then {after} nT/°C"
+    );
+    let (before, after) = se_around(EventKind::Relevel);
+    assert!(
+        after < 1.5 * before,
+        "relevel: SE {before} then {after} nT/°C"
+    );
+}

@@ -50,3 +50,6 @@ mod state_space;
 
 // Temperature terms: simulated temperature-sensitive variometers, terms on and off.
 mod temperature;
+
+// Operator events: an announced re-levelling, a late event, arrival within the lateness.
+mod events;

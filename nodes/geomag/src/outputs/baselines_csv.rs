@@ -1,10 +1,11 @@
 //! `baselines.csv`: one row per spot — the published columns (`time,status,before_*,after_*`),
 //! the variometer value paired with it (`var_u,var_v,var_w` = spot − before, nT) so the file
 //! alone can be plotted, why it was uncovered (`reason`), the out-of-sample
-//! `innovation_x,y,z`, the final fit's `final_status`, why the node rejected it, and the
+//! `innovation_x,y,z`, the final fit's `final_status`, why the node rejected it, the
 //! variometer's temperatures at the spot (`temperature_sensor,temperature_electronics`, °C;
 //! empty where the record has none within `--temperature-gap`: such a spot entered the state
-//! estimate without its temperature term). Empty cells are NaN.
+//! estimate without its temperature term), and the operator events announced since the spot
+//! before (`event`, e.g. `relevel:xyz`). Empty cells are NaN.
 
 use super::named;
 use anyhow::{anyhow, bail, Result};
@@ -16,7 +17,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
-pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason,temperature_sensor,temperature_electronics";
+pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason,temperature_sensor,temperature_electronics,event";
 
 /// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
 /// agree with it).
@@ -106,6 +107,9 @@ pub struct BaselineRow {
     pub rejected_reason: Option<RejectedReason>,
     /// The variometer's sensor and electronics temperatures at the spot (°C; NaN: none).
     pub temperature: [f64; 2],
+    /// The operator events announced after the spot before and up to this one's instant, as
+    /// `kind:components` separated by spaces (`relevel:xyz jump:z`); empty for none.
+    pub event: String,
 }
 
 impl BaselineRow {
@@ -127,6 +131,28 @@ impl BaselineRow {
             final_status,
             rejected_reason: b.rejected_reason,
             temperature: b.temperature,
+            event: String::new(),
+        }
+    }
+}
+
+/// Marks each operator event on the earliest row at or after its instant: the spot it
+/// announces a change before.
+pub fn mark_events(rows: &mut [BaselineRow], events: &[geomag_messages::OperatorEvent]) {
+    for e in events {
+        let first = rows
+            .iter_mut()
+            .filter(|r| r.t_ns >= e.t_ns)
+            .min_by_key(|r| r.t_ns);
+        if let Some(row) = first {
+            if !row.event.is_empty() {
+                row.event.push(' ');
+            }
+            row.event.push_str(&format!(
+                "{}:{}",
+                e.kind,
+                geomag_messages::components_name(&e.components)
+            ));
         }
     }
 }
@@ -146,11 +172,12 @@ pub fn to_csv(rows: &[BaselineRow]) -> String {
         }
         let _ = writeln!(
             out,
-            ",{},{},{},{}",
+            ",{},{},{},{},{}",
             r.final_status.map_or("", FinalStatus::as_str),
             r.rejected_reason.map_or("", RejectedReason::as_str),
             v(r.temperature[0]),
-            v(r.temperature[1])
+            v(r.temperature[1]),
+            r.event
         );
     }
     out
@@ -191,6 +218,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
         column("temperature_sensor"),
         column("temperature_electronics"),
     ];
+    let event_col = column("event");
     let mut rows = Vec::with_capacity(table.rows.len());
     for (line, fields) in &table.rows {
         let at =
@@ -280,6 +308,7 @@ pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
             final_status,
             rejected_reason,
             temperature,
+            event: optional(event_col).unwrap_or_default().to_string(),
         });
     }
     Ok(rows)
@@ -303,6 +332,7 @@ mod tests {
                 final_status: Some(FinalStatus::Used),
                 rejected_reason: None,
                 temperature: [21.25, f64::NAN],
+                event: "relevel:xyz".into(),
             },
             BaselineRow {
                 t_ns: 1_600_000_060_000_000_000,
@@ -315,6 +345,7 @@ mod tests {
                 final_status: Some(FinalStatus::Uncovered),
                 rejected_reason: Some(RejectedReason::Outlier),
                 temperature: [f64::NAN; 2],
+                event: String::new(),
             },
         ];
         let dir = tempfile::tempdir().unwrap();

@@ -167,6 +167,11 @@ impl PlotData {
                     },
                 )
             })
+            .chain(
+                self.events
+                    .iter()
+                    .map(|e| (days(t0, e.t_ns), format!("{} event", e.kind))),
+            )
             .collect()
     }
 

@@ -1217,7 +1217,7 @@ async fn run_with_temperatures_estimates_their_terms_and_correct_applies_them() 
         .lines()
         .next()
         .unwrap()
-        .ends_with(",temperature_sensor,temperature_electronics"));
+        .ends_with(",temperature_sensor,temperature_electronics,event"));
     let rows = geomag::outputs::baselines_csv::read(&out.join("baselines.csv")).unwrap();
     assert!(rows
         .iter()

@@ -25,10 +25,17 @@
 //!   matrix); while a drift lasts the offsets are refitted on the most recent spots; the
 //!   absolute stream is declared silent when the variometer's event time runs
 //!   `silent_after + lateness` past the newest spot. Each of these is published as an
-//!   [`Alert`], and so is its end.
+//!   [`Alert`], and so is its end;
+//! - an operator event is due like a spot (its time plus the events' lateness) and is applied
+//!   before the spots due with it: the monitor starts afresh, the window restarts there, or
+//!   the state estimate re-opens what its kind concerns ([`crate::events`]);
+//! - a spot carries the variometer's temperatures at its instant ([`temperature_at`]), and a
+//!   sample is corrected with its own or the held ones ([`TemperatureHold`]), with the matrix's
+//!   temperature terms ([`Correction`]).
 //!
-//! Memory per sensor: the samples of the last `lateness` (plus the gap tolerance), the spot
-//! pairs of the window and the monitor's recent spots.
+//! Memory per sensor: the samples of the last `lateness` (plus the gap tolerance, or the
+//! temperature gap once the record has shown a temperature), the spot pairs of the window, the
+//! monitor's recent spots and the state estimate's lean history.
 
 use crate::alerts;
 use crate::baseline::{self, apply, apply_with_temperature, TemperatureTerms};

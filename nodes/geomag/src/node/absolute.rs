@@ -152,15 +152,18 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
     if let Some((followed, state)) = &config.follow {
-        return follow_spots::run(
+        let follower = super::Follower {
             session,
+            state: state.as_deref(),
+            retention: config.retention,
+            status_every: config.status_every,
+            ready,
+        };
+        return follow_spots::run(
+            follower,
             followed.clone(),
             &config.station,
             &config.instrument,
-            state.as_deref(),
-            config.retention,
-            config.status_every,
-            ready,
             shutdown,
         )
         .await;

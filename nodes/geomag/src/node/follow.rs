@@ -13,9 +13,9 @@
 use super::feeder::Published;
 use super::status::PublisherStatus;
 use super::wake::Wake;
-use super::{signal, Ready};
+use super::{signal, Follower};
 use anyhow::{anyhow, bail, Context, Result};
-use geomag_bus::{Publishers, Retention};
+use geomag_bus::Publishers;
 use geomag_formats::csv::VariometerTail;
 use geomag_formats::iaga2002::Tail;
 use geomag_formats::FormatError;
@@ -335,26 +335,22 @@ pub(crate) fn check_parent(path: &Path) -> Result<()> {
 /// # Errors
 /// The directory cannot be read, its header is not IAGA-2002, the state cannot be read or
 /// written, or a put fails.
-#[allow(clippy::too_many_arguments)]
 pub async fn run(
-    session: &zenoh::Session,
+    follower: Follower<'_>,
     followed: Followed,
     format: LineFormat,
     station: Option<&str>,
     sensor: &str,
-    state: Option<&Path>,
-    retention: Retention,
-    status_every: Option<Duration>,
-    ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    if let Some(dir) = state {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let mut last = match state {
-        Some(dir) => read_state(dir)?,
-        None => None,
-    };
+    let Follower {
+        session,
+        state,
+        retention,
+        status_every,
+        ..
+    } = follower;
+    let mut last = follower.restored(read_state)?;
     let mut publishers: Publishers<VariometerBatch> =
         Publishers::new(session, retention).with_period(super::period::logger_write);
     let mut published = Published::default();
@@ -364,7 +360,7 @@ pub async fn run(
     // Whether the wait for the first file was logged (once).
     let mut told = false;
     tokio::pin!(shutdown);
-    signal(ready);
+    signal(follower.ready);
     loop {
         tokio::select! {
             () = wake.next() => {}

@@ -13,11 +13,11 @@ use super::feeder::Published;
 use super::follow::parent_of;
 use super::status::PublisherStatus;
 use super::wake::Wake;
-use super::{signal, Ready};
+use super::{signal, Follower};
 use crate::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
 use crate::sources;
 use anyhow::{anyhow, Context, Result};
-use geomag_bus::{Publishers, Retention};
+use geomag_bus::Publishers;
 use geomag_formats::csv::read_spots;
 use geomag_messages::AbsoluteSpot;
 use std::collections::{BTreeMap, BTreeSet};
@@ -153,25 +153,21 @@ fn waits_for_the_record(e: &Evaluated) -> bool {
 ///
 /// # Errors
 /// The directory cannot be read, the state cannot be read or written, or a put fails.
-#[allow(clippy::too_many_arguments)]
 pub async fn run(
-    session: &zenoh::Session,
+    follower: Follower<'_>,
     followed: FollowedSpots,
     station: &str,
     instrument: &str,
-    state: Option<&Path>,
-    retention: Retention,
-    status_every: Option<Duration>,
-    ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    if let Some(dir) = state {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let mut done = match state {
-        Some(dir) => PublishedSpots::read(dir)?,
-        None => PublishedSpots::default(),
-    };
+    let Follower {
+        session,
+        state,
+        retention,
+        status_every,
+        ..
+    } = follower;
+    let mut done = follower.restored(PublishedSpots::read)?;
     let mut publishers: Publishers<AbsoluteSpot> =
         Publishers::new(session, retention).with_period(super::period::per_spot);
     let mut published = Published::default();
@@ -195,7 +191,7 @@ pub async fn run(
         absent = what;
     };
     tokio::pin!(shutdown);
-    signal(ready);
+    signal(follower.ready);
     loop {
         tokio::select! {
             () = wake.next() => {}

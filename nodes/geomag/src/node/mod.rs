@@ -28,6 +28,40 @@ mod wake;
 /// Told once a node is ready: its subscriptions are declared (a source: it starts publishing).
 pub type Ready = Option<tokio::sync::oneshot::Sender<()>>;
 
+/// What a follower runs with besides what it follows: the bus, where it keeps what it
+/// published, what its publishers keep, how often it logs, and whom it tells it is ready.
+pub struct Follower<'a> {
+    /// The session it publishes on.
+    pub session: &'a zenoh::Session,
+    /// `--state DIR`: what it published, kept across restarts (none: not kept).
+    pub state: Option<&'a std::path::Path>,
+    /// What its publishers keep for subscribers that recover.
+    pub retention: geomag_bus::Retention,
+    /// Period of its status line (none: no status line).
+    pub status_every: Option<std::time::Duration>,
+    /// Told once it follows.
+    pub ready: Ready,
+}
+
+impl Follower<'_> {
+    /// What it published before a restart, read by `read` from its state directory (created
+    /// when new); `T::default()` without a state directory.
+    ///
+    /// # Errors
+    /// The directory cannot be created, or `read` fails.
+    pub(crate) fn restored<T: Default>(
+        &self,
+        read: impl FnOnce(&std::path::Path) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        use anyhow::Context;
+        let Some(dir) = self.state else {
+            return Ok(T::default());
+        };
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        read(dir)
+    }
+}
+
 /// Tells `ready`, if anyone waits.
 pub(crate) fn signal(ready: Ready) {
     if let Some(ready) = ready {

@@ -134,16 +134,19 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
     if let Some((followed, format, state)) = &config.follow {
-        return follow::run(
+        let follower = super::Follower {
             session,
+            state: state.as_deref(),
+            retention: config.retention,
+            status_every: config.status_every,
+            ready,
+        };
+        return follow::run(
+            follower,
             followed.clone(),
             *format,
             config.station.as_deref(),
             &config.sensor,
-            state.as_deref(),
-            config.retention,
-            config.status_every,
-            ready,
             shutdown,
         )
         .await;

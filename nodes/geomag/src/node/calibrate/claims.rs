@@ -259,7 +259,11 @@ impl<O> Claims<O> {
                 claim.role = Role::Primary;
                 claim.confirmed = true;
                 claim.published.clear();
-                let kept: Vec<O> = claim.kept.drain(..).map(|k| k.output).collect();
+                // Taken, not drained: the queue's buffer goes with it.
+                let kept: Vec<O> = std::mem::take(&mut claim.kept)
+                    .into_iter()
+                    .map(|k| k.output)
+                    .collect();
                 let change = Change::Serve {
                     station: station.to_string(),
                     role: Role::Primary,
@@ -345,7 +349,11 @@ impl<O> Claims<O> {
             Some(claim) if claim.role == Role::Primary && !claim.confirmed => {
                 claim.confirmed = true;
                 claim.published.clear();
-                claim.kept.drain(..).map(|k| k.output).collect()
+                // Taken, not drained: a confirmed claim keeps nothing, and no buffer either.
+                std::mem::take(&mut claim.kept)
+                    .into_iter()
+                    .map(|k| k.output)
+                    .collect()
             }
             _ => Vec::new(),
         }

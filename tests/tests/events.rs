@@ -19,6 +19,20 @@ use std::path::{Path, PathBuf};
 /// The log level of the processes.
 const LOG: &str = "warn";
 
+/// Where the pieces of a run's adopted baseline (calibration.json in `out`) after the first
+/// begin.
+fn adopted_piece_starts(out: &Path) -> Vec<String> {
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
+            .unwrap();
+    json["adopted_baseline_pieces"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["applies_from"].as_str().map(str::to_string))
+        .collect()
+}
+
 /// Two days of the paper's session re-levelled an hour into its storm (07:00 on the second
 /// day): the matrix turns by 0.25° about north, 0.15° about east and 0.3° about down, the
 /// offsets step by (8, −6, 5) nT.
@@ -205,16 +219,7 @@ async fn an_event_file_and_a_published_event_give_the_same_matrices() {
     );
 
     // The adopted baseline breaks at the event.
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
-            .unwrap();
-    let starts: Vec<&str> = json["adopted_baseline_pieces"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|p| p["applies_from"].as_str())
-        .collect();
-    assert_eq!(starts, [at_iso.as_str()], "{json:#}");
+    assert_eq!(adopted_piece_starts(&out), [at_iso.as_str()]);
     // The first spot after it carries it in baselines.csv.
     let csv = std::fs::read_to_string(out.join("baselines.csv")).unwrap();
     assert!(csv.lines().next().unwrap().ends_with(",event"));
@@ -383,16 +388,10 @@ fn under_the_window_estimator_the_event_restarts_the_window() {
             recording.to_str().unwrap(),
         ],
     );
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
-            .unwrap();
-    let starts: Vec<&str> = json["adopted_baseline_pieces"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|p| p["applies_from"].as_str())
-        .collect();
-    assert_eq!(starts, [format_iso(session.at).as_str()]);
+    assert_eq!(
+        adopted_piece_starts(&out),
+        [format_iso(session.at).as_str()]
+    );
     let recorded = recording::read(&recording).unwrap();
     let after: Vec<CalibrationMatrix> = matrices(&recorded)
         .iter()

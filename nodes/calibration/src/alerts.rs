@@ -68,25 +68,13 @@ pub fn late_spot(
     now: i64,
     lateness_ns: i64,
 ) -> Alert {
-    Alert {
-        station: station.to_string(),
-        sensor: Some(sensor.to_string()),
-        node: None,
-        stream: Some(stream),
-        t_ns: now,
-        kind: AlertKind::Late,
-        severity: Severity::Warning,
-        size: (now - spot_ns) as f64 / 1e9,
-        span_ns: Some([spot_ns, now]),
-        confidence: 1.0,
-        cleared: false,
-        text: format!(
-            "spot {} arrived when the variometer was at {}, past the lateness of {} s: not used",
-            Iso(spot_ns),
-            Iso(now),
-            lateness_ns / 1_000_000_000
-        ),
-    }
+    let text = format!(
+        "spot {} arrived when the variometer was at {}, past the lateness of {} s: not used",
+        Iso(spot_ns),
+        Iso(now),
+        lateness_ns / 1_000_000_000
+    );
+    late(station, sensor, stream, spot_ns, now, text)
 }
 
 /// An operator event (`kind` at `event_ns`) that arrived when the variometer was at `now`,
@@ -99,6 +87,25 @@ pub fn late_event(
     now: i64,
     lateness_ns: i64,
 ) -> Alert {
+    let text = format!(
+        "{kind} event {} arrived when the variometer was at {}, past the events' lateness of {} s: refused (the calibration finds the change from the spots)",
+        Iso(event_ns),
+        Iso(now),
+        lateness_ns / 1_000_000_000
+    );
+    late(station, sensor, stream, event_ns, now, text)
+}
+
+/// A `late` alert: what was made at `made_ns` on `stream` arrived when the variometer was at
+/// `now` (its size the delay in seconds).
+fn late(
+    station: &str,
+    sensor: &str,
+    stream: String,
+    made_ns: i64,
+    now: i64,
+    text: String,
+) -> Alert {
     Alert {
         station: station.to_string(),
         sensor: Some(sensor.to_string()),
@@ -107,16 +114,11 @@ pub fn late_event(
         t_ns: now,
         kind: AlertKind::Late,
         severity: Severity::Warning,
-        size: (now - event_ns) as f64 / 1e9,
-        span_ns: Some([event_ns, now]),
+        size: (now - made_ns) as f64 / 1e9,
+        span_ns: Some([made_ns, now]),
         confidence: 1.0,
         cleared: false,
-        text: format!(
-            "{kind} event {} arrived when the variometer was at {}, past the events' lateness of {} s: refused (the calibration finds the change from the spots)",
-            Iso(event_ns),
-            Iso(now),
-            lateness_ns / 1_000_000_000
-        ),
+        text,
     }
 }
 

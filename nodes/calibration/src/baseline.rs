@@ -42,12 +42,18 @@ impl TemperatureTerms {
     /// whose temperature is missing (NaN), adds nothing.
     #[inline]
     pub fn at(&self, temperature: &[f64; 2]) -> [f64; 3] {
-        let delta = [0, 1].map(|j| match self.reference[j] {
-            Some(t_ref) if temperature[j].is_finite() => temperature[j] - t_ref,
-            _ => 0.0,
-        });
+        let delta = temperature_deltas(temperature, &self.reference);
         [0, 1, 2].map(|k| self.coefficient[k][0] * delta[0] + self.coefficient[k][1] * delta[1])
     }
+}
+
+/// `T − T_ref` per temperature: 0 for a term that is off or a temperature that is missing.
+#[inline]
+pub fn temperature_deltas(temperature: &[f64; 2], reference: &[Option<f64>; 2]) -> [f64; 2] {
+    [0, 1].map(|j| match reference[j] {
+        Some(t_ref) if temperature[j].is_finite() => temperature[j] - t_ref,
+        _ => 0.0,
+    })
 }
 
 /// [`apply`], then the temperature terms added: `x = (M·u + o) + Σ_j κ_j·(T_j − T_j,ref)`.

@@ -1025,17 +1025,14 @@ pub fn regressors(
     temperature: &[f64; TEMPERATURES],
     temperature_reference: &[Option<f64>; TEMPERATURES],
 ) -> StateVector {
-    let term = |j: usize| match temperature_reference[j] {
-        Some(t_ref) if temperature[j].is_finite() => temperature[j] - t_ref,
-        _ => 0.0,
-    };
+    let [t1, t2] = crate::baseline::temperature_deltas(temperature, temperature_reference);
     [
         u[0] - reference[0],
         u[1] - reference[1],
         u[2] - reference[2],
         1.0,
-        term(0),
-        term(1),
+        t1,
+        t2,
     ]
 }
 

@@ -91,7 +91,7 @@ fn exact_case_reduces_to_batch_least_squares() {
 
 /// The simulated corpus through the calibration node, both estimators on the same inputs.
 mod corpus {
-    use crate::common::{alerts, draw, feed_with_spots, matrices, run_with};
+    use crate::common::{alerts, chi2_mean_interval, draw, feed_with_spots, matrices, run_with};
     use geomag_calibration::feed::Record;
     use geomag_calibration::lsq::{fit_component, fit_mean};
     use geomag_calibration::simulate::{Scenario, Storm, Tilt};
@@ -737,14 +737,6 @@ mod corpus {
             normalised,
             sample_normalised,
         }
-    }
-
-    /// The χ² interval (0.001–0.999) of a mean of `n` squared standard normals
-    /// (Wilson–Hilferty).
-    fn chi2_mean_interval(n: usize) -> (f64, f64) {
-        let n = n as f64;
-        let q = |z: f64| (1.0 - 2.0 / (9.0 * n) + z * (2.0 / (9.0 * n)).sqrt()).powi(3);
-        (q(-3.090), q(3.090))
     }
 
     /// docs/guide.md's table ("State estimate"): per class the errors of both estimators and of a

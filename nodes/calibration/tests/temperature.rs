@@ -3,7 +3,7 @@
 //! of the order of 1 nT/°C), against a least-squares fit that knows the model, and the same
 //! sessions with the terms off.
 
-use crate::common::{alerts, feed};
+use crate::common::{alerts, chi2_mean_interval, feed};
 use geomag_calibration::feed::Record;
 use geomag_calibration::pairing::TemperatureHold;
 use geomag_calibration::simulate::{Scenario, TemperatureCycle, TemperatureModel};
@@ -172,13 +172,12 @@ fn known_model_fit(
             regressors(&rows[i].0, &rows[i].1)[j] - mean[j]
         }
     });
+    let qr = design.qr();
+    let (q, r) = (qr.q(), qr.r());
     let fits: Vec<DVector<f64>> = (0..3)
         .map(|k| {
             let y = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.2[k]));
-            let qr = design.clone().qr();
-            let qty = qr.q().transpose() * y;
-            qr.r()
-                .solve_upper_triangular(&qty)
+            r.solve_upper_triangular(&(q.transpose() * y))
                 .expect("a determined fit")
         })
         .collect();
@@ -264,14 +263,6 @@ fn figures(temperatures: usize) -> Figures {
     }
     f.rms = sums.map(|(s, n)| (s / n as f64).sqrt());
     f
-}
-
-/// The χ² interval (0.001–0.999) of a mean of `n` squared standard normals
-/// (Wilson–Hilferty).
-fn chi2_mean_interval(n: usize) -> (f64, f64) {
-    let n = n as f64;
-    let q = |z: f64| (1.0 - 2.0 / (9.0 * n) + z * (2.0 / (9.0 * n)).sqrt()).powi(3);
-    (q(-3.090), q(3.090))
 }
 
 /// docs/guide.md's temperature table: with one and with two temperatures, the normalised κ

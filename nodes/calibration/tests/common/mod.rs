@@ -109,3 +109,11 @@ pub fn worst_error_after(scenario: &Scenario, out: &[Output], from: i64) -> [f64
     }
     worst
 }
+
+/// The χ² interval (0.001–0.999) of a mean of `n` squared standard normals
+/// (Wilson–Hilferty).
+pub fn chi2_mean_interval(n: usize) -> (f64, f64) {
+    let n = n as f64;
+    let q = |z: f64| (1.0 - 2.0 / (9.0 * n) + z * (2.0 / (9.0 * n)).sqrt()).powi(3);
+    (q(-3.090), q(3.090))
+}

@@ -231,19 +231,7 @@ pub fn read(path: &Path) -> Result<Track> {
             smoothed.push(read(first + 8)?);
         }
         if let Some(extra_cols) = &extra_cols {
-            let value = |i: usize| -> Result<f64> {
-                let text = fields[extra_cols[i]].as_str();
-                text.parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| {
-                        anyhow!(
-                            "{}:{line}: field {}: not a finite number: {text:?}",
-                            path.display(),
-                            extra[i]
-                        )
-                    })
-            };
+            let value = |i: usize| finite(path, *line, &extra[i], &fields[extra_cols[i]]);
             for k in 0..3 {
                 for (n, (i, j)) in OFF_DIAGONAL.iter().enumerate() {
                     let c = value(6 * k + n)?;
@@ -254,19 +242,7 @@ pub fn read(path: &Path) -> Result<Track> {
             drift = Some([value(18)?, value(19)?]);
         }
         for (j, names, cols) in &temperature_cols {
-            let value = |n: usize| -> Result<f64> {
-                let text = fields[cols[n]].as_str();
-                text.parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| {
-                        anyhow!(
-                            "{}:{line}: field {}: not a finite number: {text:?}",
-                            path.display(),
-                            names[n]
-                        )
-                    })
-            };
+            let value = |n: usize| finite(path, *line, &names[n], &fields[cols[n]]);
             let t_ref = value(0)?;
             if temperature_reference[*j].is_some_and(|r| r != t_ref) {
                 bail!(
@@ -292,13 +268,7 @@ pub fn read(path: &Path) -> Result<Track> {
             }
         }
         if let Some(cols) = &temperature_drift_col {
-            temperature_drift = fields[cols[0]].parse::<f64>().map_err(|_| {
-                anyhow!(
-                    "{}:{line}: field {TEMPERATURE_DRIFT}: not a number: {:?}",
-                    path.display(),
-                    fields[cols[0]]
-                )
-            })?;
+            temperature_drift = finite(path, *line, TEMPERATURE_DRIFT, &fields[cols[0]])?;
         }
         points.push(TrackPoint {
             t_ns,
@@ -318,4 +288,17 @@ pub fn read(path: &Path) -> Result<Track> {
         points,
         drift_per_day: [m, m, m, offset * offset, k, k],
     })
+}
+
+/// The finite number a field holds, or an error naming the file, line and field.
+fn finite(path: &Path, line: usize, name: &str, text: &str) -> Result<f64> {
+    text.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| {
+            anyhow!(
+                "{}:{line}: field {name}: not a finite number: {text:?}",
+                path.display()
+            )
+        })
 }

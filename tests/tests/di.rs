@@ -350,6 +350,8 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     };
 
     const LOG: &str = "warn";
+    // The sources also say what they published when they are done.
+    const SOURCE_LOG: &str = "warn,geomag::node::variometer=info,geomag::node::absolute=info";
     let dir = tempfile::tempdir().unwrap();
     let mut scenario = Scenario::paper_case(17);
     scenario.sample_interval_ns = 10 * 1_000_000_000;
@@ -439,13 +441,6 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
             recording.to_str().unwrap(),
         ]),
     );
-    // What the sources publish, counted on the test's side (key expressions of its own, so
-    // that the tokens below are the node's and the recorder's).
-    let inputs = probe(
-        &session,
-        &["geomag/*/variometer/LEMI025", "geomag/*/absolute/**"],
-    )
-    .await;
     // Sources start once the node and the recorder subscribe (their subscribers' liveliness
     // tokens at the router): what is published before would reach neither.
     until_subscribed(
@@ -497,6 +492,8 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     };
     // Drained while the sources publish: the probe's queue is bounded.
     let live = tokio::spawn(wait_for_end(outputs().await));
+    // What the sources published, as each says when it is done: batches, samples, spots.
+    let mut published = [0usize; 3];
     let spots_arg = format!("csv:{}", spots.display());
     let first_arg = format!("csv:{}", first.display());
     let second_arg = format!("csv:{}", second.display());
@@ -524,8 +521,26 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     ] {
         let mut all = args.clone();
         all.extend(["--station", "SIM", "--pace", "max"]);
-        let mut p = Process::geomag(what, LOG, &at_router(&all));
+        let mut p = Process::geomag(what, SOURCE_LOG, &at_router(&all));
         assert!(p.wait().await.success(), "{what}");
+        let count = |l: &str, field: &str| -> Option<usize> {
+            let rest = l.split_once(&format!("{field}: "))?.1;
+            rest.split(|c: char| !c.is_ascii_digit())
+                .next()?
+                .parse()
+                .ok()
+        };
+        let done = p
+            .until_line("what it published", |l| {
+                l.contains("source done").then(|| {
+                    [count(l, "batches"), count(l, "samples"), count(l, "spots")]
+                        .map(|n| n.unwrap_or_else(|| panic!("{what}: no counts in {l:?}")))
+                })
+            })
+            .await;
+        for (total, n) in published.iter_mut().zip(done) {
+            *total += n;
+        }
     }
     let (live, di_status) = live.await.unwrap();
     assert_eq!(
@@ -533,30 +548,16 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         Some(BaselineStatus::Used),
         "the reading typed in is fitted"
     );
-    // Every input published, as the test's own subscription counts them: each sample and
-    // each spot once. The recorder has written as many messages before it stops.
-    let (mut batches, mut input_samples, mut input_spots) = (0, 0, 0);
-    crate::util::until("every input at the test's subscription", || {
-        while let Some(received) = inputs.try_recv() {
-            batches += 1;
-            if received.key.contains("/variometer/") {
-                input_samples +=
-                    codec::decode::<geomag_messages::VariometerBatch>(&received.payload)
-                        .unwrap()
-                        .samples
-                        .len();
-            } else {
-                input_spots += 1;
-            }
-        }
-        if input_samples == samples.len() && input_spots == scenario.spots().len() + 1 {
-            Ok(())
-        } else {
-            Err(format!("{input_samples} samples and {input_spots} spots"))
-        }
-    })
-    .await;
-    until_recorded(&recorder, batches).await;
+    // Every input published, as the sources count them: each sample and each spot once. The
+    // recorder has written as many messages before it stops.
+    let [batches, input_samples, input_spots] = published;
+    assert_eq!(input_samples, samples.len(), "every sample published");
+    assert_eq!(
+        input_spots,
+        scenario.spots().len() + 1,
+        "every spot published"
+    );
+    until_recorded(&recorder, (batches + input_spots) as u64).await;
     recorder.stop().await;
     node.stop().await;
     let recorded = geomag::recording::read(&recording).unwrap();

@@ -274,7 +274,7 @@ async fn the_real_dourbes_day_under_the_state_estimate_is_published_as_poorly_de
         &base.join("spots-2020-08-01.csv"),
         dir.path(),
     );
-    args.station = Some("DOU".to_string());
+    args.products.station = Some("DOU".to_string());
     args.fit.estimator = Estimator::State;
     jobs::run_files(args).await.unwrap();
     let json = read_json(&dir.path().join("calibration.json"));
@@ -349,7 +349,7 @@ async fn run_writes_an_ibfv2_baseline_file_of_its_baselines() {
     std::fs::write(&spots, write_spots(&scenario_spots)).unwrap();
     let out = dir.path().join("out");
     let mut args = run_args(&csv, &spots, &out);
-    args.station = Some("SIM".to_string());
+    args.products.station = Some("SIM".to_string());
     jobs::run_files(args).await.unwrap();
     let path = out.join("SIM2025.blv");
     let text = std::fs::read_to_string(&path).unwrap();
@@ -459,7 +459,7 @@ async fn run_on_the_real_dourbes_pair_rejects_the_1941_set() {
         &base.join("spots-2020-08-01.csv"),
         dir.path(),
     );
-    args.station = Some("DOU".to_string());
+    args.products.station = Some("DOU".to_string());
     let outcome = jobs::run_files(args).await.unwrap();
     let json = read_json(&dir.path().join("calibration.json"));
     let rejected: Vec<&str> = json["spots_rejected"]

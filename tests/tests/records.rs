@@ -405,7 +405,7 @@ fn logger_glitches_in_a_real_file_are_dropped_counted_or_refused_with_strict() {
     );
     let strict_out = dir.path().join("strict-out");
     let mut args = correct_args(vec![duplicated.clone()], &calibration, &strict_out);
-    args.strict = true;
+    args.products.strict = true;
     assert!(jobs::correct_files(args).is_err());
     assert!(!strict_out.exists(), "nothing written");
     let outcome = jobs::correct_files(correct_args(
@@ -753,7 +753,7 @@ async fn d_and_i_in_radians_drive_the_fit_into_a_refusal_with_a_hint() {
     // With --strict the warning is an error and nothing is written.
     let strict_out = dir.path().join("strict");
     let mut args = run_args(vec![variometer], vec![spots], &strict_out);
-    args.strict = true;
+    args.products.strict = true;
     let err = jobs::run_files(args).await.err().unwrap().to_string();
     assert!(err.contains("--strict"), "{err}");
     assert!(!strict_out.exists());

@@ -45,9 +45,6 @@ pub struct RunFlags {
     /// Adopted baseline: constant or poly:N.
     #[arg(long, default_value = "constant")]
     pub adopt: AdoptionModel,
-    /// Station id (default: the IAGA Code of the file, else XXX).
-    #[arg(long)]
-    pub station: Option<String>,
     /// Sensor id.
     #[arg(long, default_value = "variometer")]
     pub sensor: String,
@@ -57,23 +54,9 @@ pub struct RunFlags {
     /// Record every topic of the run to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// Station metadata.
+    /// The station, strictness and publication.
     #[command(flatten)]
-    pub station_flags: StationFlags,
-    /// Warnings are errors: a record's dropped rows, overlapping files, no full matrix, most
-    /// spots uncovered end the run with exit status 1 and nothing written.
-    #[arg(long)]
-    pub strict: bool,
-    /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
-    /// one-minute), into `imagcdf/`.
-    #[arg(long)]
-    pub imagcdf: bool,
-    /// Publication date and day coverage.
-    #[command(flatten)]
-    pub publish: PublishFlags,
-    /// Publication level (default 2, adjusted) and standard claim.
-    #[command(flatten)]
-    pub level: LevelFlags,
+    pub products: ProductFlags,
     /// corrected/ applies, at each sample, what the calibration node streamed for these
     /// inputs (the filtered estimate under `state`; the matrices in use, drift lines included,
     /// under `window`) instead of the whole span's estimate (the smoother; the final matrix
@@ -93,7 +76,7 @@ pub struct RunFlags {
 impl TryFrom<&RunFlags> for RunSettings {
     type Error = anyhow::Error;
     fn try_from(flags: &RunFlags) -> Result<Self> {
-        let level = flags.level.level(Some(Level::Provisional));
+        let level = flags.products.level.level(Some(Level::Provisional));
         if flags.as_streamed && level > Some(Level::Provisional) {
             bail!(
                 "--as-streamed applies what the node streamed in real time, adjusted data (level 2); a quasi-definitive or definitive file (--publication-level 3 or 4) applies the whole span's estimate: drop --as-streamed"
@@ -112,9 +95,7 @@ impl TryFrom<&RunFlags> for RunSettings {
                 Some((start, end))
             }
         };
-        let publish = flags
-            .level
-            .apply(flags.publish.options()?, Some(Level::Provisional))?;
+        let publish = flags.products.publication()?;
         Ok(RunSettings {
             calibrator: CalibratorSettings {
                 window: flags.window,
@@ -122,10 +103,10 @@ impl TryFrom<&RunFlags> for RunSettings {
             },
             pier_correction: flags.fit.pier_correction,
             adopt: flags.adopt,
-            station_info: flags.station_flags.info(),
+            station_info: flags.products.station_flags.info(),
             record: flags.record.clone(),
-            strictness: strictness(flags.strict),
-            imagcdf: flags.imagcdf,
+            strictness: flags.products.strictness(),
+            imagcdf: flags.products.imagcdf,
             publish: crate::outputs::imagcdf::CdfOptions { span, ..publish },
             as_streamed: flags.as_streamed,
         })
@@ -150,13 +131,24 @@ pub struct CorrectFlags {
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// The station, strictness and publication.
+    #[command(flatten)]
+    pub products: ProductFlags,
+}
+
+/// The flags `run` and `correct` share: the station the products name, how strict the job
+/// is, and how the corrected field is published.
+#[derive(Debug, Clone, Args)]
+pub struct ProductFlags {
     /// Station id (default: the IAGA Code of the file, else XXX).
     #[arg(long)]
     pub station: Option<String>,
     /// Station metadata.
     #[command(flatten)]
     pub station_flags: StationFlags,
-    /// Warnings are errors: exit status 1, nothing written.
+    /// Warnings are errors: a record's dropped rows or overlapping files (and, for `run`, no
+    /// full matrix or most spots uncovered) end the job with exit status 1 and nothing
+    /// written.
     #[arg(long)]
     pub strict: bool,
     /// Also write the corrected field as ImagCDF 1.3 files, one per UTC day (1-s and
@@ -169,6 +161,23 @@ pub struct CorrectFlags {
     /// Publication level (default 2, adjusted) and standard claim.
     #[command(flatten)]
     pub level: LevelFlags,
+}
+
+impl ProductFlags {
+    /// The strictness `--strict` asks for.
+    fn strictness(&self) -> Strictness {
+        if self.strict {
+            Strictness::Strict
+        } else {
+            Strictness::Tolerant
+        }
+    }
+
+    /// The publication options, at `level` unless `--publication-level` says otherwise.
+    fn publication(&self) -> Result<crate::outputs::imagcdf::CdfOptions> {
+        self.level
+            .apply(self.publish.options()?, Some(Level::Provisional))
+    }
 }
 
 /// Flags of `geomag demo`.
@@ -201,15 +210,6 @@ pub struct DemoFlags {
     pub publication_date: Option<String>,
 }
 
-/// The strictness a `--strict` flag asks for.
-fn strictness(strict: bool) -> Strictness {
-    if strict {
-        Strictness::Strict
-    } else {
-        Strictness::Tolerant
-    }
-}
-
 /// Runs `geomag run`: reads the inputs, runs the pipeline, writes the outputs.
 ///
 /// # Errors
@@ -219,7 +219,7 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
     let strictness = settings.strictness;
     let series = sources::load_variometer(
         &flags.variometer,
-        flags.station.as_deref(),
+        flags.products.station.as_deref(),
         &flags.sensor,
         strictness,
     )?;
@@ -264,23 +264,21 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
     if let Some(path) = &flags.states {
         calibration.states = Some(crate::outputs::states_csv::read(path)?);
     }
-    let strictness = strictness(flags.strict);
+    let strictness = flags.products.strictness();
     let series = sources::load_variometer(
         &flags.variometer,
-        flags.station.as_deref(),
+        flags.products.station.as_deref(),
         "variometer",
         strictness,
     )?;
     super::correct(
         &series,
         &calibration,
-        &flags.station_flags.info(),
+        &flags.products.station_flags.info(),
         &flags.out,
         strictness,
-        flags.imagcdf,
-        &flags
-            .level
-            .apply(flags.publish.options()?, Some(Level::Provisional))?,
+        flags.products.imagcdf,
+        &flags.products.publication()?,
     )
 }
 

@@ -337,7 +337,8 @@ fn the_real_dourbes_baseline_file_parses_as_ibfv2() {
 /// the run and 99999.00 on the others, and every line has the format's length.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn run_writes_an_ibfv2_baseline_file_of_its_baselines() {
-    use geomag::outputs::baselines_csv::{self, FinalStatus};
+    use geomag::outputs::baselines_csv;
+    use geomag_calibration::adopted::FinalStatus;
     let mut scenario = two_days();
     scenario.variometer.f_pier_difference_nt = Some(3.0);
     let dir = tempfile::tempdir().unwrap();

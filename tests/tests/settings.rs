@@ -104,7 +104,10 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
     };
     assert_eq!(run.sensor, "LEMI025");
     assert_eq!(run.products.station.as_deref(), Some("DOU"));
-    assert_eq!(run.products.station_flags.latitude.as_deref(), Some("50.098"));
+    assert_eq!(
+        run.products.station_flags.latitude.as_deref(),
+        Some("50.098")
+    );
 
     let Command::Variometer(variometer) = parse(&["variometer"]).command else {
         panic!("not variometer")

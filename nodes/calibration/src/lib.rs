@@ -40,6 +40,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod adopted;
 pub mod alerts;
 pub mod baseline;
 pub mod calibrator;

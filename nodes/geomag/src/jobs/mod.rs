@@ -10,7 +10,7 @@ pub use commands::{correct_files, demo, run_files, CorrectFlags, DemoFlags, RunF
 use crate::node::calibrate::{self, CalibrateConfig, Report};
 use crate::node::feeder::{self, Pace};
 use crate::node::record::{self, RecordConfig};
-use crate::outputs::baselines_csv::{self, BaselineRow, FinalStatus};
+use crate::outputs::baselines_csv::{self, BaselineRow};
 use crate::outputs::calibration_json::{AppliedCalibration, CalibrationFile, ReferenceComparison};
 use crate::outputs::corrected::{self, StationInfo};
 use crate::outputs::{
@@ -22,16 +22,17 @@ use crate::plot;
 use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
+use geomag_calibration::adopted::{self, Adoption, FinalStatus};
 use geomag_calibration::feed::{batches, merged, with_events};
 use geomag_calibration::state_space::{Track, STARTUP_SPOTS};
 use geomag_calibration::{
-    baseline, daily_delta_f, daily_quality, delta_f, monitor, AdoptionModel, Calibrator,
-    CalibratorSettings, DailyQuality, PiecewiseBaseline,
+    daily_delta_f, daily_quality, delta_f, AdoptionModel, Calibrator, CalibratorSettings,
+    DailyQuality, PiecewiseBaseline,
 };
 use geomag_messages::keys::CalibrationStream;
 use geomag_messages::{
-    codec, AbsoluteSpot, Alert, AlertKind, BaselinePoint, BaselineStatus, CalibrationMatrix,
-    CorrectedBatch, Diagnostic, Estimator, Model, OperatorEvent, Topic, VariometerSample,
+    codec, AbsoluteSpot, Alert, BaselinePoint, BaselineStatus, CalibrationMatrix, CorrectedBatch,
+    Diagnostic, Estimator, Model, OperatorEvent, Topic, VariometerSample,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -332,41 +333,6 @@ pub fn final_matrix(
         .cloned()
 }
 
-/// Where the adopted baseline breaks: at each jump the node confirmed, located in the 1 Hz
-/// record between the last spot before it and the first after it (or at that first spot when
-/// the record does not show the step), and at each operator event's instant (the node did
-/// not refuse: a refused event is named by a `late` alert).
-fn baseline_breaks(
-    series: &VariometerSeries,
-    (spots, events): (&[AbsoluteSpot], &[OperatorEvent]),
-    matrix: &CalibrationMatrix,
-    alerts: &[Alert],
-) -> Vec<i64> {
-    let refused = |e: &OperatorEvent| {
-        alerts.iter().any(|a| {
-            a.kind == AlertKind::Late
-                && a.span_ns.is_some_and(|[from, _]| from == e.t_ns)
-                && a.stream.as_deref() == Some(geomag_messages::Message::topic(e).key().as_str())
-        })
-    };
-    let mut breaks: Vec<i64> = alerts
-        .iter()
-        .filter(|a| a.kind == AlertKind::Jump && !a.cleared)
-        .filter_map(|a| {
-            let [before, _] = a.span_ns?;
-            let first_after = spots.iter().map(|s| s.t_ns).filter(|t| *t > before).min()?;
-            Some(
-                monitor::locate_step(&series.samples, &matrix.matrix, before, first_after)
-                    .unwrap_or(first_after),
-            )
-        })
-        .chain(events.iter().filter(|e| !refused(e)).map(|e| e.t_ns))
-        .collect();
-    breaks.sort_unstable();
-    breaks.dedup();
-    breaks
-}
-
 /// What an operator must not miss in a run's result: no full matrix, a final offsets-only
 /// model, full matrices published over the excursion limit, most spots uncovered.
 fn run_warnings(
@@ -513,57 +479,16 @@ pub async fn run(
         .rfind(|d| d.matrix_seq == matrix.seq)
         .cloned();
 
-    let breaks = baseline_breaks(series, (spots, events), &matrix, &alerts);
-    // Baselines of every spot with the final matrix. `status` stays what the node published
-    // at the spot's own fit; `final_status` is the final fit's view. The adopted baseline has
-    // one piece per interval between jumps: the final fit's spots for the last piece, the
-    // spots the node used at their own fits for the earlier ones.
-    let last_piece_from = breaks.last().copied().unwrap_or(i64::MIN);
+    let breaks = adopted::breaks(&series.samples, (spots, events), &matrix, &alerts);
     let spots_by_time: HashMap<i64, &AbsoluteSpot> = spots.iter().map(|s| (s.t_ns, s)).collect();
-    let mut baselines = node_baselines;
-    let final_statuses: Vec<FinalStatus> = baselines
-        .iter()
-        .map(|b| FinalStatus::of(b, &matrix))
-        .collect();
-    let (mut times_used, mut values_used, mut weights_used) = (Vec::new(), Vec::new(), Vec::new());
-    // The variometer value paired with each used spot (the state's BLV columns).
-    let mut variometer_used = Vec::new();
-    for (b, final_status) in baselines.iter_mut().zip(&final_statuses) {
-        b.matrix_seq = matrix.seq;
-        let Some(spot) = spots_by_time.get(&b.t_ns) else {
-            continue;
-        };
-        if b.status == BaselineStatus::Uncovered {
-            continue;
-        }
-        // before = spot − v gives back the variometer value the node paired.
-        let v = [0, 1, 2].map(|c| spot.xyz[c] - b.before[c]);
-        b.after = baseline::after(&spot.xyz, &matrix.matrix, &v);
-        let earlier_piece = b.t_ns < last_piece_from
-            && b.status == BaselineStatus::Used
-            && *final_status != FinalStatus::Rejected;
-        if *final_status == FinalStatus::Used || earlier_piece {
-            times_used.push(b.t_ns);
-            values_used.push(b.after);
-            variometer_used.push(v);
-            weights_used.push(spot.sigma.map_or([1.0; 3], |s| s.map(|s| 1.0 / (s * s))));
-        }
-    }
-    let adopted = PiecewiseBaseline::fit(
-        settings.adopt,
-        &breaks,
-        &times_used,
-        &values_used,
-        &weights_used,
-    )
-    .with_context(|| {
-        format!(
-            "cannot adopt a {} baseline on {} spots in {} pieces",
-            settings.adopt.name(),
-            times_used.len(),
-            breaks.len() + 1
-        )
-    })?;
+    let Adoption {
+        baselines,
+        final_status: final_statuses,
+        spots: adopted_spots,
+        adopted,
+    } = adopted::adopt(node_baselines, spots, &matrix, &breaks, settings.adopt)?;
+    let times_used: Vec<i64> = adopted_spots.iter().map(|s| s.t_ns).collect();
+    let values_used: Vec<[f64; 3]> = adopted_spots.iter().map(|s| s.after).collect();
     let mut quality = daily_quality(&times_used, &values_used, &adopted);
     let mut warnings = input_warnings.to_vec();
     let track = match settings.calibrator.estimator {
@@ -644,30 +569,21 @@ pub async fn run(
         None => Vec::new(),
     };
     let reference = reference.and_then(|r| compare_with_reference(&corrected_field, r));
-    // Under the state estimate the data are m(t)·(u − u_ref) + b(t): a spot's observed
-    // baseline is spot − m(t)·(u − u_ref) there, the b(t) it implies.
-    let observed: Vec<blv::Observed> = times_used
+    // A spot's observed baseline: under the state estimate, the b(t) it implies.
+    let observed: Vec<blv::Observed> = adopted_spots
         .iter()
-        .zip(&values_used)
-        .zip(&variometer_used)
-        .map(|((t, after), v)| blv::Observed {
-            t_ns: *t,
-            xyz: match &track {
-                Some(track) => {
-                    let spot = spots_by_time[t].xyz;
-                    let state = track.state_at(*t);
-                    [0, 1, 2].map(|k| {
-                        spot[k]
-                            - (0..3)
-                                .map(|j| state[k][j] * (v[j] - track.reference[j]))
-                                .sum::<f64>()
-                    })
-                }
-                None => *after,
-            },
-            f: spots_by_time
-                .get(t)
-                .map_or(f64::NAN, |spot| spot.f - scalar_at(&series.samples, *t)),
+        .map(|spot| {
+            let xyz = spots_by_time[&spot.t_ns].xyz;
+            blv::Observed {
+                t_ns: spot.t_ns,
+                xyz: match &track {
+                    Some(track) => adopted::observed_under_state(track, &xyz, spot),
+                    None => spot.after,
+                },
+                f: spots_by_time
+                    .get(&spot.t_ns)
+                    .map_or(f64::NAN, |s| s.f - scalar_at(&series.samples, spot.t_ns)),
+            }
         })
         .collect();
     let blv_delta_f: BTreeMap<i64, f64> = delta_f_by_day

@@ -1,7 +1,7 @@
 //! The short report `demo` and `run` print: every number with its unit.
 
 use super::RunOutcome;
-use crate::outputs::baselines_csv::FinalStatus;
+use geomag_calibration::adopted::FinalStatus;
 use geomag_calibration::decompose::std_errors;
 use geomag_calibration::state_space::{
     INTERMAGNET_TEMPERATURE_NT_PER_C, TEMPERATURE_BOUND_NT_PER_C,

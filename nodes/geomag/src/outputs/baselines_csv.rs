@@ -9,65 +9,14 @@
 
 use super::named;
 use anyhow::{anyhow, bail, Result};
+use geomag_calibration::adopted::FinalStatus;
 use geomag_messages::time::{format_iso, parse_iso};
-use geomag_messages::{
-    BaselinePoint, BaselineStatus, CalibrationMatrix, RejectedReason, UncoveredReason,
-};
+use geomag_messages::{BaselinePoint, BaselineStatus, RejectedReason, UncoveredReason};
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// The header of the file.
 pub const HEADER: &str = "time,status,before_x,before_y,before_z,after_x,after_y,after_z,var_u,var_v,var_w,reason,innovation_x,innovation_y,innovation_z,final_status,rejected_reason,temperature_sensor,temperature_electronics,event";
-
-/// What the final fit of a run makes of a spot (`final_status`; calibration.json's lists
-/// agree with it).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FinalStatus {
-    /// In the final window and used by the final fit.
-    Used,
-    /// Rejected by the final fit's robust rule.
-    Rejected,
-    /// Not in the final fit's window (before a window restart, or dropped by a sliding
-    /// window).
-    Outside,
-    /// Among the final window's spots without variometer coverage.
-    Uncovered,
-    /// Arrived after it was due; never fitted.
-    Late,
-}
-
-impl FinalStatus {
-    const ALL: [FinalStatus; 5] = [
-        FinalStatus::Used,
-        FinalStatus::Rejected,
-        FinalStatus::Outside,
-        FinalStatus::Uncovered,
-        FinalStatus::Late,
-    ];
-
-    /// The name in the file: `used`, `rejected`, `outside`, `uncovered`, `late`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            FinalStatus::Used => "used",
-            FinalStatus::Rejected => "rejected",
-            FinalStatus::Outside => "outside",
-            FinalStatus::Uncovered => "uncovered",
-            FinalStatus::Late => "late",
-        }
-    }
-
-    /// The final matrix's view of a spot the node published as `b`.
-    pub fn of(b: &BaselinePoint, last: &CalibrationMatrix) -> FinalStatus {
-        let in_window = last.window_ns[0] <= b.t_ns && b.t_ns <= last.window_ns[1];
-        match b.status {
-            BaselineStatus::Late => FinalStatus::Late,
-            _ if last.spots_rejected_ns.contains(&b.t_ns) => FinalStatus::Rejected,
-            _ if last.spots_uncovered_ns.contains(&b.t_ns) => FinalStatus::Uncovered,
-            BaselineStatus::Used | BaselineStatus::Rejected if in_window => FinalStatus::Used,
-            _ => FinalStatus::Outside,
-        }
-    }
-}
 
 const STATUSES: [BaselineStatus; 4] = [
     BaselineStatus::Used,

@@ -262,37 +262,8 @@ fn process_due_spot(
         .map_or([f64::NAN; 3], |m| innovation_against(m, &pair));
     let predictor_std_error = sensor.last_full.as_ref().map(|m| m.std_error_matrix);
     let announced = first_after_event(sensor, spot.t_ns);
-    if let (false, Some(full), Some(current)) = (announced, &sensor.last_full, &sensor.current) {
-        if full.spots_used as usize >= settings.monitor.arm_after_spots {
-            let centre = *sensor
-                .level_centre
-                .get_or_insert(full.variometer_range.map(|[lo, hi]| 0.5 * (lo + hi)));
-            let innovation = innovation_of(&settings.monitor, full, current, centre, &pair);
-            let findings = sensor.monitor.observe(&settings.monitor, innovation);
-            for finding in findings {
-                match finding {
-                    Finding::Jump { first_after_ns, .. } => {
-                        sensor.window_start_ns = Some(first_after_ns);
-                        sensor.monitor.reset();
-                        sensor.protection_lifted = true;
-                    }
-                    Finding::DriftEnded {
-                        stable_since_ns, ..
-                    } => {
-                        sensor.window_start_ns = Some(stable_since_ns);
-                        sensor.protection_lifted = true;
-                    }
-                    Finding::Appearing { .. } => sensor.protection_lifted = true,
-                    _ => {}
-                }
-                let alert =
-                    alerts::of_finding(station, sensor_id, spot.t_ns, &finding, settings.estimator);
-                if !alert.cleared {
-                    stats.alerts += 1;
-                }
-                out.push(Output::Alert(alert));
-            }
-        }
+    if !announced {
+        monitor_window(settings, stats, (station, sensor_id), sensor, &pair, out);
     }
     if let Some(start) = sensor.window_start_ns {
         sensor.pairs.retain(|p| p.t_ns >= start);
@@ -380,6 +351,52 @@ fn process_due_spot(
     )));
     out.push(Output::Matrix(matrix.clone()));
     sensor.current = Some(matrix);
+}
+
+/// The automatic control under the window estimator: the spot's innovation against the matrix
+/// in use ([`innovation_of`]), once the newest full matrix holds `arm_after_spots`; a jump or
+/// the end of a drift restarts the window there, and they and an error appearing lift the
+/// full matrix's protection.
+fn monitor_window(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    (station, sensor_id): (&str, &str),
+    sensor: &mut SensorState,
+    pair: &SpotPair,
+    out: &mut Vec<Output>,
+) {
+    if let (Some(full), Some(current)) = (&sensor.last_full, &sensor.current) {
+        if full.spots_used as usize >= settings.monitor.arm_after_spots {
+            let centre = *sensor
+                .level_centre
+                .get_or_insert(full.variometer_range.map(|[lo, hi]| 0.5 * (lo + hi)));
+            let innovation = innovation_of(&settings.monitor, full, current, centre, pair);
+            let findings = sensor.monitor.observe(&settings.monitor, innovation);
+            for finding in findings {
+                match finding {
+                    Finding::Jump { first_after_ns, .. } => {
+                        sensor.window_start_ns = Some(first_after_ns);
+                        sensor.monitor.reset();
+                        sensor.protection_lifted = true;
+                    }
+                    Finding::DriftEnded {
+                        stable_since_ns, ..
+                    } => {
+                        sensor.window_start_ns = Some(stable_since_ns);
+                        sensor.protection_lifted = true;
+                    }
+                    Finding::Appearing { .. } => sensor.protection_lifted = true,
+                    _ => {}
+                }
+                let alert =
+                    alerts::of_finding(station, sensor_id, pair.t_ns, &finding, settings.estimator);
+                if !alert.cleared {
+                    stats.alerts += 1;
+                }
+                out.push(Output::Alert(alert));
+            }
+        }
+    }
 }
 
 /// The detection of paper §2 over the spots used, before and after `matrix`, and on the recent

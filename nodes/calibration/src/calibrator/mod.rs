@@ -459,32 +459,7 @@ impl Calibrator {
             .get_mut(&batch.station)
             .expect("inserted above");
         if !station.sensors.contains_key(&batch.sensor) {
-            let mut sensor = SensorState {
-                pending: station
-                    .spots
-                    .to_messages(&batch.station)
-                    .into_iter()
-                    .map(|(key, spot)| {
-                        (
-                            (spot.t_ns + settings.lateness_of(&spot.instrument), key),
-                            spot,
-                        )
-                    })
-                    .collect(),
-                ..SensorState::default()
-            };
-            let lateness = settings.event_lateness();
-            let (theirs, others): (Vec<OperatorEvent>, Vec<OperatorEvent>) =
-                std::mem::take(&mut station.waiting_events)
-                    .into_iter()
-                    .partition(|e| e.sensor == batch.sensor);
-            station.waiting_events = others;
-            for event in theirs {
-                let due_ns = event.t_ns.saturating_add(lateness);
-                sensor
-                    .pending_events
-                    .insert((due_ns, event.t_ns, event.kind, event.components), event);
-            }
+            let sensor = new_sensor(settings, station, &batch.station, &batch.sensor);
             station
                 .sensors
                 .insert(batch.sensor.clone(), Box::new(sensor));
@@ -516,40 +491,14 @@ impl Calibrator {
                     sensor.recent_steps.pop_front();
                 }
             }
-            // The first sample after a restart: what lies between it and the state's last one
-            // never arrived. Said once, as exactly that span.
-            let mut hole_reported = false;
-            if let Some(last) = sensor.resumed_after_ns.take() {
-                let interval = nominal_interval_ns(sensor);
-                if interval > 0 && sample.t_ns - last > interval + interval / 2 {
-                    self.stats.alerts += 1;
-                    hole_reported = true;
-                    out.push(Output::Alert(alerts::restart_gap(
-                        &batch.station,
-                        &batch.sensor,
-                        &stream,
-                        last,
-                        sample.t_ns,
-                        interval,
-                    )));
-                }
-            }
-            if sample.uvw.iter().all(|x| x.is_finite()) {
-                if let Some(since) = sensor.last_complete_ns.filter(|_| !hole_reported) {
-                    if sample.t_ns - since > settings.gap_alert_ns {
-                        self.stats.alerts += 1;
-                        out.push(Output::Alert(alerts::record_gap(
-                            &batch.station,
-                            &batch.sensor,
-                            &stream,
-                            since,
-                            sample.t_ns,
-                            nominal_interval_ns(sensor),
-                        )));
-                    }
-                }
-                sensor.last_complete_ns = Some(sample.t_ns);
-            }
+            record_gaps(
+                settings,
+                &mut self.stats,
+                (&batch.station, &batch.sensor, &stream),
+                sensor,
+                &sample,
+                out,
+            );
             // Spots due before this sample are processed first, before it is corrected. The
             // sample already brackets them: a spot in a hole it closes is in a gap, not
             // outside the record.
@@ -578,26 +527,15 @@ impl Calibrator {
             }
             sensor.event_time_ns = Some(sample.t_ns);
             sensor.first_sample_ns.get_or_insert(sample.t_ns);
-            if sensor.absolute_silent_since_ns.is_none() {
-                let (since, stream) = match &station.newest_spot {
-                    Some((t, key)) => (*t, Some(key.clone())),
-                    None => (sensor.first_sample_ns.unwrap_or(sample.t_ns), None),
-                };
-                let silent = &settings.monitor;
-                // Declared only once no spot can still arrive in time to break the silence,
-                // so that the alert does not depend on how the input was batched.
-                if sample.t_ns - since > silent.silent_after_ns + settings.lateness_ns {
-                    sensor.absolute_silent_since_ns = Some(since);
-                    self.stats.alerts += 1;
-                    out.push(Output::Alert(alerts::absolute_silent(
-                        &batch.station,
-                        &batch.sensor,
-                        stream,
-                        since,
-                        silent.silent_after_ns,
-                    )));
-                }
-            }
+            absolute_silence(
+                settings,
+                &mut self.stats,
+                (&batch.station, &batch.sensor),
+                station.newest_spot.as_ref(),
+                sensor,
+                sample.t_ns,
+                out,
+            );
             self.stats.samples += 1;
             let temperature = sensor
                 .held_temperature
@@ -637,20 +575,7 @@ impl Calibrator {
                 self.stats.alerts += 1;
             }
         }
-        // Keep what pairing a not-yet-due spot can still need: its neighbours and the spike
-        // guard's window.
-        if let Some(now) = sensor.event_time_ns {
-            let tolerance = tolerance_ns(settings, sensor);
-            let mut reach = (2 * tolerance).max(SPIKE_HALF_WINDOW_NS + tolerance);
-            if sensor.held_temperature.seen() {
-                // A spot's temperature may lie that far before it.
-                reach = reach.max(settings.temperature_gap_ns);
-            }
-            let keep_after = now - settings.lateness_ns - reach;
-            while sensor.samples.len() > 2 && sensor.samples[1].t_ns < keep_after {
-                sensor.samples.pop_front();
-            }
-        }
+        keep_pairing_samples(settings, sensor);
     }
 
     /// End of input: every pending spot becomes due (spots after the last sample are
@@ -675,6 +600,140 @@ impl Calibrator {
                     }
                 }
             }
+        }
+    }
+}
+
+/// A sensor's state as it first appears at a station: the spots the station kept pending (due
+/// at their time plus their instrument's lateness), and the operator events that waited for it.
+fn new_sensor(
+    settings: &CalibratorSettings,
+    station: &mut StationState,
+    station_id: &str,
+    sensor_id: &str,
+) -> SensorState {
+    let mut sensor = SensorState {
+        pending: station
+            .spots
+            .to_messages(station_id)
+            .into_iter()
+            .map(|(key, spot)| {
+                (
+                    (spot.t_ns + settings.lateness_of(&spot.instrument), key),
+                    spot,
+                )
+            })
+            .collect(),
+        ..SensorState::default()
+    };
+    let lateness = settings.event_lateness();
+    let (theirs, others): (Vec<OperatorEvent>, Vec<OperatorEvent>) =
+        std::mem::take(&mut station.waiting_events)
+            .into_iter()
+            .partition(|e| e.sensor == sensor_id);
+    station.waiting_events = others;
+    for event in theirs {
+        let due_ns = event.t_ns.saturating_add(lateness);
+        sensor
+            .pending_events
+            .insert((due_ns, event.t_ns, event.kind, event.components), event);
+    }
+    sensor
+}
+
+/// The gaps a new sample of the record closes, as alerts: the span since the state's last
+/// sample for the first one after a restart, else the span since the last complete sample
+/// when longer than `gap_alert`.
+fn record_gaps(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    (station, sensor_id, stream): (&str, &str, &str),
+    sensor: &mut SensorState,
+    sample: &VariometerSample,
+    out: &mut Vec<Output>,
+) {
+    // The first sample after a restart: what lies between it and the state's last one
+    // never arrived. Said once, as exactly that span.
+    let mut hole_reported = false;
+    if let Some(last) = sensor.resumed_after_ns.take() {
+        let interval = nominal_interval_ns(sensor);
+        if interval > 0 && sample.t_ns - last > interval + interval / 2 {
+            stats.alerts += 1;
+            hole_reported = true;
+            out.push(Output::Alert(alerts::restart_gap(
+                station,
+                sensor_id,
+                stream,
+                last,
+                sample.t_ns,
+                interval,
+            )));
+        }
+    }
+    if sample.uvw.iter().all(|x| x.is_finite()) {
+        if let Some(since) = sensor.last_complete_ns.filter(|_| !hole_reported) {
+            if sample.t_ns - since > settings.gap_alert_ns {
+                stats.alerts += 1;
+                out.push(Output::Alert(alerts::record_gap(
+                    station,
+                    sensor_id,
+                    stream,
+                    since,
+                    sample.t_ns,
+                    nominal_interval_ns(sensor),
+                )));
+            }
+        }
+        sensor.last_complete_ns = Some(sample.t_ns);
+    }
+}
+
+/// Declares the absolute stream silent for a sensor whose variometer reached `t_ns`, once no
+/// spot can break the silence in time any more.
+fn absolute_silence(
+    settings: &CalibratorSettings,
+    stats: &mut Stats,
+    (station, sensor_id): (&str, &str),
+    newest_spot: Option<&(i64, String)>,
+    sensor: &mut SensorState,
+    t_ns: i64,
+    out: &mut Vec<Output>,
+) {
+    if sensor.absolute_silent_since_ns.is_none() {
+        let (since, stream) = match newest_spot {
+            Some((t, key)) => (*t, Some(key.clone())),
+            None => (sensor.first_sample_ns.unwrap_or(t_ns), None),
+        };
+        let silent = &settings.monitor;
+        // Declared only once no spot can still arrive in time to break the silence,
+        // so that the alert does not depend on how the input was batched.
+        if t_ns - since > silent.silent_after_ns + settings.lateness_ns {
+            sensor.absolute_silent_since_ns = Some(since);
+            stats.alerts += 1;
+            out.push(Output::Alert(alerts::absolute_silent(
+                station,
+                sensor_id,
+                stream,
+                since,
+                silent.silent_after_ns,
+            )));
+        }
+    }
+}
+
+/// Keeps what pairing a not-yet-due spot can still need: its neighbours and the spike guard's
+/// window.
+fn keep_pairing_samples(settings: &CalibratorSettings, sensor: &mut SensorState) {
+    if let Some(now) = sensor.event_time_ns {
+        let tolerance = tolerance_ns(settings, sensor);
+        let mut reach = (2 * tolerance).max(SPIKE_HALF_WINDOW_NS + tolerance);
+        if sensor.held_temperature.seen() {
+            // A spot's temperature may lie that far before it.
+            reach = reach.max(settings.temperature_gap_ns);
+        }
+        let keep_after = now - settings.lateness_ns - reach;
+        while sensor.samples.len() > 2 && sensor.samples[1].t_ns < keep_after {
+            sensor.samples.pop_front();
         }
     }
 }

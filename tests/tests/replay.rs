@@ -239,7 +239,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let err = recording::read(&cut).unwrap_err().to_string();
     assert!(err.contains("truncated"), "{err}");
-    let report = geomag::inspect::inspect(&cut).unwrap();
+    let report = geomag::commands::inspect::inspect(&cut).unwrap();
     assert!(
         report.contains("file incomplete") && report.contains("file ends early"),
         "{report}"
@@ -253,7 +253,7 @@ fn a_truncated_recording_is_refused_by_replay_and_read_by_inspect() {
         .to_string()
         .contains("not an MCAP file"));
 
-    let full = geomag::inspect::inspect(&recording_path()).unwrap();
+    let full = geomag::commands::inspect::inspect(&recording_path()).unwrap();
     assert!(full.contains("4506 messages on 7 channels"), "{full}");
     assert!(
         full.contains("[geomag/CalibrationMatrix/4]  48 messages"),
@@ -320,7 +320,7 @@ async fn a_replay_recorded_again_holds_the_same_messages_and_remaps_keys() {
 
 #[test]
 fn export_writes_json_mcap_csv_and_iaga2002_that_read_back() {
-    use geomag::export::{export, Format};
+    use geomag::commands::export::{export, Format};
     let dir = tempfile::tempdir().unwrap();
     let recorded = recording::read(&recording_path()).unwrap();
     let samples: Vec<geomag_messages::VariometerSample> = recorded

@@ -2,14 +2,14 @@
 //! the dispatch. Each command's flags live with what it runs (`node::*`, `jobs`, `plot`,
 //! `export`, `inspect`); the bus flags only on the commands that open a bus.
 
-use crate::cluster::StatusFlags;
-use crate::compare::CompareFlags;
-use crate::convert::ConvertFlags;
-use crate::di::DiFlags;
-use crate::export::ExportFlags;
-use crate::inspect::InspectFlags;
+use crate::commands::compare::CompareFlags;
+use crate::commands::convert::ConvertFlags;
+use crate::commands::di::DiFlags;
+use crate::commands::export::ExportFlags;
+use crate::commands::inspect::InspectFlags;
+use crate::commands::minute::MinuteFlags;
+use crate::commands::status::StatusFlags;
 use crate::jobs::{CorrectFlags, DemoFlags, RunFlags};
-use crate::minute::MinuteFlags;
 use crate::node;
 use crate::node::absolute::{AbsoluteConfig, AbsoluteFlags};
 use crate::node::calibrate::{CalibrateConfig, CalibrateFlags};
@@ -254,10 +254,10 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             let rows = on_bus(
                 flags.bus.to_config()?,
                 connect_check(&flags.bus),
-                async move |session| crate::cluster::rows(session, timeout).await,
+                async move |session| crate::commands::status::rows(session, timeout).await,
             )
             .await?;
-            print!("{}", crate::cluster::render(&rows));
+            print!("{}", crate::commands::status::render(&rows));
             Ok(())
         }
         Command::Router(flags) => {
@@ -286,7 +286,7 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             Ok(())
         }
         Command::Export(flags) => {
-            print_written(&crate::export::export(
+            print_written(&crate::commands::export::export(
                 &flags.file,
                 flags.format,
                 &flags.out,
@@ -299,21 +299,21 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             Ok(())
         }
         Command::Minute(flags) => {
-            print_written(&crate::minute::minute(&flags)?);
+            print_written(&crate::commands::minute::minute(&flags)?);
             Ok(())
         }
         Command::Di(flags) => {
-            let (written, warnings) = crate::di::di(&flags)?;
+            let (written, warnings) = crate::commands::di::di(&flags)?;
             print_written(&written);
             print_warnings(&warnings);
             Ok(())
         }
         Command::Convert(flags) => {
-            print_written(&crate::convert::convert(&flags)?);
+            print_written(&crate::commands::convert::convert(&flags)?);
             Ok(())
         }
         Command::Compare(flags) => {
-            let comparison = crate::compare::compare(&flags)?;
+            let comparison = crate::commands::compare::compare(&flags)?;
             print_written(&comparison.written);
             println!("{} instants compared", comparison.instants);
             if let Some(line) = comparison.normalised_line() {
@@ -326,8 +326,8 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
                 Ok(())
             } else {
                 let failed = comparison.months.iter().filter(|m| !m.passes).count();
-                Err(crate::compare::ExitStatus {
-                    code: crate::compare::QD_FAILED_STATUS,
+                Err(crate::commands::compare::ExitStatus {
+                    code: crate::commands::compare::QD_FAILED_STATUS,
                     message: format!(
                         "{failed} of {} months fail INTERMAGNET's quasi-definitive criterion",
                         comparison.months.len()
@@ -337,7 +337,7 @@ pub async fn dispatch(command: Command, shutdown: impl Future<Output = ()>) -> R
             }
         }
         Command::Inspect(flags) => {
-            print!("{}", crate::inspect::inspect(&flags.file)?);
+            print!("{}", crate::commands::inspect::inspect(&flags.file)?);
             Ok(())
         }
     }

@@ -7,30 +7,22 @@
 //!   instants, periods).
 //! - [`node`]: one module per node (`variometer`, `absolute`, `calibrate`, `record`, `replay`,
 //!   `router`, `mqtt`), each with its flags, its validated configuration and `run`;
-//!   [`embedded`]: a node run as a task of this process; [`cluster`]: `geomag status`, the
-//!   calibration nodes of a deployment and their stations.
+//!   [`embedded`]: a node run as a task of this process.
 //! - [`sources`]: simulator, IAGA-2002 and CSV inputs; [`readings`]: DI-flux reading files
-//!   made into readings and evaluated; [`di`]: `geomag di`.
+//!   made into readings and evaluated.
 //! - [`jobs`]: `run`, `demo`, `correct` (every node in one process on the embedded bus);
 //!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
-//! - [`recording`]: the MCAP file (writer and reader); [`inspect`]; [`export`] to JSON MCAP,
-//!   CSV and IAGA-2002.
-//! - [`minute`]: `geomag minute`, INTERMAGNET one-minute values of 1-s files; [`convert`]:
-//!   IAGA-2002 ⇄ ImagCDF; [`compare`]: two publications compared per day and month.
+//! - [`recording`]: the MCAP file (writer and reader).
+//! - [`commands`]: one module per file command (`convert`, `di`, `minute`, `export`,
+//!   `inspect`, `compare`, and `status`: `geomag status`).
 //! - [`plot`]: the pictures (PNG and SVG) of a session or an output directory.
 //! - [`progress`]: progress bars (on a terminal) and the nodes' status ticker.
 
 pub mod cli;
-pub mod cluster;
-pub mod compare;
-pub mod convert;
-pub mod di;
+pub mod commands;
 pub mod embedded;
-pub mod export;
 pub mod flag;
-pub mod inspect;
 pub mod jobs;
-pub mod minute;
 pub mod node;
 pub mod outputs;
 pub mod plot;

@@ -43,9 +43,12 @@ fn main() -> ExitCode {
     // The signal handlers are installed inside the runtime.
     match runtime.block_on(async { cli::dispatch(cli.command, shutdown::signal()).await }) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if e.downcast_ref::<geomag::compare::ExitStatus>().is_some() => {
+        Err(e)
+            if e.downcast_ref::<geomag::commands::compare::ExitStatus>()
+                .is_some() =>
+        {
             let status = e
-                .downcast_ref::<geomag::compare::ExitStatus>()
+                .downcast_ref::<geomag::commands::compare::ExitStatus>()
                 .expect("matched above");
             eprintln!("{status}");
             ExitCode::from(status.code)

@@ -5,7 +5,7 @@ use crate::util::until_subscribed;
 
 /// The calibration node's input keys, as it subscribes to them.
 const INPUTS: [&str; 2] = ["geomag/*/variometer/*", "geomag/*/absolute/*"];
-use geomag::readings::to_usgs;
+use geomag::inputs::readings::to_usgs;
 use geomag_calibration::simulate::Scenario;
 use geomag_calibration::theodolite::{scenario_readings, ReadingNoise, Technique, Theodolite};
 use geomag_formats::csv::write_variometer;

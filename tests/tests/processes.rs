@@ -64,7 +64,7 @@ async fn variometer_absolute_and_calibrate_processes_talk_over_tcp() {
     );
     assert!(variometer.wait().await.success());
 
-    let scenario = geomag::sources::scenario(1, "SIM", "LEMI025", "autodif");
+    let scenario = geomag::inputs::sources::scenario(1, "SIM", "LEMI025", "autodif");
     let last_t = scenario.sample_time(scenario.sample_count() - 1);
     let mut matrices: Vec<CalibrationMatrix> = Vec::new();
     bounded("the corrected field of the last sample", async {

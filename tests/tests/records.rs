@@ -5,8 +5,10 @@
 
 use crate::util::corrected_files;
 use crate::util::flags;
+use geomag::inputs::files::Strictness;
+use geomag::inputs::spots;
+use geomag::inputs::variometer;
 use geomag::jobs::{self, CorrectFlags, RunFlags};
-use geomag::sources::{self, Strictness};
 use geomag_calibration::simulate::Scenario;
 use geomag_formats::csv::write_spots;
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING};
@@ -107,11 +109,11 @@ fn two_days(seed: u64) -> Scenario {
     s
 }
 
-fn load(inputs: &[PathBuf]) -> sources::VariometerSeries {
-    sources::load_variometer(inputs, None, "variometer", Strictness::Tolerant).unwrap()
+fn load(inputs: &[PathBuf]) -> variometer::VariometerSeries {
+    variometer::load_variometer(inputs, None, "variometer", Strictness::Tolerant).unwrap()
 }
 
-fn times_and_values(series: &sources::VariometerSeries) -> Vec<(i64, [u64; 3])> {
+fn times_and_values(series: &variometer::VariometerSeries) -> Vec<(i64, [u64; 3])> {
     series
         .samples
         .iter()
@@ -161,7 +163,7 @@ async fn daily_files_given_separately_as_a_directory_or_a_glob_are_one_record() 
         assert!(series.warnings.is_empty(), "{:?}", series.warnings);
     }
     // Glob patterns are matched as written: the names are lower case.
-    assert!(sources::load_variometer(&[glob], None, "v", Strictness::Tolerant).is_err());
+    assert!(variometer::load_variometer(&[glob], None, "v", Strictness::Tolerant).is_err());
 
     // Overlapping files: the earlier wins, and the overlap is a warning.
     let series = load(&[joined.clone(), days[1].clone()]);
@@ -261,8 +263,8 @@ impl Fixture {
     }
 }
 
-fn load_file(path: &Path, strictness: Strictness) -> anyhow::Result<sources::VariometerSeries> {
-    sources::load_variometer_file(path, None, "variometer", strictness)
+fn load_file(path: &Path, strictness: Strictness) -> anyhow::Result<variometer::VariometerSeries> {
+    variometer::load_variometer_file(path, None, "variometer", strictness)
 }
 
 #[test]
@@ -546,7 +548,7 @@ fn the_fourth_element_is_read_by_its_letter() {
 fn spot_files_as_spreadsheets_write_them_read_as_the_clean_file() {
     let dir = tempfile::tempdir().unwrap();
     let clean_path = shared("magpy/dou-autodif-2020-08-01/spots-2020-08-01.csv");
-    let clean = sources::load_spots(
+    let clean = spots::load_spots(
         std::slice::from_ref(&clean_path),
         "DOU",
         "autodif",
@@ -594,7 +596,7 @@ fn spot_files_as_spreadsheets_write_them_read_as_the_clean_file() {
     ] {
         let path = dir.path().join(format!("{case}.csv"));
         std::fs::write(&path, variant).unwrap();
-        let loaded = sources::load_spots(&[path], "DOU", "autodif", Strictness::Strict).unwrap();
+        let loaded = spots::load_spots(&[path], "DOU", "autodif", Strictness::Strict).unwrap();
         assert_eq!(key(&loaded.spots), key(&clean), "{case}");
         assert!(loaded.warnings.is_empty(), "{case}: {:?}", loaded.warnings);
     }
@@ -602,7 +604,7 @@ fn spot_files_as_spreadsheets_write_them_read_as_the_clean_file() {
     latin.extend_from_slice(text.as_bytes());
     let path = dir.path().join("latin.csv");
     std::fs::write(&path, latin).unwrap();
-    let loaded = sources::load_spots(&[path], "DOU", "autodif", Strictness::Tolerant).unwrap();
+    let loaded = spots::load_spots(&[path], "DOU", "autodif", Strictness::Tolerant).unwrap();
     assert_eq!(key(&loaded.spots), key(&clean));
     assert!(
         loaded.warnings[0].contains("Latin-1"),
@@ -629,7 +631,7 @@ fn spot_files_as_spreadsheets_write_them_read_as_the_clean_file() {
         edited[3] = fields.join(",");
         let path = dir.path().join("fill.csv");
         std::fs::write(&path, format!("{header}\n{}\n", edited.join("\n"))).unwrap();
-        let loaded = sources::load_spots(
+        let loaded = spots::load_spots(
             std::slice::from_ref(&path),
             "DOU",
             "autodif",
@@ -642,7 +644,7 @@ fn spot_files_as_spreadsheets_write_them_read_as_the_clean_file() {
             "{:?}",
             loaded.warnings
         );
-        assert!(sources::load_spots(&[path], "DOU", "autodif", Strictness::Strict).is_err());
+        assert!(spots::load_spots(&[path], "DOU", "autodif", Strictness::Strict).is_err());
     }
 }
 
@@ -693,7 +695,7 @@ async fn d_and_i_in_radians_drive_the_fit_into_a_refusal_with_a_hint() {
     // Offsets only on the identity: each offset is the weighted mean of spot − variometer
     // over the spots used (equal weights), computed here from the spots as read and the
     // record's samples at their instants.
-    let read = sources::load_spots(
+    let read = spots::load_spots(
         std::slice::from_ref(&spots),
         "SIM",
         "absolute",

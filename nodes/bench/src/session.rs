@@ -44,7 +44,7 @@ impl SessionCounts {
 /// The records of the simulated case study over `days` days at 1 Hz, in data-time order,
 /// `batch` samples per variometer message.
 pub fn records(days: f64, batch: usize) -> impl Iterator<Item = Record> {
-    let mut scenario = geomag::sources::scenario(1, STATION, SENSOR, INSTRUMENT);
+    let mut scenario = geomag::inputs::sources::scenario(1, STATION, SENSOR, INSTRUMENT);
     scenario.duration_ns = (days * NANOS_PER_DAY as f64).round() as i64;
     let spots = scenario.spots();
     let samples: Vec<VariometerSample> = scenario.variometer_samples().collect();

@@ -8,8 +8,8 @@
 //! - [`node`]: one module per node (`variometer`, `absolute`, `calibrate`, `record`, `replay`,
 //!   `router`, `mqtt`), each with its flags, its validated configuration and `run`;
 //!   [`embedded`]: a node run as a task of this process.
-//! - [`sources`]: simulator, IAGA-2002 and CSV inputs; [`readings`]: DI-flux reading files
-//!   made into readings and evaluated.
+//! - [`inputs`]: the simulator, IAGA-2002 and CSV inputs, and DI-flux reading files made into
+//!   readings and evaluated.
 //! - [`jobs`]: `run`, `demo`, `correct` (every node in one process on the embedded bus);
 //!   [`outputs`]: each output file's writer and reader; [`jobs::report`]: the printed summary.
 //! - [`recording`]: the MCAP file (writer and reader).
@@ -22,12 +22,11 @@ pub mod cli;
 pub mod commands;
 pub mod embedded;
 pub mod flag;
+pub mod inputs;
 pub mod jobs;
 pub mod node;
 pub mod outputs;
 pub mod plot;
 pub mod progress;
-pub mod readings;
 pub mod recording;
 pub mod settings;
-pub mod sources;

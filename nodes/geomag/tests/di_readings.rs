@@ -1,7 +1,8 @@
 //! DI-flux readings of USGS and MagPy evaluated against the results those tools published.
 
-use geomag::readings::{evaluate_files, Evaluated, Reductions};
-use geomag::sources::{load_variometer_file, Strictness};
+use geomag::inputs::files::Strictness;
+use geomag::inputs::readings::{evaluate_files, Evaluated, Reductions};
+use geomag::inputs::variometer::load_variometer_file;
 use geomag_formats::di::{DiFile, UsgsReading};
 use std::path::PathBuf;
 
@@ -186,7 +187,7 @@ fn a_stated_hemisphere_contradicted_by_i_is_a_warning_naming_the_reading() {
     let evaluated = evaluate_files(std::slice::from_ref(&path), &Reductions::default()).unwrap();
     assert!(evaluated.iter().all(|e| e.warning().is_none()));
     assert_eq!(
-        geomag::readings::check(&evaluated).unwrap(),
+        geomag::inputs::readings::check(&evaluated).unwrap(),
         Vec::<String>::new()
     );
     let mut json: serde_json::Value =
@@ -196,7 +197,7 @@ fn a_stated_hemisphere_contradicted_by_i_is_a_warning_naming_the_reading() {
     let south = dir.path().join("BOU20190702-south.json");
     std::fs::write(&south, json.to_string()).unwrap();
     let evaluated = evaluate_files(std::slice::from_ref(&south), &Reductions::default()).unwrap();
-    let warnings = geomag::readings::check(&evaluated).unwrap();
+    let warnings = geomag::inputs::readings::check(&evaluated).unwrap();
     assert_eq!(warnings.len(), 1, "{warnings:?}");
     assert!(
         warnings[0].contains(

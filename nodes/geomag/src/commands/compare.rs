@@ -2,9 +2,9 @@
 //! files, or directories of them), A − B matched by time, per UTC day and month
 //! ([`geomag_calibration::compare`]), and INTERMAGNET's quasi-definitive verdict per month.
 
+use crate::inputs::files;
 use crate::outputs::imagcdf::to_iaga2002;
 use crate::outputs::Staging;
-use crate::sources;
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_calibration::compare::{
     differences, normalised_rms, period_stats, qd_verdicts, MonthVerdict, Period, PeriodStats,
@@ -175,7 +175,7 @@ fn read_uncertainty(dir: &Path) -> Result<std::collections::BTreeMap<i64, [f64; 
     }
     let mut sigma = std::collections::BTreeMap::new();
     for path in paths {
-        let text = sources::read_text(&path)?;
+        let text = files::read_text(&path)?;
         let table =
             geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(&path)))?;
         let names = ["time", "sigma_x", "sigma_y", "sigma_z"];
@@ -323,7 +323,7 @@ fn read_publication(path: &Path) -> Result<Vec<IagaFile>> {
                 .collect()
         }
         _ => {
-            let text = sources::read_text(path)?;
+            let text = files::read_text(path)?;
             Ok(vec![
                 IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?
             ])

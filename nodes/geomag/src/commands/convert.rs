@@ -1,8 +1,8 @@
 //! `geomag convert`: IAGA-2002 ⇄ ImagCDF 1.3 (the mapping: [`crate::outputs::imagcdf`]).
 
+use crate::inputs::files;
 use crate::outputs::imagcdf::{file_name, from_iaga2002, to_iaga2002};
 use crate::outputs::{LevelFlags, PublishFlags, Staging};
-use crate::sources;
 use anyhow::{anyhow, Context, Result};
 use geomag_formats::iaga2002::IagaFile;
 use geomag_formats::imagcdf;
@@ -38,7 +38,7 @@ pub fn convert(flags: &ConvertFlags) -> Result<Vec<PathBuf>> {
     let mut outputs: Vec<(String, Vec<u8>)> = Vec::new();
     for path in &flags.files {
         if flags.to == "imagcdf" {
-            let text = sources::read_text(path)?;
+            let text = files::read_text(path)?;
             let file = IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?;
             for cdf in from_iaga2002(&file, &[], &options) {
                 let bytes = imagcdf::write(&cdf).map_err(|e| anyhow!(e.in_file(path)))?;

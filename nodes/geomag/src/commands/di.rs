@@ -1,9 +1,9 @@
 //! `geomag di`: DI-flux readings (USGS reading JSON or MagPy DI text) evaluated into
 //! `readings.json` and `spots.csv` (docs/guide.md, "DI-flux readings").
 
+use crate::inputs::readings::{check, evaluate_files, Records, DI_INSTRUMENT};
 use crate::outputs::readings::{readings_json, spots, spots_csv, READINGS_JSON, SPOTS_CSV};
 use crate::outputs::Staging;
-use crate::readings::{check, evaluate_files, Records, DI_INSTRUMENT};
 use anyhow::{bail, Result};
 use geomag_messages::keys::validate_id;
 use std::path::PathBuf;

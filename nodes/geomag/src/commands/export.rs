@@ -199,7 +199,7 @@ fn write_iaga(
         let station = key
             .split('/')
             .nth(1)
-            .unwrap_or(crate::sources::UNKNOWN_STATION)
+            .unwrap_or(crate::inputs::files::UNKNOWN_STATION)
             .to_string();
         let interval = rows
             .windows(2)

@@ -4,8 +4,8 @@
 //! midnight; a 1-minute (or other) input is refused, and so is an element at another cadence or
 //! with a sample more than 0.5 s off its grid.
 
+use crate::inputs::files;
 use crate::outputs::{minute, LevelFlags, PublishFlags, Staging};
-use crate::sources;
 use anyhow::{anyhow, bail, Result};
 use geomag_formats::iaga2002::{self, IagaFile, IagaHeader, MISSING, NOT_RECORDED};
 use std::collections::BTreeMap;
@@ -132,7 +132,7 @@ fn to_delta_f(path: &Path, file: &mut IagaFile) -> Result<()> {
 
 /// Reads a 1-s IAGA-2002 file.
 fn read(path: &Path) -> Result<IagaFile> {
-    let text = sources::read_text(path)?;
+    let text = files::read_text(path)?;
     if !iaga2002::looks_like(&text) {
         bail!("{}: not an IAGA-2002 file", path.display());
     }

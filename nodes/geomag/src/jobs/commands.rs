@@ -2,12 +2,15 @@
 
 use super::{RunOutcome, RunSettings};
 use crate::flag::Instant;
+use crate::inputs::files::{self, Strictness};
+use crate::inputs::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
+use crate::inputs::sources;
+use crate::inputs::spots::SpotSeries;
+use crate::inputs::variometer::{self, VariometerSeries};
 use crate::node::calibrate::FitFlags;
 use crate::outputs::corrected::{StationFlags, StationInfo};
 use crate::outputs::level::Level;
 use crate::outputs::{LevelFlags, PublishFlags};
-use crate::readings::{evaluate_reading, to_usgs, Evaluated, Frame};
-use crate::sources::{self, Strictness};
 use anyhow::{bail, Result};
 use clap::Args;
 use geomag_calibration::simulate::Scenario;
@@ -217,13 +220,13 @@ fn strictness(strict: bool) -> Strictness {
 pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
     let settings = RunSettings::try_from(&flags)?;
     let strictness = settings.strictness;
-    let series = sources::load_variometer(
+    let series = variometer::load_variometer(
         &flags.variometer,
         flags.station.as_deref(),
         &flags.sensor,
         strictness,
     )?;
-    let spots = crate::readings::load_absolutes(
+    let spots = crate::inputs::readings::load_absolutes(
         &flags.absolutes,
         &series,
         "absolute",
@@ -232,14 +235,14 @@ pub async fn run_files(flags: RunFlags) -> Result<RunOutcome> {
     )?;
     let reference = match &flags.reference {
         Some(path) => Some(
-            sources::load_variometer_file(path, Some(&series.station), "reference", strictness)?
+            variometer::load_variometer_file(path, Some(&series.station), "reference", strictness)?
                 .samples,
         ),
         None => None,
     };
     let events = match &flags.events {
         Some(path) => {
-            let text = sources::read_text(path)?;
+            let text = files::read_text(path)?;
             geomag_formats::csv::read_events(&text, &series.station, &series.sensor)
                 .map_err(|e| anyhow::anyhow!(e.in_file(path)))?
         }
@@ -265,7 +268,7 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
         calibration.states = Some(crate::outputs::states_csv::read(path)?);
     }
     let strictness = strictness(flags.strict);
-    let series = sources::load_variometer(
+    let series = variometer::load_variometer(
         &flags.variometer,
         flags.station.as_deref(),
         "variometer",
@@ -291,7 +294,7 @@ pub fn correct_files(flags: CorrectFlags) -> Result<super::CorrectOutcome> {
 pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
     let mut scenario = sources::scenario(flags.seed, "SIM", "LEMI025", "autodif");
     scenario.duration_ns = flags.days * NANOS_PER_DAY;
-    let series = sources::VariometerSeries {
+    let series = VariometerSeries {
         station: scenario.station.clone(),
         sensor: scenario.sensor.clone(),
         samples: scenario.variometer_samples().collect(),
@@ -332,16 +335,19 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
         .options()?,
     };
     let readings = (flags.absolutes == "di").then(|| simulated_readings(&scenario, &flags.out));
-    let spots = sources::SpotSeries {
+    let spots = SpotSeries {
         spots: match &readings {
             Some(evaluated) => {
-                crate::outputs::readings::spots(evaluated, crate::readings::DI_INSTRUMENT)
+                crate::outputs::readings::spots(evaluated, crate::inputs::readings::DI_INSTRUMENT)
             }
             None => scenario.spots(),
         },
         warnings: Vec::new(),
         pier_corrections: readings.as_ref().map_or_else(Vec::new, |evaluated| {
-            crate::readings::pier_corrections(evaluated, crate::readings::DI_INSTRUMENT)
+            crate::inputs::readings::pier_corrections(
+                evaluated,
+                crate::inputs::readings::DI_INSTRUMENT,
+            )
         }),
     };
     let mut outcome = super::run(
@@ -392,7 +398,7 @@ pub async fn demo(flags: DemoFlags) -> Result<(RunOutcome, String)> {
 /// One line of the demo's comparison of the estimators.
 fn estimator_line(
     scenario: &Scenario,
-    series: &sources::VariometerSeries,
+    series: &VariometerSeries,
     estimator: Estimator,
     matrix: Option<&CalibrationMatrix>,
 ) -> String {
@@ -478,7 +484,7 @@ fn write_simulated_readings(
     staging.write(READINGS_JSON, &readings_json(evaluated))?;
     staging.write(
         SPOTS_CSV,
-        &spots_csv(&spots(evaluated, crate::readings::DI_INSTRUMENT)),
+        &spots_csv(&spots(evaluated, crate::inputs::readings::DI_INSTRUMENT)),
     )?;
     let written = [DI_READINGS_INPUT, READINGS_JSON, SPOTS_CSV]
         .map(|name| out.join(name))

@@ -7,6 +7,9 @@ pub mod report;
 
 pub use commands::{correct_files, demo, run_files, CorrectFlags, DemoFlags, RunFlags};
 
+use crate::inputs::files::Strictness;
+use crate::inputs::spots::SpotSeries;
+use crate::inputs::variometer::VariometerSeries;
 use crate::node::calibrate::{self, CalibrateConfig, Report};
 use crate::node::feeder::{self, Pace};
 use crate::node::record::{self, RecordConfig};
@@ -19,7 +22,6 @@ use crate::outputs::{
 };
 use crate::outputs::{quality_csv, states_csv, uncertainty, Staging, STATES_CSV};
 use crate::plot;
-use crate::sources::{SpotSeries, Strictness, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_bus::{Inbox, Overflow, Retention};
 use geomag_calibration::feed::{batches, merged, with_events};

@@ -7,9 +7,12 @@ use super::follow_spots::{self, FollowedSpots};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
-use crate::readings::Records;
-use crate::readings::{evaluate_files, Evaluated, Reductions};
-use crate::sources::{self, AbsoluteSource, Strictness, VariometerSeries};
+use crate::inputs::files::Strictness;
+use crate::inputs::readings::Records;
+use crate::inputs::readings::{evaluate_files, Evaluated, Reductions};
+use crate::inputs::sources::{self, AbsoluteSource};
+use crate::inputs::spots;
+use crate::inputs::variometer::VariometerSeries;
 use anyhow::Result;
 use clap::Args;
 use geomag_bus::{BusArgs, Inbox, Overflow, Retention};
@@ -91,7 +94,7 @@ impl TryFrom<&AbsoluteFlags> for AbsoluteConfig {
         validate_id("--station", &flags.station)?;
         let instrument = flags.instrument.clone().unwrap_or_else(|| {
             match flags.source {
-                AbsoluteSource::Di(_) => crate::readings::DI_INSTRUMENT,
+                AbsoluteSource::Di(_) => crate::inputs::readings::DI_INSTRUMENT,
                 _ => "autodif",
             }
             .to_string()
@@ -184,7 +187,7 @@ pub async fn run(
                 .collect()
         }
         AbsoluteSource::Csv(path) => {
-            sources::load_spot_file(
+            spots::load_spot_file(
                 path,
                 &config.station,
                 &config.instrument,
@@ -253,7 +256,7 @@ async fn di_spots(
         let stream = variometer_stream(session, config, until, shutdown).await?;
         evaluated = evaluate(Some(&stream))?;
     }
-    for warning in crate::readings::check(&evaluated)? {
+    for warning in crate::inputs::readings::check(&evaluated)? {
         tracing::warn!("{warning}");
     }
     Ok(evaluated

@@ -401,7 +401,7 @@ pub async fn run(
             let station = station
                 .map(str::to_string)
                 .or_else(|| reading.tail.station().map(str::to_string))
-                .unwrap_or_else(|| crate::sources::UNKNOWN_STATION.to_string());
+                .unwrap_or_else(|| crate::inputs::files::UNKNOWN_STATION.to_string());
             validate_id("station", &station)?;
             published.batches += 1;
             published.samples += fresh.len() as u64;

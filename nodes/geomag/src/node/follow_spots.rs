@@ -14,8 +14,8 @@ use super::follow::parent_of;
 use super::status::PublisherStatus;
 use super::wake::Wake;
 use super::{signal, Follower};
-use crate::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
-use crate::sources;
+use crate::inputs::files;
+use crate::inputs::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
 use anyhow::{anyhow, Context, Result};
 use geomag_bus::Publishers;
 use geomag_formats::csv::read_spots;
@@ -108,7 +108,7 @@ impl PublishedSpots {
 
 /// A spot CSV's spots, from its complete lines (a line being written waits).
 fn csv_spots(path: &Path, station: &str, instrument: &str) -> Result<Vec<AbsoluteSpot>> {
-    let text = match sources::read_text(path) {
+    let text = match files::read_text(path) {
         Ok(text) => text,
         Err(_) if !path.exists() => return Ok(Vec::new()),
         Err(e) => return Err(e),

@@ -216,7 +216,7 @@ fn live_scenario(
     instrument: &str,
 ) -> geomag_calibration::simulate::Scenario {
     use geomag_messages::time::NANOS_PER_DAY;
-    let mut s = crate::sources::scenario(seed, station, sensor, instrument);
+    let mut s = crate::inputs::sources::scenario(seed, station, sensor, instrument);
     let now = wall_clock_ns();
     s.start_ns = now - now.rem_euclid(NANOS_PER_DAY);
     s.duration_ns = 30 * NANOS_PER_DAY;

@@ -242,7 +242,7 @@ impl TryFrom<&MqttFlags> for MqttConfig {
 fn metadata(flags: &MqttFlags) -> Result<Metadata> {
     let mut metadata = match &flags.station_header {
         Some(path) => {
-            let text = crate::sources::read_text(path)?;
+            let text = crate::inputs::files::read_text(path)?;
             let file = IagaFile::parse(&text).map_err(|e| anyhow!(e.in_file(path)))?;
             Metadata::from_iaga_header(&file)
         }

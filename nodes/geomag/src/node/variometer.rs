@@ -5,7 +5,9 @@ use super::follow::{self, DailyPattern, Followed, LineFormat};
 use super::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
-use crate::sources::{self, Strictness, VariometerSource};
+use crate::inputs::files::Strictness;
+use crate::inputs::sources::{self, VariometerSource};
+use crate::inputs::variometer::load_variometer_file;
 use anyhow::{bail, Result};
 use clap::Args;
 use geomag_bus::{BusArgs, Retention};
@@ -173,7 +175,7 @@ pub async fn run(
                 (Box::new(samples), station, config.sensor.clone())
             }
             VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
-                let series = sources::load_variometer_file(
+                let series = load_variometer_file(
                     path,
                     config.station.as_deref(),
                     &config.sensor,

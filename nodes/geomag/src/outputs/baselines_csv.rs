@@ -189,7 +189,7 @@ pub fn to_csv(rows: &[BaselineRow]) -> String {
 /// # Errors
 /// A missing column or a malformed field, naming the file, line and field.
 pub fn read(path: &Path) -> Result<Vec<BaselineRow>> {
-    let text = crate::sources::read_text(path)?;
+    let text = crate::inputs::files::read_text(path)?;
     let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
     let column = |name: &str| table.column(name);
     let three = |names: [&str; 3]| -> Option<[usize; 3]> {

@@ -395,7 +395,7 @@ pub fn parse(text: &str) -> Result<BlvFile> {
 /// # Errors
 /// As [`parse`], or the file cannot be read.
 pub fn read(path: &Path) -> Result<BlvFile> {
-    let text = crate::sources::read_text(path)?;
+    let text = crate::inputs::files::read_text(path)?;
     parse(&text).with_context(|| path.display().to_string())
 }
 

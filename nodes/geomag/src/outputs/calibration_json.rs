@@ -425,7 +425,7 @@ fn read_temperature(obj: &Map<String, Value>) -> Result<TemperatureTerms> {
 /// # Errors
 /// The file cannot be read or is malformed; the error names it.
 pub fn read_file(path: &std::path::Path) -> Result<AppliedCalibration> {
-    let text = crate::sources::read_text(path)?;
+    let text = crate::inputs::files::read_text(path)?;
     read(&text).with_context(|| format!("{}", path.display()))
 }
 

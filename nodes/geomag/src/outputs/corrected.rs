@@ -4,7 +4,8 @@
 use super::calibration_json::AppliedCalibration;
 use super::imagcdf::CdfOptions;
 use super::level::Level;
-use crate::sources::{self, Strictness, VariometerSeries};
+use crate::inputs::files::Strictness;
+use crate::inputs::variometer::{self, VariometerSeries};
 use anyhow::{bail, Context, Result};
 use geomag_formats::iaga2002::{self, IagaHeader, MISSING, NOT_RECORDED};
 use std::borrow::Cow;
@@ -440,7 +441,8 @@ pub fn read_dir(dir: &Path) -> Result<Vec<(i64, [f64; 4])>> {
     }
     let mut rows = Vec::new();
     for path in files {
-        let series = sources::load_variometer_file(&path, None, "corrected", Strictness::Strict)?;
+        let series =
+            variometer::load_variometer_file(&path, None, "corrected", Strictness::Strict)?;
         rows.extend(series.samples.iter().map(|s| {
             let [x, y, z] = s.uvw;
             (s.t_ns, [x, y, z, s.f])

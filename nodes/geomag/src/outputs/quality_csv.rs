@@ -47,7 +47,7 @@ pub fn to_csv(days: &[DailyQuality]) -> String {
 /// A missing column, a malformed field, or a verdict the numbers contradict, naming the file,
 /// line and field.
 pub fn read(path: &Path) -> Result<Vec<DailyQuality>> {
-    let text = crate::sources::read_text(path)?;
+    let text = crate::inputs::files::read_text(path)?;
     let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
     let names: Vec<&str> = HEADER.split(',').collect();
     let Some(cols) = table.columns(&names) else {

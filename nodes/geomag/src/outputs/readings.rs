@@ -1,7 +1,7 @@
 //! `readings.json` (every DI reading with its absolutes, baselines, collimation, spot, or
 //! why it was not evaluated) and `spots.csv` (the evaluated spots, in the spot CSV grammar).
 
-use crate::readings::Evaluated;
+use crate::inputs::readings::Evaluated;
 use geomag_calibration::di::Position;
 use geomag_messages::time::format_iso;
 use geomag_messages::AbsoluteSpot;

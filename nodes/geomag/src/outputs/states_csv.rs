@@ -153,7 +153,7 @@ pub fn to_csv(track: &Track) -> String {
 /// A missing column, a malformed field, rows out of time order or a `u_ref` that changes,
 /// naming the file, line and field.
 pub fn read(path: &Path) -> Result<Track> {
-    let text = crate::sources::read_text(path)?;
+    let text = crate::inputs::files::read_text(path)?;
     let table = geomag_formats::csv::read_table(&text).map_err(|e| anyhow!(e.in_file(path)))?;
     let names = header();
     let Some(cols) = table.columns(&names) else {

@@ -22,8 +22,9 @@ mod render;
 
 pub use load::{delta_f_series, difference_series, from_dir, from_session, PlotData};
 
+use crate::inputs::files::Strictness;
+use crate::inputs::variometer;
 use crate::outputs::Staging;
-use crate::sources::{self, Strictness};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 
@@ -49,7 +50,8 @@ pub struct PlotFlags {
 pub fn plot(flags: PlotFlags) -> Result<Vec<PathBuf>> {
     let reference = match &flags.reference {
         Some(path) => Some(
-            sources::load_variometer_file(path, None, "reference", Strictness::Tolerant)?.samples,
+            variometer::load_variometer_file(path, None, "reference", Strictness::Tolerant)?
+                .samples,
         ),
         None => None,
     };

@@ -3,9 +3,9 @@
 //! its variometer ordinates and its F, from the file where it has them, else from the
 //! station's records (`--variometer`, `--scalar`).
 
-use crate::sources::{
-    self, PierCorrection, SpotSeries, Strictness, VariometerSeries, UNKNOWN_STATION,
-};
+use super::files::{expand_inputs, read_text, Strictness, UNKNOWN_STATION};
+use super::spots::{load_spot_file, load_spots_with, PierCorrection, SpotSeries, SPOT_EXTENSIONS};
+use super::variometer::{load_variometer, VariometerSeries};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_calibration::di::{
     evaluate, Evaluation, Mark, Ordinates, Pointing, Position, Reading, ScalarReading,
@@ -55,7 +55,7 @@ impl Records {
     ) -> Result<Records> {
         let load = |inputs: &[PathBuf], sensor: &str| {
             (!inputs.is_empty())
-                .then(|| sources::load_variometer(inputs, station, sensor, Strictness::Tolerant))
+                .then(|| load_variometer(inputs, station, sensor, Strictness::Tolerant))
                 .transpose()
         };
         Ok(Records {
@@ -186,8 +186,8 @@ impl Evaluated {
 /// A file that cannot be read or is not a DI file (naming it).
 pub fn evaluate_files(inputs: &[PathBuf], with: &Reductions) -> Result<Vec<Evaluated>> {
     let mut evaluated = Vec::new();
-    for path in sources::expand_inputs(inputs, &DI_EXTENSIONS)? {
-        let text = sources::read_text(&path)?;
+    for path in expand_inputs(inputs, &DI_EXTENSIONS)? {
+        let text = read_text(&path)?;
         let file = DiFile::parse(&text).map_err(|e| anyhow!(e.in_file(&path)))?;
         match file {
             DiFile::Usgs(readings) => {
@@ -220,11 +220,11 @@ pub fn load_absolutes(
     pier_correction_nt: Option<f64>,
     strictness: Strictness,
 ) -> Result<SpotSeries> {
-    let mut extensions = sources::SPOT_EXTENSIONS.to_vec();
+    let mut extensions = SPOT_EXTENSIONS.to_vec();
     extensions.extend(DI_EXTENSIONS);
-    sources::load_spots_with(inputs, &extensions, |path| {
-        if !geomag_formats::di::looks_like_di(&sources::read_text(path)?) {
-            return sources::load_spot_file(path, &variometer.station, instrument, strictness);
+    load_spots_with(inputs, &extensions, |path| {
+        if !geomag_formats::di::looks_like_di(&read_text(path)?) {
+            return load_spot_file(path, &variometer.station, instrument, strictness);
         }
         let with = Reductions {
             variometer: Some(variometer),

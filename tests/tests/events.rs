@@ -5,8 +5,8 @@
 use crate::jobs::fails_cleanly;
 use crate::util::{calibration_node_with, endpoint, flags, geomag_command, Process};
 use geomag::node::calibrate::{CalibrateConfig, CalibrateFlags};
-use geomag::node::feeder::Pace;
 use geomag::node::replay::{self, ReplayConfig};
+use geomag::node::support::feeder::Pace;
 use geomag::recording::{self, Recorded};
 use geomag_bus::{Overflow, Retention};
 use geomag_calibration::simulate::Scenario;

@@ -3,7 +3,7 @@
 
 use crate::util::calibration_node;
 use geomag::node::calibrate::Report;
-use geomag::node::feeder::{self, Pace};
+use geomag::node::support::feeder::{self, Pace};
 use geomag_bus::Retention;
 use geomag_calibration::feed::{interleaved, spots_delayed, spots_first, Record};
 use geomag_calibration::simulate::Scenario;

@@ -1,8 +1,8 @@
 //! Replaying committed recordings: the determinism contract.
 
 use crate::util::calibration_node;
-use geomag::node::feeder::Pace;
 use geomag::node::replay::{self, ReplayConfig};
+use geomag::node::support::feeder::Pace;
 use geomag::recording::{self, Recorded};
 use geomag_bus::{Received, Retention};
 use geomag_messages::{codec, CalibrationMatrix, Model, VariometerBatch};

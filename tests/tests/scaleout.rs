@@ -7,7 +7,7 @@ use crate::util::{
     bounded, bounded_for, endpoint, probe, router_client, until_recorded, until_subscribed,
     Process, Seen, ANY_PORT, RECORDER_LOG, SESSION_TIMEOUT,
 };
-use geomag::node::feeder::{self, Pace};
+use geomag::node::support::feeder::{self, Pace};
 use geomag_bus::Retention;
 use geomag_calibration::feed::interleaved;
 use geomag_calibration::simulate::Scenario;

@@ -6,7 +6,7 @@ use clap::{ArgAction, CommandFactory};
 use geomag::cli::{self, Cli, Command, ParseFailure};
 use geomag::flag::{Period, Span};
 use geomag::node::calibrate::{CalibrateConfig, FitFlags};
-use geomag::node::follow::Followed;
+use geomag::node::support::follow::Followed;
 use geomag_calibration::{CalibratorSettings, RobustRule, Window};
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -120,7 +120,7 @@ fn the_example_settings_file_sets_every_node_and_flags_override_it() {
     let Command::Replay(replay) = parse(&["replay", "s.mcap"]).command else {
         panic!("not replay")
     };
-    assert_eq!(replay.rate, geomag::node::feeder::Pace::Max);
+    assert_eq!(replay.rate, geomag::node::support::feeder::Pace::Max);
 }
 
 #[test]

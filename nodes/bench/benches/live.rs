@@ -196,7 +196,7 @@ const STANDBY_ZID: &str = "b2b2b2b2";
 /// 8 640× (10 s), the primary SIGKILLed after 5 s; the time from the kill to the standby's
 /// first corrected batch.
 async fn takeover(runs: usize) -> Result<()> {
-    use geomag::node::feeder::{self, Pace};
+    use geomag::node::support::feeder::{self, Pace};
     use geomag_bench::child::{client_of, Process};
     use std::sync::{Arc, Mutex};
     let mut times = Vec::new();

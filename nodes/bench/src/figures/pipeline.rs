@@ -22,7 +22,7 @@ pub fn replayable(dir: &Path, name: &str, days: f64, batch: usize) -> Result<Rep
     let t0 = Instant::now();
     let selection = replay::selection(&ReplayConfig {
         files: vec![path],
-        pace: geomag::node::feeder::Pace::Max,
+        pace: geomag::node::support::feeder::Pace::Max,
         start_ns: None,
         end_ns: None,
         keys: Vec::new(),

@@ -2,9 +2,9 @@
 //! reading files. A reading without variometer ordinates takes them from `--variometer`, else
 //! from the station's variometer stream on the bus: it is published once the stream covers it.
 
-use super::feeder::{self, Pace, Published};
-use super::follow_spots::{self, FollowedSpots};
-use super::status::PublisherStatus;
+use super::support::feeder::{self, Pace, Published};
+use super::support::follow_spots::{self, FollowedSpots};
+use super::support::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;
@@ -111,7 +111,7 @@ impl TryFrom<&AbsoluteFlags> for AbsoluteConfig {
                 None
             }
             (AbsoluteSource::Csv(path), true) => {
-                super::follow::check_parent(path)?;
+                super::support::follow::check_parent(path)?;
                 Some((FollowedSpots::Csv(path.clone()), flags.state.clone()))
             }
             (AbsoluteSource::Di(dir), true) if !dir.is_dir() => anyhow::bail!(

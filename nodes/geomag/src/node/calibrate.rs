@@ -8,7 +8,7 @@ pub mod claims;
 pub mod partition;
 mod watch;
 
-use super::gaps::GapTracker;
+use super::support::gaps::GapTracker;
 use super::{log_refused, period, signal, Ready, STATUS_EVERY};
 use crate::flag::{InstrumentLateness, Period, Span};
 use anyhow::{bail, Context, Result};

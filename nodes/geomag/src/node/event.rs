@@ -2,7 +2,7 @@
 //! a moved pier, a replaced board) on `geomag/<station>/event/<sensor>`, for the calibration
 //! node to re-open what the event may have changed at its instant.
 
-use super::feeder::{self, Published};
+use super::support::feeder::{self, Published};
 use super::{wall_clock_ns, Ready};
 use crate::flag::Instant;
 use anyhow::Result;

@@ -2,28 +2,24 @@
 //! and its default are written), the validated configuration built from them (`TryFrom`, the
 //! only validation), and `run(session, config, ready, shutdown)`.
 //!
-//! - [`variometer`], [`absolute`]: the sources, publishing through [`feeder`].
+//! - [`variometer`], [`absolute`]: the sources, publishing through [`support::feeder`].
 //! - [`calibrate`]: the calibration node's shell around `geomag_calibration::Calibrator`.
 //! - [`event`]: one operator event (maintenance announced), published.
 //! - [`record`], [`replay`]: MCAP recording and replay on the bus.
 //! - [`router`]: zenoh's router mode.
 //! - [`mqtt`]: INTERMAGNET real-time delivery of the minute (and second) streams to a broker.
-//! - [`gaps`]: losses the bus could not recover, as `gap` alerts (calibrate and record).
+//! - [`support`]: what the nodes share (the feeder, the followers, the gap tracker, the
+//!   status line); no node of its own.
 
 pub mod absolute;
 pub mod calibrate;
 pub mod event;
-pub mod feeder;
-pub mod follow;
-pub mod follow_spots;
-pub mod gaps;
 pub mod mqtt;
 pub mod record;
 pub mod replay;
 pub mod router;
-mod status;
+pub mod support;
 pub mod variometer;
-mod wake;
 
 /// Told once a node is ready: its subscriptions are declared (a source: it starts publishing).
 pub type Ready = Option<tokio::sync::oneshot::Sender<()>>;

@@ -1,6 +1,6 @@
 //! `geomag record`: the MCAP recorder, every message of the keys it subscribes to.
 
-use super::gaps::GapTracker;
+use super::support::gaps::GapTracker;
 use super::{signal, wall_clock_ns, Ready, STATUS_EVERY};
 use crate::flag::{Period, Size, Span};
 use crate::recording::McapFile;

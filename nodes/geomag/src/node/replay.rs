@@ -2,7 +2,7 @@
 //! remapped) keys, in `log_time` order, paced by `log_time` × rate or as fast as the bus
 //! accepts.
 
-use super::feeder::Pace;
+use super::support::feeder::Pace;
 use super::{signal, Ready};
 use crate::flag::Instant;
 use crate::recording::{self, Recorded};

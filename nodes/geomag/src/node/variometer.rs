@@ -1,8 +1,8 @@
 //! `geomag variometer`: publishes variometer samples from the simulator or a file.
 
-use super::feeder::{self, Pace, Published};
-use super::follow::{self, DailyPattern, Followed, LineFormat};
-use super::status::PublisherStatus;
+use super::support::feeder::{self, Pace, Published};
+use super::support::follow::{self, DailyPattern, Followed, LineFormat};
+use super::support::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;

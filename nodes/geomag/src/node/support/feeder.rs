@@ -79,13 +79,13 @@ pub async fn publish(
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
     let mut batches: Publishers<VariometerBatch> = Publishers::new(session, retention)
-        .with_period(super::period::variometer)
+        .with_period(crate::node::period::variometer)
         .waiting_for_subscriber(wait_for_subscriber);
     let mut spots: Publishers<AbsoluteSpot> = Publishers::new(session, retention)
-        .with_period(super::period::per_spot)
+        .with_period(crate::node::period::per_spot)
         .waiting_for_subscriber(wait_for_subscriber);
     let mut events: Publishers<OperatorEvent> = Publishers::new(session, retention)
-        .with_period(super::period::per_spot)
+        .with_period(crate::node::period::per_spot)
         .waiting_for_subscriber(wait_for_subscriber);
     let mut published = Published::default();
     let mut clock: Option<(tokio::time::Instant, i64)> = None;

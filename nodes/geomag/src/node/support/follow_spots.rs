@@ -13,9 +13,9 @@ use super::feeder::Published;
 use super::follow::parent_of;
 use super::status::PublisherStatus;
 use super::wake::Wake;
-use super::{signal, Follower};
 use crate::inputs::files;
 use crate::inputs::readings::{evaluate_files, Evaluated, Records, DI_EXTENSIONS};
+use crate::node::{signal, Follower};
 use anyhow::{anyhow, Context, Result};
 use geomag_bus::Publishers;
 use geomag_formats::csv::read_spots;
@@ -102,7 +102,7 @@ impl PublishedSpots {
         for (t, instrument) in &self.keys {
             text.push_str(&format!("{t} {instrument}\n"));
         }
-        super::write_state_file(dir, STATE_FILE, &text)
+        crate::node::write_state_file(dir, STATE_FILE, &text)
     }
 }
 
@@ -169,7 +169,7 @@ pub async fn run(
     } = follower;
     let mut done = follower.restored(PublishedSpots::read)?;
     let mut publishers: Publishers<AbsoluteSpot> =
-        Publishers::new(session, retention).with_period(super::period::per_spot);
+        Publishers::new(session, retention).with_period(crate::node::period::per_spot);
     let mut published = Published::default();
     // DI files as last seen, and those whose readings wait for the record.
     let mut seen: BTreeMap<PathBuf, (u64, Option<SystemTime>)> = BTreeMap::new();

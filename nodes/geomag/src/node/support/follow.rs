@@ -13,7 +13,7 @@
 use super::feeder::Published;
 use super::status::PublisherStatus;
 use super::wake::Wake;
-use super::{signal, Follower};
+use crate::node::{signal, Follower};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_bus::Publishers;
 use geomag_formats::csv::VariometerTail;
@@ -156,7 +156,7 @@ fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
         "# the last sample published ({})\nlast_published_ns {t_ns}\n",
         format_iso(t_ns)
     );
-    super::write_state_file(dir, STATE_FILE, &text)
+    crate::node::write_state_file(dir, STATE_FILE, &text)
 }
 
 /// The format of the lines followed.
@@ -352,7 +352,7 @@ pub async fn run(
     } = follower;
     let mut last = follower.restored(read_state)?;
     let mut publishers: Publishers<VariometerBatch> =
-        Publishers::new(session, retention).with_period(super::period::logger_write);
+        Publishers::new(session, retention).with_period(crate::node::period::logger_write);
     let mut published = Published::default();
     let status = PublisherStatus::start("variometer", status_every);
     let mut wake = Wake::watch(&followed.dir(), POLL);

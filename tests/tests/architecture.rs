@@ -1,7 +1,7 @@
-//! ARCHITECTURE.md's claim that no two modules of a crate import each other, checked from the
-//! source: in every crate, the references between sibling modules (`crate::a::…` and
-//! `super::a::…` paths, grouped `use` lists included, outside comments and unit tests) form
-//! no circle.
+//! ARCHITECTURE.md's claims on the modules of a crate, checked from the source (`crate::a::…`
+//! and `super::a::…` paths, grouped `use` lists included, outside comments and unit tests): in
+//! every crate the references between sibling modules form no circle, and in `geomag` no
+//! reference goes from a module to one of a higher floor.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -14,6 +14,20 @@ const CRATES: [&str; 6] = [
     "nodes/calibration/src",
     "nodes/geomag/src",
     "nodes/bench/src",
+];
+
+/// `geomag`'s floors, lowest first (ARCHITECTURE.md, "Floors of `geomag`", holds the same
+/// table): each top-level module stands on one, and a module refers only to modules of its own
+/// floor or a lower one. `""` is the crate root (`lib.rs`, `main.rs`).
+const GEOMAG_FLOORS: [(&str, &[&str]); 8] = [
+    ("foundation", &["flag", "progress", "recording", "embedded"]),
+    ("inputs", &["inputs"]),
+    ("outputs", &["outputs"]),
+    ("plot", &["plot"]),
+    ("node", &["node"]),
+    ("jobs", &["jobs"]),
+    ("commands", &["commands"]),
+    ("command line", &["cli", "settings", ""]),
 ];
 
 /// The crate's modules: path (`outputs::corrected`; the root is empty) → file.
@@ -127,10 +141,22 @@ fn references(code: &str, prefix: &str, base: &[String]) -> Vec<Vec<String>> {
     out
 }
 
-/// The edges between siblings: a reference from module `a` to module `b` is an edge between
-/// the children of their common ancestor that contain them.
-fn sibling_edges(modules: &BTreeMap<String, PathBuf>) -> BTreeSet<(String, String)> {
-    let mut edges = BTreeSet::new();
+/// A reference from one module of a crate to another.
+#[derive(Debug)]
+struct Reference {
+    /// The file it is written in.
+    file: PathBuf,
+    /// The module it is written in (`outputs::corrected`; the root is empty).
+    from: String,
+    /// The path it names, from the crate root (`super::` resolved): `node::record::FLUSH_EVERY`.
+    path: String,
+    /// The module it refers to: the longest prefix of the path that is a module.
+    to: String,
+}
+
+/// Every reference of the crate's modules to its modules.
+fn references_between(modules: &BTreeMap<String, PathBuf>) -> Vec<Reference> {
+    let mut out = Vec::new();
     for (name, path) in modules {
         let code = code(&std::fs::read_to_string(path).unwrap());
         let own: Vec<String> = if name.is_empty() {
@@ -151,18 +177,74 @@ fn sibling_edges(modules: &BTreeMap<String, PathBuf>) -> BTreeSet<(String, Strin
             else {
                 continue;
             };
-            let (a, b): (Vec<&str>, Vec<&str>) = (
-                own.iter().map(String::as_str).collect(),
-                target.split("::").collect(),
-            );
-            let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
-            if common == a.len() || common == b.len() {
-                continue; // an ancestor or a descendant
-            }
-            edges.insert((a[..=common].join("::"), b[..=common].join("::")));
+            out.push(Reference {
+                file: path.clone(),
+                from: name.clone(),
+                path: segments.join("::"),
+                to: target,
+            });
         }
     }
+    out
+}
+
+/// The edges between siblings: a reference from module `a` to module `b` is an edge between
+/// the children of their common ancestor that contain them.
+fn sibling_edges(modules: &BTreeMap<String, PathBuf>) -> BTreeSet<(String, String)> {
+    let mut edges = BTreeSet::new();
+    for reference in references_between(modules) {
+        let a: Vec<&str> = if reference.from.is_empty() {
+            Vec::new()
+        } else {
+            reference.from.split("::").collect()
+        };
+        let b: Vec<&str> = reference.to.split("::").collect();
+        let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+        if common == a.len() || common == b.len() {
+            continue; // an ancestor or a descendant
+        }
+        edges.insert((a[..=common].join("::"), b[..=common].join("::")));
+    }
     edges
+}
+
+/// A module's floor in `floors`, 1-based, and its name: its top-level module's.
+fn floor_of<'a>(module: &str, floors: &[(&'a str, &[&str])]) -> Option<(usize, &'a str)> {
+    let top = module.split("::").next().unwrap_or_default();
+    floors
+        .iter()
+        .position(|(_, members)| members.contains(&top))
+        .map(|k| (k + 1, floors[k].0))
+}
+
+/// A module as the floor messages name it.
+fn shown(module: &str) -> &str {
+    if module.is_empty() {
+        "the crate root"
+    } else {
+        module
+    }
+}
+
+/// The references that go from a module to one of a higher floor, each naming its file (from
+/// `root`), the reference and both floors.
+fn upward(references: &[Reference], floors: &[(&str, &[&str])], root: &Path) -> Vec<String> {
+    references
+        .iter()
+        .filter_map(|r| {
+            let (from, from_name) = floor_of(&r.from, floors)?;
+            let (to, to_name) = floor_of(&r.to, floors)?;
+            (to > from).then(|| {
+                format!(
+                    "{}: `crate::{}` goes from {} (floor {from}, {from_name}) up to {} (floor {to}, {to_name})",
+                    r.file.strip_prefix(root).unwrap_or(&r.file).display(),
+                    r.path,
+                    shown(&r.from),
+                    shown(&r.to),
+                )
+            })
+        })
+        .collect()
 }
 
 /// A circle in `edges`, if any, as the modules along it.
@@ -246,4 +328,80 @@ fn a_circle_is_found() {
     assert_eq!(refs, [vec!["outputs", "corrected"], vec!["node"]]);
     let refs = references(code, "super::", &["outputs".to_string()]);
     assert_eq!(refs, [vec!["outputs", "level", "Level"]]);
+}
+
+#[test]
+fn no_arrow_goes_from_a_lower_floor_to_a_higher_one() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let modules = modules(&root.join("nodes/geomag/src"));
+    // Every top-level module stands on a floor, and the table names no module that is gone.
+    let top: BTreeSet<&str> = modules
+        .keys()
+        .map(|m| m.split("::").next().unwrap_or_default())
+        .collect();
+    let placed: BTreeSet<&str> = GEOMAG_FLOORS
+        .iter()
+        .flat_map(|(_, members)| members.iter().copied())
+        .collect();
+    let unplaced: Vec<&&str> = top.difference(&placed).collect();
+    assert!(
+        unplaced.is_empty(),
+        "modules of geomag on no floor (place each in GEOMAG_FLOORS and ARCHITECTURE.md's table): {unplaced:?}"
+    );
+    let gone: Vec<&&str> = placed.difference(&top).collect();
+    assert!(
+        gone.is_empty(),
+        "GEOMAG_FLOORS names modules geomag does not have: {gone:?}"
+    );
+    // ARCHITECTURE.md shows the same table.
+    let doc = std::fs::read_to_string(root.join("ARCHITECTURE.md")).unwrap();
+    for (k, (name, members)) in GEOMAG_FLOORS.iter().enumerate() {
+        let listed: Vec<String> = members
+            .iter()
+            .map(|m| match *m {
+                "" => "the crate root".to_string(),
+                m => format!("`{m}`"),
+            })
+            .collect();
+        let row = format!("| {} | {name} | {} |", k + 1, listed.join(", "));
+        assert!(
+            doc.contains(&row),
+            "ARCHITECTURE.md's floors of geomag lack the row {row}"
+        );
+    }
+    let references = references_between(&modules);
+    let across = references
+        .iter()
+        .filter(|r| floor_of(&r.from, &GEOMAG_FLOORS) != floor_of(&r.to, &GEOMAG_FLOORS))
+        .count();
+    assert!(
+        across > 30,
+        "only {across} references between floors of geomag found"
+    );
+    let upward = upward(&references, &GEOMAG_FLOORS, &root);
+    assert!(
+        upward.is_empty(),
+        "references up a floor in geomag:\n{}",
+        upward.join("\n")
+    );
+}
+
+#[test]
+fn an_upward_reference_is_found() {
+    let floors: [(&str, &[&str]); 2] = [("low", &["a"]), ("high", &["b", ""])];
+    let reference = |file: &str, from: &str, path: &str, to: &str| Reference {
+        file: PathBuf::from(file),
+        from: from.to_string(),
+        path: path.to_string(),
+        to: to.to_string(),
+    };
+    let references = [
+        reference("src/a/x.rs", "a::x", "b::Thing", "b"),
+        reference("src/b.rs", "b", "a::x::f", "a::x"),
+        reference("src/a.rs", "a", "a::x", "a::x"),
+    ];
+    assert_eq!(
+        upward(&references, &floors, Path::new("")),
+        ["src/a/x.rs: `crate::b::Thing` goes from a::x (floor 1, low) up to b (floor 2, high)"]
+    );
 }

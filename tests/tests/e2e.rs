@@ -56,5 +56,6 @@ mod scaleout;
 // Security across sites: TLS-only routers, identities, access control (deploy/secure/).
 mod security;
 
-// The architecture's claims, from the source: no two modules of a crate import each other.
+// The architecture's claims, from the source: no two modules of a crate import each other, no
+// module of geomag refers up a floor.
 mod architecture;

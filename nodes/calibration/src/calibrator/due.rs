@@ -3,22 +3,20 @@
 
 use super::correction::spot_temperature;
 use super::estimate::{state_spot, SpotStep};
-use super::innovation::{
-    innovation_against, innovation_of, innovations_detection, RecentInnovation,
+use super::innovation::{diagnostic, innovation_against, innovation_of, RecentInnovation};
+use super::{
+    first_after_event, tolerance_ns, CalibratorSettings, Output, SensorState, Stats, Window,
 };
-use super::{tolerance_ns, CalibratorSettings, Output, SensorState, Stats, Window};
 use crate::alerts;
 use crate::baseline;
-use crate::detection::detect;
 use crate::events;
 use crate::fit::{fit, follow_drift, InUse, SpotPair};
 use crate::monitor::Finding;
 use crate::pairing::{interpolate, spike_deviation, Uncovered};
 use geomag_messages::{
-    AbsoluteSpot, BaselinePoint, BaselineStatus, CalibrationMatrix, Diagnostic, Estimator, Message,
-    Model, OperatorEvent, RejectedReason, UncoveredReason, VariometerSample,
+    AbsoluteSpot, BaselinePoint, BaselineStatus, Estimator, Message, Model, OperatorEvent,
+    RejectedReason, UncoveredReason, VariometerSample,
 };
-use std::collections::VecDeque;
 
 /// How many applied operator events a sensor remembers, to recognise repeats.
 const APPLIED_EVENTS_KEPT: usize = 64;
@@ -116,18 +114,6 @@ fn process_due_event(
                 }
             }
         }
-    }
-}
-
-/// Whether a due spot is the first from an applied operator event on: its prediction is the
-/// calibration before the event, so the monitor does not judge it (and the mark is cleared).
-pub(super) fn first_after_event(sensor: &mut SensorState, t_ns: i64) -> bool {
-    match sensor.announced_ns {
-        Some(at) if t_ns >= at => {
-            sensor.announced_ns = None;
-            true
-        }
-        _ => false,
     }
 }
 
@@ -396,35 +382,6 @@ fn monitor_window(
                 out.push(Output::Alert(alert));
             }
         }
-    }
-}
-
-/// The detection of paper §2 over the spots used, before and after `matrix`, and on the recent
-/// innovations.
-pub(super) fn diagnostic(
-    t_ns: i64,
-    matrix: &CalibrationMatrix,
-    used: &[&SpotPair],
-    recent: &VecDeque<RecentInnovation>,
-) -> Diagnostic {
-    let v: Vec<[f64; 3]> = used.iter().map(|p| p.variometer).collect();
-    let w: Vec<[f64; 3]> = used.iter().map(|p| p.weights()).collect();
-    let before: Vec<[f64; 3]> = used
-        .iter()
-        .map(|p| baseline::before(&p.spot, &p.variometer))
-        .collect();
-    let after: Vec<[f64; 3]> = used
-        .iter()
-        .map(|p| baseline::after(&p.spot, &matrix.matrix, &p.variometer))
-        .collect();
-    Diagnostic {
-        station: matrix.station.clone(),
-        sensor: matrix.sensor.clone(),
-        t_ns,
-        matrix_seq: matrix.seq,
-        before: detect(&v, &before, &w),
-        after: detect(&v, &after, &w),
-        innovations: innovations_detection(recent),
     }
 }
 

@@ -1,9 +1,8 @@
 //! A due spot under the state estimate: filtered, monitored, its posterior published.
 
 use super::correction::temperature_terms;
-use super::due::{diagnostic, first_after_event};
-use super::innovation::{innovation_against, RecentInnovation};
-use super::{CalibratorSettings, Output, SensorState, Stats, Window};
+use super::innovation::{diagnostic, innovation_against, RecentInnovation};
+use super::{first_after_event, CalibratorSettings, Output, SensorState, Stats, Window};
 use crate::alerts;
 use crate::baseline;
 use crate::fit::{plausibility, Plausibility, SpotPair};

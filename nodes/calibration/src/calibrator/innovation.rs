@@ -2,11 +2,11 @@
 //! recent innovations.
 
 use crate::baseline::{self, apply};
-use crate::detection::{detect_innovations, worst_std_error};
+use crate::detection::{detect, detect_innovations, worst_std_error};
 use crate::fit::SpotPair;
 use crate::lsq::PARAMETERS;
 use crate::monitor::{Innovation, MonitorSettings};
-use geomag_messages::{CalibrationMatrix, Model};
+use geomag_messages::{CalibrationMatrix, Diagnostic, Model};
 use std::collections::VecDeque;
 
 /// One spot's out-of-sample check, as the detection on innovations needs it.
@@ -105,5 +105,34 @@ pub(super) fn innovation_of(
         }),
         variometer: pair.variometer,
         matrix_std_error: full.std_error_matrix,
+    }
+}
+
+/// The detection of paper §2 over the spots used, before and after `matrix`, and on the recent
+/// innovations.
+pub(super) fn diagnostic(
+    t_ns: i64,
+    matrix: &CalibrationMatrix,
+    used: &[&SpotPair],
+    recent: &VecDeque<RecentInnovation>,
+) -> Diagnostic {
+    let v: Vec<[f64; 3]> = used.iter().map(|p| p.variometer).collect();
+    let w: Vec<[f64; 3]> = used.iter().map(|p| p.weights()).collect();
+    let before: Vec<[f64; 3]> = used
+        .iter()
+        .map(|p| baseline::before(&p.spot, &p.variometer))
+        .collect();
+    let after: Vec<[f64; 3]> = used
+        .iter()
+        .map(|p| baseline::after(&p.spot, &matrix.matrix, &p.variometer))
+        .collect();
+    Diagnostic {
+        station: matrix.station.clone(),
+        sensor: matrix.sensor.clone(),
+        t_ns,
+        matrix_seq: matrix.seq,
+        before: detect(&v, &before, &w),
+        after: detect(&v, &after, &w),
+        innovations: innovations_detection(recent),
     }
 }

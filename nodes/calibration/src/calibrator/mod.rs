@@ -45,7 +45,8 @@
 //! - `due.rs`: due operator events and spots, paired and fitted under the window estimator,
 //!   late spots;
 //! - `estimate.rs`: a due spot under the state estimate (filter, monitor, posterior);
-//! - `innovation.rs`: a spot's innovation and the detection on the recent ones;
+//! - `innovation.rs`: a spot's innovation, the detection on the recent ones and the
+//!   diagnostic (paper §2) published with a fit;
 //! - `correction.rs`: samples corrected with a matrix ([`Correction`], [`temperature_terms`]).
 //!
 //! [`temperature_at`]: crate::pairing::temperature_at
@@ -747,4 +748,16 @@ fn nominal_interval_ns(sensor: &SensorState) -> i64 {
 
 fn tolerance_ns(settings: &CalibratorSettings, sensor: &SensorState) -> i64 {
     (nominal_interval_ns(sensor) as f64 * settings.gap_tolerance_samples).round() as i64
+}
+
+/// Whether a due spot is the first from an applied operator event on: its prediction is the
+/// calibration before the event, so the monitor does not judge it (and the mark is cleared).
+fn first_after_event(sensor: &mut SensorState, t_ns: i64) -> bool {
+    match sensor.announced_ns {
+        Some(at) if t_ns >= at => {
+            sensor.announced_ns = None;
+            true
+        }
+        _ => false,
+    }
 }

@@ -2,11 +2,14 @@
 //!
 //! - [`sources`]: where the variometer and absolute nodes' samples and spots come from.
 //! - [`files`]: a file's text, the files an input names, the rows a reader did not keep.
-//! - [`variometer`]: variometer records from IAGA-2002 and CSV files.
+//! - [`format`]: the variometer record formats (IAGA-2002, CSV), each read as a whole file or
+//!   as lines appended to a growing one.
+//! - [`variometer`]: variometer records loaded from files, one or several as one series.
 //! - [`spots`]: spots from spot CSVs, and the pier corrections of DI readings' spots.
 //! - [`readings`]: DI-flux reading files made into readings and evaluated.
 
 pub mod files;
+pub mod format;
 pub mod readings;
 pub mod sources;
 pub mod spots;

@@ -1,13 +1,10 @@
 //! Variometer records loaded from IAGA-2002 and CSV files (told apart by content): one file, or
 //! several as one series.
 
-use super::files::{
-    account_for_skipped, decoding_warnings, expand_inputs, in_file, read_decoded, Strictness,
-    UNKNOWN_STATION,
-};
+use super::files::{decoding_warnings, expand_inputs, read_decoded, Strictness, UNKNOWN_STATION};
+use super::format;
 use anyhow::{bail, Result};
-use geomag_formats::csv::read_variometer;
-use geomag_formats::iaga2002::{self, IagaFile};
+use geomag_formats::iaga2002::IagaFile;
 use geomag_messages::keys::validate_id;
 use geomag_messages::time::Iso;
 use geomag_messages::VariometerSample;
@@ -31,7 +28,7 @@ pub struct VariometerSeries {
     pub warnings: Vec<String>,
 }
 
-/// Loads one variometer file (IAGA-2002 or CSV, told apart by content).
+/// Loads one variometer file, in the format its content is ([`format::of_text`]).
 ///
 /// # Errors
 /// A read or format error naming the file and line.
@@ -45,60 +42,21 @@ pub fn load_variometer_file(
     let mut warnings = decoding_warnings(path, &decoded);
     let text = decoded.text;
     validate_id("sensor", sensor)?;
-    if iaga2002::looks_like(&text) {
-        let file = IagaFile::parse(&text).map_err(in_file(path))?;
-        warnings.extend(account_for_skipped(
-            path,
-            &file.skipped,
-            "DATE/TIME",
-            strictness,
-            "samples",
-        )?);
-        let (samples, frame) = file.to_variometer_samples();
-        // IAGA codes are upper case; a file may spell them otherwise.
-        let code = file
-            .header_value("IAGA Code")
-            .map(str::to_ascii_uppercase)
-            .filter(|c| !c.is_empty())
-            .unwrap_or_else(|| file.header.station.clone());
-        let code = if code.is_empty() {
-            UNKNOWN_STATION.to_string()
-        } else {
-            code
-        };
-        let station = station.map(str::to_string).unwrap_or(code);
-        validate_id("station", &station)?;
-        Ok(VariometerSeries {
-            station,
-            sensor: sensor.to_string(),
-            samples,
-            description: format!("{}; {}", frame.describe(), file.scalar().describe()),
-            iaga: Some(file),
-            warnings,
-        })
-    } else {
-        let parsed = read_variometer(&text).map_err(in_file(path))?;
-        for note in &parsed.notes {
-            tracing::info!(file = %path.display(), "{note}");
-        }
-        warnings.extend(account_for_skipped(
-            path,
-            &parsed.skipped,
-            "time",
-            strictness,
-            "samples",
-        )?);
-        let station = station.unwrap_or(UNKNOWN_STATION).to_string();
-        validate_id("station", &station)?;
-        Ok(VariometerSeries {
-            station,
-            sensor: sensor.to_string(),
-            samples: parsed.records,
-            iaga: None,
-            description: "CSV columns u, v, w".to_string(),
-            warnings,
-        })
-    }
+    let record = format::of_text(&text).read(path, &text, strictness)?;
+    warnings.extend(record.warnings);
+    let station = station
+        .map(str::to_string)
+        .or(record.station)
+        .unwrap_or_else(|| UNKNOWN_STATION.to_string());
+    validate_id("station", &station)?;
+    Ok(VariometerSeries {
+        station,
+        sensor: sensor.to_string(),
+        samples: record.samples,
+        iaga: record.iaga,
+        description: record.description,
+        warnings,
+    })
 }
 
 /// File name endings a directory given as a variometer input contributes.

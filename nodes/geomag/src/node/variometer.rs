@@ -1,11 +1,12 @@
 //! `geomag variometer`: publishes variometer samples from the simulator or a file.
 
 use super::support::feeder::{self, Pace, Published};
-use super::support::follow::{self, DailyPattern, Followed, LineFormat};
+use super::support::follow::{self, DailyPattern, Followed};
 use super::support::status::PublisherStatus;
 use super::{signal, Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;
+use crate::inputs::format::{self, RecordFormat};
 use crate::inputs::sources::{self, VariometerSource};
 use crate::inputs::variometer::load_variometer_file;
 use anyhow::{bail, Result};
@@ -72,7 +73,7 @@ pub struct VariometerConfig {
     pub batch: usize,
     /// Following a logger's file(s) (`--follow`): what, in which format, with its state
     /// directory.
-    pub follow: Option<(Followed, LineFormat, Option<PathBuf>)>,
+    pub follow: Option<(Followed, &'static dyn RecordFormat, Option<PathBuf>)>,
     /// Period of the status line (none: no status line).
     pub status_every: Option<Duration>,
     /// What the publishers keep for subscribers that recover.
@@ -93,9 +94,9 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
                 None
             }
             (VariometerSource::Iaga2002(path) | VariometerSource::Csv(path), true) => {
-                let format = match flags.source {
-                    VariometerSource::Csv(_) => LineFormat::Csv,
-                    _ => LineFormat::Iaga2002,
+                let format: &'static dyn RecordFormat = match flags.source {
+                    VariometerSource::Csv(_) => &format::Csv,
+                    _ => &format::Iaga2002,
                 };
                 let followed = if path.is_dir() {
                     Followed::Daily(path.clone(), flags.pattern.clone().unwrap_or_default())

@@ -13,12 +13,10 @@
 use super::feeder::Published;
 use super::status::PublisherStatus;
 use super::wake::Wake;
+use crate::inputs::format::{LineReader, RecordFormat};
 use crate::node::{signal, Follower};
 use anyhow::{anyhow, bail, Context, Result};
 use geomag_bus::Publishers;
-use geomag_formats::csv::VariometerTail;
-use geomag_formats::iaga2002::Tail;
-use geomag_formats::FormatError;
 use geomag_messages::keys::validate_id;
 use geomag_messages::time::{format_iso, parse_iso};
 use geomag_messages::{VariometerBatch, VariometerSample};
@@ -159,67 +157,25 @@ fn write_state(dir: &Path, t_ns: i64) -> Result<()> {
     crate::node::write_state_file(dir, STATE_FILE, &text)
 }
 
-/// The format of the lines followed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LineFormat {
-    /// IAGA-2002.
-    Iaga2002,
-    /// Variometer CSV.
-    Csv,
-}
-
-/// A file's lines read as they are completed, in its format.
-enum LineTail {
-    Iaga2002(Tail),
-    Csv(VariometerTail),
-}
-
-impl LineTail {
-    fn new(format: LineFormat) -> LineTail {
-        match format {
-            LineFormat::Iaga2002 => LineTail::Iaga2002(Tail::new()),
-            LineFormat::Csv => LineTail::Csv(VariometerTail::new()),
-        }
-    }
-
-    fn push(
-        &mut self,
-        bytes: &[u8],
-    ) -> Result<(Vec<VariometerSample>, Vec<FormatError>), FormatError> {
-        match self {
-            LineTail::Iaga2002(t) => t.push(bytes),
-            LineTail::Csv(t) => t.push(bytes),
-        }
-    }
-
-    /// The station the file names (IAGA-2002's header).
-    fn station(&self) -> Option<&str> {
-        match self {
-            LineTail::Iaga2002(t) => t.station(),
-            LineTail::Csv(_) => None,
-        }
-    }
-}
-
 /// The file being read: where, how far, and what identifies it.
 struct Reading {
     path: PathBuf,
     day: Option<String>,
     offset: u64,
     identity: Option<(u64, u64)>,
-    format: LineFormat,
-    tail: LineTail,
+    format: &'static dyn RecordFormat,
+    tail: Box<dyn LineReader>,
 }
 
 impl Reading {
-    fn new(path: PathBuf, day: Option<String>, format: LineFormat) -> Reading {
+    fn new(path: PathBuf, day: Option<String>, format: &'static dyn RecordFormat) -> Reading {
         Reading {
             path,
             day,
             offset: 0,
             identity: None,
             format,
-            tail: LineTail::new(format),
+            tail: format.lines(),
         }
     }
 
@@ -238,7 +194,7 @@ impl Reading {
         if meta.len() < self.offset || self.identity.is_some_and(|i| Some(i) != identity) {
             tracing::info!(file = %self.path.display(), "the file was truncated or replaced: read again from its start");
             self.offset = 0;
-            self.tail = LineTail::new(self.format);
+            self.tail = self.format.lines();
         }
         self.identity = identity;
         file.seek(SeekFrom::Start(self.offset))?;
@@ -289,7 +245,11 @@ impl Followed {
     }
 
     /// The file to read first, once there is one (`last`: the last instant published).
-    fn first(&self, last: Option<i64>, format: LineFormat) -> Result<Option<Reading>> {
+    fn first(
+        &self,
+        last: Option<i64>,
+        format: &'static dyn RecordFormat,
+    ) -> Result<Option<Reading>> {
         Ok(match self {
             Followed::File(path) => path
                 .exists()
@@ -338,7 +298,7 @@ pub(crate) fn check_parent(path: &Path) -> Result<()> {
 pub async fn run(
     follower: Follower<'_>,
     followed: Followed,
-    format: LineFormat,
+    format: &'static dyn RecordFormat,
     station: Option<&str>,
     sensor: &str,
     shutdown: impl Future<Output = ()>,

@@ -4,7 +4,7 @@
 use super::correction::spot_temperature;
 use super::estimate::{state_spot, SpotStep};
 use super::innovation::{
-    innovation_against, innovation_of, innovations_detection, RecentInnovation,
+    innovation_against, innovation_of, innovations_detection, push_recent, RecentInnovation,
 };
 use super::{tolerance_ns, CalibratorSettings, Output, SensorState, Stats, Window};
 use crate::alerts;
@@ -312,15 +312,16 @@ fn process_due_spot(
         innovation.iter().all(|i| i.is_finite()),
         &predictor_std_error,
     ) {
-        sensor.recent_innovations.push_back(RecentInnovation {
-            variometer,
-            innovation,
-            weights: pair.weights(),
-            matrix_std_error: *predictor,
-        });
-        while sensor.recent_innovations.len() > settings.monitor.detection_spots.max(1) {
-            sensor.recent_innovations.pop_front();
-        }
+        push_recent(
+            &mut sensor.recent_innovations,
+            RecentInnovation {
+                variometer,
+                innovation,
+                weights: pair.weights(),
+                matrix_std_error: *predictor,
+            },
+            &settings.monitor,
+        );
     }
     out.push(Output::Baseline(BaselinePoint {
         station: station.to_string(),

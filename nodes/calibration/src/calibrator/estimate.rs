@@ -2,11 +2,11 @@
 
 use super::correction::temperature_terms;
 use super::due::{diagnostic, first_after_event};
-use super::innovation::{innovation_against, RecentInnovation};
+use super::innovation::{innovation_against, push_recent, RecentInnovation};
 use super::{CalibratorSettings, Output, SensorState, Stats, Window};
 use crate::alerts;
 use crate::baseline;
-use crate::fit::{plausibility, Plausibility, SpotPair};
+use crate::fit::{plausibility, FittedCalibration, Plausibility, SpotPair};
 use crate::lsq::excursion_std_error;
 use crate::monitor::{Finding, Innovation};
 use crate::state_space::{Observation, Outcome, Posterior, Reopen, StateEstimator, KAPPA};
@@ -94,15 +94,7 @@ pub(super) fn state_spot(
             .current
             .as_ref()
             .map_or([f64::NAN; 3], |m| innovation_against(m, &pair));
-        let mut matrix = fitted.to_message(
-            station,
-            sensor_id,
-            sensor.seq + 1,
-            window_end_ns,
-            sensor.uncovered_ns.iter().copied().collect(),
-        );
-        matrix.estimator = Estimator::State;
-        (matrix, innovation)
+        (offsets_matrix(&fitted, step, sensor), innovation)
     } else {
         match observed.outcome {
             Outcome::RejectedRobust => rejected_reason = Some(RejectedReason::Robust),
@@ -159,14 +151,7 @@ pub(super) fn state_spot(
                 non_orthogonality_deg: matrix.decomposition.non_orthogonality_deg,
             });
             let posterior = matrix;
-            matrix = fitted.to_message(
-                station,
-                sensor_id,
-                sensor.seq + 1,
-                window_end_ns,
-                sensor.uncovered_ns.iter().copied().collect(),
-            );
-            matrix.estimator = Estimator::State;
+            matrix = offsets_matrix(&fitted, step, sensor);
             matrix.variometer_reference = posterior.variometer_reference;
         }
         (matrix, observed.innovation)
@@ -175,15 +160,16 @@ pub(super) fn state_spot(
     stats.matrices += 1;
     if rejected_reason.is_none() && !announced && innovation.iter().all(|i| i.is_finite()) {
         if let Some(current) = sensor.current.as_ref().filter(|m| m.model == Model::Full) {
-            sensor.recent_innovations.push_back(RecentInnovation {
-                variometer: pair.variometer,
-                innovation,
-                weights: pair.weights(),
-                matrix_std_error: current.std_error_matrix,
-            });
-            while sensor.recent_innovations.len() > settings.monitor.detection_spots.max(1) {
-                sensor.recent_innovations.pop_front();
-            }
+            push_recent(
+                &mut sensor.recent_innovations,
+                RecentInnovation {
+                    variometer: pair.variometer,
+                    innovation,
+                    weights: pair.weights(),
+                    matrix_std_error: current.std_error_matrix,
+                },
+                &settings.monitor,
+            );
         }
     }
     out.push(Output::Baseline(BaselinePoint {
@@ -215,6 +201,25 @@ pub(super) fn state_spot(
     }
     out.push(Output::Matrix(matrix.clone()));
     sensor.current = Some(matrix);
+}
+
+/// The offsets alone fitted on the identity (`fitted`), published by the state estimate as
+/// the sensor's next matrix: before the filter's start, and in place of an implausible
+/// posterior.
+fn offsets_matrix(
+    fitted: &FittedCalibration,
+    step: &SpotStep,
+    sensor: &SensorState,
+) -> CalibrationMatrix {
+    let mut matrix = fitted.to_message(
+        step.station,
+        step.sensor_id,
+        sensor.seq + 1,
+        step.window_end_ns,
+        sensor.uncovered_ns.iter().copied().collect(),
+    );
+    matrix.estimator = Estimator::State;
+    matrix
 }
 
 /// The automatic control under the state estimate: the spot's innovation against the

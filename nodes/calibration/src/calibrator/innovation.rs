@@ -19,6 +19,19 @@ pub(super) struct RecentInnovation {
     pub(super) matrix_std_error: [[f64; 3]; 3],
 }
 
+/// Adds a spot's innovation to the `recent` ones the detection runs on, keeping the newest
+/// `detection_spots` of them (at least one).
+pub(super) fn push_recent(
+    recent: &mut VecDeque<RecentInnovation>,
+    innovation: RecentInnovation,
+    monitor: &MonitorSettings,
+) {
+    recent.push_back(innovation);
+    while recent.len() > monitor.detection_spots.max(1) {
+        recent.pop_front();
+    }
+}
+
 /// The detection of paper §2 on the innovations of the recent spots, once they outnumber the
 /// regression's parameters twice.
 pub(super) fn innovations_detection(

@@ -206,14 +206,7 @@ pub fn element_cadence<const N: usize>(
     values: &[[f64; N]],
     c: usize,
 ) -> Result<Option<Cadence>, CadenceError> {
-    let present: Vec<i64> = times_ns
-        .iter()
-        .zip(values)
-        .filter(|(_, v)| v[c].is_finite())
-        .map(|(t, _)| *t)
-        .collect();
-    let mut steps: Vec<i64> = present.windows(2).map(|w| w[1] - w[0]).collect();
-    let Some(step_ns) = geomag_messages::time::median_step_ns(&mut steps) else {
+    let Some(step_ns) = element_step_ns(times_ns, values, c) else {
         return Ok(None);
     };
     Cadence::from_step_ns(step_ns)

@@ -4,8 +4,7 @@
 
 use super::support::feeder::{self, Pace, Published};
 use super::support::follow_spots::{self, FollowedSpots};
-use super::support::status::PublisherStatus;
-use super::{signal, Ready, STATUS_EVERY};
+use super::{Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;
 use crate::inputs::readings::Records;
@@ -212,19 +211,17 @@ async fn publish(
     ready: Ready,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    let status = PublisherStatus::start("absolute", config.status_every);
-    signal(ready);
-    let published = feeder::publish(
+    feeder::publish_source(
         session,
+        "absolute",
+        config.status_every,
         config.retention,
-        status.count(spots.into_iter().map(Record::Spot)),
         config.pace,
-        config.pace.subscriber_wait(),
+        spots.into_iter().map(Record::Spot),
+        ready,
         shutdown,
     )
-    .await?;
-    tracing::info!(?published, "absolute source done");
-    Ok(published)
+    .await
 }
 
 /// The spots of DI reading files: reduced with `--variometer`, else with the station's

@@ -2,8 +2,7 @@
 
 use super::support::feeder::{self, Pace, Published};
 use super::support::follow::{self, DailyPattern, Followed, LineFormat};
-use super::support::status::PublisherStatus;
-use super::{signal, Ready, STATUS_EVERY};
+use super::{Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;
 use crate::inputs::sources::{self, VariometerSource};
@@ -189,18 +188,16 @@ pub async fn run(
                 )
             }
         };
-    let status = PublisherStatus::start("variometer", config.status_every);
     let records = batches(samples, config.batch, &station, &sensor).map(Record::Variometer);
-    signal(ready);
-    let published = feeder::publish(
+    feeder::publish_source(
         session,
+        "variometer",
+        config.status_every,
         config.retention,
-        status.count(records),
         config.pace,
-        config.pace.subscriber_wait(),
+        records,
+        ready,
         shutdown,
     )
-    .await?;
-    tracing::info!(?published, "variometer source done");
-    Ok(published)
+    .await
 }

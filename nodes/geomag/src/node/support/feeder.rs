@@ -1,6 +1,8 @@
 //! Publishing input records: in data-time order, paced by data time or as fast as the bus
 //! accepts (nothing dropped).
 
+use super::status::PublisherStatus;
+use crate::node::{signal, Ready};
 use anyhow::Result;
 use geomag_bus::{Publishers, Retention};
 use geomag_calibration::feed::Record;
@@ -134,6 +136,38 @@ pub async fn publish(
             published.spots
         );
     }
+    Ok(published)
+}
+
+/// A source node's run once its records are at hand (the variometer's batches, the absolute
+/// node's spots): starts its status line, tells `ready`, publishes `records` at `pace` and logs
+/// what was published.
+///
+/// # Errors
+/// A failed declaration or put.
+#[allow(clippy::too_many_arguments)]
+pub(crate) async fn publish_source(
+    session: &zenoh::Session,
+    node: &'static str,
+    status_every: Option<Duration>,
+    retention: Retention,
+    pace: Pace,
+    records: impl Iterator<Item = Record>,
+    ready: Ready,
+    shutdown: impl Future<Output = ()>,
+) -> Result<Published> {
+    let status = PublisherStatus::start(node, status_every);
+    signal(ready);
+    let published = publish(
+        session,
+        retention,
+        status.count(records),
+        pace,
+        pace.subscriber_wait(),
+        shutdown,
+    )
+    .await?;
+    tracing::info!(?published, "{node} source done");
     Ok(published)
 }
 

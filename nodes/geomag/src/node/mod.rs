@@ -56,6 +56,15 @@ impl Follower<'_> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         read(dir)
     }
+
+    /// Its publishers of `M`, keeping what its retention says, with each key's period from
+    /// `period`.
+    pub(crate) fn publishers<M: geomag_messages::Message>(
+        &self,
+        period: geomag_bus::PeriodOf<M>,
+    ) -> geomag_bus::Publishers<M> {
+        geomag_bus::Publishers::new(self.session, self.retention).with_period(period)
+    }
 }
 
 /// Tells `ready`, if anyone waits.

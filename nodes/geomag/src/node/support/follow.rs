@@ -343,18 +343,11 @@ pub async fn run(
     sensor: &str,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    let Follower {
-        session,
-        state,
-        retention,
-        status_every,
-        ..
-    } = follower;
     let mut last = follower.restored(read_state)?;
     let mut publishers: Publishers<VariometerBatch> =
-        Publishers::new(session, retention).with_period(crate::node::period::logger_write);
+        follower.publishers(crate::node::period::logger_write);
     let mut published = Published::default();
-    let status = PublisherStatus::start("variometer", status_every);
+    let status = PublisherStatus::start("variometer", follower.status_every);
     let mut wake = Wake::watch(&followed.dir(), POLL);
     let mut reading: Option<Reading> = None;
     // Whether the wait for the first file was logged (once).
@@ -414,7 +407,7 @@ pub async fn run(
                 })
                 .await?;
             last = Some(newest);
-            if let Some(dir) = state {
+            if let Some(dir) = follower.state {
                 write_state(dir, newest)?;
             }
         } else if let Followed::Daily(dir, pattern) = &followed {

@@ -160,22 +160,15 @@ pub async fn run(
     instrument: &str,
     shutdown: impl Future<Output = ()>,
 ) -> Result<Published> {
-    let Follower {
-        session,
-        state,
-        retention,
-        status_every,
-        ..
-    } = follower;
     let mut done = follower.restored(PublishedSpots::read)?;
     let mut publishers: Publishers<AbsoluteSpot> =
-        Publishers::new(session, retention).with_period(crate::node::period::per_spot);
+        follower.publishers(crate::node::period::per_spot);
     let mut published = Published::default();
     // DI files as last seen, and those whose readings wait for the record.
     let mut seen: BTreeMap<PathBuf, (u64, Option<SystemTime>)> = BTreeMap::new();
     let mut waiting: BTreeSet<PathBuf> = BTreeSet::new();
     let mut retried = tokio::time::Instant::now();
-    let status = PublisherStatus::start("absolute", status_every);
+    let status = PublisherStatus::start("absolute", follower.status_every);
     let mut wake = Wake::watch(&followed.dir(), POLL);
     // What the follower waits for (none: it has something to read), logged once.
     let mut absent: Option<String> = None;
@@ -268,7 +261,7 @@ pub async fn run(
             status.spot();
             done.keys.insert((spot.t_ns, spot.instrument.clone()));
         }
-        if let Some(dir) = state {
+        if let Some(dir) = follower.state {
             done.write(dir)?;
         }
     }

@@ -146,6 +146,22 @@ impl Report {
         self.figures.push(f);
     }
 
+    /// A live-case figure: the pipeline's messages/s beside raw zenoh's over the same `path`
+    /// (`rate`: the pipeline's, then raw's), met at half of raw.
+    fn add_live(&mut self, name: &str, (rate, raw): (f64, f64), path: &str) {
+        self.add(
+            name,
+            format!("{} messages/s", mega(rate)),
+            format!(
+                "raw zenoh {path} {} messages/s ({:.0} %)",
+                mega(raw),
+                100.0 * rate / raw
+            ),
+            "≥ 50 % of raw",
+            Some(rate >= 0.5 * raw),
+        );
+    }
+
     /// A figure that could not complete: printed and kept, the run goes on.
     fn failed(&mut self, name: &str, error: &anyhow::Error) {
         println!("{name:<58} FAILED: {error:#}");
@@ -379,19 +395,13 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
             rate(live_msgs, live_in.elapsed),
             rate(live_msgs, live_raw_in),
         );
-        report.add(
+        report.add_live(
             &format!(
                 "live case, 1 sample/message, in one process ({} messages)",
                 live_msgs
             ),
-            format!("{} messages/s", mega(a)),
-            format!(
-                "raw zenoh in-process {} messages/s ({:.0} %)",
-                mega(b),
-                100.0 * a / b
-            ),
-            "≥ 50 % of raw",
-            Some(a >= 0.5 * b),
+            (a, b),
+            "in-process",
         );
         let name = "live case, 1 sample/message, across processes via a router";
         let live_cross = pipeline_across_processes(
@@ -408,17 +418,7 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         match live_cross {
             Ok((live_cross, live_raw_cross)) => {
                 let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
-                report.add(
-                    name,
-                    format!("{} messages/s", mega(a)),
-                    format!(
-                        "raw zenoh via the router {} messages/s ({:.0} %)",
-                        mega(b),
-                        100.0 * a / b
-                    ),
-                    "≥ 50 % of raw",
-                    Some(a >= 0.5 * b),
-                );
+                report.add_live(name, (a, b), "via the router");
             }
             Err(e) => report.failed(name, &e),
         }

@@ -3,7 +3,9 @@
 
 use super::correction::spot_temperature;
 use super::estimate::{state_spot, SpotStep};
-use super::innovation::{diagnostic, innovation_against, innovation_of, RecentInnovation};
+use super::innovation::{
+    diagnostic, innovation_against, innovation_of, push_recent, RecentInnovation,
+};
 use super::{
     first_after_event, tolerance_ns, CalibratorSettings, Output, SensorState, Stats, Window,
 };
@@ -298,15 +300,16 @@ fn process_due_spot(
         innovation.iter().all(|i| i.is_finite()),
         &predictor_std_error,
     ) {
-        sensor.recent_innovations.push_back(RecentInnovation {
-            variometer,
-            innovation,
-            weights: pair.weights(),
-            matrix_std_error: *predictor,
-        });
-        while sensor.recent_innovations.len() > settings.monitor.detection_spots.max(1) {
-            sensor.recent_innovations.pop_front();
-        }
+        push_recent(
+            &mut sensor.recent_innovations,
+            RecentInnovation {
+                variometer,
+                innovation,
+                weights: pair.weights(),
+                matrix_std_error: *predictor,
+            },
+            &settings.monitor,
+        );
     }
     out.push(Output::Baseline(BaselinePoint {
         station: station.to_string(),

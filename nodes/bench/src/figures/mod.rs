@@ -240,309 +240,19 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
     let only = std::env::var("GEOMAG_BENCH_ONLY").unwrap_or_default();
     let wanted = |section: &str| only.is_empty() || only.split(',').any(|s| s == section);
 
-    // 1. IAGA-2002 and the correct job.
     if wanted("correct") {
-        let (parse_s, rows) = iaga_parse(if sizes.correct_runs > 1 { 11 } else { 1 })?;
-        report.add(
-            &format!("IAGA-2002 parse of a 1 Hz day ({rows} rows, median)"),
-            format!("{:.1} ms", parse_s * 1e3),
-            "-".to_string(),
-            "≤ 50 ms",
-            Some(parse_s <= 0.050),
-        );
-        let (ours_s, binary_s) = correct_whole_process(dir.path(), sizes.correct_runs)?;
-        let numpy_s = numpy_whole_process(dir.path(), sizes.correct_runs)?;
-        const MAGPY_S: f64 = 5.98;
-        let whole = binary_s.unwrap_or(ours_s);
-        report.add(
-            &format!(
-                "geomag correct, 1 Hz day, whole process ({}, median of {})",
-                if binary_s.is_some() {
-                    "geomag binary"
-                } else {
-                    "bench process running the command"
-                },
-                sizes.correct_runs
-            ),
-            format!("{:.3} s", whole),
-            format!(
-                "MagPy 2.0.2 {MAGPY_S} s (quoted: measured on a 2-core machine of this kind, not in this run): {:.0}×",
-                MAGPY_S / whole
-            ),
-            "≥ 20× MagPy",
-            Some(MAGPY_S / whole >= 20.0),
-        );
-        let name = "geomag correct vs the minimal numpy script (whole process)";
-        match numpy_s {
-            Ok(n) => report.add(
-                name,
-                format!("{:.1}×", n / whole),
-                format!("numpy script {:.3} s, measured", n),
-                "≥ 10×",
-                Some(n / whole >= 10.0),
-            ),
-            Err(why) => report.add(name, "not measured".to_string(), why, "≥ 10×", None),
-        }
+        correct_figures(sizes, dir.path(), &mut report)?;
     }
-
     let router_ep = free_endpoint()?;
     let router = Process::start("router", std::slice::from_ref(&router_ep))?;
-
-    // 2. Replay throughput.
     if wanted("replay") {
-        let replay = replayable(dir.path(), "replay.mcap", sizes.replay_days, sizes.batch)?;
-        let samples = replay.counts.samples;
-        println!(
-        "session: {} days at 1 Hz, {} samples in {} batches of {} + {} spots, {:.1} MB of payload; read back in {:.2} s",
-        sizes.replay_days,
-        samples,
-        replay.counts.batches,
-        sizes.batch,
-        replay.counts.spots,
-        replay.counts.bytes as f64 / 1e6,
-        replay.read_s
-    );
-        let inproc = runtime.block_on(pipeline_in_process(
-            &replay.selection,
-            &dir.path().join("inproc.mcap"),
-        ))?;
-        if inproc.node.stats.samples != samples {
-            bail!(
-                "the node took {} of {samples} samples",
-                inproc.node.stats.samples
-            );
-        }
-        let raw_inproc = runtime.block_on(raw_in_process(&replay.selection))?;
-        let pipe_rate = rate(samples, inproc.elapsed);
-        let raw_rate = rate(samples, raw_inproc);
-        report.add(
-            &format!(
-                "replay, in one process, {} samples/message (calibration + recorder)",
-                sizes.batch
-            ),
-            format!("{} samples/s", mega(pipe_rate)),
-            format!(
-                "raw zenoh in-process {} samples/s ({:.0} %)",
-                mega(raw_rate),
-                100.0 * pipe_rate / raw_rate
-            ),
-            "≥ 2 M samples/s",
-            Some(pipe_rate >= 2e6),
-        );
-        let stages = stages(&replay.selection, samples, dir.path())?;
-        let total = stages.decode + stages.calibrate + stages.encode + stages.record;
-        println!(
-        "  where the time goes, one thread, per sample: decode {:.0} ns, calibration state machine {:.0} ns, encode outputs {:.0} ns, recorder (log time + MCAP/zstd) {:.0} ns; sum {:.0} ns = {} samples/s on one core; pipeline wall {:.0} ns/sample",
-        stages.decode,
-        stages.calibrate,
-        stages.encode,
-        stages.record,
-        total,
-        mega(1e9 / total),
-        inproc.elapsed.as_nanos() as f64 / samples as f64
-    );
-
-        let name = format!(
-            "replay, across processes via a router, {} samples/message",
-            sizes.batch
-        );
-        let cross = pipeline_across_processes(
-            &runtime,
-            &router_ep,
-            &replay.selection,
-            inproc.node.stats.corrected,
-            &dir.path().join("cross.mcap"),
-        )
-        .and_then(|(cross, cross_samples, cross_recorded)| {
-            if cross_samples != samples {
-                bail!("the node process took {cross_samples} of {samples} samples");
-            }
-            let raw_cross = raw_across_processes(&runtime, &router_ep, &replay.selection)?;
-            Ok((cross, cross_recorded, raw_cross))
-        });
-        match cross {
-            Ok((cross, cross_recorded, raw_cross)) => {
-                let cross_rate = rate(samples, cross);
-                let raw_cross_rate = rate(samples, raw_cross);
-                report.add(
-                    &name,
-                    format!("{} samples/s", mega(cross_rate)),
-                    format!(
-                        "raw zenoh via the router {} samples/s ({:.0} %)",
-                        mega(raw_cross_rate),
-                        100.0 * cross_rate / raw_cross_rate
-                    ),
-                    "≥ 1 M samples/s",
-                    Some(cross_rate >= 1e6),
-                );
-                println!(
-                    "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
-                    inproc.recorded, cross_recorded
-                );
-            }
-            Err(e) => report.failed(&name, &e),
-        }
-
-        // The live case: one sample per message.
-        let live = replayable(dir.path(), "live.mcap", sizes.live_days, 1)?;
-        let live_msgs = live.counts.messages();
-        let live_in = runtime.block_on(pipeline_in_process(
-            &live.selection,
-            &dir.path().join("live-in.mcap"),
-        ))?;
-        let live_raw_in = runtime.block_on(raw_in_process(&live.selection))?;
-        let (a, b) = (
-            rate(live_msgs, live_in.elapsed),
-            rate(live_msgs, live_raw_in),
-        );
-        report.add_live(
-            &format!(
-                "live case, 1 sample/message, in one process ({} messages)",
-                live_msgs
-            ),
-            (a, b),
-            "in-process",
-        );
-        let name = "live case, 1 sample/message, across processes via a router";
-        let live_cross = pipeline_across_processes(
-            &runtime,
-            &router_ep,
-            &live.selection,
-            live_in.node.stats.corrected,
-            &dir.path().join("live-cross.mcap"),
-        )
-        .and_then(|(live_cross, _, _)| {
-            let live_raw_cross = raw_across_processes(&runtime, &router_ep, &live.selection)?;
-            Ok((live_cross, live_raw_cross))
-        });
-        match live_cross {
-            Ok((live_cross, live_raw_cross)) => {
-                let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
-                report.add_live(name, (a, b), "via the router");
-            }
-            Err(e) => report.failed(name, &e),
-        }
-        drop(live);
+        replay_figures(&runtime, &router_ep, sizes, dir.path(), &mut report)?;
     }
-
-    // 3. Latency.
     if wanted("latency") {
-        let one_size =
-            codec::encode(&SparseStation::new(0).batch(&[session::SPARSE_START_NS]))?.len();
-        let raw1 = raw_one_way(
-            &runtime,
-            &router_ep,
-            1,
-            sizes.latency_messages,
-            sizes.latency_spacing,
-            false,
-            one_size,
-        )?;
-        let l1 = pipeline_latency(
-            &runtime,
-            &router_ep,
-            1,
-            sizes.latency_messages,
-            sizes.latency_spacing,
-            false,
-        )?;
-        let (p50, p99) = (quantile(&l1, 0.5), quantile(&l1, 0.99));
-        let (r50, r99) = (quantile(&raw1, 0.5), quantile(&raw1, 0.99));
-        report.add(
-            &format!(
-                "latency, 1 station, publish → corrected received, p50 / p99 ({} samples)",
-                l1.len()
-            ),
-            format!("{} / {}", us(p50), us(p99)),
-            format!(
-                "raw zenoh one way (RTT/2) p50 {} / p99 {}",
-                us(r50),
-                us(r99)
-            ),
-            "p99 ≤ 2 × raw p99 + 100 µs",
-            Some(p99 <= 2.0 * r99 + 100e-6),
-        );
-        for staggered in [false, true] {
-            let raw = raw_one_way(
-                &runtime,
-                &router_ep,
-                sizes.many_stations,
-                sizes.many_ticks,
-                sizes.tick,
-                staggered,
-                one_size,
-            )?;
-            let l = pipeline_latency(
-                &runtime,
-                &router_ep,
-                sizes.many_stations,
-                sizes.many_ticks,
-                sizes.tick,
-                staggered,
-            )?;
-            report.add(
-                &format!(
-                    "latency, {} stations at 1 Hz {}, p50 / p99 ({} samples)",
-                    sizes.many_stations,
-                    if staggered {
-                        "staggered"
-                    } else {
-                        "time-aligned"
-                    },
-                    l.len()
-                ),
-                format!("{} / {}", us(quantile(&l, 0.5)), us(quantile(&l, 0.99))),
-                format!(
-                    "raw zenoh one way, same pattern, p50 {} / p99 {}",
-                    us(quantile(&raw, 0.5)),
-                    us(quantile(&raw, 0.99))
-                ),
-                "reported",
-                None,
-            );
-        }
+        latency_figures(&runtime, &router_ep, sizes, &mut report)?;
     }
-
-    // 4. Memory.
     if wanted("memory") {
-        for (n, days) in memory_sizes(sizes)? {
-            let spots = session::full_window_spots(days);
-            let name = format!(
-                "peak RSS, calibration node, {n} station{} × {spots} spots ({days}-day window)",
-                if n == 1 { "" } else { "s" }
-            );
-            let target = if n == 1000 && days == 4 {
-                "≤ 200 MB"
-            } else {
-                "reported"
-            };
-            let (base, peak, matrices) = match node_memory(&runtime, &router_ep, n, days) {
-                Ok(x) => x,
-                Err(e) if sizes.measure => {
-                    report.add(
-                        &name,
-                        "not measured".to_string(),
-                        format!("{e:#}"),
-                        target,
-                        None,
-                    );
-                    continue;
-                }
-                Err(e) => return Err(e),
-            };
-            let per = (peak.saturating_sub(base)) as f64 / n as f64;
-            report.add(
-                &name,
-                format!("{:.1} MB", peak as f64 / 1024.0),
-                format!(
-                    "node at start {:.1} MB; {:.1} kB/station above it; {matrices} matrices fitted",
-                    base as f64 / 1024.0,
-                    per
-                ),
-                target,
-                (target != "reported").then_some(peak as f64 / 1024.0 <= 200.0),
-            );
-        }
+        memory_figures(&runtime, &router_ep, sizes, &mut report)?;
     }
     router.stop()?;
     println!("\n{}", report.table());
@@ -555,4 +265,327 @@ pub fn run(sizes: &Sizes) -> Result<Report> {
         );
     }
     Ok(report)
+}
+
+/// IAGA-2002 parsing and the correct job, whole process, beside MagPy and the minimal numpy
+/// script.
+fn correct_figures(sizes: &Sizes, dir: &Path, report: &mut Report) -> Result<()> {
+    let (parse_s, rows) = iaga_parse(if sizes.correct_runs > 1 { 11 } else { 1 })?;
+    report.add(
+        &format!("IAGA-2002 parse of a 1 Hz day ({rows} rows, median)"),
+        format!("{:.1} ms", parse_s * 1e3),
+        "-".to_string(),
+        "≤ 50 ms",
+        Some(parse_s <= 0.050),
+    );
+    let (ours_s, binary_s) = correct_whole_process(dir, sizes.correct_runs)?;
+    let numpy_s = numpy_whole_process(dir, sizes.correct_runs)?;
+    const MAGPY_S: f64 = 5.98;
+    let whole = binary_s.unwrap_or(ours_s);
+    report.add(
+        &format!(
+            "geomag correct, 1 Hz day, whole process ({}, median of {})",
+            if binary_s.is_some() {
+                "geomag binary"
+            } else {
+                "bench process running the command"
+            },
+            sizes.correct_runs
+        ),
+        format!("{:.3} s", whole),
+        format!(
+            "MagPy 2.0.2 {MAGPY_S} s (quoted: measured on a 2-core machine of this kind, not in this run): {:.0}×",
+            MAGPY_S / whole
+        ),
+        "≥ 20× MagPy",
+        Some(MAGPY_S / whole >= 20.0),
+    );
+    let name = "geomag correct vs the minimal numpy script (whole process)";
+    match numpy_s {
+        Ok(n) => report.add(
+            name,
+            format!("{:.1}×", n / whole),
+            format!("numpy script {:.3} s, measured", n),
+            "≥ 10×",
+            Some(n / whole >= 10.0),
+        ),
+        Err(why) => report.add(name, "not measured".to_string(), why, "≥ 10×", None),
+    }
+    Ok(())
+}
+
+/// Replay throughput, in one process and across processes, batched and live, each beside raw
+/// zenoh, with the per-stage table.
+fn replay_figures(
+    runtime: &tokio::runtime::Runtime,
+    router_ep: &str,
+    sizes: &Sizes,
+    dir: &Path,
+    report: &mut Report,
+) -> Result<()> {
+    let replay = replayable(dir, "replay.mcap", sizes.replay_days, sizes.batch)?;
+    let samples = replay.counts.samples;
+    println!(
+    "session: {} days at 1 Hz, {} samples in {} batches of {} + {} spots, {:.1} MB of payload; read back in {:.2} s",
+    sizes.replay_days,
+    samples,
+    replay.counts.batches,
+    sizes.batch,
+    replay.counts.spots,
+    replay.counts.bytes as f64 / 1e6,
+    replay.read_s
+);
+    let inproc = runtime.block_on(pipeline_in_process(
+        &replay.selection,
+        &dir.join("inproc.mcap"),
+    ))?;
+    if inproc.node.stats.samples != samples {
+        bail!(
+            "the node took {} of {samples} samples",
+            inproc.node.stats.samples
+        );
+    }
+    let raw_inproc = runtime.block_on(raw_in_process(&replay.selection))?;
+    let pipe_rate = rate(samples, inproc.elapsed);
+    let raw_rate = rate(samples, raw_inproc);
+    report.add(
+        &format!(
+            "replay, in one process, {} samples/message (calibration + recorder)",
+            sizes.batch
+        ),
+        format!("{} samples/s", mega(pipe_rate)),
+        format!(
+            "raw zenoh in-process {} samples/s ({:.0} %)",
+            mega(raw_rate),
+            100.0 * pipe_rate / raw_rate
+        ),
+        "≥ 2 M samples/s",
+        Some(pipe_rate >= 2e6),
+    );
+    let stages = stages(&replay.selection, samples, dir)?;
+    let total = stages.decode + stages.calibrate + stages.encode + stages.record;
+    println!(
+    "  where the time goes, one thread, per sample: decode {:.0} ns, calibration state machine {:.0} ns, encode outputs {:.0} ns, recorder (log time + MCAP/zstd) {:.0} ns; sum {:.0} ns = {} samples/s on one core; pipeline wall {:.0} ns/sample",
+    stages.decode,
+    stages.calibrate,
+    stages.encode,
+    stages.record,
+    total,
+    mega(1e9 / total),
+    inproc.elapsed.as_nanos() as f64 / samples as f64
+);
+
+    let name = format!(
+        "replay, across processes via a router, {} samples/message",
+        sizes.batch
+    );
+    let cross = pipeline_across_processes(
+        runtime,
+        router_ep,
+        &replay.selection,
+        inproc.node.stats.corrected,
+        &dir.join("cross.mcap"),
+    )
+    .and_then(|(cross, cross_samples, cross_recorded)| {
+        if cross_samples != samples {
+            bail!("the node process took {cross_samples} of {samples} samples");
+        }
+        let raw_cross = raw_across_processes(runtime, router_ep, &replay.selection)?;
+        Ok((cross, cross_recorded, raw_cross))
+    });
+    match cross {
+        Ok((cross, cross_recorded, raw_cross)) => {
+            let cross_rate = rate(samples, cross);
+            let raw_cross_rate = rate(samples, raw_cross);
+            report.add(
+                &name,
+                format!("{} samples/s", mega(cross_rate)),
+                format!(
+                    "raw zenoh via the router {} samples/s ({:.0} %)",
+                    mega(raw_cross_rate),
+                    100.0 * cross_rate / raw_cross_rate
+                ),
+                "≥ 1 M samples/s",
+                Some(cross_rate >= 1e6),
+            );
+            println!(
+                "  recorded: {} messages in one process, {} across processes (inputs + outputs)",
+                inproc.recorded, cross_recorded
+            );
+        }
+        Err(e) => report.failed(&name, &e),
+    }
+
+    // The live case: one sample per message.
+    let live = replayable(dir, "live.mcap", sizes.live_days, 1)?;
+    let live_msgs = live.counts.messages();
+    let live_in = runtime.block_on(pipeline_in_process(
+        &live.selection,
+        &dir.join("live-in.mcap"),
+    ))?;
+    let live_raw_in = runtime.block_on(raw_in_process(&live.selection))?;
+    let (a, b) = (
+        rate(live_msgs, live_in.elapsed),
+        rate(live_msgs, live_raw_in),
+    );
+    report.add_live(
+        &format!(
+            "live case, 1 sample/message, in one process ({} messages)",
+            live_msgs
+        ),
+        (a, b),
+        "in-process",
+    );
+    let name = "live case, 1 sample/message, across processes via a router";
+    let live_cross = pipeline_across_processes(
+        runtime,
+        router_ep,
+        &live.selection,
+        live_in.node.stats.corrected,
+        &dir.join("live-cross.mcap"),
+    )
+    .and_then(|(live_cross, _, _)| {
+        let live_raw_cross = raw_across_processes(runtime, router_ep, &live.selection)?;
+        Ok((live_cross, live_raw_cross))
+    });
+    match live_cross {
+        Ok((live_cross, live_raw_cross)) => {
+            let (a, b) = (rate(live_msgs, live_cross), rate(live_msgs, live_raw_cross));
+            report.add_live(name, (a, b), "via the router");
+        }
+        Err(e) => report.failed(name, &e),
+    }
+    drop(live);
+    Ok(())
+}
+
+/// Latency, publish to corrected received, one station and many, beside raw zenoh.
+fn latency_figures(
+    runtime: &tokio::runtime::Runtime,
+    router_ep: &str,
+    sizes: &Sizes,
+    report: &mut Report,
+) -> Result<()> {
+    let one_size = codec::encode(&SparseStation::new(0).batch(&[session::SPARSE_START_NS]))?.len();
+    let raw1 = raw_one_way(
+        runtime,
+        router_ep,
+        1,
+        sizes.latency_messages,
+        sizes.latency_spacing,
+        false,
+        one_size,
+    )?;
+    let l1 = pipeline_latency(
+        runtime,
+        router_ep,
+        1,
+        sizes.latency_messages,
+        sizes.latency_spacing,
+        false,
+    )?;
+    let (p50, p99) = (quantile(&l1, 0.5), quantile(&l1, 0.99));
+    let (r50, r99) = (quantile(&raw1, 0.5), quantile(&raw1, 0.99));
+    report.add(
+        &format!(
+            "latency, 1 station, publish → corrected received, p50 / p99 ({} samples)",
+            l1.len()
+        ),
+        format!("{} / {}", us(p50), us(p99)),
+        format!(
+            "raw zenoh one way (RTT/2) p50 {} / p99 {}",
+            us(r50),
+            us(r99)
+        ),
+        "p99 ≤ 2 × raw p99 + 100 µs",
+        Some(p99 <= 2.0 * r99 + 100e-6),
+    );
+    for staggered in [false, true] {
+        let raw = raw_one_way(
+            runtime,
+            router_ep,
+            sizes.many_stations,
+            sizes.many_ticks,
+            sizes.tick,
+            staggered,
+            one_size,
+        )?;
+        let l = pipeline_latency(
+            runtime,
+            router_ep,
+            sizes.many_stations,
+            sizes.many_ticks,
+            sizes.tick,
+            staggered,
+        )?;
+        report.add(
+            &format!(
+                "latency, {} stations at 1 Hz {}, p50 / p99 ({} samples)",
+                sizes.many_stations,
+                if staggered {
+                    "staggered"
+                } else {
+                    "time-aligned"
+                },
+                l.len()
+            ),
+            format!("{} / {}", us(quantile(&l, 0.5)), us(quantile(&l, 0.99))),
+            format!(
+                "raw zenoh one way, same pattern, p50 {} / p99 {}",
+                us(quantile(&raw, 0.5)),
+                us(quantile(&raw, 0.99))
+            ),
+            "reported",
+            None,
+        );
+    }
+    Ok(())
+}
+
+/// The calibration node's peak memory.
+fn memory_figures(
+    runtime: &tokio::runtime::Runtime,
+    router_ep: &str,
+    sizes: &Sizes,
+    report: &mut Report,
+) -> Result<()> {
+    for (n, days) in memory_sizes(sizes)? {
+        let spots = session::full_window_spots(days);
+        let name = format!(
+            "peak RSS, calibration node, {n} station{} × {spots} spots ({days}-day window)",
+            if n == 1 { "" } else { "s" }
+        );
+        let target = if n == 1000 && days == 4 {
+            "≤ 200 MB"
+        } else {
+            "reported"
+        };
+        let (base, peak, matrices) = match node_memory(runtime, router_ep, n, days) {
+            Ok(x) => x,
+            Err(e) if sizes.measure => {
+                report.add(
+                    &name,
+                    "not measured".to_string(),
+                    format!("{e:#}"),
+                    target,
+                    None,
+                );
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let per = (peak.saturating_sub(base)) as f64 / n as f64;
+        report.add(
+            &name,
+            format!("{:.1} MB", peak as f64 / 1024.0),
+            format!(
+                "node at start {:.1} MB; {:.1} kB/station above it; {matrices} matrices fitted",
+                base as f64 / 1024.0,
+                per
+            ),
+            target,
+            (target != "reported").then_some(peak as f64 / 1024.0 <= 200.0),
+        );
+    }
+    Ok(())
 }

@@ -47,6 +47,9 @@ pub trait RecordFormat: Sync + std::fmt::Debug {
     /// Its name, for messages.
     fn name(&self) -> &'static str;
 
+    /// The prefix a node's `--source PREFIX:FILE` names it by.
+    fn prefix(&self) -> &'static str;
+
     /// Whether a file's text is in this format.
     fn recognises(&self, text: &str) -> bool;
 
@@ -58,6 +61,13 @@ pub trait RecordFormat: Sync + std::fmt::Debug {
 
     /// A reader of the lines appended to a growing file of this format.
     fn lines(&self) -> Box<dyn LineReader>;
+}
+
+/// Two formats are the same when they have the same prefix.
+impl PartialEq for dyn RecordFormat {
+    fn eq(&self, other: &Self) -> bool {
+        self.prefix() == other.prefix()
+    }
 }
 
 /// IAGA-2002.
@@ -83,6 +93,10 @@ pub fn of_text(text: &str) -> &'static dyn RecordFormat {
 impl RecordFormat for Iaga2002 {
     fn name(&self) -> &'static str {
         "IAGA-2002"
+    }
+
+    fn prefix(&self) -> &'static str {
+        "iaga2002"
     }
 
     fn recognises(&self, text: &str) -> bool {
@@ -120,6 +134,10 @@ impl RecordFormat for Iaga2002 {
 impl RecordFormat for Csv {
     fn name(&self) -> &'static str {
         "CSV"
+    }
+
+    fn prefix(&self) -> &'static str {
+        "csv"
     }
 
     fn recognises(&self, _text: &str) -> bool {

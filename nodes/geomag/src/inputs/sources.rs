@@ -1,7 +1,8 @@
 //! Where the variometer and absolute nodes' samples and spots come from: the simulator or a
-//! file, as the node's flag names it (`sim`, `sim:SEED`, `iaga2002:FILE`, `csv:FILE`,
-//! `di:FILE|DIR`).
+//! file, as the node's flag names it (`sim`, `sim:SEED`, `iaga2002:FILE`, `csv:FILE` — a
+//! record format's prefix and a file —, `di:FILE|DIR`).
 
+use super::format::{RecordFormat, FORMATS};
 use geomag_calibration::simulate::Scenario;
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -11,10 +12,10 @@ use std::str::FromStr;
 pub enum VariometerSource {
     /// The simulator (`sim` or `sim:SEED`).
     Sim(u64),
-    /// An IAGA-2002 file (`iaga2002:FILE`).
-    Iaga2002(PathBuf),
-    /// A variometer CSV (`csv:FILE`).
-    Csv(PathBuf),
+    /// A file (or, followed, a directory of daily files) of a record format (`iaga2002:FILE`,
+    /// `csv:FILE`: the format's prefix). A whole file is read in the format its content is;
+    /// followed lines in the format named.
+    File(&'static dyn RecordFormat, PathBuf),
 }
 
 /// Where spots come from.
@@ -44,14 +45,21 @@ impl FromStr for VariometerSource {
         if let Some(seed) = parse_sim(s) {
             return seed.map(VariometerSource::Sim);
         }
-        if let Some(path) = s.strip_prefix("iaga2002:") {
-            return Ok(VariometerSource::Iaga2002(path.into()));
+        for format in FORMATS {
+            if let Some(path) = s
+                .strip_prefix(format.prefix())
+                .and_then(|rest| rest.strip_prefix(':'))
+            {
+                return Ok(VariometerSource::File(format, path.into()));
+            }
         }
-        if let Some(path) = s.strip_prefix("csv:") {
-            return Ok(VariometerSource::Csv(path.into()));
-        }
+        let files: Vec<String> = FORMATS
+            .iter()
+            .map(|f| format!("{}:FILE", f.prefix()))
+            .collect();
         Err(format!(
-            "unknown source {s:?} (expected sim, sim:SEED, iaga2002:FILE or csv:FILE)"
+            "unknown source {s:?} (expected sim, sim:SEED or {})",
+            files.join(" or ")
         ))
     }
 }

@@ -5,7 +5,7 @@ use super::support::follow::{self, DailyPattern, Followed};
 use super::{Ready, STATUS_EVERY};
 use crate::flag::Period;
 use crate::inputs::files::Strictness;
-use crate::inputs::format::{self, RecordFormat};
+use crate::inputs::format::RecordFormat;
 use crate::inputs::sources::{self, VariometerSource};
 use crate::inputs::variometer::load_variometer_file;
 use anyhow::{bail, Result};
@@ -92,11 +92,7 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
                 }
                 None
             }
-            (VariometerSource::Iaga2002(path) | VariometerSource::Csv(path), true) => {
-                let format: &'static dyn RecordFormat = match flags.source {
-                    VariometerSource::Csv(_) => &format::Csv,
-                    _ => &format::Iaga2002,
-                };
+            (VariometerSource::File(format, path), true) => {
                 let followed = if path.is_dir() {
                     Followed::Daily(path.clone(), flags.pattern.clone().unwrap_or_default())
                 } else {
@@ -106,7 +102,7 @@ impl TryFrom<&VariometerFlags> for VariometerConfig {
                     follow::check_parent(path)?;
                     Followed::File(path.clone())
                 };
-                Some((followed, format, flags.state.clone()))
+                Some((followed, *format, flags.state.clone()))
             }
             (other, true) => bail!(
                 "--follow reads a logger's file or directory (iaga2002:FILE|DIR, csv:FILE|DIR), not {other:?}"
@@ -174,7 +170,7 @@ pub async fn run(
                     (first..scenario.sample_count()).map(move |k| scenario.variometer_sample(k));
                 (Box::new(samples), station, config.sensor.clone())
             }
-            VariometerSource::Iaga2002(path) | VariometerSource::Csv(path) => {
+            VariometerSource::File(_, path) => {
                 let series = load_variometer_file(
                     path,
                     config.station.as_deref(),

@@ -58,8 +58,8 @@ impl FromStr for VariometerSource {
             .map(|f| format!("{}:FILE", f.prefix()))
             .collect();
         Err(format!(
-            "unknown source {s:?} (expected sim, sim:SEED or {})",
-            files.join(" or ")
+            "unknown source {s:?} (expected one of sim, sim:SEED, {})",
+            files.join(", ")
         ))
     }
 }

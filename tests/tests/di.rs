@@ -351,7 +351,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
 
     const LOG: &str = "warn";
     // The sources also say what they published when they are done.
-    const SOURCE_LOG: &str = "warn,geomag::node::variometer=info,geomag::node::absolute=info";
+    const SOURCE_LOG: &str = "warn,geomag::node::support::feeder=info";
     let dir = tempfile::tempdir().unwrap();
     let mut scenario = Scenario::paper_case(17);
     scenario.sample_interval_ns = 10 * 1_000_000_000;

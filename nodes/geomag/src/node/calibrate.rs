@@ -888,10 +888,16 @@ pub async fn run(
                 }
             }
             () = sleep_until_first(&claiming), if !claiming.is_empty() => {
-                if let Some((_, station)) = claiming.pop_front() {
-                    out.extend(claims.confirm(&station));
-                    outputs.publish(&mut out).await?;
+                // Every claim whose wait is over, not one a turn: under a flood of inputs this
+                // branch wins a turn only now and then, and each waiting claim keeps its
+                // station's outputs until it is confirmed.
+                let now = tokio::time::Instant::now();
+                while claiming.front().is_some_and(|(at, _)| *at <= now) {
+                    if let Some((_, station)) = claiming.pop_front() {
+                        out.extend(claims.confirm(&station));
+                    }
                 }
+                outputs.publish(&mut out).await?;
             }
             query = partition.next_state_query() => {
                 let Some(query) = query else { continue };

@@ -384,10 +384,7 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     std::fs::write(&di_file, write_usgs(&[usgs])).unwrap();
     let last_t = samples.last().unwrap().t_ns;
 
-    // Every process meets at one router, which knows every subscription, as a client: peers
-    // would also find each other through it and connect directly, and what a source at
-    // `--pace max` has in flight while the routes change is lost (seen under load: the node
-    // missed every AutoDIF spot, published a second before it met the source directly).
+    // Every process meets at one router, which knows every subscription.
     let router = Process::geomag(
         "router",
         LOG,
@@ -397,8 +394,6 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     let at_router = |args: &[&str]| {
         let mut all: Vec<String> = args.iter().map(|s| s.to_string()).collect();
         all.extend([
-            "-m".to_string(),
-            "client".to_string(),
             "-e".to_string(),
             endpoint(port),
             "--no-multicast-scouting".to_string(),

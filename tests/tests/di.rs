@@ -340,8 +340,8 @@ fn the_demo_runs_on_di_readings() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
     use crate::util::{
-        bounded_for, endpoint, probe, until_recorded, Process, Seen, ANY_PORT, RECORDER_LOG,
-        SESSION_TIMEOUT,
+        bounded_for, endpoint, number_after, probe, until_recorded, Process, Seen, ANY_PORT,
+        RECORDER_LOG, SESSION_TIMEOUT,
     };
     use geomag_formats::csv::write_spots;
     use geomag_messages::time::NANOS_PER_DAY;
@@ -523,18 +523,14 @@ async fn a_reading_typed_in_three_days_late_is_fitted_and_replays_the_same() {
         all.extend(["--station", "SIM", "--pace", "max"]);
         let mut p = Process::geomag(what, SOURCE_LOG, &at_router(&all));
         assert!(p.wait().await.success(), "{what}");
-        let count = |l: &str, field: &str| -> Option<usize> {
-            let rest = l.split_once(&format!("{field}: "))?.1;
-            rest.split(|c: char| !c.is_ascii_digit())
-                .next()?
-                .parse()
-                .ok()
-        };
         let done = p
             .until_line("what it published", |l| {
                 l.contains("source done").then(|| {
-                    [count(l, "batches"), count(l, "samples"), count(l, "spots")]
-                        .map(|n| n.unwrap_or_else(|| panic!("{what}: no counts in {l:?}")))
+                    ["batches: ", "samples: ", "spots: "].map(|field| {
+                        number_after(l, field)
+                            .unwrap_or_else(|| panic!("{what}: no counts in {l:?}"))
+                            as usize
+                    })
                 })
             })
             .await;

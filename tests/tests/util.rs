@@ -443,7 +443,12 @@ pub const RECORDER_LOG: &str = "warn,geomag::node::record=info";
 
 /// The count of a recorder's status line (`status: messages written N, …`).
 pub fn written_in(line: &str) -> Option<u64> {
-    let rest = line.split_once("messages written ")?.1;
+    number_after(line, "messages written ")
+}
+
+/// The whole number that follows `label` in a log line (`batches: 476` after `batches: `).
+pub fn number_after(line: &str, label: &str) -> Option<u64> {
+    let rest = line.split_once(label)?.1;
     rest.split(|c: char| !c.is_ascii_digit())
         .next()?
         .parse()

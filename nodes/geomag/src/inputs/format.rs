@@ -44,9 +44,6 @@ pub trait LineReader: Send {
 
 /// A variometer record format.
 pub trait RecordFormat: Sync + std::fmt::Debug {
-    /// Its name, for messages.
-    fn name(&self) -> &'static str;
-
     /// The prefix a node's `--source PREFIX:FILE` names it by.
     fn prefix(&self) -> &'static str;
 
@@ -91,10 +88,6 @@ pub fn of_text(text: &str) -> &'static dyn RecordFormat {
 }
 
 impl RecordFormat for Iaga2002 {
-    fn name(&self) -> &'static str {
-        "IAGA-2002"
-    }
-
     fn prefix(&self) -> &'static str {
         "iaga2002"
     }
@@ -132,10 +125,6 @@ impl RecordFormat for Iaga2002 {
 }
 
 impl RecordFormat for Csv {
-    fn name(&self) -> &'static str {
-        "CSV"
-    }
-
     fn prefix(&self) -> &'static str {
         "csv"
     }
